@@ -1,0 +1,67 @@
+"""The `robomorph` command line.
+
+Design tools, evaluation and embedded runs live here; `services` and `workers` add
+their commands (`serve`, `worker`, ...) through the `robomorph.commands` entry-point
+group, so this package never imports them. Every error is one readable line.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from importlib.metadata import entry_points
+
+import typer
+
+from shared.errors import RoboMorphError
+
+app = typer.Typer(
+    name="robomorph",
+    help="Evolve robot bodies: grammar designs, MuJoCo/MJX fitness, LLM or offline search.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+
+
+def _register() -> None:
+    from shared.cli import design  # noqa: F401  (registers the `design` group)
+
+    for optional in ("shared.cli.evaluate", "shared.cli.prompt", "shared.cli.run"):
+        try:
+            __import__(optional)
+        except ModuleNotFoundError as exc:
+            if exc.name != optional:
+                raise
+    for ep in entry_points(group="robomorph.commands"):
+        ep.load()(app)
+
+
+def main(argv: list[str] | None = None) -> int:
+    _register()
+    try:
+        app(args=argv, standalone_mode=False)
+    except RoboMorphError as exc:
+        typer.echo(f"error: {exc.one_line()}", err=True)
+        return 2
+    except typer.Exit as exc:
+        return exc.exit_code
+    except typer.Abort:
+        typer.echo("aborted", err=True)
+        return 130
+    except Exception as exc:  # click usage errors and the unexpected: one line, no traceback
+        import click
+
+        if isinstance(exc, click.ClickException):
+            exc.show()
+            return exc.exit_code
+        if os.environ.get("ROBOMORPH_DEBUG"):
+            raise
+        typer.echo(f"error: internal: {type(exc).__name__}: {exc} (set ROBOMORPH_DEBUG=1 for a traceback)", err=True)
+        return 1
+    return 0
+
+
+def console() -> None:
+    """Console-script entry point."""
+    sys.exit(main())

@@ -1,0 +1,49 @@
+"""LLM access: an OpenAI-compatible chat client, and design extraction from replies.
+
+`ChatClient(LLMConfig(...))` sends chats with timeouts, retries, a concurrency cap and a
+budget; the key comes only from `OPENAI_API_KEY`. `extract_design(text)` cuts the design
+text out of a reply for the design parser.
+"""
+
+from shared.llm.client import ChatClient
+from shared.llm.config import DEFAULT_BASE_URL, DEFAULT_PRICES, LLMConfig, cost_usd, price_of
+from shared.llm.protocol import Message
+from shared.llm.reply import UNREADABLE_REPLY, ExtractedDesign, extract_design, is_step_line
+from shared.llm.result import (
+    LLM_AUTH,
+    LLM_BAD_REPLY,
+    LLM_BAD_REQUEST,
+    LLM_BUDGET_EXCEEDED,
+    LLM_CONNECTION,
+    LLM_RATE_LIMITED,
+    LLM_SERVER_ERROR,
+    LLM_TIMEOUT,
+    ChatResult,
+    Usage,
+)
+from shared.llm.retry import max_call_seconds
+
+__all__ = [
+    "DEFAULT_BASE_URL",
+    "DEFAULT_PRICES",
+    "LLM_AUTH",
+    "LLM_BAD_REPLY",
+    "LLM_BAD_REQUEST",
+    "LLM_BUDGET_EXCEEDED",
+    "LLM_CONNECTION",
+    "LLM_RATE_LIMITED",
+    "LLM_SERVER_ERROR",
+    "LLM_TIMEOUT",
+    "UNREADABLE_REPLY",
+    "ChatClient",
+    "ChatResult",
+    "ExtractedDesign",
+    "LLMConfig",
+    "Message",
+    "Usage",
+    "cost_usd",
+    "extract_design",
+    "is_step_line",
+    "max_call_seconds",
+    "price_of",
+]

@@ -1,0 +1,120 @@
+"""The compiler's XML contract, checked once, and what every simulator path reads from it.
+
+Contract (the compiler in `shared/compiler/` produces it): z up, robot facing +x; root
+body `link0` with `<freejoint name="root"/>`; hinge joints `joint{i}`; one actuator per
+hinge, `ctrlrange="-1 1"` (torque motors, velocity servos for wheels); a site `head` at the
+front segment's centre of mass; terrain geoms `terrain_*`.
+
+`load_model` turns an XML string into a `LoadedModel` (the native `MjModel` plus the
+indices and rest-pose quantities the environment needs) or raises `SimulationError` with a
+stable code. `check_stability` is the cheap native pre-flight that catches models which
+blow up before any XLA compilation is paid for. No JAX here: the native paths and the
+pre-flight run without it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from shared.errors import SimulationError
+
+HEAD_SITE = "head"
+ROOT_JOINT = "root"
+ROOT_BODY = "link0"
+
+
+@dataclass(frozen=True)
+class LoadedModel:
+    """A contract-checked model. Arrays are read-only copies; `mj_model` is not shared
+    with MJX (brax/MJX loaders may edit an MjModel in place)."""
+
+    xml: str
+    mj_model: mujoco.MjModel
+    head_site: int
+    root_body: int
+    head_z0: float  # head height in the rest pose (qpos0)
+    up_local: np.ndarray  # world +z in the root frame at rest: "upright" for this design
+    n_hinges: int
+
+    @property
+    def nu(self) -> int:
+        return int(self.mj_model.nu)
+
+    def fresh_model(self) -> mujoco.MjModel:
+        """A new MjModel from the same XML (for code that edits or owns its model)."""
+        return mujoco.MjModel.from_xml_string(self.xml)
+
+
+def load_model(xml: str) -> LoadedModel:
+    """Compile `xml` with MuJoCo and check the XML contract.
+
+    Raises SimulationError: `model_rejected` (MuJoCo cannot compile it) or
+    `contract_violation` (no `head` site, no free root joint, an actuator outside
+    ctrlrange -1..1, ...).
+    """
+    try:
+        m = mujoco.MjModel.from_xml_string(xml)
+    except Exception as e:  # mujoco raises ValueError with the parser's message
+        raise SimulationError(f"MuJoCo rejected the model: {e}", code="model_rejected") from e
+
+    def violation(msg: str) -> SimulationError:
+        return SimulationError(msg, code="contract_violation")
+
+    head = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, HEAD_SITE)
+    if head < 0:
+        raise violation(f"no site named {HEAD_SITE!r} (the head link's centre of mass)")
+    root_j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, ROOT_JOINT)
+    if root_j < 0 or m.jnt_type[root_j] != mujoco.mjtJoint.mjJNT_FREE:
+        raise violation(f"no free joint named {ROOT_JOINT!r} on the root body")
+    if m.jnt_qposadr[root_j] != 0 or m.jnt_dofadr[root_j] != 0:
+        raise violation("the root free joint must come first in qpos/qvel")
+    others = [j for j in range(m.njnt) if j != root_j]
+    bad = [j for j in others if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE]
+    if bad:
+        names = ", ".join(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or str(j) for j in bad)
+        raise violation(f"only hinge joints may follow the root; found {names}")
+    if m.nu == 0:
+        raise violation("the model has no actuators")
+    ranges = m.actuator_ctrlrange
+    if not (np.all(m.actuator_ctrllimited == 1) and np.allclose(ranges, [-1.0, 1.0])):
+        raise violation('every actuator needs ctrlrange="-1 1"')
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    root_body = int(m.jnt_bodyid[root_j])
+    rot0 = d.xmat[root_body].reshape(3, 3)
+    up_local = rot0.T @ np.array([0.0, 0.0, 1.0])
+    up_local.setflags(write=False)
+    return LoadedModel(
+        xml=xml,
+        mj_model=m,
+        head_site=int(head),
+        root_body=root_body,
+        head_z0=float(d.site_xpos[head, 2]),
+        up_local=up_local,
+        n_hinges=len(others),
+    )
+
+
+def check_stability(model: LoadedModel, *, steps: int = 400, seed: int = 0) -> None:
+    """Native pre-flight: `steps` physics steps under random actions must stay finite.
+
+    MuJoCo C resets diverging data on its own (mjWARN_BADQACC), so the warning counter is
+    checked along with the state. Raises SimulationError `nan_state`.
+    """
+    m = model.mj_model
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(seed)
+    for i in range(steps):
+        if i % 10 == 0:
+            d.ctrl[:] = rng.uniform(-1.0, 1.0, m.nu)
+        mujoco.mj_step(m, d)
+        diverged = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0
+        if diverged or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            raise SimulationError(
+                f"the simulation diverged (non-finite accelerations) after {i + 1} physics "
+                f"steps of random actions; the model is numerically unstable",
+                code="nan_state",
+            )
