@@ -232,15 +232,13 @@ class ChatClient:
         attempts = 0
         started: float | None = None
         for retry_index in range(config.max_retries + 1):
-            spent = self._tally.snapshot().cost_usd
-            if config.budget_usd is not None and spent >= config.budget_usd:
-                message = f"budget of ${config.budget_usd:g} spent (${spent:.4f}); request not sent"
-                self._log(logging.WARNING, "llm call stopped: %s", message)
-                attempt = Attempt(
-                    status=attempt.status, error_code=LLM_BUDGET_EXCEEDED, error_message=message
-                )
-                break
             async with self._slots:
+                # Checked once a slot is ours, so a queued batch cannot all pass the check
+                # before the first reply is paid for: overshoot <= max_concurrency calls.
+                stop = self._budget_stop(attempt.status)
+                if stop is not None:
+                    attempt = stop
+                    break
                 if started is None:
                     started = time.monotonic()
                 attempts += 1
@@ -273,6 +271,15 @@ class ChatClient:
                 result.error_message,
             )
         return result
+
+    def _budget_stop(self, last_status: int | None) -> Attempt | None:
+        budget = self._config.budget_usd
+        spent = self._tally.snapshot().cost_usd
+        if budget is None or spent < budget:
+            return None
+        message = f"budget of ${budget:g} spent (${spent:.4f} so far); request not sent"
+        self._log(logging.WARNING, "llm call stopped: %s", message)
+        return Attempt(status=last_status, error_code=LLM_BUDGET_EXCEEDED, error_message=message)
 
     async def _send(self, body: dict[str, Any], number: int) -> Attempt:
         """One HTTP request, never longer than `timeout_s`, never raising for I/O trouble."""

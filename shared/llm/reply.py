@@ -7,9 +7,13 @@ here becomes a loud parse error rather than a silently different robot).
 
 Heuristics, in order:
 1. A fenced block (``` or ~~~, any info string) holding numbered step lines; a
-   ```design block wins over others, then the one with most steps, then the last one.
+   ```design block wins over others, then one with a step 1, then the last one.
+   Prose lines inside the fence before its header/comments or after its last step are
+   moved to the reasoning.
 2. Otherwise the lines from the header (`title:` / `reason:`) just above the first step
    line to the last step line; prose in between is kept, so the parser can point at it.
+   If the numbering restarts at 1, the run starts at the last restart (earlier steps
+   were quoted in the reasoning).
 3. Otherwise GenerationError(code="unreadable_reply").
 Whatever lies outside the design becomes `reasoning`.
 """
@@ -29,7 +33,8 @@ UNREADABLE_REPLY = "unreadable_reply"
 
 # `N. rule_name ...` (or `N) ...`). The rule must be a lower-case identifier: numbered
 # prose ("1. A wide stance keeps it upright.") starts with a capital or a plain word.
-_STEP = re.compile(r"^\s*(?P<num>\d+)\s*[.)]\s+(?P<rule>[a-z_][a-z0-9_]*)(?=\s|$)(?P<rest>.*)$")
+# Separators as the design parser takes them (`1.`, `1)`, `1:`, spaces optional).
+_STEP = re.compile(r"^\s*(?P<num>\d+)\s*[.):]\s*(?P<rule>[a-z_][a-z0-9_]*)(?=\s|$)(?P<rest>.*)$")
 _HEADER = re.compile(r"^\s*(?:title|reason)\s*:", re.IGNORECASE)
 _COMMENT = re.compile(r"^\s*#")
 _FENCE_OPEN = re.compile(r"^ {0,3}(?P<fence>`{3,}|~{3,})\s*(?P<info>[^\s`]*)[^`]*$")
@@ -157,12 +162,14 @@ def _closes(line: str, marker: str) -> bool:
 def _best_fence(fences: list[_Fence]) -> _Fence | None:
     ranked = []
     for position, fence in enumerate(fences):
-        steps = sum(1 for line in fence.body if is_step_line(line))
+        numbers = [_step_number(line) for line in fence.body if is_step_line(line)]
         tagged = fence.info == "design"
         # An explicit ```design block is the model telling us where the design is, even
         # if its steps are malformed; the parser will say how.
-        if steps or (tagged and any(line.strip() for line in fence.body)):
-            ranked.append((tagged, steps, position, fence))
+        if numbers or (tagged and any(line.strip() for line in fence.body)):
+            # The prompt asks for the final design last, so among complete designs
+            # (those with a step 1) the last wins; fragments quoted while reasoning lose.
+            ranked.append((tagged, 1 in numbers, position, fence))
     if not ranked:
         return None
     return max(ranked, key=lambda entry: entry[:3])[3]
@@ -173,7 +180,11 @@ def _step_span(lines: list[str], *, keep_leading_comments: bool) -> tuple[int, i
     steps = [index for index, line in enumerate(lines) if is_step_line(line)]
     if not steps:
         return None
-    start, end = steps[0], steps[-1]
+    # Step numbers restart only where a new design starts (a design has one step 1), so
+    # steps quoted while reasoning, before the final design, are left out.
+    restarts = [index for index in steps if _step_number(lines[index]) == 1]
+    start = restarts[-1] if restarts else steps[0]
+    end = steps[-1]
     # Climb over the header block directly above the first step (comments and blank
     # lines may sit between); a "reason:" further up in the prose is not the header.
     # In plain prose a "# Design" line above is a markdown heading, so it stays behind.

@@ -32,6 +32,9 @@ reason: Two leg pairs spread far apart for stability.
 
 CHAT_PATH = "/v1/chat/completions"
 
+# A recognisable fake key for tests that check it is never leaked.
+SECRET_KEY = "sk-test-SECRET-123"
+
 
 @dataclass(frozen=True)
 class Reply:
@@ -42,6 +45,13 @@ class Reply:
     prompt_tokens: int = 100
     completion_tokens: int = 50
     delay_s: float = 0.0  # sleep before answering (a slow model)
+
+
+@dataclass(frozen=True)
+class Echo:
+    """A 200 chat completion repeating the last message's content (to check ordering)."""
+
+    delay_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -64,11 +74,19 @@ class RawBody:
 
 
 @dataclass(frozen=True)
+class Drip:
+    """A 200 whose body trickles out a byte every `interval_s`: no single read times out."""
+
+    interval_s: float = 0.1
+    body: bytes = b'{"choices": [{"message": {"content": "slow"}}]}'
+
+
+@dataclass(frozen=True)
 class Drop:
     """Read the request, then close the socket without any response."""
 
 
-Action = Reply | Status | RawBody | Drop
+Action = Reply | Echo | Status | RawBody | Drip | Drop
 
 
 @dataclass(frozen=True)
@@ -113,7 +131,9 @@ class FakeOpenAI:
         server.daemon_threads = True
         server.block_on_close = False  # slow handlers must not hold up teardown
         self._server = server
-        self._thread = threading.Thread(target=server.serve_forever, daemon=True, name="fake-openai")
+        self._thread = threading.Thread(
+            target=server.serve_forever, args=(0.02,), daemon=True, name="fake-openai"
+        )
         self._thread.start()
         return self
 
@@ -171,17 +191,34 @@ class _Handler(BaseHTTPRequestHandler):
         if isinstance(action, Drop):
             self.close_connection = True
             return
+        if isinstance(action, Drip):
+            self.send_response(200)
+            self.send_header("Content-Type", "application/json")
+            self.send_header("Content-Length", str(len(action.body)))
+            self.end_headers()
+            self.wfile.flush()
+            for index in range(len(action.body)):
+                time.sleep(action.interval_s)
+                self.wfile.write(action.body[index : index + 1])
+                self.wfile.flush()
+            return
         if isinstance(action, RawBody):
             self._send(action.status, action.body, action.content_type)
             return
         if isinstance(action, Status):
-            payload = action.body if action.body is not None else json.dumps(
-                {"error": {"message": action.message, "type": "scripted", "code": None}}
+            payload = (
+                action.body
+                if action.body is not None
+                else json.dumps(
+                    {"error": {"message": action.message, "type": "scripted", "code": None}}
+                )
             )
             self._send(action.code, payload.encode(), "application/json", action.headers)
             return
         if action.delay_s:
             time.sleep(action.delay_s)
+        if isinstance(action, Echo):
+            action = Reply(content=str(body["messages"][-1]["content"]))
         model = body.get("model", "?") if isinstance(body, dict) else "?"
         self._send_json(
             200,

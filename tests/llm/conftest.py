@@ -1,0 +1,58 @@
+"""Fixtures for the LLM client tests: a fake provider, a known secret key, client factory."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+from fake_openai import SECRET_KEY, FakeOpenAI
+
+from shared.llm import ChatClient, LLMConfig
+
+# Small enough that the whole module runs in seconds, large enough for a loaded CI box.
+FAST = {
+    "timeout_s": 0.5,
+    "max_retries": 2,
+    "backoff_base_s": 0.01,
+    "backoff_cap_s": 0.05,
+}
+
+
+@pytest.fixture
+def api_key(monkeypatch: pytest.MonkeyPatch) -> str:
+    monkeypatch.setenv("OPENAI_API_KEY", SECRET_KEY)
+    monkeypatch.delenv("OPENAI_BASE_URL", raising=False)
+    # A proxy from the environment would route 127.0.0.1 traffic away from the fake.
+    for name in (
+        "HTTP_PROXY",
+        "HTTPS_PROXY",
+        "ALL_PROXY",
+        "http_proxy",
+        "https_proxy",
+        "all_proxy",
+    ):
+        monkeypatch.delenv(name, raising=False)
+    return SECRET_KEY
+
+
+@pytest.fixture
+def fake_openai() -> Iterator[FakeOpenAI]:
+    with FakeOpenAI() as server:
+        yield server
+
+
+@pytest.fixture
+def make_client(api_key: str, fake_openai: FakeOpenAI) -> Iterator[Callable[..., ChatClient]]:
+    """Build clients aimed at the fake server with fast timeouts; closed at teardown."""
+    clients: list[ChatClient] = []
+
+    def build(**overrides: Any) -> ChatClient:
+        settings = {"base_url": fake_openai.base_url, **FAST, **overrides}
+        client = ChatClient(LLMConfig(**settings))
+        clients.append(client)
+        return client
+
+    yield build
+    for client in clients:
+        client.close()
