@@ -57,7 +57,10 @@ def main(argv: list[str] | None = None) -> int:
             return exc.exit_code
         if os.environ.get("ROBOMORPH_DEBUG"):
             raise
-        typer.echo(f"error: internal: {type(exc).__name__}: {exc} (set ROBOMORPH_DEBUG=1 for a traceback)", err=True)
+        typer.echo(
+            f"error: internal: {type(exc).__name__}: {exc} (set ROBOMORPH_DEBUG=1 for a traceback)",
+            err=True,
+        )
         return 1
     return 0
 

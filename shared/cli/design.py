@@ -22,11 +22,18 @@ from shared.design import (
 )
 from shared.errors import RoboMorphError
 
-design_app = typer.Typer(help="Design tools: sample, check, convert, compile, show.", no_args_is_help=True)
+design_app = typer.Typer(
+    help="Design tools: sample, check, convert, compile, show.", no_args_is_help=True
+)
 app.add_typer(design_app, name="design")
 
 FileArg = Annotated[str, typer.Argument(help="Design file, or '-' for standard input.")]
-TerrainOpt = Annotated[str, typer.Option("--terrain", "-t", help="Terrain name (flat, frozen, ridged, beams, gap, stepped, wall).")]
+TerrainOpt = Annotated[
+    str,
+    typer.Option(
+        "--terrain", "-t", help="Terrain name (flat, frozen, ridged, beams, gap, stepped, wall)."
+    ),
+]
 
 
 def read_design_input(path: str) -> bytes:
@@ -48,7 +55,9 @@ def load_design_file(path: str):
 def sample(
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     count: Annotated[int, typer.Option(min=1, max=1000, help="How many designs.")] = 1,
-    rules: Annotated[bool, typer.Option("--rules", help="Also print each design as RoboGrammar rule indices.")] = False,
+    rules: Annotated[
+        bool, typer.Option("--rules", help="Also print each design as RoboGrammar rule indices.")
+    ] = False,
 ) -> None:
     """Sample complete designs at random from the grammar (RoboGrammar's random search)."""
     for i, design in enumerate(sample_designs(seed, count)):
@@ -66,13 +75,19 @@ def check(path: FileArg) -> None:
     """Check a design: every step applicable, derivation complete, limits."""
     _, derivation = load_design_file(path)
     plan = body_plan(derivation.graph)
-    typer.echo(f"ok {design_id(derivation.graph)}: {plan.describe()}; {plan.hinges} actuated joints")
+    typer.echo(
+        f"ok {design_id(derivation.graph)}: {plan.describe()}; {plan.hinges} actuated joints"
+    )
 
 
 @design_app.command("convert")
 def convert(
-    path: Annotated[str | None, typer.Argument(help="Design file ('-' for stdin) to turn into rule indices.")] = None,
-    rules: Annotated[str | None, typer.Option("--rules", help='RoboGrammar rule indices, e.g. "0, 7, 1, ...".')] = None,
+    path: Annotated[
+        str | None, typer.Argument(help="Design file ('-' for stdin) to turn into rule indices.")
+    ] = None,
+    rules: Annotated[
+        str | None, typer.Option("--rules", help='RoboGrammar rule indices, e.g. "0, 7, 1, ...".')
+    ] = None,
 ) -> None:
     """Convert RoboGrammar rule indices to the design language, or a design back."""
     if (path is None) == (rules is None):
@@ -89,11 +104,16 @@ def convert(
 def compile_(
     path: FileArg,
     terrain: TerrainOpt = "flat",
-    self_collisions: Annotated[bool, typer.Option("--self-collisions", help="Robot parts collide with each other.")] = False,
-    output: Annotated[str, typer.Option("-o", "--output", help="Output XML file ('-' for stdout).")] = "-",
+    self_collisions: Annotated[
+        bool, typer.Option("--self-collisions", help="Robot parts collide with each other.")
+    ] = False,
+    output: Annotated[
+        str, typer.Option("-o", "--output", help="Output XML file ('-' for stdout).")
+    ] = "-",
 ) -> None:
     """Compile a design to MuJoCo MJCF XML."""
-    from shared.compiler import CompileOptions, compile_design
+    from shared.compiler import CompileOptions
+    from shared.compiler.design import compile_design
 
     design, _ = load_design_file(path)
     xml = compile_design(design, terrain, CompileOptions(self_collisions=self_collisions))
@@ -113,7 +133,8 @@ def show(
     height: int = 480,
 ) -> None:
     """Render a design on its terrain to a PNG (offscreen MuJoCo)."""
-    from shared.compiler import CompileOptions, compile_design
+    from shared.compiler import CompileOptions
+    from shared.compiler.design import compile_design
     from shared.compiler.render import render_png
 
     design, _ = load_design_file(path)

@@ -103,7 +103,9 @@ class Run(Base):
     started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
 
-    generations: Mapped[list[Generation]] = relationship(back_populates="run", order_by="Generation.number")
+    generations: Mapped[list[Generation]] = relationship(
+        back_populates="run", order_by="Generation.number"
+    )
 
 
 class Generation(Base):
@@ -165,6 +167,7 @@ class Evaluation(Base):
     attempt: Mapped[int] = mapped_column(Integer, default=0)
     max_attempts: Mapped[int] = mapped_column(Integer, default=3)
     worker: Mapped[str | None] = mapped_column(String(128), index=True)
+    claim_id: Mapped[str | None] = mapped_column(String(64))  # the task execution holding the lease
     dispatched_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     lease_expires_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))

@@ -29,8 +29,8 @@ def _value(v: object) -> object:
     return v
 
 
-def canonical_tree(graph: Graph) -> object:
-    """A nested, order-free JSON value describing the robot."""
+def canonical_tree(graph: Graph, root: int | None = None) -> object:
+    """A nested, order-free JSON value describing the robot (or the part below `root`)."""
 
     def node(i: int, depth: int) -> list[object]:
         if depth > len(graph.edges) + 1:  # a cycle: not a tree grammar, but never loop
@@ -45,7 +45,7 @@ def canonical_tree(graph: Graph) -> object:
         children.sort(key=lambda c: json.dumps(c, sort_keys=True))
         return [here, children]
 
-    return node(find_root(graph), 0)
+    return node(find_root(graph) if root is None else root, 0)
 
 
 def design_id(graph: Graph) -> str:

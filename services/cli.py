@@ -1,0 +1,148 @@
+"""`robomorph serve`, `submit`, `status` and `runs`."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from shared.errors import RoboMorphError
+
+
+def _base(url: str | None) -> str:
+    from shared.settings import get_settings
+
+    return (url or get_settings().coordinator_url).rstrip("/")
+
+
+def _http():
+    import httpx
+
+    return httpx
+
+
+def _api(method: str, url: str, *, token: bool = False, **kw):
+    httpx = _http()
+    headers = {}
+    if token:
+        from shared.settings import get_settings
+
+        headers["Authorization"] = f"Bearer {get_settings().api_token.get_secret_value()}"
+    try:
+        resp = httpx.request(method, url, headers=headers, timeout=30, **kw)
+    except httpx.HTTPError as exc:
+        raise RoboMorphError(
+            f"cannot reach the coordinator at {url}: {type(exc).__name__}", code="unreachable"
+        ) from None
+    if resp.status_code >= 400:
+        try:
+            detail = resp.json().get("detail")
+            msg = detail.get("message") if isinstance(detail, dict) else str(detail)
+        except ValueError:
+            msg = resp.text[:300]
+        raise RoboMorphError(f"HTTP {resp.status_code}: {msg}", code="api_error")
+    return resp.json()
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("serve")
+    def serve(
+        host: Annotated[str, typer.Option(help="Interface to listen on.")] = "127.0.0.1",
+        port: Annotated[int, typer.Option(min=1, max=65535)] = 8000,
+        db: Annotated[
+            str | None, typer.Option(help="SQLite file (overrides DATABASE_URL).")
+        ] = None,
+        no_sweeper: Annotated[
+            bool, typer.Option("--no-sweeper", help="Serve only; schedule nothing.")
+        ] = False,
+    ) -> None:
+        """Start the coordinator: migrate the database, then serve the API and dashboard."""
+        import uvicorn
+
+        from shared.db.engine import migrate, sqlite_url
+        from shared.settings import get_settings
+
+        if db is not None:
+            os.environ["DATABASE_URL"] = sqlite_url(db)
+            get_settings.cache_clear()
+        try:
+            settings = get_settings()
+        except Exception as exc:  # pydantic's message names the variable
+            raise RoboMorphError(
+                str(exc).splitlines()[-1] if str(exc) else "bad settings", code="bad_settings"
+            ) from None
+        migrate(settings.database_url)
+        from services.main import create_app
+
+        dispatcher = None
+        if no_sweeper:
+            from services.dispatch import NullDispatcher
+
+            dispatcher = NullDispatcher()
+        application = create_app(settings, dispatcher=dispatcher, sweeper=not no_sweeper)
+        typer.echo(
+            f"coordinator on http://{host}:{port} (docs at /docs), database {settings.database_url.split('@')[-1]}",
+            err=True,
+        )
+        uvicorn.run(application, host=host, port=port, log_level="info", workers=1)
+
+    @app.command("submit")
+    def submit(
+        config: Annotated[
+            Path, typer.Argument(help="RunConfig as JSON (see `POST /v1/runs` in /docs).")
+        ],
+        url: Annotated[str | None, typer.Option(help="Coordinator URL.")] = None,
+    ) -> None:
+        """Post a run to a coordinator; prints its id."""
+        try:
+            body = json.loads(config.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise RoboMorphError(f"cannot read {config}: {exc}", code="bad_config") from None
+        run = _api("POST", f"{_base(url)}/v1/runs", token=True, json=body)
+        typer.echo(run["id"])
+
+    @app.command("status")
+    def status(
+        run_id: str,
+        url: Annotated[str | None, typer.Option(help="Coordinator URL.")] = None,
+        follow: Annotated[
+            bool, typer.Option("--follow/--once", help="Keep printing until the run ends.")
+        ] = True,
+        interval: Annotated[float, typer.Option(min=0.2)] = 2.0,
+    ) -> None:
+        """Follow a run: generation, progress, best fitness, until it ends."""
+        last = None
+        while True:
+            r = _api("GET", f"{_base(url)}/v1/runs/{run_id}")
+            p = r.get("progress") or {}
+            line = (
+                f"{r['status']:10} generation {r['current_generation']}/{r['generations_total']}  "
+                f"designs {p.get('designs', 0)} (evaluated {p.get('evaluated', 0)}, invalid {p.get('invalid', 0)}, "
+                f"failed {p.get('failed', 0)}, running {p.get('evaluations_running', 0)})  best {r['best_fitness']}"
+            )
+            if line != last:
+                typer.echo(line)
+                last = line
+            if not follow or r["status"] in ("completed", "cancelled", "failed"):
+                return
+            time.sleep(interval)
+
+    @app.command("runs")
+    def runs(
+        url: Annotated[str | None, typer.Option(help="Coordinator URL.")] = None, limit: int = 50
+    ) -> None:
+        """List runs as a table."""
+        from rich.console import Console
+        from rich.table import Table
+
+        data = _api("GET", f"{_base(url)}/v1/runs", params={"limit": limit})
+        table = Table("id", "status", "terrain", "generator", "generation", "best", "cost $")
+        for r in data["items"]:
+            best = "-" if r["best_fitness"] is None else f"{r['best_fitness']:.3f}"
+            table.add_row(r["id"][:12], r["status"], r["terrain"], r["generator"],
+                          f"{r['current_generation']}/{r['generations_total']}", best, f"{r['cost_usd']:.2f}")  # fmt: skip
+        Console().print(table)

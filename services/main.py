@@ -1,0 +1,105 @@
+"""The FastAPI application: routes, error mapping, CORS, the sweeper.
+
+`create_app()` builds it from the validated settings; `robomorph serve` runs migrations
+first, then uvicorn with this app.
+"""
+
+from __future__ import annotations
+
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import JSONResponse
+
+from services.background import Sweeper
+from services.routes import designs, health, internal, runs, workers
+from shared.coordination.scheduler import StateError
+from shared.db.engine import make_engine, make_session_factory
+from shared.errors import DesignError, NotFoundError, RoboMorphError
+from shared.settings import Settings, get_settings
+
+API_VERSION = "1"
+
+# Domain errors to HTTP statuses, in one place.
+STATUS = {NotFoundError: 404, StateError: 409, DesignError: 422}
+
+
+def _status(exc: RoboMorphError) -> int:
+    for cls, code in STATUS.items():
+        if isinstance(exc, cls):
+            return code
+    return 400
+
+
+def create_app(
+    settings: Settings | None = None, *, dispatcher=None, sweeper: bool = True
+) -> FastAPI:
+    settings = settings or get_settings()
+    engine = make_engine(settings.database_url)
+    session_factory = make_session_factory(engine)
+    if dispatcher is None:
+        from services.dispatch import CeleryDispatcher
+
+        dispatcher = CeleryDispatcher(settings)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        loop = Sweeper(session_factory, dispatcher, settings) if sweeper else None
+        if loop:
+            loop.start()
+        yield
+        if loop:
+            loop.stop()
+        engine.dispose()
+
+    app = FastAPI(
+        title="RoboMorph coordinator",
+        version=API_VERSION,
+        description="Evolution runs, designs, evaluations and GPU workers. Mutating endpoints "
+        "need `Authorization: Bearer $ROBOMORPH_API_TOKEN`; `/v1/internal` is for workers.",
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.session_factory = session_factory
+    app.state.dispatcher = dispatcher
+    if settings.cors_origin_list:
+        app.add_middleware(
+            CORSMiddleware, allow_origins=settings.cors_origin_list,
+            allow_methods=["GET", "POST"], allow_headers=["Authorization", "Content-Type"],
+        )  # fmt: skip
+
+    @app.exception_handler(RoboMorphError)
+    async def _domain_error(request: Request, exc: RoboMorphError) -> JSONResponse:
+        return JSONResponse(
+            {"detail": {"code": exc.code, "message": exc.message}}, status_code=_status(exc)
+        )
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = []
+        for e in exc.errors():
+            loc = [str(p) for p in e.get("loc", ()) if p not in ("body", "query", "path")]
+            errors.append(
+                {
+                    "field": ".".join(loc) or "body",
+                    "message": e.get("msg", ""),
+                    "type": e.get("type"),
+                }
+            )
+        return JSONResponse(
+            {"detail": {"code": "validation_error", "message": "; ".join(f"{x['field']}: {x['message']}" for x in errors),
+                        "errors": errors}},
+            status_code=422,
+        )  # fmt: skip
+
+    for module in (runs, designs, workers, internal, health):
+        app.include_router(module.router)
+    try:
+        from services import dashboard
+
+        app.include_router(dashboard.router)
+    except ImportError:
+        pass
+    return app

@@ -1,0 +1,73 @@
+"""Designs: text, reasoning, prompt, XML, picture, fitness and training curve."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Response
+from sqlalchemy import select
+
+from services.deps import SessionDep
+from services.schemas import DesignDetail
+from services.views import design_fields
+from shared.db.models import DesignRow, Evaluation, Run
+from shared.errors import NotFoundError
+
+router = APIRouter(prefix="/v1/designs", tags=["designs"])
+
+
+def _row(s, row_id: int) -> DesignRow:
+    row = s.get(DesignRow, row_id)
+    if row is None:
+        raise NotFoundError(f"no design {row_id}")
+    return row
+
+
+@router.get("/{row_id}", response_model=DesignDetail)
+def get_design(row_id: int, s: SessionDep) -> DesignDetail:
+    row = _row(s, row_id)
+    ev = s.scalars(select(Evaluation).where(Evaluation.design_row == row.id)).first()
+    return DesignDetail(
+        **design_fields(row, ev, with_result=True),
+        prompt=row.prompt,
+        raw_reply=row.raw_reply,
+        xml_url=f"/v1/designs/{row.id}/robot.xml" if row.design_id else None,
+    )
+
+
+@router.get("/{row_id}/robot.xml", response_class=Response)
+def design_xml(
+    row_id: int,
+    s: SessionDep,
+    self_collisions: Annotated[bool, Query()] = True,
+) -> Response:
+    """The MuJoCo XML of a valid design on its run's terrain (compiled on request)."""
+    from shared.compiler import CompileOptions
+    from shared.compiler.design import compile_design
+    from shared.design import parse_design
+
+    row = _row(s, row_id)
+    if not row.design_id or not row.text:
+        raise NotFoundError(f"design {row_id} is not a valid design, so it has no XML")
+    run_terrain = s.get(Run, row.run_id).config["terrain"]
+    xml = compile_design(parse_design(row.text), run_terrain, CompileOptions(self_collisions=self_collisions))
+    return Response(
+        xml, media_type="application/xml",
+        headers={"Content-Disposition": f'attachment; filename="design-{row.id}.xml"'},
+    )  # fmt: skip
+
+
+@router.get("/{row_id}/picture.png", response_class=Response)
+def design_picture(row_id: int, s: SessionDep) -> Response:
+    row = _row(s, row_id)
+    if row.picture is None:
+        raise NotFoundError(f"design {row_id} has no picture yet")
+    return Response(row.picture, media_type="image/png", headers={"Cache-Control": "max-age=3600"})
+
+
+@router.get("/{row_id}/video.mp4", response_class=Response)
+def design_video(row_id: int, s: SessionDep) -> Response:
+    row = _row(s, row_id)
+    if row.video is None:
+        raise NotFoundError(f"design {row_id} has no video")
+    return Response(row.video, media_type="video/mp4")

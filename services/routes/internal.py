@@ -1,0 +1,98 @@
+"""Endpoints for workers (worker token): registration, heartbeats, claims, results.
+
+Every call is idempotent and fenced by an attempt number, so a worker may retry a
+delivery until it gets an answer: a duplicate has no second effect.
+"""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request
+
+from services.deps import SessionDep, WorkerAuth, commit_and_send, now
+from services.schemas import (
+    ClaimIn,
+    CompleteIn,
+    HeartbeatIn,
+    ProposalIn,
+    WorkerBeat,
+    WorkerRegister,
+)
+from shared.coordination import scheduler
+from shared.queues import GENERATE_QUEUE, gpu_queue
+
+router = APIRouter(prefix="/v1/internal", tags=["internal"], dependencies=[WorkerAuth])
+
+
+def _timers(request: Request) -> scheduler.Timers:
+    return scheduler.Timers.from_settings(request.app.state.settings)
+
+
+@router.post("/workers/register")
+def register(body: WorkerRegister, s: SessionDep, request: Request) -> dict:
+    queue = gpu_queue(body.name) if body.kind == "gpu" else GENERATE_QUEUE
+    w = scheduler.register_worker(
+        s, name=body.name, kind=body.kind, queue=queue, slots=body.slots,
+        host=body.host, device=body.device, now=now(),
+    )  # fmt: skip
+    tasks = scheduler.dispatch_evaluations(s, now=now(), timers=_timers(request))
+    commit_and_send(request, s, tasks)
+    return {"name": w.name, "queue": w.queue, "slots": w.slots}
+
+
+@router.post("/workers/{name}/heartbeat")
+def worker_heartbeat(name: str, body: WorkerBeat, s: SessionDep, request: Request) -> dict:
+    w = scheduler.worker_heartbeat(s, name, now=now(), draining=body.draining)
+    tasks = (
+        []
+        if body.draining
+        else scheduler.dispatch_evaluations(s, now=now(), timers=_timers(request))
+    )
+    commit_and_send(request, s, tasks)
+    return {"name": w.name, "status": w.status}
+
+
+@router.post("/workers/{name}/deregister")
+def deregister(name: str, s: SessionDep, request: Request) -> dict:
+    commit_and_send(request, s, scheduler.deregister_worker(s, name, now=now()))
+    return {"name": name, "status": "offline"}
+
+
+@router.get("/designs/{row_id}/task")
+def generate_task(row_id: int, attempt: int, s: SessionDep) -> dict:
+    payload = scheduler.generate_payload(s, row_id, attempt, now=now())
+    return {"stale": payload is None, "task": payload}
+
+
+@router.post("/designs/{row_id}/proposal")
+def proposal(row_id: int, body: ProposalIn, s: SessionDep, request: Request) -> dict:
+    tasks = scheduler.record_proposal(s, row_id, body.attempt, body.proposal, now=now())
+    commit_and_send(request, s, tasks)
+    return {"ok": True}
+
+
+@router.post("/evaluations/{eval_id}/claim")
+def claim(eval_id: int, body: ClaimIn, s: SessionDep, request: Request) -> dict:
+    payload = scheduler.claim_evaluation(
+        s,
+        eval_id,
+        body.attempt,
+        body.worker,
+        claim_id=body.claim_id,
+        now=now(),
+        timers=_timers(request),
+    )
+    return {"stale": payload is None, "task": payload}
+
+
+@router.post("/evaluations/{eval_id}/heartbeat")
+def heartbeat(eval_id: int, body: HeartbeatIn, s: SessionDep, request: Request) -> dict:
+    return scheduler.heartbeat_evaluation(
+        s, eval_id, body.attempt, body.worker, body.progress, now=now(), timers=_timers(request)
+    )
+
+
+@router.post("/evaluations/{eval_id}/complete")
+def complete(eval_id: int, body: CompleteIn, s: SessionDep, request: Request) -> dict:
+    tasks = scheduler.complete_evaluation(s, eval_id, body.attempt, body.result, now=now())
+    commit_and_send(request, s, tasks)
+    return {"ok": True}

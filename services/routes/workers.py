@@ -1,0 +1,18 @@
+"""GPU and generate workers as the coordinator sees them."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from sqlalchemy import select
+
+from services.deps import SessionDep
+from services.schemas import WorkerPublic
+from services.views import worker_public
+from shared.db.models import Worker
+
+router = APIRouter(prefix="/v1/workers", tags=["workers"])
+
+
+@router.get("", response_model=list[WorkerPublic])
+def list_workers(s: SessionDep) -> list[WorkerPublic]:
+    return [worker_public(s, w) for w in s.scalars(select(Worker).order_by(Worker.name)).all()]

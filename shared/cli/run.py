@@ -1,0 +1,166 @@
+"""`robomorph run`: a whole evolution in one process (SQLite, no broker) — the main job.
+
+With no LLM key it uses the offline mutation generator, and without a GPU a CPU-sized
+budget (MPPI on native MuJoCo, the `smoke` preset); it says so. `robomorph serve --db
+FILE` shows the finished run through the API and dashboard.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from shared.cli import app
+from shared.errors import RoboMorphError
+
+
+def _has_gpu() -> bool:
+    try:
+        import jax
+
+        return any(d.platform == "gpu" for d in jax.devices())
+    except Exception:
+        return False
+
+
+@app.command("run")
+def run(
+    terrain: Annotated[
+        str, typer.Option(help="flat, frozen, ridged, beams, gap, stepped, wall.")
+    ] = "flat",
+    generator: Annotated[
+        str | None,
+        typer.Option(help="llm, mutation or random (default: llm with a key, else mutation)."),
+    ] = None,
+    generations: Annotated[
+        int | None, typer.Option(min=1, max=1000, help="Generations (paper: 50).")
+    ] = None,
+    population: Annotated[
+        int | None, typer.Option(min=1, max=1024, help="Designs per generation (paper: 32).")
+    ] = None,
+    k: Annotated[
+        int, typer.Option(min=1, max=64, help="Few-shots and elite queue size (paper: 3).")
+    ] = 3,
+    controller: Annotated[
+        str | None, typer.Option(help="sac, ppo or mppi (default: sac on a GPU, mppi on a CPU).")
+    ] = None,
+    preset: Annotated[
+        str | None,
+        typer.Option(help="paper, fast or smoke (default: paper on a GPU, smoke on a CPU)."),
+    ] = None,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the first run.")] = 0,
+    seeds: Annotated[
+        int, typer.Option(min=1, max=64, help="Repeat over this many seeds (seed, seed+1, ...).")
+    ] = 1,
+    db: Annotated[Path, typer.Option(help="SQLite file that keeps every result.")] = Path(
+        "robomorph.db"
+    ),
+    model: Annotated[str, typer.Option(help="LLM model name.")] = "gpt-4o",
+    experiment: Annotated[
+        str | None, typer.Option(help="Experiment label grouping the seeds.")
+    ] = None,
+) -> None:
+    """Run an evolution (the paper's Algorithm 1) on this machine."""
+    from shared.coordination.embedded import EmbeddedRunner
+    from shared.db.engine import sqlite_url
+    from shared.evolution.config import EvolutionConfig
+    from shared.runconfig import RunConfig
+
+    notes = []
+    if generator is None:
+        generator = "llm" if os.environ.get("OPENAI_API_KEY") else "mutation"
+        if generator == "mutation":
+            notes.append(
+                "no OPENAI_API_KEY: using the offline mutation generator (grammar mutation + crossover)"
+            )
+    elif (
+        generator == "llm"
+        and not os.environ.get("OPENAI_API_KEY")
+        and not os.environ.get("OPENAI_BASE_URL")
+    ):
+        raise RoboMorphError(
+            "--generator llm needs OPENAI_API_KEY (and OPENAI_BASE_URL for a local server)",
+            code="no_api_key",
+        )
+    gpu = _has_gpu()
+    if controller is None:
+        controller = "sac" if gpu else "mppi"
+    if preset is None:
+        preset = "paper" if gpu else "smoke"
+    if not gpu and (controller, preset) == ("mppi", "smoke"):
+        notes.append("no GPU: CPU-sized budget (MPPI on native MuJoCo, smoke preset)")
+    cpu_sized = not gpu and preset == "smoke"
+    generations = generations or (6 if cpu_sized else 50)
+    population = population or (8 if cpu_sized else 32)
+    experiment = experiment or (f"run-{int(time.time())}" if seeds > 1 else None)
+    configs = [
+        RunConfig(
+            terrain=terrain,
+            controller=controller,
+            preset=preset,
+            experiment=experiment,
+            name=f"{terrain} {generator} seed {seed + i}",
+            evolution=EvolutionConfig(
+                generator=generator,
+                generations=generations,
+                population=population,
+                k=k,
+                seed=seed + i,
+                llm_model=model,
+            ),
+        )  # fmt: skip
+        for i in range(seeds)
+    ]
+    for note in notes:
+        typer.echo(f"note: {note}", err=True)
+    typer.echo(
+        f"{seeds} run(s): {terrain}, {generator}, {generations} generations x {population} designs, "
+        f"K={k}, {controller}/{preset}; results in {db}",
+        err=True,
+    )
+    from shared.cli.progress import RunProgress
+
+    progress = RunProgress(generations=generations, population=population, runs=seeds)
+    runner = EmbeddedRunner(sqlite_url(db), on_event=progress.event)
+    try:
+        ids = runner.create(configs)
+        with progress:
+            runner.run(ids)
+    finally:
+        runner.close()
+    _summary(sqlite_url(db), ids)
+
+
+def _summary(url: str, ids: list[str]) -> None:
+    from sqlalchemy import select
+
+    from shared.db.engine import make_engine, make_session_factory
+    from shared.db.models import DesignRow, Generation, Run
+
+    engine = make_engine(url)
+    with make_session_factory(engine)() as s:
+        for run_id in ids:
+            run = s.get(Run, run_id)
+            gens = s.scalars(
+                select(Generation).where(Generation.run_id == run_id).order_by(Generation.number)
+            ).all()
+            curve = [g.stats.get("best_fitness") if g.stats else None for g in gens]
+            first = gens[0].stats if gens and gens[0].stats else {}
+            typer.echo(
+                f"run {run.id} {run.status}: best fitness {run.best_fitness} "
+                f"(generation 1: median {first.get('median_fitness')}, max {first.get('max_fitness')})"
+            )
+            typer.echo(
+                "  best per generation: "
+                + ", ".join("-" if c is None else f"{c:.4f}" for c in curve)
+            )
+            if run.best_design is not None:
+                best = s.get(DesignRow, run.best_design)
+                typer.echo(
+                    f"  best design: row {best.id}, id {best.design_id}, generation {best.generation}"
+                )
+    engine.dispose()

@@ -1,0 +1,193 @@
+"""The embedded default: a whole evolution in one process, on SQLite, no broker.
+
+Same schema, same scheduler transactions and same domain functions as the service; only
+the transport differs: tasks go to in-process executors instead of Celery queues. Design
+generation runs in a thread pool (LLM calls overlap); evaluations run one at a time in
+this process (JAX is never forked here). The database can be served afterwards with
+`robomorph serve --db FILE`.
+"""
+
+from __future__ import annotations
+
+import socket
+from collections import deque
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from shared.coordination import scheduler
+from shared.coordination.engine import generate_proposal
+from shared.coordination.evaluation import evaluate_payload
+from shared.db.engine import make_engine, make_session_factory, migrate
+from shared.db.models import Run, RunStatus
+from shared.queues import gpu_queue
+from shared.runconfig import RunConfig
+
+
+def _now() -> datetime:
+    return datetime.now(UTC)
+
+
+@dataclass
+class EmbeddedEvent:
+    kind: str  # "generation" | "proposal" | "evaluation" | "progress" | "run"
+    run_id: str
+    data: dict = field(default_factory=dict)
+
+
+class EmbeddedRunner:
+    """Drives runs to completion: `run(configs)` returns the run ids."""
+
+    def __init__(
+        self,
+        database_url: str,
+        *,
+        generate_threads: int = 4,
+        on_event: Callable[[EmbeddedEvent], None] | None = None,
+        worker_name: str | None = None,
+    ) -> None:
+        migrate(database_url)
+        self._engine = make_engine(database_url)
+        self._sessions: sessionmaker[Session] = make_session_factory(self._engine)
+        self._pool = ThreadPoolExecutor(max_workers=generate_threads, thread_name_prefix="generate")
+        self._on_event = on_event or (lambda e: None)
+        self.worker = worker_name or f"embedded@{socket.gethostname()}"
+        # the in-process evaluator is a worker with one slot: the same dispatch rules apply
+        self._timers = scheduler.Timers(
+            lease_s=10 * 24 * 3600,
+            dispatch_timeout_s=10 * 24 * 3600,
+            worker_offline_s=10 * 24 * 3600,
+        )
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True)
+        self._engine.dispose()
+
+    def _tx(self, fn):
+        with self._sessions() as s:
+            out = fn(s)
+            s.commit()
+            return out
+
+    def create(self, configs: list[RunConfig]) -> list[str]:
+        return [self._tx(lambda s, c=c: scheduler.create_run(s, c, now=_now()).id) for c in configs]
+
+    def run(self, run_ids: list[str]) -> None:
+        self._tx(
+            lambda s: scheduler.register_worker(
+                s,
+                name=self.worker,
+                kind="gpu",
+                queue=gpu_queue(self.worker),
+                slots=1,
+                host=socket.gethostname(),
+                device="local",
+                now=_now(),
+            )  # fmt: skip
+        )
+        tasks: deque[scheduler.Task] = deque()
+        for run_id in run_ids:
+            tasks.extend(self._tx(lambda s, r=run_id: self._start_or_resume(s, r)))
+        pending: list[Future] = []
+        while True:
+            # generation tasks go to the pool; their results come back as new tasks
+            while tasks:
+                task = tasks.popleft()
+                if isinstance(task, scheduler.GenerateTask):
+                    pending.append(self._pool.submit(self._generate, task))
+                else:
+                    tasks.extend(self._evaluate(task))
+            done = [f for f in pending if f.done()]
+            pending = [f for f in pending if not f.done()]
+            for f in done:
+                tasks.extend(f.result())
+            if tasks:
+                continue
+            if pending:
+                pending[0].result()  # wait for at least one
+                continue
+            tasks.extend(self._tx(lambda s: scheduler.sweep(s, now=_now(), timers=self._timers)))
+            if not tasks and self._all_finished(run_ids):
+                break
+            if not tasks:  # nothing to do and not finished: resend what may be stuck
+                tasks.extend(self._tx(lambda s: scheduler.resend_undelivered(s, now=_now())))
+                if not tasks:
+                    break
+        self._tx(lambda s: scheduler.deregister_worker(s, self.worker, now=_now()))
+
+    def _start_or_resume(self, s: Session, run_id: str) -> list[scheduler.Task]:
+        run = scheduler.get_run(s, run_id)
+        if run.status == RunStatus.PENDING:
+            return scheduler.start_run(s, run, now=_now())
+        if run.status in (RunStatus.CANCELLED, RunStatus.FAILED):
+            return scheduler.resume_run(s, run_id, now=_now())
+        return scheduler.resend_undelivered(s, now=_now())
+
+    def _all_finished(self, run_ids: list[str]) -> bool:
+        def check(s: Session) -> bool:
+            return all(s.get(Run, r).status in RunStatus.TERMINAL for r in run_ids)
+
+        return self._tx(check)
+
+    def _generate(self, task: scheduler.GenerateTask) -> list[scheduler.Task]:
+        payload = self._tx(
+            lambda s: scheduler.generate_payload(s, task.design_row, task.attempt, now=_now())
+        )
+        if payload is None:
+            return []
+        proposal = generate_proposal(payload)
+        self._on_event(EmbeddedEvent("proposal", payload["run_id"], {"generation": payload["generation"],
+                                     "slot": payload["slot"], "valid": proposal.get("error_code") is None}))  # fmt: skip
+        return self._tx(
+            lambda s: scheduler.record_proposal(
+                s, task.design_row, task.attempt, proposal, now=_now()
+            )
+        )
+
+    def _evaluate(self, task: scheduler.EvaluateTask) -> list[scheduler.Task]:
+        payload = self._tx(
+            lambda s: scheduler.claim_evaluation(
+                s,
+                task.evaluation,
+                task.attempt,
+                self.worker,
+                claim_id="embedded",
+                now=_now(),
+                timers=self._timers,
+            )
+        )
+        if payload is None:
+            return []
+        run_id = payload["run_id"]
+
+        def progress(p: dict) -> None:
+            self._on_event(EmbeddedEvent("progress", run_id, p))
+
+        result = evaluate_payload(payload, progress_fn=progress)
+        self._on_event(
+            EmbeddedEvent(
+                "evaluation",
+                run_id,
+                {"fitness": result.get("fitness"), "status": result.get("status")},
+            )
+        )
+        before = self._tx(lambda s: scheduler.get_run(s, run_id).current_generation)
+        tasks = self._tx(
+            lambda s: scheduler.complete_evaluation(
+                s, task.evaluation, task.attempt, result, now=_now()
+            )
+        )
+        after = self._tx(
+            lambda s: (
+                scheduler.get_run(s, run_id).current_generation,
+                scheduler.get_run(s, run_id).status,
+            )
+        )
+        if after[0] != before or after[1] in RunStatus.TERMINAL:
+            self._on_event(
+                EmbeddedEvent("generation", run_id, {"generation": before, "status": after[1]})
+            )
+        return tasks

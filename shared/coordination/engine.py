@@ -1,0 +1,208 @@
+"""The bridge between the scheduler's rows and the evolution engine (Algorithm 1).
+
+The engine (`shared.evolution.Evolution`) is ask/tell over an immutable, serialisable
+state; the scheduler keeps that state as JSON on the run row. Proposals are generated
+one slot at a time (a Celery task or an in-process executor), each with the slot's own
+seed, so a run's designs do not depend on which worker made them or in what order; at
+the barrier the generation's proposals and fitnesses are told to the engine in slot
+order, which updates Q and the next few-shots exactly as the in-process loop would.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from shared.design import body_plan, parse_design, print_design, validate_design
+from shared.design.identity import design_id as compute_design_id
+from shared.errors import RoboMorphError
+from shared.evolution import (
+    Evolution,
+    EvolutionState,
+    FewShot,
+    GenerationRequest,
+    Proposal,
+    build_prompt,
+)
+from shared.evolution.loop import derive_seed
+from shared.grammar import load_grammar
+from shared.runconfig import RunConfig
+
+
+def _engine(config: RunConfig) -> Evolution:
+    return Evolution(config.evolution, load_grammar(config.grammar))
+
+
+def initial_state(config: RunConfig) -> dict:
+    """The state before generation 1: K random few-shots from the run's seed."""
+    return _engine(config).init().model_dump(mode="json")
+
+
+def fewshots(state: dict, config: RunConfig) -> list[dict]:
+    return [f for f in EvolutionState.model_validate(state).model_dump(mode="json")["fewshots"]]
+
+
+def evaluation_seed(run_seed: int, generation: int, slot: int) -> int:
+    return derive_seed(run_seed, "evaluate", generation, slot) % (2**31)
+
+
+# ----------------------------------------------------------------- generation side
+
+
+def generate_proposal(payload: dict, *, generator=None) -> dict:
+    """Run the run's generator for one slot; returns a JSON proposal. Never raises for a
+    bad design: that is a proposal with an error."""
+    config = RunConfig.model_validate(payload["config"])
+    grammar = load_grammar(config.grammar)
+    shots = tuple(FewShot.model_validate(f) for f in payload["fewshots"])
+    with_fitness = config.evolution.fitness_in_prompt
+    request = GenerationRequest(
+        generation=payload["generation"],
+        slot=payload["slot"],
+        seed=derive_seed(config.seed, payload["generation"], payload["slot"]),
+        fewshots=shots,
+        with_fitness=with_fitness,
+        prompt=build_prompt(grammar, shots, with_fitness=with_fitness),
+    )
+    if generator is None:
+        from shared.evolution import make_generator
+
+        generator = make_generator(config.evolution, grammar=grammar)
+    try:
+        (proposal,) = generator.generate(
+            [request], seed=derive_seed(config.seed, payload["generation"])
+        )
+    except RoboMorphError as exc:
+        proposal = Proposal.failed(request.slot, exc.code, exc.one_line())
+    out = {
+        "text": proposal.design_text,
+        "reasoning": proposal.reasoning,
+        "raw_reply": proposal.raw,
+        "prompt": proposal.prompt.model_dump(mode="json") if proposal.prompt is not None else None,
+        "error_code": proposal.error_code,
+        "error_message": proposal.error_message,
+        "repaired": proposal.repaired,
+        "first_error": proposal.first_error,
+    }
+    if proposal.prompt_tokens or proposal.completion_tokens or proposal.cost_usd:
+        out["usage"] = {
+            "model": config.evolution.llm_model,
+            "prompt_tokens": proposal.prompt_tokens,
+            "completion_tokens": proposal.completion_tokens,
+            "cost_usd": proposal.cost_usd,
+        }
+    if proposal.design_text is not None and proposal.error_code is None:
+        problem = compile_problem(proposal.design_text, config)
+        if problem is not None:
+            out["error_code"], out["error_message"] = problem
+    return out
+
+
+def compile_problem(text: str, config: RunConfig) -> tuple[str, str] | None:
+    """The paper's "corrupted XML" check: the design must compile and load in MuJoCo.
+    Returns (code, message) or None. Without MuJoCo installed only the XML is built."""
+    try:
+        design = parse_design(text)
+        validate_design(design, load_grammar(config.grammar))
+        from shared.compiler import CompileOptions
+        from shared.compiler.design import compile_design
+
+        xml = compile_design(design, config.terrain, CompileOptions(self_collisions=True))
+    except RoboMorphError as exc:
+        return exc.code, exc.one_line()
+    try:
+        import mujoco
+    except ImportError:
+        return None
+    try:
+        mujoco.MjModel.from_xml_string(xml)
+    except Exception as exc:  # MuJoCo's compiler error text
+        return "model_rejected", f"MuJoCo rejects the compiled design: {exc}"
+    return None
+
+
+@dataclass(frozen=True)
+class Checked:
+    ok: bool
+    text: str | None
+    design_id: str | None = None
+    plan: dict | None = None
+    error_code: str | None = None
+    error_message: str | None = None
+
+
+def check_proposal(proposal: dict, config: RunConfig) -> Checked:
+    """The coordinator's cheap check of a proposal (parse, grammar checker, id)."""
+    text = proposal.get("text")
+    if proposal.get("error_code") or not text:
+        return Checked(
+            False, text, error_code=proposal.get("error_code") or "no_design",
+            error_message=proposal.get("error_message") or "the generator returned no design",
+        )  # fmt: skip
+    try:
+        grammar = load_grammar(config.grammar)
+        design = parse_design(text)
+        derivation = validate_design(design, grammar)
+    except RoboMorphError as exc:
+        return Checked(False, text, error_code=exc.code, error_message=exc.one_line())
+    plan = body_plan(derivation.graph, grammar)
+    return Checked(
+        True,
+        print_design(design, derivation.created),
+        design_id=compute_design_id(derivation.graph),
+        plan=_plan_json(plan),
+    )
+
+
+def _plan_json(plan) -> dict:
+    from dataclasses import asdict
+
+    out = asdict(plan)
+    out.update(
+        summary=plan.describe(), leg_pairs=plan.leg_pairs, wheels=plan.wheels, hinges=plan.hinges
+    )
+    return out
+
+
+# ---------------------------------------------------------------- the barrier
+
+
+def select(state: dict, config: RunConfig, number: int, rows: list[Any]) -> tuple[dict, dict]:
+    """Tell the engine generation `number` (all rows terminal); returns the new state and
+    the generation's stats."""
+    evo = _engine(config)
+    st = EvolutionState.model_validate(state)
+    if st.generation != number or st.phase != "ask":
+        raise RoboMorphError(
+            f"engine state is at generation {st.generation} ({st.phase}), expected {number}",
+            code="engine_out_of_step",
+        )
+    st, _ = evo.ask(st)
+    proposals = []
+    for row in sorted(rows, key=lambda r: r.slot):
+        failed = row.status == "invalid"
+        proposals.append(
+            Proposal(
+                slot=row.slot,
+                design_text=row.text,
+                reasoning=row.reasoning or "",
+                raw=row.raw_reply,
+                error_code=row.error_code if failed else None,
+                error_message=row.error_message if failed else None,
+            )
+        )
+    st, candidates = evo.tell_proposals(st, proposals)
+    by_slot = {r.slot: r for r in rows}
+    results = {c.slot: by_slot[c.slot].fitness for c in candidates if c.evaluate}
+    if results or st.phase == "fitness":
+        st = evo.tell_fitness(st, results)
+    stats = st.history[-1].model_dump(mode="json") if st.history else {}
+    values = sorted(r.fitness for r in rows if r.fitness is not None)
+    stats["median_fitness"] = (
+        None if not values else (values[len(values) // 2] + values[(len(values) - 1) // 2]) / 2
+    )
+    best = st.best
+    stats["best_fitness"] = best.fitness if best else None
+    stats["best_generation"] = best.generation if best else None
+    stats["best_slot"] = best.slot if best else None
+    return st.model_dump(mode="json"), stats

@@ -1,0 +1,116 @@
+"""One evaluation task, as a domain function: design text + run config -> result dict.
+
+Called by the GPU worker's warm evaluator process and by the embedded runner. The design
+is compiled twice (self-collisions off for training, on for the final evaluation, as the
+paper does), then `shared.sim.evaluate_xml` trains a controller and scores it (eq. 2).
+A `synthetic` run config swaps the simulator for a cheap deterministic function of the
+body plan, so the service's machinery can be tested and load-tested without physics.
+Never raises: every failure is a result with a code.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import math
+import time
+from collections.abc import Callable
+
+from shared.design import body_plan, parse_design, validate_design
+from shared.errors import RoboMorphError
+from shared.grammar import load_grammar
+from shared.runconfig import RunConfig
+
+
+def sim_config(config: RunConfig):
+    from shared.sim.config import preset
+
+    overrides = {k: v for k, v in config.sim_overrides.items() if not k.startswith("synthetic_")}
+    return preset(config.preset, controller=config.controller, **overrides)
+
+
+def synthetic_fitness(plan, seed: int) -> float:
+    """A smooth, deterministic stand-in for fitness: rewards legs and actuated joints,
+    penalises very long bodies, plus a seeded jitter in [0, 0.01)."""
+    score = 0.3 * plan.leg_pairs + 0.05 * plan.hinges - 0.04 * max(0, len(plan.segments) - 3) ** 2
+    score += 0.1 * sum(len(s.legs.links) for s in plan.segments if s.legs) / max(1, plan.leg_pairs)
+    jitter = int.from_bytes(hashlib.sha256(f"{seed}".encode()).digest()[:4], "big") / 2**32
+    return round(score + 0.01 * jitter, 9)
+
+
+def _failed(code: str, message: str, **extra) -> dict:
+    return {
+        "status": "failed",
+        "fitness": None,
+        "failure": {"code": code, "message": message},
+        **extra,
+    }
+
+
+def evaluate_payload(
+    payload: dict, *, progress_fn: Callable[[dict], None] | None = None, picture: bool = True
+) -> dict:
+    started = time.monotonic()
+    try:
+        config = RunConfig.model_validate(payload["config"])
+        grammar = load_grammar(config.grammar)
+        design = parse_design(payload["design_text"])
+        derivation = validate_design(design, grammar)
+    except RoboMorphError as exc:
+        return _failed(exc.code, exc.one_line())
+    except Exception as exc:  # a malformed payload is a failed evaluation, not a crash
+        return _failed("bad_payload", f"{type(exc).__name__}: {exc}")
+    seed = int(payload.get("seed", 0))
+    if config.evaluator == "synthetic":
+        return _synthetic(config, body_plan(derivation.graph, grammar), seed, progress_fn, started)
+    try:
+        from shared.compiler import CompileOptions
+        from shared.compiler.design import compile_design
+
+        train_xml = compile_design(design, config.terrain, CompileOptions(self_collisions=False))
+        eval_xml = compile_design(design, config.terrain, CompileOptions(self_collisions=True))
+        from shared.sim.evaluate import evaluate_xml
+
+        result = evaluate_xml(
+            train_xml, eval_xml, sim_config(config), seed=seed, progress_fn=progress_fn
+        )
+    except RoboMorphError as exc:
+        return _failed(exc.code, exc.one_line())
+    out = result.model_dump(mode="json")
+    if picture:
+        out.update(_picture(eval_xml))
+    return out
+
+
+def _synthetic(config: RunConfig, plan, seed: int, progress_fn, started: float) -> dict:
+    seconds = float(config.sim_overrides.get("synthetic_seconds", 0.0))
+    if config.sim_overrides.get("synthetic_nan"):
+        return _failed("nonfinite", "the synthetic evaluator was told to produce NaN")
+    steps = 10
+    for i in range(steps):
+        if seconds > 0:
+            time.sleep(seconds / steps)
+        if progress_fn is not None:
+            progress_fn({"phase": "train", "env_steps": (i + 1) * 100, "total_env_steps": steps * 100,
+                         "elapsed_s": time.monotonic() - started})  # fmt: skip
+    fitness = synthetic_fitness(plan, seed)
+    if not math.isfinite(fitness):  # pragma: no cover - the function is finite
+        return _failed("nonfinite", "non-finite synthetic fitness")
+    return {
+        "status": "ok",
+        "fitness": fitness,
+        "evaluator": "synthetic",
+        "timings": {"total_s": time.monotonic() - started},
+        "device": "synthetic",
+        "seeds": {"train": seed},
+    }
+
+
+def _picture(xml: str) -> dict:
+    """A picture of the design on its terrain, where a GL backend is available."""
+    try:
+        from shared.compiler.render import render_png
+
+        return {"picture_b64": base64.b64encode(render_png(xml, width=320, height=240)).decode()}
+    except Exception:  # no GL here: the design simply has no picture
+        return {}

@@ -1,0 +1,149 @@
+"""`robomorph worker generate` and `robomorph worker gpu --device N [--slots S]`."""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+from typing import Annotated
+
+import typer
+
+log = logging.getLogger(__name__)
+
+
+def _run_celery(
+    *, queue: str, name: str, kind: str, slots: int, concurrency: int, device: str | None
+) -> None:
+    os.environ["ROBOMORPH_QUEUES"] = queue
+    os.environ["ROBOMORPH_WORKER_NAME"] = name
+    from celery import signals
+
+    from shared.settings import get_settings
+    from workers import runtime
+    from workers.celery_app import app
+
+    settings = get_settings()
+    client = runtime.client()
+    typer.echo(
+        f"registering {kind} worker {name} (queue {queue}, {slots} slot(s)) with {settings.coordinator_url}",
+        err=True,
+    )
+    client.register(name=name, kind=kind, slots=slots, host=socket.gethostname(), device=device)
+    stop = threading.Event()
+    draining = threading.Event()
+
+    def beat() -> None:
+        while not stop.wait(settings.heartbeat_s):
+            try:
+                client.worker_heartbeat(name, draining=draining.is_set())
+            except Exception as exc:
+                log.warning("worker heartbeat failed: %s", exc)
+
+    @signals.worker_shutting_down.connect
+    def _draining(**_kw) -> None:  # SIGTERM: finish (or hand back) what runs, take nothing new
+        draining.set()
+        try:
+            client.worker_heartbeat(name, draining=True)
+        except Exception:
+            pass
+
+    threading.Thread(target=beat, name="worker-heartbeat", daemon=True).start()
+    try:
+        app.worker_main(
+            argv=[
+                "worker", "-Q", queue, "-n", name, "-c", str(concurrency), "-P", "prefork",
+                "--without-mingle", "--without-gossip", "-E", "-l", "INFO",
+                "--soft-time-limit", str(settings.eval_soft_time_limit_s if kind == "gpu" else settings.generate_time_limit_s - 30),
+                "--time-limit", str(settings.eval_time_limit_s if kind == "gpu" else settings.generate_time_limit_s),
+            ]
+        )  # fmt: skip
+    finally:
+        stop.set()
+        try:
+            client.deregister(name)
+        except Exception:
+            pass
+
+
+def register(app: typer.Typer) -> None:
+    worker = typer.Typer(
+        help="Start a worker process (Celery) that serves a coordinator.", no_args_is_help=True
+    )
+    app.add_typer(worker, name="worker")
+
+    @worker.command("generate")
+    def generate(
+        concurrency: Annotated[
+            int, typer.Option(min=1, max=64, help="Parallel generate tasks (LLM calls).")
+        ] = 4,
+        name: Annotated[
+            str | None, typer.Option(help="Worker name (default generate@HOST).")
+        ] = None,
+    ) -> None:
+        """Design generation: LLM, mutation and random generators (queue `generate`)."""
+        from shared.queues import GENERATE_QUEUE
+
+        name = name or f"generate@{socket.gethostname()}"
+        _run_celery(
+            queue=GENERATE_QUEUE,
+            name=name,
+            kind="generate",
+            slots=concurrency,
+            concurrency=concurrency,
+            device=None,
+        )
+
+    @worker.command("gpu")
+    def gpu(
+        device: Annotated[
+            int, typer.Option(min=0, max=255, help="GPU index to pin this worker to.")
+        ] = 0,
+        slots: Annotated[
+            int, typer.Option(min=1, max=64, help="Designs trained at once on this GPU.")
+        ] = 1,
+        name: Annotated[
+            str | None,
+            typer.Option(help="Worker name (default gpuN@HOST); its queue is gpu.<name>."),
+        ] = None,
+    ) -> None:
+        """Evaluation on one GPU (or the CPU where there is none): queue `gpu.<name>`."""
+        from shared.queues import gpu_queue
+
+        # pin before anything could initialise CUDA; the evaluator processes inherit it
+        os.environ["CUDA_VISIBLE_DEVICES"] = str(device)
+        os.environ.setdefault("CUDA_DEVICE_ORDER", "PCI_BUS_ID")
+        if slots > 1:
+            os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+        name = name or f"gpu{device}@{socket.gethostname()}"
+        _run_celery(
+            queue=gpu_queue(name),
+            name=name,
+            kind="gpu",
+            slots=slots,
+            concurrency=slots,
+            device=f"cuda:{device}",
+        )
+
+    @app.command("workers")
+    def list_workers(
+        url: Annotated[
+            str | None, typer.Option(help="Coordinator URL (default $ROBOMORPH_COORDINATOR_URL).")
+        ] = None,
+    ) -> None:
+        """List the workers a coordinator knows."""
+        import httpx
+
+        from shared.settings import get_settings
+
+        base = (url or get_settings().coordinator_url).rstrip("/")
+        rows = httpx.get(f"{base}/v1/workers", timeout=10).raise_for_status().json()
+        typer.echo(
+            f"{'name':32} {'kind':8} {'status':9} {'slots':5} {'busy':4} {'heartbeat':>9}  queue"
+        )
+        for w in rows:
+            typer.echo(
+                f"{w['name']:32} {w['kind']:8} {w['status']:9} {w['slots']:5} {len(w['current_tasks']):4} "
+                f"{w['heartbeat_age_s']:8.1f}s  {w['queue']}"
+            )

@@ -1,0 +1,83 @@
+"""Celery tasks: load ids, call one domain function, report to the coordinator.
+
+Like web views (Celery's guide): no logic lives here. `generate_design` runs the run's
+design generator for one slot; `evaluate_design` claims an attempt, runs it in the warm
+evaluator process with heartbeats (which also carry cancellation), and reports.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import uuid
+
+from celery import shared_task
+from celery.exceptions import SoftTimeLimitExceeded
+
+from shared.queues import TASK_EVALUATE, TASK_GENERATE
+from workers import runtime
+
+log = logging.getLogger(__name__)
+
+
+@shared_task(name=TASK_GENERATE, acks_late=True)
+def generate_design(design_row: int, attempt: int) -> None:
+    from shared.coordination.engine import generate_proposal
+
+    client = runtime.client()
+    payload = client.generate_task(design_row, attempt)
+    if payload is None:
+        log.info("generate %s/%s is stale; skipped", design_row, attempt)
+        return
+    proposal = generate_proposal(payload)
+    client.proposal(design_row, attempt, proposal)
+
+
+@shared_task(name=TASK_EVALUATE, acks_late=True)
+def evaluate_design(evaluation: int, attempt: int) -> None:
+    client = runtime.client()
+    worker = runtime.worker_name()
+    claim_id = uuid.uuid4().hex
+    payload = client.claim(evaluation, attempt, worker, claim_id)
+    if payload is None:
+        log.info("evaluation %s/%s is stale or already claimed; skipped", evaluation, attempt)
+        return
+    runtime.set_busy(+1)
+    stop = threading.Event()
+    latest: dict = {}
+    cancelled = threading.Event()
+
+    def beat() -> None:
+        interval = runtime.settings().heartbeat_s
+        while not stop.wait(interval):
+            try:
+                reply = client.heartbeat(evaluation, attempt, worker, dict(latest) or None)
+            except Exception as exc:  # the coordinator may be restarting
+                log.warning("heartbeat failed: %s", exc)
+                continue
+            if reply.get("cancel"):
+                cancelled.set()
+                runtime.evaluator().cancel()
+                return
+
+    thread = threading.Thread(target=beat, name=f"heartbeat-{evaluation}", daemon=True)
+    thread.start()
+    try:
+        result = runtime.evaluator().run(payload, on_progress=latest.update)
+    except SoftTimeLimitExceeded:
+        runtime.evaluator().cancel()
+        result = {
+            "status": "failed",
+            "failure": {"code": "time_limit", "message": "the evaluation exceeded its time limit"},
+        }
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+        runtime.set_busy(-1)
+    if cancelled.is_set():
+        log.info("evaluation %s/%s cancelled by the coordinator", evaluation, attempt)
+        return
+    result.setdefault("worker", worker)
+    result.setdefault("pid", os.getpid())
+    client.complete(evaluation, attempt, worker, result)
