@@ -1,0 +1,202 @@
+"""The scheduler's guarantees, driven transaction by transaction with a synthetic
+evaluator: one effect per task, fenced attempts, leases, the barrier, no backlog."""
+
+from sqlalchemy import func, select
+
+from shared.coordination import scheduler
+from shared.coordination.engine import generate_proposal
+from shared.coordination.evaluation import evaluate_payload
+from shared.db.models import DesignRow, Evaluation, Generation, Run
+from shared.evolution.config import EvolutionConfig
+from shared.runconfig import RunConfig
+
+TIMERS = scheduler.Timers(lease_s=30, dispatch_timeout_s=60, generate_timeout_s=120, worker_offline_s=60)
+
+
+def config(**evo) -> RunConfig:
+    base = dict(generator="mutation", generations=2, population=4, k=2, seed=5)
+    base.update(evo)
+    return RunConfig(evaluator="synthetic", controller="mppi", preset="smoke", evolution=EvolutionConfig(**base))
+
+
+def tx(sessions, fn):
+    with sessions() as s:
+        out = fn(s)
+        s.commit()
+        return out
+
+
+def add_worker(sessions, clock, name="w1", slots=2):
+    return tx(sessions, lambda s: scheduler.register_worker(
+        s, name=name, kind="gpu", queue=f"gpu.{name}", slots=slots, host="h", device="cpu", now=clock(),
+    ).name)  # fmt: skip
+
+
+def start(sessions, clock, cfg=None):
+    def go(s):
+        run = scheduler.create_run(s, cfg or config(), now=clock())
+        return run.id, scheduler.start_run(s, run, now=clock())
+
+    return tx(sessions, go)
+
+
+def generate(sessions, clock, task):
+    payload = tx(sessions, lambda s: scheduler.generate_payload(s, task.design_row, task.attempt, now=clock()))
+    if payload is None:
+        return []
+    proposal = generate_proposal(payload)
+    return tx(sessions, lambda s: scheduler.record_proposal(s, task.design_row, task.attempt, proposal, now=clock()))
+
+
+def evaluate(sessions, clock, task, worker="w1"):
+    payload = tx(sessions, lambda s: scheduler.claim_evaluation(s, task.evaluation, task.attempt, worker, claim_id="c", now=clock(), timers=TIMERS))
+    if payload is None:
+        return []
+    result = evaluate_payload(payload, picture=False)
+    return tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, result, now=clock()))
+
+
+def drive(sessions, clock, tasks, worker="w1"):
+    """Run every task to quiescence, like a perfect transport."""
+    tasks = list(tasks)
+    while tasks:
+        t = tasks.pop(0)
+        if isinstance(t, scheduler.GenerateTask):
+            tasks += generate(sessions, clock, t)
+        else:
+            tasks += evaluate(sessions, clock, t, worker=t.worker)
+
+
+def test_a_run_completes_and_every_design_has_one_terminal_evaluation(sessions, clock):
+    add_worker(sessions, clock)
+    run_id, tasks = start(sessions, clock)
+    drive(sessions, clock, tasks)
+    with sessions() as s:
+        run = s.get(Run, run_id)
+        assert run.status == "completed" and run.current_generation == 2
+        gens = s.scalars(select(Generation).where(Generation.run_id == run_id)).all()
+        assert [g.status for g in gens] == ["done", "done"]
+        rows = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id)).all()
+        assert len(rows) == 8
+        for row in rows:
+            evs = s.scalars(select(Evaluation).where(Evaluation.design_row == row.id)).all()
+            if row.status == "evaluated":
+                assert len(evs) == 1 and evs[0].status == "done" and evs[0].fitness == row.fitness
+            else:
+                assert row.status in ("invalid", "reused") and not evs
+        assert run.best_fitness == max(r.fitness for r in rows if r.fitness is not None)
+
+
+def test_no_backlog_on_a_gpu_queue(sessions, clock):
+    add_worker(sessions, clock, slots=2)
+    _, tasks = start(sessions, clock, config(population=6, generations=1))
+    sent = []
+    for t in tasks:
+        sent += generate(sessions, clock, t)
+    assert len(sent) == 2  # two slots: the rest wait in the database
+    with sessions() as s:
+        queued = s.scalar(select(func.count()).select_from(Evaluation).where(Evaluation.status == "queued"))
+        assert queued >= 3
+    more = evaluate(sessions, clock, sent[0])
+    assert len([t for t in more if isinstance(t, scheduler.EvaluateTask)]) == 1
+
+
+def test_duplicate_and_stale_deliveries_have_one_effect(sessions, clock):
+    add_worker(sessions, clock)
+    run_id, tasks = start(sessions, clock, config(population=1, generations=1))
+    evals = generate(sessions, clock, tasks[0])
+    assert generate(sessions, clock, tasks[0]) == []  # the same generate task again
+    (task,) = evals
+    payload = tx(sessions, lambda s: scheduler.claim_evaluation(s, task.evaluation, task.attempt, "w1", claim_id="a", now=clock(), timers=TIMERS))
+    assert payload is not None
+    # a duplicate message (another execution) cannot claim the running attempt
+    assert tx(sessions, lambda s: scheduler.claim_evaluation(s, task.evaluation, task.attempt, "w1", claim_id="b", now=clock(), timers=TIMERS)) is None
+    result = evaluate_payload(payload, picture=False)
+    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, result, now=clock()))
+    bogus = dict(result, fitness=-99.0)
+    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, bogus, now=clock()))
+    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt + 1, bogus, now=clock()))
+    with sessions() as s:
+        ev = s.get(Evaluation, task.evaluation)
+        assert ev.status == "done" and ev.fitness == result["fitness"]
+        assert s.get(Run, run_id).status == "completed"
+
+
+def test_expired_lease_goes_to_another_worker_then_fails_after_max_attempts(sessions, clock):
+    add_worker(sessions, clock, "w1", slots=1)
+    run_id, tasks = start(sessions, clock, config(population=1, generations=1))
+    (task,) = generate(sessions, clock, tasks[0])
+    assert tx(sessions, lambda s: scheduler.claim_evaluation(s, task.evaluation, 1, "w1", claim_id="x", now=clock(), timers=TIMERS))
+    # w1 dies: no heartbeats. A second worker appears; the lease expires.
+    clock.advance(31)
+    add_worker(sessions, clock, "w2", slots=1)
+    resent = tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))
+    again = [t for t in resent if isinstance(t, scheduler.EvaluateTask)]
+    assert again and again[0].attempt == 2 and again[0].worker in ("w1", "w2")
+    # the stale attempt 1 reports late: ignored
+    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, 1, {"status": "ok", "fitness": 1.0}, now=clock()))
+    with sessions() as s:
+        assert s.get(Evaluation, task.evaluation).status == "dispatched"
+    # attempts 2 and 3 also die
+    for attempt in (2, 3):
+        clock.advance(61)
+        for name in ("w1", "w2"):
+            tx(sessions, lambda s, n=name: scheduler.worker_heartbeat(s, n, now=clock()))
+        tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))
+    with sessions() as s:
+        ev = s.get(Evaluation, task.evaluation)
+        assert ev.status == "failed" and ev.error_code == "attempts_exhausted" and ev.attempt == 3
+        assert s.get(Run, run_id).status == "completed"  # a poison design never blocks
+
+
+def test_generation_barrier_advances_exactly_once(sessions, clock):
+    add_worker(sessions, clock, slots=4)
+    run_id, tasks = start(sessions, clock, config(population=3, generations=2))
+    evals = []
+    for t in tasks:
+        evals += generate(sessions, clock, t)
+    nxt = []
+    for t in evals:
+        nxt += evaluate(sessions, clock, t)
+    # replaying every completion again must not open generation 3 or duplicate generation 2
+    for t in evals:
+        tx(sessions, lambda s, t=t: scheduler.complete_evaluation(s, t.evaluation, t.attempt, {"status": "ok", "fitness": 5.0}, now=clock()))
+    tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))
+    with sessions() as s:
+        numbers = s.scalars(select(Generation.number).where(Generation.run_id == run_id)).all()
+        assert sorted(numbers) == [1, 2]
+        assert s.scalar(select(func.count()).select_from(DesignRow).where(DesignRow.generation == 2)) == 3
+
+
+def test_cancel_then_resume_continues(sessions, clock):
+    add_worker(sessions, clock, slots=1)
+    run_id, tasks = start(sessions, clock, config(population=3, generations=1))
+    evals = []
+    for t in tasks:
+        evals += generate(sessions, clock, t)
+    (first,) = evals
+    assert tx(sessions, lambda s: scheduler.claim_evaluation(s, first.evaluation, first.attempt, "w1", claim_id="c", now=clock(), timers=TIMERS))
+    run = tx(sessions, lambda s: scheduler.cancel_run(s, run_id, now=clock()).status)
+    assert run == "cancelling"
+    beat = tx(sessions, lambda s: scheduler.heartbeat_evaluation(s, first.evaluation, first.attempt, "w1", None, now=clock(), timers=TIMERS))
+    assert beat["cancel"] is True
+    clock.advance(31)
+    tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))
+    with sessions() as s:
+        assert s.get(Run, run_id).status == "cancelled"
+    resumed = tx(sessions, lambda s: scheduler.resume_run(s, run_id, now=clock()))
+    drive(sessions, clock, resumed + tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS)))
+    with sessions() as s:
+        assert s.get(Run, run_id).status == "completed"
+
+
+def test_same_seed_same_designs_and_fitness(sessions, clock):
+    add_worker(sessions, clock, slots=3)
+    texts = []
+    for _ in range(2):
+        run_id, tasks = start(sessions, clock, config(seed=11))
+        drive(sessions, clock, tasks)
+        with sessions() as s:
+            rows = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id).order_by(DesignRow.generation, DesignRow.slot)).all()
+            texts.append([(r.design_id, r.fitness) for r in rows])
+    assert texts[0] == texts[1]

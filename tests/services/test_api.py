@@ -1,0 +1,166 @@
+"""The coordinator's REST API (in-process ASGI client, real database)."""
+
+import pytest
+from fastapi.testclient import TestClient
+
+from services.main import create_app
+from shared.db.engine import migrate
+from shared.settings import Settings
+from tests.db.conftest import postgres_db_url, sqlite_db_url  # noqa: F401
+
+TOKEN = {"Authorization": "Bearer dev-api-token"}
+WORKER = {"Authorization": "Bearer dev-worker-token"}
+
+
+class Recorder:
+    def __init__(self):
+        self.sent = []
+
+    def send(self, tasks):
+        self.sent.extend(tasks)
+
+
+@pytest.fixture(params=["sqlite", "postgres"])
+def api(request):
+    url = request.getfixturevalue(f"{request.param}_db_url")
+    migrate(url)
+    rec = Recorder()
+    app = create_app(Settings(DATABASE_URL=url), dispatcher=rec, sweeper=False)
+    with TestClient(app) as client:
+        client.recorder = rec
+        yield client
+
+
+def small_run(**evolution):
+    evo = {"generator": "mutation", "population": 2, "generations": 1, **evolution}
+    return {"terrain": "flat", "controller": "mppi", "preset": "smoke", "evaluator": "synthetic", "evolution": evo}
+
+
+def test_create_run_returns_201_and_dispatches_after_commit(api):
+    r = api.post("/v1/runs", json=small_run(), headers=TOKEN)
+    assert r.status_code == 201, r.text
+    body = r.json()
+    assert body["status"] == "running" and body["current_generation"] == 1
+    assert body["progress"]["pending"] == 2
+    assert len(api.recorder.sent) == 2
+    got = api.get(f"/v1/runs/{body['id']}").json()
+    assert got["id"] == body["id"] and got["config"]["evolution"]["population"] == 2
+
+
+def test_mutating_endpoints_need_the_api_token(api):
+    assert api.post("/v1/runs", json=small_run()).status_code == 401
+    assert api.post("/v1/runs", json=small_run(), headers={"Authorization": "Bearer nope"}).status_code == 401
+    assert api.post("/v1/runs", json=small_run(), headers=WORKER).status_code == 401
+    assert api.post("/v1/internal/workers/register", json={"name": "x", "kind": "gpu"}, headers=TOKEN).status_code == 401
+
+
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("terrain", "moon"),
+        ("controller", "pid"),
+        ("preset", "huge"),
+        ("evaluator", "oracle"),
+        ("grammar", "no-such-grammar"),
+        ("max_attempts", 0),
+        ("name", "x" * 201),
+        ("experiment", "has space"),
+        ("sim_overrides", {"not an identifier": 1}),
+        ("evolution.k", 0),
+        ("evolution.population", 0),
+        ("evolution.population", 5000),
+        ("evolution.generations", 0),
+        ("evolution.temperature", 3.0),
+        ("evolution.few_shot_mode", "sometimes"),
+        ("evolution.generator", "oracle"),
+        ("evolution.llm_model", "has space"),
+        ("evolution.llm_base_url", "ftp://x"),
+        ("evolution.seed", -1),
+        ("evolution.budget_usd", -5),
+        ("evolution.crossover_rate", 2),
+        ("unknown_field", 1),
+    ],
+)
+def test_every_bad_field_is_a_422_naming_it(api, field, value):
+    body = small_run()
+    target = body
+    parts = field.split(".")
+    for p in parts[:-1]:
+        target = target[p]
+    target[parts[-1]] = value
+    r = api.post("/v1/runs", json=body, headers=TOKEN)
+    assert r.status_code == 422, r.text
+    fields = [e["field"] for e in r.json()["detail"]["errors"]]
+    assert any(f == field or f.startswith(field) for f in fields), fields
+    assert api.get("/v1/runs").json()["total"] == 0  # nothing stored
+
+
+def test_list_paginates_and_unknown_ids_are_404(api):
+    for _ in range(3):
+        api.post("/v1/runs", json=small_run(), headers=TOKEN)
+    page = api.get("/v1/runs", params={"limit": 2}).json()
+    assert page["total"] == 3 and len(page["items"]) == 2
+    assert len(api.get("/v1/runs", params={"limit": 2, "offset": 2}).json()["items"]) == 1
+    assert api.get("/v1/runs/nope").status_code == 404
+    assert api.get("/v1/designs/999999").status_code == 404
+    assert api.get("/v1/runs", params={"limit": 0}).status_code == 422
+
+
+def test_worker_flow_through_the_internal_api(api):
+    run = api.post("/v1/runs", json=small_run(population=1), headers=TOKEN).json()
+    reg = api.post("/v1/internal/workers/register", json={"name": "cpu0", "kind": "gpu", "slots": 1}, headers=WORKER)
+    assert reg.json()["queue"] == "gpu.cpu0"
+    (gen_task,) = api.recorder.sent
+    from shared.coordination.engine import generate_proposal
+    from shared.coordination.evaluation import evaluate_payload
+
+    task = api.get(f"/v1/internal/designs/{gen_task.design_row}/task", params={"attempt": 1}, headers=WORKER).json()["task"]
+    api.post(f"/v1/internal/designs/{gen_task.design_row}/proposal",
+             json={"attempt": 1, "proposal": generate_proposal(task)}, headers=WORKER)  # fmt: skip
+    ev_task = api.recorder.sent[-1]
+    assert ev_task.queue == "gpu.cpu0"
+    claim = api.post(f"/v1/internal/evaluations/{ev_task.evaluation}/claim",
+                     json={"attempt": ev_task.attempt, "worker": "cpu0", "claim_id": "k"}, headers=WORKER).json()  # fmt: skip
+    assert not claim["stale"]
+    beat = api.post(f"/v1/internal/evaluations/{ev_task.evaluation}/heartbeat",
+                    json={"attempt": ev_task.attempt, "worker": "cpu0", "progress": {"env_steps": 5}}, headers=WORKER).json()  # fmt: skip
+    assert beat == {"ok": True, "cancel": False}
+    workers = api.get("/v1/workers").json()
+    assert workers[0]["current_tasks"][0]["progress"] == {"env_steps": 5}
+    result = evaluate_payload(claim["task"], picture=False)
+    for _ in range(2):  # a retried delivery is harmless
+        api.post(f"/v1/internal/evaluations/{ev_task.evaluation}/complete",
+                 json={"attempt": ev_task.attempt, "worker": "cpu0", "result": result}, headers=WORKER)  # fmt: skip
+    done = api.get(f"/v1/runs/{run['id']}").json()
+    assert done["status"] == "completed" and done["best_fitness"] == result["fitness"]
+    designs = api.get(f"/v1/runs/{run['id']}/designs", params={"generation": 1}).json()["items"]
+    assert designs[0]["evaluation"]["status"] == "done"
+    detail = api.get(f"/v1/designs/{designs[0]['id']}").json()
+    assert detail["text"].startswith(("title:", "reason:", "1."))
+    xml = api.get(detail["xml_url"])
+    assert xml.status_code == 200 and xml.text.startswith("<mujoco")
+    gens = api.get(f"/v1/runs/{run['id']}/generations").json()
+    assert gens[0]["status"] == "done" and gens[0]["stats"]["best_fitness"] == result["fitness"]
+
+
+def test_cancel_and_resume(api):
+    run = api.post("/v1/runs", json=small_run(), headers=TOKEN).json()
+    assert api.post(f"/v1/runs/{run['id']}/cancel").status_code == 401
+    assert api.post(f"/v1/runs/{run['id']}/cancel", headers=TOKEN).json()["status"] == "cancelled"
+    assert api.post(f"/v1/runs/{run['id']}/resume", headers=TOKEN).json()["status"] == "running"
+
+
+def test_health_metrics_and_openapi(api):
+    assert api.get("/healthz").json() == {"status": "ok"}
+    text = api.get("/metrics").text
+    assert "# TYPE robomorph_runs gauge" in text
+    spec = api.get("/openapi.json").json()
+    assert "/v1/runs" in spec["paths"] and spec["info"]["version"] == "1"
+    assert api.get("/docs").status_code == 200
+
+
+def test_production_refuses_placeholder_secrets():
+    with pytest.raises(ValueError, match="ROBOMORPH_API_TOKEN"):
+        Settings(ROBOMORPH_ENV="production")
+    ok = Settings(ROBOMORPH_ENV="production", ROBOMORPH_API_TOKEN="a" * 32, ROBOMORPH_WORKER_TOKEN="b" * 32)
+    assert ok.environment == "production"
