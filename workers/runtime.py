@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import threading
-from functools import cache
 
 from shared.settings import get_settings
 from workers.client import CoordinatorClient
@@ -18,21 +17,33 @@ def settings():
     return get_settings()
 
 
-@cache
+_clients: dict[int, CoordinatorClient] = {}
+
+
 def client() -> CoordinatorClient:
-    s = settings()
-    return CoordinatorClient(s.coordinator_url, s.worker_token.get_secret_value())
+    """This process's client. Per process id: a client (its lock, its connection pool)
+    must never cross a fork into a pool child."""
+    pid = os.getpid()
+    if pid not in _clients:
+        s = settings()
+        _clients[pid] = CoordinatorClient(s.coordinator_url, s.worker_token.get_secret_value())
+    return _clients[pid]
 
 
 def worker_name() -> str:
     return os.environ.get("ROBOMORPH_WORKER_NAME", "worker")
 
 
-@cache
+_evaluators: dict[int, object] = {}
+
+
 def evaluator():
     from workers.evaluator import EvaluatorProcess
 
-    return EvaluatorProcess()
+    pid = os.getpid()
+    if pid not in _evaluators:
+        _evaluators[pid] = EvaluatorProcess()
+    return _evaluators[pid]
 
 
 def set_busy(delta: int) -> None:

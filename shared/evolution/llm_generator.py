@@ -1,0 +1,214 @@
+"""The LLM design generator (paper §Method: "design_new, reason_new <- LLM(prompt_system,
+prompt_user, fewshots)").
+
+All requests of a generation go out concurrently through one `ChatClient` (its
+concurrency cap, retries, timeouts and budget apply). Each reply is cut into design and
+reasoning by `extract_design`; a reply with no readable design becomes an invalid
+proposal carrying the raw reply and the error, which the loop records and skips.
+
+Optional repair round (`repair_round`, off by default: the paper has none): a reply
+whose design is unreadable or fails the checker is sent back once, as the original
+conversation plus the model's reply plus the checker's error (`prompts/repair.v1.txt`),
+and the second reply is used. Token usage and cost include both calls.
+
+Budget: the generator keeps the run's spend (`spent_usd`, seeded from the state when a
+run is resumed in another process). Once it reaches `budget_usd`, no request is sent and
+every proposal fails with `llm_budget_exceeded`; the client's own budget stops a batch
+that crosses it midway.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+from shared.design import DEFAULT_LIMITS, Limits, parse_design, validate_design
+from shared.errors import GenerationError, RoboMorphError
+from shared.evolution.config import EvolutionConfig
+from shared.evolution.prompts import Prompt, build_repair_prompt
+from shared.evolution.records import GenerationRequest, Proposal
+from shared.grammar import Grammar, load_grammar
+from shared.llm import LLM_BUDGET_EXCEEDED, ChatClient, ChatResult, LLMConfig, extract_design
+
+# OpenAI takes a 64-bit seed, but some compatible servers want a 32-bit one.
+_SEED_RANGE = 2**31
+
+
+class ChatBackend(Protocol):
+    """What the generator needs of a client (`shared.llm.ChatClient` is one)."""
+
+    def complete_many(
+        self,
+        batch: Sequence[Sequence[dict[str, str]]],
+        *,
+        seeds: Sequence[int | None] | None = None,
+    ) -> list[ChatResult]: ...
+
+
+def _add_cost(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None else a + b
+
+
+class LLMGenerator:
+    """Designs from a chat model. `client` replaces the one built from the config
+    (model, base URL, temperature, remaining budget); `llm_config` replaces the config
+    used to build it. Close the generator to close a client it built."""
+
+    name = "llm"
+
+    def __init__(
+        self,
+        config: EvolutionConfig,
+        grammar: Grammar | None = None,
+        *,
+        client: ChatBackend | None = None,
+        llm_config: LLMConfig | None = None,
+        spent_usd: float = 0.0,
+        limits: Limits = DEFAULT_LIMITS,
+    ) -> None:
+        self.config = config
+        self.grammar = grammar or load_grammar()
+        self.limits = limits
+        self.spent_usd = spent_usd
+        self._client = client
+        self._llm_config = llm_config
+        self._owns_client = False
+
+    # -- client ---------------------------------------------------------------------------
+
+    def llm_config(self) -> LLMConfig:
+        """The client settings this generator builds its client with."""
+        if self._llm_config is not None:
+            return self._llm_config
+        settings: dict[str, Any] = {
+            "model": self.config.llm_model,
+            "temperature": self.config.temperature,
+            "max_tokens": self.config.llm_max_tokens,
+        }
+        if self.config.llm_base_url is not None:
+            settings["base_url"] = self.config.llm_base_url
+        if self.config.budget_usd is not None:
+            settings["budget_usd"] = max(0.0, self.config.budget_usd - self.spent_usd)
+        return LLMConfig(**settings)
+
+    def _backend(self) -> ChatBackend:
+        if self._client is None:
+            self._client = ChatClient(self.llm_config())
+            self._owns_client = True
+        return self._client
+
+    def close(self) -> None:
+        if self._owns_client and isinstance(self._client, ChatClient):
+            self._client.close()
+        self._client = None
+        self._owns_client = False
+
+    def __enter__(self) -> LLMGenerator:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    # -- generating -----------------------------------------------------------------------
+
+    @property
+    def budget_spent(self) -> bool:
+        budget = self.config.budget_usd
+        return budget is not None and self.spent_usd >= budget
+
+    def generate(self, requests: Sequence[GenerationRequest], *, seed: int) -> list[Proposal]:
+        if not requests:
+            return []
+        if self.budget_spent:
+            message = f"budget of ${self.config.budget_usd:g} spent (${self.spent_usd:.4f}); request not sent"
+            return [
+                Proposal.failed(r.slot, LLM_BUDGET_EXCEEDED, message, prompt=r.prompt)
+                for r in requests
+            ]
+        backend = self._backend()
+        prompts = [r.prompt for r in requests]
+        seeds = [r.seed % _SEED_RANGE for r in requests]
+        results = backend.complete_many([p.as_messages() for p in prompts], seeds=seeds)
+        proposals = [
+            _read(r.slot, p, res) for r, p, res in zip(requests, prompts, results, strict=True)
+        ]
+        if self.config.repair_round:
+            proposals = self._repair(requests, proposals, backend)
+        self.spent_usd += sum(p.cost_usd or 0.0 for p in proposals)
+        return proposals
+
+    def _problem(self, proposal: Proposal) -> tuple[str, str | None] | None:
+        """The checker's complaint about a proposal the model could fix, or None."""
+        if proposal.raw is None:
+            return None  # no reply at all (transport error, budget): nothing to repair
+        if proposal.design_text is None:
+            return proposal.error_message or proposal.error_code or "no design found", None
+        try:
+            validate_design(parse_design(proposal.design_text), self.grammar, self.limits)
+        except RoboMorphError as exc:
+            return exc.one_line(), getattr(exc, "excerpt", None)
+        return None
+
+    def _repair(
+        self, requests: Sequence[GenerationRequest], proposals: list[Proposal], backend: ChatBackend
+    ) -> list[Proposal]:
+        todo: list[tuple[int, Prompt, str]] = []
+        for i, proposal in enumerate(proposals):
+            problem = self._problem(proposal)
+            if problem is None:
+                continue
+            error, excerpt = problem
+            assert proposal.prompt is not None and proposal.raw is not None
+            todo.append(
+                (i, build_repair_prompt(proposal.prompt, proposal.raw, error, excerpt), error)
+            )
+        if not todo:
+            return proposals
+        seeds = [(requests[i].seed + 1) % _SEED_RANGE for i, _, _ in todo]
+        results = backend.complete_many([p.as_messages() for _, p, _ in todo], seeds=seeds)
+        out = list(proposals)
+        for (i, prompt, error), result in zip(todo, results, strict=True):
+            first = proposals[i]
+            second = _read(first.slot, prompt, result)
+            usage = {
+                "prompt_tokens": first.prompt_tokens + second.prompt_tokens,
+                "completion_tokens": first.completion_tokens + second.completion_tokens,
+                "cost_usd": _add_cost(first.cost_usd, second.cost_usd),
+                "first_error": error,
+            }
+            if second.raw is None:
+                # The repair call itself failed: keep the first reply, so the loop records
+                # the design's own error.
+                out[i] = first.model_copy(update=usage)
+            else:
+                out[i] = second.model_copy(update={**usage, "repaired": True})
+        return out
+
+
+def _read(slot: int, prompt: Prompt, result: ChatResult) -> Proposal:
+    """One chat result as a proposal."""
+    usage = {
+        "prompt": prompt,
+        "prompt_tokens": result.prompt_tokens,
+        "completion_tokens": result.completion_tokens,
+        "cost_usd": result.cost_usd,
+    }
+    if result.error_code is not None:
+        return Proposal.failed(
+            slot,
+            result.error_code,
+            result.error_message or result.error_code,
+            raw=result.text,
+            **usage,
+        )
+    try:
+        extracted = extract_design(result.text)
+    except GenerationError as exc:
+        return Proposal.failed(slot, exc.code, exc.message, raw=result.text, **usage)
+    return Proposal(
+        slot=slot,
+        design_text=extracted.design_text,
+        reasoning=extracted.reasoning,
+        raw=extracted.raw,
+        **usage,
+    )

@@ -1,0 +1,169 @@
+"""Whole-system fixtures: the coordinator (uvicorn), Celery workers as separate processes,
+real Redis (a private database index, flushed) and real Postgres (a fresh database)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import httpx
+import pytest
+import redis
+
+from tests.db.conftest import postgres_db_url  # noqa: F401  (fixture)
+
+ROOT = Path(__file__).resolve().parents[2]
+REDIS_URL = "redis://127.0.0.1:6379/14"
+API_TOKEN = "e2e-api-token-0123456789"
+WORKER_TOKEN = "e2e-worker-token-0123456789"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Service:
+    """Start and stop the pieces; every process in its own session so it can be killed
+    with its children."""
+
+    def __init__(self, db_url: str, tmp: Path) -> None:
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.tmp = tmp
+        self.env = {
+            **os.environ,
+            "DATABASE_URL": db_url,
+            "REDIS_URL": REDIS_URL,
+            "ROBOMORPH_API_TOKEN": API_TOKEN,
+            "ROBOMORPH_WORKER_TOKEN": WORKER_TOKEN,
+            "ROBOMORPH_COORDINATOR_URL": self.url,
+            "ROBOMORPH_HEARTBEAT_S": "1",
+            "ROBOMORPH_LEASE_S": "8",
+            "ROBOMORPH_SWEEP_S": "0.5",
+            "ROBOMORPH_WORKER_OFFLINE_S": "6",
+            "ROBOMORPH_DISPATCH_TIMEOUT_S": "20",
+            "ROBOMORPH_EVAL_SOFT_LIMIT_S": "240",
+            "ROBOMORPH_EVAL_LIMIT_S": "300",
+            "ROBOMORPH_GENERATE_LIMIT_S": "120",
+            "PYTHONUNBUFFERED": "1",
+            "JAX_PLATFORMS": "cpu",
+        }
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, *args: str) -> subprocess.Popen:
+        log = open(self.tmp / f"{name}.log", "ab")
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "shared.cli", *args], cwd=ROOT, env=self.env,
+            stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+        )  # fmt: skip
+        self.procs[name] = proc
+        return proc
+
+    def coordinator(self) -> None:
+        self.start("coordinator", "serve", "--host", "127.0.0.1", "--port", str(self.port))
+        self.wait(lambda: httpx.get(f"{self.url}/healthz", timeout=2).status_code == 200, 60, "coordinator up")
+
+    def gpu_worker(self, name: str, slots: int = 1) -> None:
+        self.start(name, "worker", "gpu", "--device", "0", "--slots", str(slots), "--name", name)
+
+    def generate_worker(self) -> None:
+        self.start("generate", "worker", "generate", "--concurrency", "2", "--name", "gen")
+
+    def signal(self, name: str, sig: int) -> None:
+        os.killpg(self.procs[name].pid, sig)
+
+    def stop(self, name: str, timeout: float = 30) -> None:
+        proc = self.procs.pop(name, None)
+        if proc is None or proc.poll() is not None:
+            return
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+    def kill(self, name: str) -> None:
+        proc = self.procs.pop(name)
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+    def close(self) -> None:
+        for name in list(self.procs):
+            self.stop(name, timeout=10)
+
+    def logs(self) -> str:
+        out = []
+        for p in sorted(self.tmp.glob("*.log")):
+            out.append(f"==== {p.name}\n{p.read_text(errors='replace')[-4000:]}")
+        return "\n".join(out)
+
+    # API helpers
+    def api(self, method: str, path: str, **kw) -> httpx.Response:
+        headers = kw.pop("headers", {})
+        if method != "GET":
+            headers["Authorization"] = f"Bearer {API_TOKEN}"
+        return httpx.request(method, f"{self.url}{path}", headers=headers, timeout=30, **kw)
+
+    @staticmethod
+    def wait(pred, timeout: float, what: str, interval: float = 0.3):
+        deadline = time.monotonic() + timeout
+        last = None
+        while time.monotonic() < deadline:
+            try:
+                last = pred()
+                if last:
+                    return last
+            except (httpx.HTTPError, KeyError):
+                pass
+            time.sleep(interval)
+        raise AssertionError(f"timed out after {timeout}s waiting for {what} (last: {last!r})")
+
+    def wait_run(self, run_id: str, timeout: float = 240, statuses=("completed",)) -> dict:
+        def done():
+            r = self.api("GET", f"/v1/runs/{run_id}").json()
+            return r if r["status"] in statuses else None
+
+        return self.wait(done, timeout, f"run {run_id} to reach {statuses}")
+
+
+@pytest.fixture
+def service(postgres_db_url, tmp_path):  # noqa: F811
+    r = redis.Redis.from_url(REDIS_URL)
+    r.flushdb()
+    svc = Service(postgres_db_url, tmp_path)
+    try:
+        yield svc
+    except BaseException:
+        raise
+    finally:
+        svc.close()
+        r.flushdb()
+
+
+@pytest.fixture(autouse=True)
+def _print_logs_on_failure(request, tmp_path):
+    yield
+    rep = getattr(request.node, "rep_call", None)
+    if rep is not None and rep.failed:
+        for p in sorted(tmp_path.glob("*.log")):
+            print(f"==== {p.name}\n{p.read_text(errors='replace')[-3000:]}")
+
+
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    rep = outcome.get_result()
+    setattr(item, "rep_" + rep.when, rep)
+
+
+def unique() -> str:
+    return uuid.uuid4().hex[:8]

@@ -1,0 +1,58 @@
+"""End to end: coordinator, a generate worker and two CPU "GPU" workers as separate
+processes on real Redis and Postgres run a 2-generation evolution; the embedded runner
+with the same seed gives the same designs and fitness."""
+
+from sqlalchemy import select
+
+from shared.coordination.embedded import EmbeddedRunner
+from shared.db.engine import make_engine, make_session_factory
+from shared.db.models import DesignRow, Evaluation
+from shared.runconfig import RunConfig
+
+RUN = {
+    "terrain": "flat",
+    "controller": "mppi",
+    "preset": "smoke",
+    "evaluator": "synthetic",
+    "sim_overrides": {"synthetic_seconds": 0.3},
+    "evolution": {"generator": "mutation", "generations": 2, "population": 6, "k": 2, "seed": 21},
+}
+
+
+def test_a_run_completes_across_processes_and_matches_embedded(service, postgres_db_url, tmp_path):
+    service.coordinator()
+    service.generate_worker()
+    service.gpu_worker("cpu0")
+    service.gpu_worker("cpu1")
+    service.wait(lambda: len([w for w in service.api("GET", "/v1/workers").json() if w["status"] == "online"]) == 3,
+                 90, "three workers registered")  # fmt: skip
+    r = service.api("POST", "/v1/runs", json=RUN)
+    assert r.status_code == 201, r.text
+    run = service.wait_run(r.json()["id"])
+    assert run["current_generation"] == 2 and run["best_fitness"] is not None
+
+    engine = make_engine(postgres_db_url)
+    with make_session_factory(engine)() as s:
+        rows = s.scalars(select(DesignRow).where(DesignRow.run_id == run["id"]).order_by(DesignRow.generation, DesignRow.slot)).all()
+        assert len(rows) == 12
+        workers = set()
+        for row in rows:
+            evs = s.scalars(select(Evaluation).where(Evaluation.design_row == row.id)).all()
+            if row.status == "evaluated":
+                assert len(evs) == 1 and evs[0].status == "done"
+                workers.add(evs[0].worker)
+            else:
+                assert row.status in ("invalid", "reused") and not evs
+        service_run = [(r.generation, r.slot, r.design_id, r.fitness) for r in rows]
+    engine.dispose()
+    assert workers == {"cpu0", "cpu1"}  # the work was spread over both GPU queues
+
+    url = f"sqlite:///{tmp_path / 'embedded.db'}"
+    runner = EmbeddedRunner(url)
+    ids = runner.create([RunConfig.model_validate(RUN)])
+    runner.run(ids)
+    with runner._sessions() as s:
+        rows = s.scalars(select(DesignRow).where(DesignRow.run_id == ids[0]).order_by(DesignRow.generation, DesignRow.slot)).all()
+        embedded_run = [(r.generation, r.slot, r.design_id, r.fitness) for r in rows]
+    runner.close()
+    assert embedded_run == service_run
