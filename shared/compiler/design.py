@@ -27,7 +27,9 @@ def canonical_graph(graph: Graph) -> Graph:
     def key(e: Edge) -> str:
         if e.head not in below:
             below[e.head] = json.dumps(canonical_tree(graph, e.head), sort_keys=True)
-        attrs = [getattr(e.attrs, k) for k in ("type", "offset", "axis_angle", "joint_axis", "mirror")]
+        attrs = [
+            getattr(e.attrs, k) for k in ("type", "offset", "axis_angle", "joint_axis", "mirror")
+        ]
         return json.dumps([attrs, below[e.head]], sort_keys=True, default=str)
 
     return replace(graph, edges=tuple(sorted(graph.edges, key=key)))

@@ -48,6 +48,7 @@ class Service:
             "ROBOMORPH_HEARTBEAT_S": "1",
             "ROBOMORPH_LEASE_S": "8",
             "ROBOMORPH_SWEEP_S": "0.5",
+            "ROBOMORPH_RESEND_S": "4",
             "ROBOMORPH_WORKER_OFFLINE_S": "6",
             "ROBOMORPH_DISPATCH_TIMEOUT_S": "20",
             "ROBOMORPH_EVAL_SOFT_LIMIT_S": "240",
@@ -78,7 +79,8 @@ class Service:
         self.start("generate", "worker", "generate", "--concurrency", "2", "--name", "gen")
 
     def signal(self, name: str, sig: int) -> None:
-        os.killpg(self.procs[name].pid, sig)
+        """To the main process only, as `docker stop` (through init) does."""
+        os.kill(self.procs[name].pid, sig)
 
     def stop(self, name: str, timeout: float = 30) -> None:
         proc = self.procs.pop(name, None)
