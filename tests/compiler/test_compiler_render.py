@@ -75,21 +75,20 @@ def test_encode_png_roundtrip():
 @pytest.mark.parametrize("backend", [None, "egl"], ids=["auto", "egl"])
 def test_render_png(tmp_path, backend):
     result, out = _render_in_subprocess(tmp_path, backend)
-    if not result["ok"]:
-        assert result["code"] == "no_gl"
-        pytest.skip(f"no OpenGL backend here: {result['message']}")
+    # scripts/test provides a backend (EGL, or OSMesa from libosmesa6): rendering must work
+    assert result["ok"], result
     img = _decode_png(out.read_bytes())
     assert img.shape == (120, 160, 3)
     assert img.std() > 5  # not a blank frame
 
 
-@pytest.mark.parametrize("backend", ["glfw", "osmesa"])
-def test_missing_backend_raises_no_gl(tmp_path, backend):
-    """GLFW without a display, or OSMesa without libosmesa6: the error says what to set
-    or install."""
+@pytest.mark.parametrize("backend", ["glfw"])
+def test_missing_backend_raises_no_gl(tmp_path, backend, monkeypatch):
+    """GLFW without a display: the error says what to set or install."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     result, out = _render_in_subprocess(tmp_path, backend)
-    if result["ok"]:
-        pytest.skip(f"MUJOCO_GL={backend} works here")
+    assert not result["ok"]
     assert result["code"] == "no_gl"
     for hint in ("MUJOCO_GL=egl", "MUJOCO_GL=osmesa", "libosmesa6"):
         assert hint in result["message"]
