@@ -102,10 +102,11 @@ class Service:
         for name in list(self.procs):
             self.stop(name, timeout=10)
 
-    def logs(self) -> str:
+    def logs(self, tail: int | None = None) -> str:
         out = []
         for p in sorted(self.tmp.glob("*.log")):
-            out.append(f"==== {p.name}\n{p.read_text(errors='replace')[-4000:]}")
+            text = p.read_text(errors="replace")
+            out.append(f"==== {p.name}\n{text[-tail:] if tail else text}")
         return "\n".join(out)
 
     # API helpers

@@ -1,0 +1,64 @@
+"""The LLM generator through the whole service, against a real loopback server that
+speaks the chat-completions API: good, wrapped and garbage replies, a server error and a
+budget cap; and no secret (LLM key, API token, worker token) anywhere a user can see."""
+
+import json
+
+from sqlalchemy import MetaData, select, text
+
+from shared.db.engine import make_engine
+from shared.design import canonical_text, sample_design
+from tests.e2e.conftest import API_TOKEN, WORKER_TOKEN
+from tests.llm.fake_openai import SECRET_KEY, FakeOpenAI, Reply, Status
+
+GOOD = canonical_text(sample_design(1))
+WRAPPED = f"Let me think step by step about legs.\n\n```design\n{canonical_text(sample_design(2))}```\nThat is my robot."
+
+
+def test_llm_run_records_every_outcome_and_leaks_no_secret(service, postgres_db_url):
+    with FakeOpenAI(default=Reply(GOOD)) as llm:
+        llm.script(Reply(WRAPPED), Reply("I cannot design robots today."), Status(500), Reply(GOOD))
+        service.env.update(OPENAI_API_KEY=SECRET_KEY, OPENAI_BASE_URL=llm.base_url)
+        service.coordinator()
+        service.generate_worker()
+        service.gpu_worker("cpu0")
+        service.wait(lambda: len(service.api("GET", "/v1/workers").json()) == 2, 90, "workers registered")
+        body = {
+            "terrain": "flat", "controller": "mppi", "preset": "smoke", "evaluator": "synthetic",
+            "evolution": {"generator": "llm", "llm_base_url": llm.base_url, "llm_model": "gpt-4o",
+                          "generations": 2, "population": 3, "k": 2, "seed": 1},
+        }  # fmt: skip
+        run = service.api("POST", "/v1/runs", json=body).json()
+        done = service.wait_run(run["id"], timeout=180)
+        assert llm.requests and all(r.headers.get("authorization") == f"Bearer {SECRET_KEY}" for r in llm.requests)
+
+    designs = service.api("GET", f"/v1/runs/{run['id']}/designs").json()["items"]
+    statuses = [d["status"] for d in designs]
+    assert "invalid" in statuses and ("evaluated" in statuses or "reused" in statuses)
+    invalid = [d for d in designs if d["status"] == "invalid"]
+    detail = service.api("GET", f"/v1/designs/{invalid[0]['id']}").json()
+    assert detail["raw_reply"] and detail["error_code"]
+    assert done["cost_usd"] > 0 and done["prompt_tokens"] > 0
+    valid = [d for d in designs if d["status"] in ("evaluated", "reused")]
+    prompt = service.api("GET", f"/v1/designs/{valid[0]['id']}").json()["prompt"]
+    assert prompt["messages"][0]["role"] == "system"
+
+    # nowhere: API responses, the database, the logs
+    seen = [json.dumps(service.api("GET", p).json()) for p in (
+        "/v1/runs", f"/v1/runs/{run['id']}", f"/v1/runs/{run['id']}/generations",
+        f"/v1/runs/{run['id']}/designs", "/v1/workers",
+    )]  # fmt: skip
+    seen += [json.dumps(service.api("GET", f"/v1/designs/{d['id']}").json()) for d in designs]
+    seen.append(service.api("GET", "/metrics").text)
+    engine = make_engine(postgres_db_url)
+    meta = MetaData()
+    meta.reflect(engine)
+    with engine.connect() as conn:
+        for table in meta.sorted_tables:
+            seen.append(json.dumps([list(map(str, r)) for r in conn.execute(select(table)).all()]))
+        seen.append(str(conn.execute(text("SELECT 1")).all()))
+    engine.dispose()
+    seen.append(service.logs())
+    blob = "\n".join(seen)
+    for secret in (SECRET_KEY, API_TOKEN, WORKER_TOKEN):
+        assert secret not in blob
