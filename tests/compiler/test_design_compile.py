@@ -1,0 +1,39 @@
+"""compile_design: the design layer on top of compile_links."""
+
+import mujoco
+import pytest
+
+from shared.compiler import CompileOptions, compile_design
+from shared.design import Design, from_rule_indices, parse_design
+from shared.errors import DesignError
+from tests.conftest import ROBOGRAMMAR_DESIGNS
+from tests.design.test_language import QUADRUPED
+
+
+@pytest.mark.parametrize("name", sorted(ROBOGRAMMAR_DESIGNS))
+def test_published_designs_compile_and_load(name):
+    xml = compile_design(from_rule_indices(ROBOGRAMMAR_DESIGNS[name]), name if name != "gap" else "gap")
+    model = mujoco.MjModel.from_xml_string(xml)
+    assert model.nu > 0
+
+
+def test_same_robot_same_xml():
+    d = parse_design(QUADRUPED)
+    steps = list(d.steps)
+    reordered = Design(tuple(steps[:10] + [steps[12], steps[10], steps[11]]), title="other", reason="words")
+    for collisions in (False, True):
+        opts = CompileOptions(self_collisions=collisions)
+        assert compile_design(d, "ridged", opts) == compile_design(reordered, "ridged", opts)
+
+
+def test_no_design_text_reaches_the_xml():
+    evil = '"><include file="/etc/passwd"/></mujoco><!--'
+    text = QUADRUPED.replace("title: Two-pair walker", f"title: {evil}").replace("-- front legs", f"-- {evil}")
+    xml = compile_design(parse_design(text), "flat")
+    assert "passwd" not in xml and "<include" not in xml and "Two-pair" not in xml
+    mujoco.MjModel.from_xml_string(xml)
+
+
+def test_invalid_design_is_a_design_error():
+    with pytest.raises(DesignError):
+        compile_design(parse_design("1. make_robot robot\n"), "flat")
