@@ -2,7 +2,7 @@
 
 Revision ID: 0001
 Revises:
-Create Date: 2026-12-12 16:38:43.421728
+Create Date: 2026-12-12 17:12:02.212014
 """
 
 from alembic import op
@@ -65,6 +65,7 @@ def upgrade() -> None:
         sa.Column("slot", sa.Integer(), nullable=False),
         sa.Column("status", sa.String(length=16), nullable=False),
         sa.Column("attempt", sa.Integer(), nullable=False),
+        sa.Column("taken_at", sa.DateTime(timezone=True), nullable=True),
         sa.Column("design_id", sa.String(length=32), nullable=True),
         sa.Column("text", sa.Text(), nullable=True),
         sa.Column("reasoning", sa.Text(), nullable=True),

@@ -248,6 +248,8 @@ def generate_payload(s: Session, design_row: int, attempt: int, *, now: datetime
         select(Generation).where(Generation.run_id == run.id, Generation.number == row.generation)
     ).one()
     row.updated_at = now  # taken: the sweeper resends only long-untouched generate tasks
+    if row.taken_at is None:
+        row.taken_at = now
     return {
         "design_row": row.id,
         "attempt": attempt,

@@ -137,6 +137,7 @@ class DesignRow(Base):
     slot: Mapped[int] = mapped_column(Integer)
     status: Mapped[str] = mapped_column(String(16), default=DesignStatus.PENDING)
     attempt: Mapped[int] = mapped_column(Integer, default=0)  # generate-task fencing
+    taken_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))  # a generate task started
     design_id: Mapped[str | None] = mapped_column(String(32))
     text: Mapped[str | None] = mapped_column(Text)
     reasoning: Mapped[str | None] = mapped_column(Text)

@@ -16,7 +16,7 @@ import httpx
 import pytest
 import redis
 
-from tests.db.conftest import postgres_db_url  # noqa: F401  (fixture)
+from tests.db.conftest import postgres_db_url  # noqa: F401  (fixture; used by the tests here)
 
 ROOT = Path(__file__).resolve().parents[2]
 REDIS_URL = "redis://127.0.0.1:6379/14"
