@@ -37,7 +37,7 @@ class Sweeper:
     def __init__(self, session_factory, dispatcher, settings) -> None:
         self._args = (session_factory, dispatcher, scheduler.Timers.from_settings(settings))
         self._interval = settings.sweep_s
-        self._resend_after = max(30.0, 4 * settings.heartbeat_s)
+        self._resend_after = settings.resend_s
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="robomorph-sweeper", daemon=True)
 

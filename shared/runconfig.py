@@ -58,6 +58,7 @@ class RunConfig(BaseModel):
     max_attempts: int = Field(
         default=3, ge=1, le=10, description="Evaluation attempts before a design is failed."
     )
+    pictures: bool = Field(default=True, description="Render a picture of every valid design on its terrain.")
 
     @field_validator("grammar")
     @classmethod

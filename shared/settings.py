@@ -41,6 +41,8 @@ class Settings(BaseSettings):
     heartbeat_s: float = Field(default=15.0, gt=0, alias="ROBOMORPH_HEARTBEAT_S")
     dispatch_timeout_s: float = Field(default=600.0, gt=0, alias="ROBOMORPH_DISPATCH_TIMEOUT_S")
     sweep_s: float = Field(default=2.0, gt=0, alias="ROBOMORPH_SWEEP_S")
+    # resend tasks not picked up for this long (messages lost with a broker restart)
+    resend_s: float = Field(default=60.0, gt=0, alias="ROBOMORPH_RESEND_S")
     worker_offline_s: float = Field(default=60.0, gt=0, alias="ROBOMORPH_WORKER_OFFLINE_S")
     max_attempts: int = Field(default=3, ge=1, le=20, alias="ROBOMORPH_MAX_ATTEMPTS")
     eval_soft_time_limit_s: float = Field(default=3300.0, gt=0, alias="ROBOMORPH_EVAL_SOFT_LIMIT_S")

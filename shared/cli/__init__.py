@@ -38,6 +38,9 @@ def _register() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from shared.compiler.render import choose_gl_backend
+
+    choose_gl_backend()  # before anything imports mujoco; child processes inherit it
     _register()
     try:
         app(args=argv, standalone_mode=False)

@@ -41,7 +41,9 @@ def _no_gl(e: BaseException) -> CompileError:
     )
 
 
-def _choose_backend() -> None:
+def choose_gl_backend() -> None:
+    """Headless Linux: default MuJoCo to EGL. Must run before `mujoco` is imported (the
+    CLI calls it first thing), because MuJoCo picks its GL backend at import."""
     if "mujoco" in sys.modules or os.environ.get("MUJOCO_GL"):
         return
     if sys.platform.startswith("linux") and not (
@@ -83,7 +85,7 @@ def render_rgb(
     `camera`: a camera name or id; None uses the compiler's `track` camera when the model
     has one, else MuJoCo's free camera.
     """
-    _choose_backend()
+    choose_gl_backend()
     try:
         import mujoco
     except ImportError:
@@ -103,6 +105,10 @@ def render_rgb(
         camera = (
             "track" if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "track") >= 0 else -1
         )
+    backend = os.environ.get("MUJOCO_GL", "") or "glfw"
+    if backend == "glfw" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        # GLFW without a display makes MuJoCo abort the process: refuse before trying
+        raise _no_gl(RuntimeError("GLFW needs a display and there is none"))
     try:
         renderer = mujoco.Renderer(model, height=height, width=width)
     except ValueError:

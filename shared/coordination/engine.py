@@ -10,6 +10,8 @@ order, which updates Q and the next few-shots exactly as the in-process loop wou
 
 from __future__ import annotations
 
+import base64
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -95,7 +97,42 @@ def generate_proposal(payload: dict, *, generator=None) -> dict:
         problem = compile_problem(proposal.design_text, config)
         if problem is not None:
             out["error_code"], out["error_message"] = problem
+        elif config.pictures:
+            picture = design_picture(proposal.design_text, config)
+            if picture is not None:
+                out["picture_b64"] = picture
     return out
+
+
+_renderer = None  # one thread renders for the whole process: GL contexts belong to a thread
+
+
+def _render(xml: str) -> bytes:
+    global _renderer
+    from concurrent.futures import ThreadPoolExecutor
+
+    from shared.compiler.render import render_png
+
+    with _render_lock:
+        if _renderer is None:
+            _renderer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="render")
+    return _renderer.submit(render_png, xml, width=320, height=240).result(timeout=120)
+
+
+_render_lock = threading.Lock()
+
+
+def design_picture(text: str, config: RunConfig) -> str | None:
+    """A PNG (base64) of the design on its terrain, by whichever worker compiled it; None
+    where no GL backend is available. One render at a time per process (GL contexts)."""
+    try:
+        from shared.compiler import CompileOptions
+        from shared.compiler.design import compile_design
+        xml = compile_design(parse_design(text), config.terrain, CompileOptions(self_collisions=True))
+        png = _render(xml)
+    except Exception:  # no GL, or MuJoCo missing: the design has no picture
+        return None
+    return base64.b64encode(png).decode()
 
 
 def compile_problem(text: str, config: RunConfig) -> tuple[str, str] | None:

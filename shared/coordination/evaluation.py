@@ -10,7 +10,6 @@ Never raises: every failure is a result with a code.
 
 from __future__ import annotations
 
-import base64
 import hashlib
 import math
 import time
@@ -76,10 +75,7 @@ def evaluate_payload(
         )
     except RoboMorphError as exc:
         return _failed(exc.code, exc.one_line())
-    out = result.model_dump(mode="json")
-    if picture:
-        out.update(_picture(eval_xml))
-    return out
+    return result.model_dump(mode="json")
 
 
 def _synthetic(config: RunConfig, plan, seed: int, progress_fn, started: float) -> dict:
@@ -104,13 +100,3 @@ def _synthetic(config: RunConfig, plan, seed: int, progress_fn, started: float) 
         "device": "synthetic",
         "seeds": {"train": seed},
     }
-
-
-def _picture(xml: str) -> dict:
-    """A picture of the design on its terrain, where a GL backend is available."""
-    try:
-        from shared.compiler.render import render_png
-
-        return {"picture_b64": base64.b64encode(render_png(xml, width=320, height=240)).decode()}
-    except Exception:  # no GL here: the design simply has no picture
-        return {}

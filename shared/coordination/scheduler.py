@@ -280,6 +280,8 @@ def record_proposal(
         _record_llm_call(s, run, row, usage, now=now)
     checked = engine.check_proposal(proposal, config)
     row.text = checked.text
+    if checked.ok and proposal.get("picture_b64"):
+        row.picture = _decode_picture(proposal["picture_b64"])
     if not checked.ok:
         row.status = DesignStatus.INVALID
         row.error_code, row.error_message = checked.error_code, _clip(checked.error_message, 5000)
@@ -460,10 +462,7 @@ def complete_evaluation(
     result = dict(result)
     picture = result.pop("picture_b64", None)
     if picture is not None and row.picture is None:
-        try:
-            row.picture = base64.b64decode(picture, validate=True)
-        except (binascii.Error, ValueError):
-            pass  # a broken picture is no reason to lose a result
+        row.picture = _decode_picture(picture)
     ok = result.get("status") == "ok" and _finite(result.get("fitness"))
     ev.finished_at = now
     ev.result = result
@@ -489,6 +488,13 @@ def complete_evaluation(
     if run.status == RunStatus.CANCELLING:
         return _finish_cancelling(s, run, now=now)
     return _maybe_advance(s, run, ev.generation, now=now) + dispatch_evaluations(s, now=now)
+
+
+def _decode_picture(data: str) -> bytes | None:
+    try:
+        return base64.b64decode(data, validate=True)
+    except (binascii.Error, ValueError, TypeError):
+        return None  # a broken picture is no reason to lose a result
 
 
 def _finite(x: Any) -> bool:

@@ -18,8 +18,8 @@ from shared.grammar.rewrite import (
     Graph,
     Match,
     Node,
-    apply_rule,
     applicable_matches,
+    apply_rule,
     initial_graph,
     is_complete,
 )

@@ -43,9 +43,26 @@ class LoadedModel:
     def nu(self) -> int:
         return int(self.mj_model.nu)
 
-    def fresh_model(self) -> mujoco.MjModel:
-        """A new MjModel from the same XML (for code that edits or owns its model)."""
-        return mujoco.MjModel.from_xml_string(self.xml)
+    def fresh_model(self, *, head_sensor: bool = False) -> mujoco.MjModel:
+        """A new MjModel from the same XML (for code that edits or owns its model);
+        `head_sensor` adds a `framepos` sensor on the head site (sensordata[0:3])."""
+        return compile_xml(self.xml, head_sensor=head_sensor)
+
+
+def compile_xml(xml: str, *, head_sensor: bool = False) -> mujoco.MjModel:
+    """MuJoCo's compiler with `fusestatic`: welded (jointless) bodies are merged into their
+    parent. The physics is the same; the kinematic tree is shallower, which MJX's
+    per-depth-level scans (and XLA's compile time) pay for."""
+    spec = mujoco.MjSpec.from_string(xml)
+    spec.compiler.fusestatic = True
+    if head_sensor:
+        spec.add_sensor(
+            name="robomorph_head_pos",
+            type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            objname=HEAD_SITE,
+        )
+    return spec.compile()
 
 
 def load_model(xml: str) -> LoadedModel:
@@ -56,7 +73,7 @@ def load_model(xml: str) -> LoadedModel:
     ctrlrange -1..1, ...).
     """
     try:
-        m = mujoco.MjModel.from_xml_string(xml)
+        m = compile_xml(xml)
     except Exception as e:  # mujoco raises ValueError with the parser's message
         raise SimulationError(f"MuJoCo rejected the model: {e}", code="model_rejected") from e
 

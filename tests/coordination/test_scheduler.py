@@ -16,7 +16,7 @@ TIMERS = scheduler.Timers(lease_s=30, dispatch_timeout_s=60, generate_timeout_s=
 def config(**evo) -> RunConfig:
     base = dict(generator="mutation", generations=2, population=4, k=2, seed=5)
     base.update(evo)
-    return RunConfig(evaluator="synthetic", controller="mppi", preset="smoke", evolution=EvolutionConfig(**base))
+    return RunConfig(evaluator="synthetic", controller="mppi", preset="smoke", pictures=False, evolution=EvolutionConfig(**base))
 
 
 def tx(sessions, fn):
@@ -52,7 +52,7 @@ def evaluate(sessions, clock, task, worker="w1"):
     payload = tx(sessions, lambda s: scheduler.claim_evaluation(s, task.evaluation, task.attempt, worker, claim_id="c", now=clock(), timers=TIMERS))
     if payload is None:
         return []
-    result = evaluate_payload(payload, picture=False)
+    result = evaluate_payload(payload)
     return tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, result, now=clock()))
 
 
@@ -111,7 +111,7 @@ def test_duplicate_and_stale_deliveries_have_one_effect(sessions, clock):
     assert payload is not None
     # a duplicate message (another execution) cannot claim the running attempt
     assert tx(sessions, lambda s: scheduler.claim_evaluation(s, task.evaluation, task.attempt, "w1", claim_id="b", now=clock(), timers=TIMERS)) is None
-    result = evaluate_payload(payload, picture=False)
+    result = evaluate_payload(payload)
     tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, result, now=clock()))
     bogus = dict(result, fitness=-99.0)
     tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, bogus, now=clock()))

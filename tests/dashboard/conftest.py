@@ -71,7 +71,7 @@ def png(width: int = 240, height: int = 180) -> bytes:
 def run_config(**evolution) -> RunConfig:
     top = {k: evolution.pop(k) for k in ("name", "experiment") if k in evolution}
     evo = dict(generator="mutation", generations=2, population=3) | evolution
-    return RunConfig(evaluator="synthetic", controller="mppi", preset="smoke", evolution=EvolutionConfig(**evo), **top)  # fmt: skip
+    return RunConfig(evaluator="synthetic", controller="mppi", preset="smoke", pictures=False, evolution=EvolutionConfig(**evo), **top)  # fmt: skip
 
 
 class Recorder:
@@ -131,7 +131,7 @@ class Bench:
         ))  # fmt: skip
 
     def complete(self, task, payload: dict, extra: dict | None = None) -> list:
-        result = evaluate_payload(payload, picture=False) | (extra or {})
+        result = evaluate_payload(payload) | (extra or {})
         return self.tx(lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, result, now=self.now()))  # fmt: skip
 
     def evaluate(self, task, extra: dict | None = None) -> list:

@@ -17,7 +17,7 @@ from tests.e2e.conftest import REDIS_URL
 
 def run_config(population=4, generations=2, seconds=2.0, **overrides):
     return {
-        "terrain": "flat", "controller": "mppi", "preset": "smoke", "evaluator": "synthetic",
+        "terrain": "flat", "controller": "mppi", "preset": "smoke", "evaluator": "synthetic", "pictures": False,
         "sim_overrides": {"synthetic_seconds": seconds, **overrides.pop("sim", {})},
         "evolution": {"generator": "mutation", "generations": generations, "population": population, "k": 2, "seed": 3},
         **overrides,

@@ -24,7 +24,7 @@ def test_llm_run_records_every_outcome_and_leaks_no_secret(service, postgres_db_
         service.gpu_worker("cpu0")
         service.wait(lambda: len(service.api("GET", "/v1/workers").json()) == 2, 90, "workers registered")
         body = {
-            "terrain": "flat", "controller": "mppi", "preset": "smoke", "evaluator": "synthetic",
+            "terrain": "flat", "controller": "mppi", "preset": "smoke", "evaluator": "synthetic", "pictures": False,
             "evolution": {"generator": "llm", "llm_base_url": llm.base_url, "llm_model": "gpt-4o",
                           "generations": 2, "population": 3, "k": 2, "seed": 1},
         }  # fmt: skip

@@ -36,6 +36,7 @@ def test_a_run_completes_across_processes_and_matches_embedded(service, postgres
         rows = s.scalars(select(DesignRow).where(DesignRow.run_id == run["id"]).order_by(DesignRow.generation, DesignRow.slot)).all()
         assert len(rows) == 12
         workers = set()
+        assert all(r.picture and r.picture.startswith(b"\x89PNG") for r in rows if r.design_id), "a picture of every valid design"
         for row in rows:
             evs = s.scalars(select(Evaluation).where(Evaluation.design_row == row.id)).all()
             if row.status == "evaluated":

@@ -33,7 +33,7 @@ def api(request):
 
 def small_run(**evolution):
     evo = {"generator": "mutation", "population": 2, "generations": 1, **evolution}
-    return {"terrain": "flat", "controller": "mppi", "preset": "smoke", "evaluator": "synthetic", "evolution": evo}
+    return {"terrain": "flat", "controller": "mppi", "preset": "smoke", "evaluator": "synthetic", "pictures": False, "evolution": evo}
 
 
 def test_create_run_returns_201_and_dispatches_after_commit(api):
@@ -127,7 +127,7 @@ def test_worker_flow_through_the_internal_api(api):
     assert beat == {"ok": True, "cancel": False}
     workers = api.get("/v1/workers").json()
     assert workers[0]["current_tasks"][0]["progress"] == {"env_steps": 5}
-    result = evaluate_payload(claim["task"], picture=False)
+    result = evaluate_payload(claim["task"])
     for _ in range(2):  # a retried delivery is harmless
         api.post(f"/v1/internal/evaluations/{ev_task.evaluation}/complete",
                  json={"attempt": ev_task.attempt, "worker": "cpu0", "result": result}, headers=WORKER)  # fmt: skip

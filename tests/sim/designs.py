@@ -30,8 +30,8 @@ SEQUENCES = {
                9, 8],
     "ridged": [0, 7, 1, 13, 1, 2, 16, 12, 13, 6, 4, 19, 4, 17, 5, 3, 2, 16, 4, 5, 18, 9, 8,
                9, 9, 8],
-    # A two-segment body with one leg pair ending in wheels (rule 20, velocity servos).
-    "wheels": [0, 7, 1, 6, 10, 2, 3, 16, 20],
+    # Two segments: front legs ending in wheels (rule 20, velocity servos), rear legs.
+    "wheels": [0, 1, 7, 6, 13, 2, 16, 8, 20, 2, 16, 9, 5],
 }  # fmt: skip
 
 # RoboGrammar world (x forward, y up, z lateral) after its 180-degree turn about y,

@@ -1,0 +1,169 @@
+"""Simulation settings: one frozen `SimConfig` per evaluation, and named presets.
+
+The paper (§Experimental Setup) fixes: Brax SAC, actor and critic 2×256 ReLU MLPs, Adam,
+batch 256, 10^6 environment steps per design, the same hyper-parameters for every design,
+fitness = mean over N = 128 rollouts (eq. 2). Everything else here is our choice; the field
+comments say where a value comes from. A preset is only a named set of values; every value
+is stored with each result (`EvaluationResult.config`). No JAX is imported here.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from shared.errors import NotFoundError
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class SACConfig(_Frozen):
+    """Brax SAC settings the paper leaves open."""
+
+    tau: float = Field(0.005, gt=0, le=1)  # target-network averaging (SAC paper)
+    reward_scaling: float = 1.0
+    min_replay_size: int = Field(8192, ge=0)  # random-policy prefill (Playground's value)
+    max_replay_size: int = Field(1_000_000, gt=0)  # = the paper's step budget
+
+
+class PPOConfig(_Frozen):
+    """Brax PPO settings (mujoco_playground's locomotion defaults; not in the paper)."""
+
+    entropy_cost: float = 1e-2
+    unroll_length: int = Field(20, gt=0)
+    num_minibatches: int = Field(32, gt=0)
+    num_updates_per_batch: int = Field(4, gt=0)
+    gae_lambda: float = Field(0.95, gt=0, le=1)
+    clipping_epsilon: float = Field(0.3, gt=0)
+    max_grad_norm: float | None = 1.0
+
+
+class MPPIConfig(_Frozen):
+    """RoboGrammar's MPPI (ROBOGRAMMAR.md §4), with its time scales kept.
+
+    RoboGrammar holds each input for 16 physics steps of 1/240 s (15 Hz) over a horizon of
+    16 inputs (1.07 s). Here one input is held for `hold_steps` control steps of
+    n_frames × timestep = 0.02 s, so 3 gives 16.7 Hz and a 0.96 s horizon.
+    """
+
+    kappa: float = Field(1.0, gt=0)  # weights exp(kappa (R - max R))
+    discount: float = Field(0.99, gt=0, le=1)  # per plan step
+    horizon: int = Field(16, gt=1)  # plan steps
+    hold_steps: int = Field(3, gt=0)  # control steps per plan step
+    first_samples: int = Field(512, gt=0)  # samples for the first plan
+    samples: int = Field(64, gt=0)  # samples for every replan
+    history_noise: float = Field(0.05, ge=0)  # even samples: periodic history + noise
+    warm_start_noise: float = Field(0.25, ge=0)  # odd samples: current plan + noise
+    episodes: int = Field(1, gt=0)  # closed-loop episodes in the fitness (RoboGrammar: 1)
+    backend: Literal["auto", "native", "mjx"] = "auto"  # auto: native MuJoCo on a CPU
+    threads: int | None = Field(None, gt=0)  # native rollout threads (None: all cores)
+
+    @model_validator(mode="after")
+    def _first_covers_replans(self) -> MPPIConfig:
+        if self.first_samples < self.samples:
+            raise ValueError("mppi.first_samples must be >= mppi.samples")
+        return self
+
+
+class SimConfig(_Frozen):
+    """Everything that decides a fitness value. Defaults are the `paper` preset."""
+
+    preset: str | None = None  # the preset these values started from (provenance only)
+    controller: str = "sac"  # a name in shared.sim.controllers (sac, ppo, mppi, zero, ...)
+
+    # environment (shared.sim.env)
+    episode_length: int = Field(1000, gt=0)  # control steps; see docs below
+    n_frames: int = Field(4, gt=0)  # physics steps per control step (4 × 0.005 s = 0.02 s)
+    reset_noise_scale: float = Field(0.05, ge=0)  # uniform noise on hinge angles, velocities
+    min_head_height_ratio: float = Field(0.25, ge=0)  # unhealthy below this × rest height
+
+    # learning (sac, ppo): the paper's budget and networks
+    num_timesteps: int = Field(1_000_000, gt=0)
+    num_envs: int = Field(128, gt=0)
+    batch_size: int = Field(256, gt=0)
+    learning_rate: float = Field(3e-4, gt=0)  # Adam, actor and critic
+    discounting: float = Field(0.99, gt=0, le=1)
+    grad_updates_per_step: int = Field(32, gt=0)  # SAC: 128 envs × 7813 steps → 250k updates
+    hidden_layers: tuple[int, ...] = (256, 256)  # actor and critic, ReLU (paper)
+    normalize_observations: bool = True
+    num_evals: int = Field(5, gt=0)  # points on the training curve (brax's evaluator)
+    train_eval_envs: int = Field(16, gt=0)  # episodes per training-curve point
+
+    # fitness (eq. 2)
+    eval_rollouts: int = Field(128, gt=0)  # N
+    max_nonfinite_fraction: float = Field(0.0, ge=0, le=1)  # diverged rollouts tolerated
+    time_limit_s: float = Field(3600.0, gt=0)  # whole evaluation; over it -> failed "timeout"
+
+    sac: SACConfig = SACConfig()
+    ppo: PPOConfig = PPOConfig()
+    mppi: MPPIConfig = MPPIConfig()
+
+    @field_validator("controller")
+    @classmethod
+    def _known_controller(cls, name: str) -> str:
+        from shared.sim.controllers import controller_names
+
+        names = controller_names()
+        if name not in names:
+            raise ValueError(f"unknown controller {name!r}; valid: {', '.join(names)}")
+        return name
+
+
+# Episode length. The paper does not state it. It trains with Brax SAC on a custom MJX env,
+# and brax's locomotion environments and training notebooks use episode_length=1000, which
+# is also what a 10^6-step budget divides into (1000 episodes): most likely the paper's
+# setting. RoboGrammar used 128 control steps (8.5 s); 1000 × 0.02 s = 20 s here.
+PRESETS: dict[str, dict[str, Any]] = {
+    # The paper's budget (SAC, 10^6 env steps, batch 256, N = 128).
+    "paper": {},
+    # About a tenth of the paper's budget, same task and fitness definition.
+    "fast": dict(
+        num_timesteps=100_000,
+        num_evals=3,
+        eval_rollouts=32,
+        time_limit_s=1200.0,
+        sac=dict(min_replay_size=4096, max_replay_size=100_000),
+    ),
+    # Seconds of stepping on a CPU (XLA compilation dominates): tests and demos only.
+    "smoke": dict(
+        episode_length=100,
+        num_timesteps=2048,
+        num_envs=16,
+        batch_size=64,
+        grad_updates_per_step=2,
+        hidden_layers=(32, 32),
+        num_evals=1,
+        train_eval_envs=4,
+        eval_rollouts=8,
+        time_limit_s=600.0,
+        sac=dict(min_replay_size=256, max_replay_size=4096),
+        ppo=dict(unroll_length=8, num_minibatches=4, num_updates_per_batch=2),
+        mppi=dict(first_samples=128, samples=32, horizon=12),
+    ),
+}
+
+
+def preset_names() -> tuple[str, ...]:
+    return tuple(PRESETS)
+
+
+def preset(name: str, **overrides: Any) -> SimConfig:
+    """The named preset with `overrides` applied (sub-config dicts are merged key by key).
+
+    Raises NotFoundError (`unknown_preset`) listing the valid names.
+    """
+    if name not in PRESETS:
+        raise NotFoundError(
+            f"unknown simulation preset {name!r}; valid: {', '.join(PRESETS)}",
+            code="unknown_preset",
+        )
+    values: dict[str, Any] = {k: (dict(v) if isinstance(v, dict) else v) for k, v in PRESETS[name].items()}
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(values.get(key), dict):
+            values[key] = {**values[key], **value}
+        else:
+            values[key] = value
+    return SimConfig(preset=name, **values)

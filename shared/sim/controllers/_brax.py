@@ -1,0 +1,83 @@
+"""What the brax-trained controllers (sac, ppo) share: the two envs, the training-curve
+progress callback, and the deterministic fitness rollouts of the trained policy.
+Private module: not a controller."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import jax
+import numpy as np
+
+from shared.errors import SimulationError
+from shared.sim import compat
+from shared.sim.env import LocomotionEnv
+from shared.sim.fitness import make_policy_fitness
+from shared.sim.task import ControllerRun, Task
+
+EVAL_SEED_OFFSET = 10_000  # fitness rollouts use seed + this: never the training streams
+
+
+def make_envs(task: Task) -> tuple[LocomotionEnv, LocomotionEnv]:
+    """(training env: self-collisions off, evaluation env: self-collisions on)."""
+    compat.install()
+    c = task.config
+    kwargs = dict(
+        n_frames=c.n_frames,
+        reset_noise_scale=c.reset_noise_scale,
+        min_head_height_ratio=c.min_head_height_ratio,
+    )
+    return LocomotionEnv(task.train_model, **kwargs), LocomotionEnv(task.eval_model, **kwargs)
+
+
+def curve_recorder(task: Task) -> tuple[Callable[[int, dict], None], list[tuple[int, float]]]:
+    """A brax `progress_fn` that records (step, eval episode return), reports progress,
+    and stops training (by raising) on a non-finite reward or past the deadline."""
+    curve: list[tuple[int, float]] = []
+    total = task.config.num_timesteps
+
+    def progress(step: int, metrics: dict) -> None:
+        reward = float(np.asarray(metrics.get("eval/episode_reward", np.nan)))
+        curve.append((int(step), reward))
+        task.report("train", int(step), total, reward)
+        if not math.isfinite(reward):
+            raise SimulationError(
+                f"training produced a non-finite evaluation reward at step {step}",
+                code="nan_reward",
+            )
+        task.check_deadline("training")
+
+    return progress, curve
+
+
+def evaluate_policy(
+    task: Task,
+    eval_env: LocomotionEnv,
+    make_policy: Callable,
+    params: object,
+    *,
+    curve: list[tuple[int, float]],
+    train_s: float,
+) -> ControllerRun:
+    """Eq. 2 rollouts of the trained policy, deterministic, on the evaluation model."""
+    task.check_deadline("training")
+    c = task.config
+    t0 = time.monotonic()
+    fitness = make_policy_fitness(
+        eval_env, make_policy, episode_length=c.episode_length, num_rollouts=c.eval_rollouts
+    )
+    eval_seed = task.seed + EVAL_SEED_OFFSET
+    returns, lengths, bad = jax.device_get(fitness(params, jax.random.PRNGKey(eval_seed)))
+    steps = int(np.sum(lengths))
+    task.report("evaluate", steps, steps, float(np.mean(returns / np.maximum(lengths, 1))))
+    return ControllerRun(
+        returns=np.asarray(returns, np.float64),
+        lengths=np.asarray(lengths, np.int64),
+        nonfinite=np.asarray(bad, bool),
+        training_curve=tuple(curve),
+        train_s=train_s,
+        eval_s=time.monotonic() - t0,
+        eval_seed=eval_seed,
+    )

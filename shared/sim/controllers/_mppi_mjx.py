@@ -1,0 +1,95 @@
+"""MPPI's MJX engine: batched planning rollouts and the executed episode on MJX.
+Private module of `mppi` (not a controller)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from shared.sim import compat
+from shared.sim.controllers.mppi import run_episode
+from shared.sim.env import LocomotionEnv, put_model, quat_to_mat
+from shared.sim.model import LoadedModel
+from shared.sim.task import Task
+
+
+class MjxRollouts:
+    """Returns of open-loop plans from one state: `vmap` over plans of a `scan` over plan
+    steps of a `scan` over physics steps, jitted once per sample count. Same definition
+    as `NativeRollouts`: Σ_j γ^j (x_{j+1} - x_j) / timestep, x_j the head's x."""
+
+    def __init__(self, model: LoadedModel, *, n_frames: int, hold: int, discount: float) -> None:
+        self.mx = put_model(model)
+        m = model.mj_model
+        self.k = int(hold) * int(n_frames)
+        self.timestep = float(m.opt.timestep)
+        self.discount = float(discount)
+        head_on_root = int(m.site_bodyid[model.head_site]) == model.root_body
+        offset = jnp.asarray(m.site_pos[model.head_site], jnp.float32)
+        site = model.head_site
+
+        def head_x(d: mjx.Data) -> jax.Array:
+            if head_on_root:
+                return d.qpos[0] + (quat_to_mat(d.qpos[3:7]) @ offset)[0]
+            return mjx.kinematics(self.mx, d).site_xpos[site, 0]
+
+        def returns(qpos, qvel, warmstart, plans):
+            d0 = mjx.make_data(self.mx).replace(qpos=qpos, qvel=qvel, qacc_warmstart=warmstart)
+            x0 = head_x(d0)
+
+            def one(plan):
+                def plan_step(d, u):
+                    d = d.replace(ctrl=u)
+                    d, _ = jax.lax.scan(lambda d, _: (mjx.step(self.mx, d), None), d, None, self.k)
+                    return d, head_x(d)
+
+                _, xs = jax.lax.scan(plan_step, d0, plan)
+                gains = jnp.diff(jnp.concatenate([x0[None], xs])) / self.timestep
+                ret = gains @ (self.discount ** jnp.arange(plan.shape[0]))
+                return jnp.where(jnp.isfinite(ret), ret, -jnp.inf)
+
+            return jax.vmap(one)(plans)
+
+        self._returns = jax.jit(returns)
+
+    def returns(self, d: mjx.Data | object, plans: np.ndarray) -> np.ndarray:
+        """`d` has qpos, qvel and qacc_warmstart (an mjx.Data or a native MjData)."""
+        out = self._returns(
+            jnp.asarray(d.qpos, jnp.float32),
+            jnp.asarray(d.qvel, jnp.float32),
+            jnp.asarray(d.qacc_warmstart, jnp.float32),
+            jnp.asarray(plans, jnp.float32),
+        )
+        return np.asarray(out, np.float64)
+
+
+def run_mjx_episodes(task: Task, *, on_plan) -> tuple[list[float], list[int], list[bool]]:
+    """MPPI episodes with planning and execution on MJX (one episode at a time)."""
+    compat.install()
+    c, cfg = task.config, task.config.mppi
+    env = LocomotionEnv(
+        task.eval_model,
+        n_frames=c.n_frames,
+        reset_noise_scale=c.reset_noise_scale,
+        min_head_height_ratio=c.min_head_height_ratio,
+    )
+    planner = MjxRollouts(task.train_model, n_frames=c.n_frames, hold=cfg.hold_steps, discount=cfg.discount)
+    reset, env_step = jax.jit(env.reset), jax.jit(env.step)
+    returns, lengths, bad = [], [], []
+    for e in range(cfg.episodes):
+        rng = np.random.default_rng([task.seed, e])
+        state = [reset(jax.random.PRNGKey(int(rng.integers(2**31))))]
+
+        def step(u: np.ndarray) -> tuple[float, bool, bool]:
+            s = env_step(state[0], jnp.asarray(u, jnp.float32))
+            state[0] = s
+            return float(s.reward), bool(s.done > 0), bool(s.metrics["nonfinite"] > 0)
+
+        ret, n, b = run_episode(
+            step, lambda plans: planner.returns(state[0].pipeline_state, plans), nu=env.action_size,
+            cfg=cfg, episode_length=c.episode_length, rng=rng, on_plan=on_plan,
+        )  # fmt: skip
+        returns.append(ret), lengths.append(n), bad.append(b)
+    return returns, lengths, bad

@@ -1,0 +1,48 @@
+"""The passive baseline: every actuator at 0 for the whole episode, no learning.
+
+What a design scores by falling, sliding or rolling on its own: the floor any controller
+has to beat. Runs `eval_rollouts` episodes (eq. 2's N) of native MuJoCo on the evaluation
+model; no JAX, no compilation.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from shared.sim.native import NativeEnv
+from shared.sim.task import ControllerRun, Task
+
+
+def run(task: Task) -> ControllerRun:
+    c = task.config
+    env = NativeEnv(
+        task.eval_model,
+        n_frames=c.n_frames,
+        reset_noise_scale=c.reset_noise_scale,
+        min_head_height_ratio=c.min_head_height_ratio,
+    )
+    zero = np.zeros(env.m.nu)
+    t0 = time.monotonic()
+    returns, lengths, bad = [], [], []
+    for i in range(c.eval_rollouts):
+        env.reset(np.random.default_rng([task.seed, i]))
+        total, n, diverged = 0.0, 0, False
+        while n < c.episode_length:
+            r = env.step(zero)
+            total, n = total + r.reward, n + 1
+            if r.done:
+                diverged = r.nonfinite
+                break
+        returns.append(total), lengths.append(n), bad.append(diverged)
+        task.check_deadline("evaluation")
+        task.report("evaluate", (i + 1) * c.episode_length, c.eval_rollouts * c.episode_length)
+    return ControllerRun(
+        returns=np.asarray(returns, np.float64),
+        lengths=np.asarray(lengths, np.int64),
+        nonfinite=np.asarray(bad, bool),
+        eval_s=time.monotonic() - t0,
+        eval_seed=task.seed,
+        device="cpu:native-mujoco",
+    )

@@ -1,0 +1,195 @@
+"""One locomotion environment for every design, on MJX (paper §Experimental Setup, eq. 1).
+
+`LocomotionEnv(xml)` implements brax's `Env` interface over a plain `mjx.Model`, in the
+style of mujoco_playground's `MjxEnv`, rather than subclassing brax's `PipelineEnv`:
+
+* one `MjModel` compiled from the XML serves MJX, the native MuJoCo paths (MPPI on a CPU,
+  the pre-flight) and the tests, because brax's loader fuses jointless bodies (renaming
+  them) and edits the MjModel's ranges in place;
+* the state is `mjx.Data` and the model a plain `mjx.Model` pytree, which is what a
+  training loop that takes the model as a jit argument (MJX_BRAX.md §3.4) or MJX-Warp
+  needs later; brax's `System` adds fields nothing here uses.
+brax's trainers only need `reset`, `step`, `observation_size`, `action_size`, `backend`.
+
+Observation (10 + 2·n_hinges floats). The paper's state is every joint's position and
+velocity; a free-floating robot also needs to sense how it is lying to balance, so the
+root's state is added in its own frame (invariant to where it is and which way it faces):
+  root height (1), gravity direction in the root frame (3), root linear velocity in the
+  root frame (3), root angular velocity (3), hinge positions, hinge velocities.
+
+Action: one value per actuator in (-1, 1), clipped and written to `ctrl` (the contract
+gives every actuator ctrlrange -1..1: torque motors, wheel velocity servos).
+
+Reward (eq. 1): forward (+x) velocity of the `head` site over the control step,
+(x_head(t+1) - x_head(t)) / dt, with dt = n_frames physics steps; positions come from a
+kinematics pass after the step, so they belong to the new state. A non-finite step gives
+reward 0 and a zeroed observation (so NaN never reaches a replay buffer) and ends the
+episode.
+
+Termination ("unhealthy", paper: "based on z-height"): head height below
+`min_head_height_ratio` × its rest height, or the root's rest-pose up axis pointing below
+the horizon (upside down), or a non-finite state. Episode length is not the env's business:
+brax's EpisodeWrapper and the fitness loop truncate at `SimConfig.episode_length`.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from brax.envs.base import Env, State
+from mujoco import mjx
+
+from shared.errors import SimulationError
+from shared.sim.model import LoadedModel, load_model
+
+FREE_QPOS = 7  # free joint: 3 position + 4 quaternion
+FREE_QVEL = 6
+
+
+def put_model(model: LoadedModel) -> mjx.Model:
+    """`mjx.put_model` with MJX's refusals mapped to `SimulationError("mjx_unsupported")`."""
+    try:
+        return mjx.put_model(model.fresh_model())
+    except NotImplementedError as e:
+        raise SimulationError(f"MJX cannot simulate this model: {e}", code="mjx_unsupported") from e
+    except Exception as e:
+        raise SimulationError(f"MJX rejected the model: {e}", code="mjx_unsupported") from e
+
+
+class LocomotionEnv(Env):
+    """Forward-locomotion task for any contract-following XML (see module docstring)."""
+
+    def __init__(
+        self,
+        xml: str | LoadedModel,
+        *,
+        n_frames: int = 4,
+        reset_noise_scale: float = 0.05,
+        min_head_height_ratio: float = 0.25,
+        min_up_z: float = 0.0,
+    ) -> None:
+        self.model = xml if isinstance(xml, LoadedModel) else load_model(xml)
+        self.mjx_model = put_model(self.model)
+        self.n_frames = int(n_frames)
+        self.reset_noise_scale = float(reset_noise_scale)
+        self.min_head_z = float(min_head_height_ratio * self.model.head_z0)
+        self.min_up_z = float(min_up_z)
+        m = self.model.mj_model
+        self._qpos0 = jnp.asarray(m.qpos0, dtype=jnp.float32)
+        self._up_local = jnp.asarray(self.model.up_local, dtype=jnp.float32)
+        self._head = self.model.head_site
+        self._root = self.model.root_body
+        # The contract puts `head` on the root body: its pose then follows from qpos
+        # alone, which saves a kinematics pass (≈3.5 s of XLA compile on a CPU) per program.
+        self._head_on_root = int(m.site_bodyid[self._head]) == self._root
+        self._head_offset = jnp.asarray(m.site_pos[self._head], dtype=jnp.float32)
+
+    # -- brax Env interface ---------------------------------------------------------------
+
+    @property
+    def dt(self) -> float:
+        return float(self.model.mj_model.opt.timestep) * self.n_frames
+
+    @property
+    def observation_size(self) -> int:
+        # brax's default runs reset() eagerly, op by op: ~40 s per model on a CPU.
+        return int(jax.eval_shape(self.reset, jax.random.PRNGKey(0)).obs.shape[-1])
+
+    @property
+    def action_size(self) -> int:
+        return self.model.nu
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    def reset(self, rng: jax.Array) -> State:
+        m = self.mjx_model
+        k_pos, k_vel = jax.random.split(rng)
+        s = self.reset_noise_scale
+        nq, nv = self._qpos0.shape[0], m.nv
+        hinge_noise = jax.random.uniform(k_pos, (nq - FREE_QPOS,), minval=-s, maxval=s)
+        qpos = self._qpos0.at[FREE_QPOS:].add(hinge_noise)
+        qvel = jax.random.uniform(k_vel, (nv,), minval=-s, maxval=s)
+        data = mjx.make_data(m).replace(qpos=qpos, qvel=qvel)
+        if not self._head_on_root:
+            data = mjx.kinematics(m, data)
+        zero = jnp.zeros(())
+        head, _ = self._head_and_root_rot(data)
+        metrics = {"head_vx": zero, "head_z": head[2], "nonfinite": zero}
+        return State(data, self._obs(data), zero, zero, metrics, {})
+
+    def step(self, state: State, action: jax.Array) -> State:
+        m = self.mjx_model
+        before = state.pipeline_state
+        ctrl = jnp.clip(action, -1.0, 1.0)
+
+        def physics_step(d, _):
+            return mjx.step(m, d), None
+
+        data, _ = jax.lax.scan(physics_step, before.replace(ctrl=ctrl), None, self.n_frames)
+        if not self._head_on_root:
+            data = mjx.kinematics(m, data)  # positions of the new state, not the last substep
+
+        head0, _ = self._head_and_root_rot(before)
+        head, rot = self._head_and_root_rot(data)
+        vx = (head[0] - head0[0]) / self.dt
+        finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+        finite = finite & jnp.isfinite(vx)
+        up_z = (rot @ self._up_local)[2]
+        unhealthy = (head[2] < self.min_head_z) | (up_z < self.min_up_z) | ~finite
+
+        obs = self._obs(data)
+        obs = jnp.where(finite & jnp.all(jnp.isfinite(obs)), obs, jnp.zeros_like(obs))
+        reward = jnp.where(finite, vx, 0.0)
+        done = unhealthy.astype(jnp.float32)
+        metrics = dict(state.metrics)  # wrappers (brax's EvalWrapper) add their own keys
+        metrics.update(
+            head_vx=reward,
+            head_z=jnp.where(finite, head[2], 0.0),
+            nonfinite=(~finite).astype(jnp.float32),
+        )
+        return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics)
+
+    # -- observation ----------------------------------------------------------------------
+
+    def _head_and_root_rot(self, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
+        """World position of the head site and the root's rotation (root frame -> world)."""
+        if not self._head_on_root:
+            return data.site_xpos[self._head], data.xmat[self._root]
+        rot = quat_to_mat(data.qpos[3:7])
+        return data.qpos[0:3] + rot @ self._head_offset, rot
+
+    def _obs(self, data: mjx.Data) -> jax.Array:
+        _, rot = self._head_and_root_rot(data)
+        gravity_local = rot.T @ jnp.array([0.0, 0.0, -1.0])
+        lin_vel_local = rot.T @ data.qvel[0:3]  # free joint: linear velocity in world frame
+        ang_vel_local = data.qvel[3:6]  # free joint: angular velocity in the body frame
+        return jnp.concatenate(
+            [
+                data.qpos[2:3],
+                gravity_local,
+                lin_vel_local,
+                ang_vel_local,
+                data.qpos[FREE_QPOS:],
+                data.qvel[FREE_QVEL:],
+            ]
+        )
+
+
+def quat_to_mat(q: jax.Array) -> jax.Array:
+    """Rotation matrix of a (w, x, y, z) quaternion, normalised first (as MuJoCo does)."""
+    w, x, y, z = q / jnp.linalg.norm(q)
+    return jnp.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def observation_size_for(model: LoadedModel) -> int:
+    """Observation length without building an env: 10 + 2 × hinges."""
+    return 10 + 2 * model.n_hinges
+

@@ -1,0 +1,89 @@
+"""Process-level JAX set-up and provenance: the persistent compilation cache, an XLA
+compile-time meter, the device name and library versions.
+
+This is the impure shell of the package: it reads one environment variable
+(`ROBOMORPH_JAX_CACHE`) and changes JAX's global configuration.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from importlib import metadata
+from pathlib import Path
+
+import jax
+
+CACHE_ENV = "ROBOMORPH_JAX_CACHE"  # a directory, or "off"
+DEFAULT_CACHE_DIR = Path.home() / ".cache" / "robomorph" / "jax"
+_BACKEND_COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+
+_lock = threading.Lock()
+_cache_dir: str | None = None
+_compile_seconds = 0.0
+_meter_installed = False
+
+
+def enable_compilation_cache(cache_dir: str | os.PathLike | None = None) -> str | None:
+    """Turn on JAX's persistent compilation cache (every program, however small).
+
+    `cache_dir` None means `$ROBOMORPH_JAX_CACHE`, else ~/.cache/robomorph/jax; "off"
+    disables it. The first call in a process decides. Returns the directory in use.
+
+    The cache only helps for an identical model (re-evaluations, retries): brax closes over
+    the model, so its arrays are HLO constants and a new design misses (MJX_BRAX.md §3.3).
+    """
+    global _cache_dir
+    with _lock:
+        if _cache_dir is not None:
+            return _cache_dir or None
+        chosen = str(cache_dir) if cache_dir is not None else os.environ.get(CACHE_ENV, "")
+        if chosen.lower() == "off":
+            _cache_dir = ""
+            return None
+        path = Path(chosen) if chosen else DEFAULT_CACHE_DIR
+        path.mkdir(parents=True, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", str(path))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+        _cache_dir = str(path)
+        return _cache_dir
+
+
+def _on_duration(event: str, duration: float, **_: object) -> None:
+    global _compile_seconds
+    if event == _BACKEND_COMPILE_EVENT:
+        with _lock:
+            _compile_seconds += duration
+
+
+def compile_seconds() -> float:
+    """XLA backend-compile seconds spent in this process so far (take differences)."""
+    global _meter_installed
+    with _lock:
+        if not _meter_installed:
+            jax.monitoring.register_event_duration_secs_listener(_on_duration)
+            _meter_installed = True
+        return _compile_seconds
+
+
+def device_name() -> str:
+    d = jax.devices()[0]
+    kind = getattr(d, "device_kind", "") or d.platform
+    return f"{d.platform}:{kind}" if kind != d.platform else d.platform
+
+
+def versions() -> dict[str, str]:
+    def v(dist: str) -> str:
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            return "missing"
+
+    return {
+        "mujoco": v("mujoco"),
+        "mujoco_mjx": v("mujoco-mjx"),
+        "brax": v("brax"),
+        "jax": v("jax"),
+        "jaxlib": v("jaxlib"),
+    }

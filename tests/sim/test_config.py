@@ -1,0 +1,62 @@
+"""SimConfig and presets: named value sets, lookup errors that list the valid names."""
+
+import pydantic
+import pytest
+
+from shared.errors import NotFoundError
+from shared.sim import SimConfig, preset, preset_names
+from shared.sim.controllers import controller_names, get_controller
+
+
+def test_presets_are_named_value_sets_with_the_paper_budget():
+    assert set(preset_names()) >= {"paper", "fast", "smoke"}
+    paper = preset("paper")
+    assert paper == SimConfig(preset="paper")
+    assert (paper.controller, paper.num_timesteps, paper.batch_size) == ("sac", 1_000_000, 256)
+    assert paper.eval_rollouts == 128 and paper.hidden_layers == (256, 256)
+    assert preset("fast").num_timesteps == paper.num_timesteps // 10
+    assert preset("smoke").num_timesteps < 10_000
+
+
+def test_unknown_preset_lists_valid_names():
+    with pytest.raises(NotFoundError) as e:
+        preset("papr")
+    assert e.value.code == "unknown_preset"
+    assert "paper" in e.value.message and "smoke" in e.value.message
+
+
+def test_overrides_merge_into_sub_configs():
+    c = preset("smoke", controller="mppi", mppi={"episodes": 3})
+    assert c.controller == "mppi" and c.mppi.episodes == 3
+    assert c.mppi.samples == preset("smoke").mppi.samples  # the rest of the preset is kept
+    assert c.preset == "smoke"
+
+
+def test_config_is_frozen_and_strict():
+    c = preset("smoke")
+    with pytest.raises(pydantic.ValidationError):
+        c.num_envs = 3  # type: ignore[misc]
+    with pytest.raises(pydantic.ValidationError):
+        SimConfig(num_envs=0)
+    with pytest.raises(pydantic.ValidationError):
+        SimConfig(nonsense=1)  # type: ignore[call-arg]
+
+
+def test_unknown_controller_is_rejected_with_valid_names():
+    with pytest.raises(pydantic.ValidationError) as e:
+        SimConfig(controller="dqn")
+    assert "sac" in str(e.value) and "mppi" in str(e.value)
+
+
+def test_registry_lists_every_controller_module_without_importing_jax():
+    assert {"sac", "ppo", "mppi", "zero"} <= set(controller_names())
+    assert not any(n.startswith("_") for n in controller_names())
+    with pytest.raises(NotFoundError) as e:
+        get_controller("dqn")
+    assert e.value.code == "unknown_controller" and "ppo" in e.value.message
+    assert callable(get_controller("zero"))
+
+
+def test_config_round_trips_through_json():
+    c = preset("fast", controller="ppo")
+    assert SimConfig.model_validate_json(c.model_dump_json()) == c

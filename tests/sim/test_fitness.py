@@ -1,0 +1,65 @@
+"""Fitness (eq. 2) arithmetic, and its direction: a controller that walks beats doing
+nothing, and a robot pushed backward scores negative. Native MuJoCo paths (no compile)."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from shared.sim import evaluate_xml, preset
+from shared.sim.fitness import summarize_rollouts
+from tests.sim.designs import design_xml
+
+
+def test_fitness_is_the_mean_of_per_rollout_averages():
+    s = summarize_rollouts(np.array([10.0, 2.0, 0.0]), np.array([10, 1, 5]))
+    assert s.averages == (1.0, 2.0, 0.0)
+    assert s.fitness == pytest.approx(1.0)  # not sum(returns) / sum(lengths) = 0.75
+    assert (s.min, s.max) == (0.0, 2.0)
+    assert s.std == pytest.approx(np.std([1.0, 2.0, 0.0]))
+    assert s.lengths == (10, 1, 5) and s.nonfinite == 0
+
+
+def test_diverged_rollouts_are_counted_and_left_out():
+    s = summarize_rollouts(np.array([1.0, np.nan, 3.0]), np.array([1, 1, 1]), np.array([False, True, False]))
+    assert s.nonfinite == 1 and s.fitness == pytest.approx(2.0)
+    none = summarize_rollouts(np.array([np.nan]), np.array([3]))
+    assert none.nonfinite == 1 and np.isnan(none.fitness)
+
+
+@pytest.fixture(scope="module")
+def walker():
+    return (
+        design_xml("flat", "flat", self_collisions=False),
+        design_xml("flat", "flat", self_collisions=True),
+    )
+
+
+@pytest.mark.slow
+def test_mppi_walks_forward_clearly_faster_than_zero_action(walker):
+    config = dict(episode_length=150, mppi={"episodes": 2})
+    mppi = evaluate_xml(*walker, preset("smoke", controller="mppi", **config), seed=1)
+    zero = evaluate_xml(*walker, preset("smoke", controller="zero", **config), seed=1)
+    assert mppi.ok and zero.ok
+    assert mppi.fitness > 0.04  # m/s of forward head speed
+    assert mppi.fitness > zero.fitness + 0.03
+    assert min(mppi.rollouts.averages) > zero.rollouts.max
+
+
+@pytest.mark.slow
+def test_robot_pushed_backward_scores_negative(walker):
+    """A constant push toward -x (gravity tilted backward, stronger than friction)."""
+    tilt = 'gravity="-6 0 -9.81"'
+
+    def push(xml: str) -> str:
+        if "gravity=" in xml:
+            return re.sub(r'gravity="[^"]*"', tilt, xml, count=1)
+        return xml.replace("<option ", f"<option {tilt} ", 1)
+
+    pushed = tuple(push(x) for x in walker)
+    assert tilt in pushed[0] and tilt in pushed[1]
+    r = evaluate_xml(*pushed, preset("smoke", controller="zero"), seed=0)
+    assert r.ok and r.fitness < -0.1
+    assert max(r.rollouts.averages) < 0

@@ -1,0 +1,82 @@
+"""RoboGrammar's MPPI: the sampler, the update, and the two rollout engines agreeing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from shared.sim.config import MPPIConfig
+from shared.sim.controllers.mppi import FIR, mppi_update, sample_plans
+from shared.sim.model import load_model
+from shared.sim.native import NativeEnv, NativeRollouts
+from tests.sim.designs import design_xml
+
+
+def test_fir_filter_is_robogrammars_low_pass():
+    np.testing.assert_allclose(FIR, FIR[::-1])  # symmetric: linear phase
+    assert np.sqrt((FIR**2).sum()) == pytest.approx(0.60, abs=0.01)  # white-noise gain
+    assert FIR.sum() == pytest.approx(1.222, abs=1e-3)  # DC gain (not normalised)
+
+
+def test_even_samples_continue_the_history_periodically():
+    cfg = MPPIConfig(horizon=16, history_noise=0.0, warm_start_noise=0.0)
+    rng = np.random.default_rng(0)
+    history = np.linspace(-0.5, 0.5, 16)[:, None]  # one actuator
+    plan = np.zeros((16, 1))
+    s = sample_plans(rng, plan, history, 64, cfg)
+    assert s.shape == (64, 16, 1)
+    np.testing.assert_allclose(s[1::2], 0.0)  # odd: the plan itself (no noise here)
+    # sample 0: period 9, blended in with weight (j+1)/H over the (zero) plan
+    period = 9
+    expected = ((np.arange(16) + 1) / 16) * history[16 - period + np.arange(16) % period, 0]
+    np.testing.assert_allclose(s[0, :, 0], expected)
+    # sample 2k has period (k mod 8) + 9
+    expected14 = ((np.arange(16) + 1) / 16) * history[16 - 16 + np.arange(16) % 16, 0]
+    np.testing.assert_allclose(s[14, :, 0], expected14)
+
+
+def test_noise_levels_and_clipping():
+    cfg = MPPIConfig()
+    rng = np.random.default_rng(0)
+    s = sample_plans(rng, np.zeros((16, 3)), np.zeros((16, 3)), 4096, cfg)
+    assert np.abs(s).max() <= 1.0
+    filtered = np.sqrt((FIR**2).sum())  # ≈ 0.60: the filter's gain on white noise
+    assert s[1::2].std() == pytest.approx(cfg.warm_start_noise * filtered, rel=0.05)
+    assert s[0::2].std() == pytest.approx(cfg.history_noise * filtered, rel=0.05)
+
+
+def test_update_weights_by_exp_kappa_return():
+    samples = np.array([[[1.0]], [[-1.0]], [[0.0]]])
+    returns = np.array([1.0, 0.0, -np.inf])  # a diverged sample weighs nothing
+    w = np.array([1.0, np.exp(-1.0)])
+    expected = (w[0] * 1.0 - w[1] * 1.0) / w.sum()
+    np.testing.assert_allclose(mppi_update(samples, returns, 1.0), [[expected]])
+    np.testing.assert_allclose(mppi_update(samples, np.array([5.0, 0.0, 0.0]), 50.0), [[1.0]], atol=1e-12)
+
+
+@pytest.mark.slow
+def test_native_and_mjx_rollouts_agree_over_a_short_horizon():
+    from shared.sim.controllers._mppi_mjx import MjxRollouts
+
+    model = load_model(design_xml("flat", "flat", self_collisions=False))
+    cfg = MPPIConfig(horizon=4, hold_steps=2)
+    env = NativeEnv(model)
+    rng = np.random.default_rng(0)
+    env.reset(rng)
+    for _ in range(10):  # settle onto the ground: contacts exist
+        env.step(np.zeros(model.nu))
+    plans = sample_plans(rng, np.zeros((4, model.nu)), np.zeros((4, model.nu)), 16, cfg)
+    kw = dict(n_frames=4, hold=cfg.hold_steps, discount=cfg.discount)
+    native = NativeRollouts(model, threads=2, **kw)
+    r_native = native.returns(env.m, env.d, plans)
+    native.close()
+    r_mjx = MjxRollouts(model, **kw).returns(env.d, plans)
+    assert np.isfinite(r_native).all() and np.isfinite(r_mjx).all()
+    # MuJoCo C (float64) and MJX (float32, its own colliders) are different simulators:
+    # most rollouts agree to 1e-3, a few that make or break a contact differ more.
+    diff = np.abs(r_native - r_mjx)
+    assert np.median(diff) < 1e-3
+    assert np.corrcoef(r_native, r_mjx)[0, 1] > 0.95
+    plan_native = mppi_update(plans, r_native, cfg.kappa)
+    plan_mjx = mppi_update(plans, r_mjx, cfg.kappa)
+    assert np.abs(plan_native - plan_mjx).max() < 0.25 * np.abs(plan_native).max() + 1e-3
