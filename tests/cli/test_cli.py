@@ -1,0 +1,95 @@
+"""The real `robomorph` entry point, as a user runs it (a subprocess, tiny budgets)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+FROZEN = "0, 1, 1, 1, 6, 7, 10, 11, 13, 2, 4, 3, 4, 16, 8, 14, 4, 8, 3, 15, 15, 5, 3, 9, 8"
+
+
+def robomorph(*args: str, stdin: bytes | None = None, env: dict | None = None, timeout: float = 300):
+    import os
+
+    full_env = {k: v for k, v in os.environ.items() if k != "OPENAI_API_KEY"}
+    full_env.update(env or {})
+    return subprocess.run(
+        [sys.executable, "-m", "shared.cli", *args], cwd=ROOT, input=stdin, capture_output=True,
+        timeout=timeout, env=full_env,
+    )  # fmt: skip
+
+
+def test_design_tools_round_trip(tmp_path):
+    out = robomorph("design", "convert", "--rules", FROZEN)
+    assert out.returncode == 0, out.stderr
+    design = tmp_path / "frozen.design"
+    design.write_bytes(out.stdout)
+    check = robomorph("design", "check", str(design))
+    assert check.returncode == 0 and check.stdout.startswith(b"ok d")
+    back = robomorph("design", "convert", "-", stdin=out.stdout)
+    assert back.stdout.decode().strip() == FROZEN
+    xml = tmp_path / "robot.xml"
+    comp = robomorph("design", "compile", str(design), "--terrain", "ridged", "--self-collisions", "-o", str(xml))
+    assert comp.returncode == 0 and xml.read_text().startswith("<mujoco")
+    png = tmp_path / "robot.png"
+    show = robomorph("design", "show", str(design), "--terrain", "frozen", "-o", str(png))
+    assert show.returncode == 0, show.stderr
+    assert png.read_bytes().startswith(b"\x89PNG")
+    sample = robomorph("design", "sample", "--seed", "3", "--count", "2", "--rules")
+    assert sample.returncode == 0 and sample.stdout.count(b"# design d") == 2
+
+
+@pytest.mark.parametrize(
+    "args,stdin,needle",
+    [
+        (("design", "check", "-"), b"1. make_robt robot\n", b"unknown_rule"),
+        (("design", "check", "-"), b"", b"empty_design"),
+        (("design", "check", "-"), b"\xff\xfe\x00", b"not_utf8"),
+        (("design", "check", "/no/such/file"), None, b"not_found"),
+        (("design", "convert", "--rules", "0, 99"), None, b"out of range"),
+        (("design", "compile", "-", "--terrain", "moon"), FROZEN.encode(), b"error"),
+        (("evaluate", "--rules", "0, 7", "--controller", "mppi"), None, b"incomplete_derivation"),
+    ],
+)
+def test_bad_input_is_one_line_and_non_zero(args, stdin, needle):
+    out = robomorph(*args, stdin=stdin)
+    assert out.returncode != 0
+    assert needle in out.stderr
+    assert b"Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_compile_of_an_unknown_terrain_names_the_valid_ones(tmp_path):
+    design = tmp_path / "d"
+    design.write_bytes(robomorph("design", "convert", "--rules", FROZEN).stdout)
+    out = robomorph("design", "compile", str(design), "--terrain", "moon")
+    assert out.returncode != 0 and b"unknown_terrain" in out.stderr and b"ridged" in out.stderr
+
+
+def test_prompt_prints_the_generation_one_prompt():
+    out = robomorph("prompt", "--terrain", "flat", "--seed", "0")
+    text = out.stdout.decode()
+    assert out.returncode == 0
+    assert "Your task is to design a single robot." in text and "make_body_with_legs" in text
+
+
+def test_evaluate_prints_fitness_with_spread(tmp_path):
+    result = tmp_path / "r.json"
+    out = robomorph("evaluate", "--rules", FROZEN, "--terrain", "flat", "--controller", "mppi",
+                    "--preset", "smoke", "--json", str(result))  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert b"fitness" in out.stdout and b"\xc2\xb1" in out.stdout  # the ± spread
+    data = json.loads(result.read_text())
+    assert data["status"] == "ok" and data["timings"]["total_s"] > 0
+
+
+def test_embedded_run_without_a_key_uses_the_offline_generator(tmp_path):
+    db = tmp_path / "run.db"
+    out = robomorph("run", "--terrain", "flat", "--generations", "2", "--population", "3", "--db", str(db))
+    assert out.returncode == 0, out.stderr
+    assert b"offline mutation generator" in out.stderr and b"CPU-sized budget" in out.stderr
+    assert b"completed: best fitness" in out.stdout
+    assert db.exists()
