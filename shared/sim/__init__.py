@@ -8,7 +8,8 @@ Public API:
   LocomotionEnv       -- the MJX environment (shared.sim.env; imports JAX)
 
 Importing this package does not import JAX; `evaluate_xml` and `LocomotionEnv` load it
-on first use. It does set one XLA CPU flag before JAX starts (see `_xla_cpu_flags`).
+on first use. It does set one XLA CPU flag before JAX starts (see `_xla_cpu_flags`):
+import `shared.sim` before running any JAX computation.
 """
 
 from __future__ import annotations
@@ -20,20 +21,26 @@ from shared.sim.config import PRESETS, SimConfig, preset, preset_names
 from shared.sim.controllers import controller_names
 from shared.sim.result import EvaluationResult
 
+_FUSION_EMITTERS_FLAG = "--xla_cpu_use_fusion_emitters=false"
+
 
 def _xla_cpu_flags() -> None:
-    """Turn off XLA:CPU's fusion emitters (jaxlib 0.7 to 0.11) unless XLA_FLAGS says
-    otherwise. With them, MJX on a CPU slows down ~10x per level of kinematic-tree depth:
-    a 7-deep chain's batched kinematics took 600 ms instead of 1.2 ms, compiled 2-4x
-    slower, and RoboGrammar robots are such chains (measured here; jax-ml/jax#33761).
-    Only read when XLA starts, so it must run before the first JAX computation."""
+    """Turn off XLA:CPU's fusion emitters on jaxlib 0.7-0.10 unless XLA_FLAGS mentions them.
+
+    With them on, MJX on a CPU slows down ~10x per level of kinematic-tree depth: a
+    7-deep chain's batched kinematics took 600 ms instead of 1.2 ms and compiled 2-4x
+    slower (jaxlib 0.10.2, measured here; the same chain model as jax-ml/jax#33761), and
+    RoboGrammar robots are such chains. jaxlib 0.11.2 no longer knows the flag and XLA
+    aborts on an unknown flag (checked on the GPU image), hence the version window. XLA
+    reads XLA_FLAGS once, when its first backend starts: this must run before that.
+    """
     try:
         major, minor = (int(p) for p in metadata.version("jaxlib").split(".")[:2])
     except (metadata.PackageNotFoundError, ValueError):
         return
     flags = os.environ.get("XLA_FLAGS", "")
-    if (0, 7) <= (major, minor) < (0, 12) and "xla_cpu_use_fusion_emitters" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_cpu_use_fusion_emitters=false".strip()
+    if (0, 7) <= (major, minor) < (0, 11) and "xla_cpu_use_fusion_emitters" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {_FUSION_EMITTERS_FLAG}".strip()
 
 
 _xla_cpu_flags()

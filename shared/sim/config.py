@@ -101,6 +101,19 @@ class SimConfig(_Frozen):
     ppo: PPOConfig = PPOConfig()
     mppi: MPPIConfig = MPPIConfig()
 
+    @model_validator(mode="after")
+    def _ppo_batches_divide(self) -> SimConfig:
+        # brax asserts it inside ppo.train; say it here, with the numbers
+        if (
+            self.controller == "ppo"
+            and (self.batch_size * self.ppo.num_minibatches) % self.num_envs
+        ):
+            raise ValueError(
+                f"ppo needs batch_size × ppo.num_minibatches ({self.batch_size} × "
+                f"{self.ppo.num_minibatches}) divisible by num_envs ({self.num_envs})"
+            )
+        return self
+
     @field_validator("controller")
     @classmethod
     def _known_controller(cls, name: str) -> str:
@@ -160,7 +173,9 @@ def preset(name: str, **overrides: Any) -> SimConfig:
             f"unknown simulation preset {name!r}; valid: {', '.join(PRESETS)}",
             code="unknown_preset",
         )
-    values: dict[str, Any] = {k: (dict(v) if isinstance(v, dict) else v) for k, v in PRESETS[name].items()}
+    values: dict[str, Any] = {
+        k: (dict(v) if isinstance(v, dict) else v) for k, v in PRESETS[name].items()
+    }
     for key, value in overrides.items():
         if isinstance(value, dict) and isinstance(values.get(key), dict):
             values[key] = {**values[key], **value}

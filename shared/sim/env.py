@@ -149,7 +149,9 @@ class LocomotionEnv(Env):
             head_z=jnp.where(finite, head[2], 0.0),
             nonfinite=(~finite).astype(jnp.float32),
         )
-        return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics)
+        return state.replace(
+            pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics
+        )
 
     # -- observation ----------------------------------------------------------------------
 
@@ -192,4 +194,3 @@ def quat_to_mat(q: jax.Array) -> jax.Array:
 def observation_size_for(model: LoadedModel) -> int:
     """Observation length without building an env: 10 + 2 × hinges."""
     return 10 + 2 * model.n_hinges
-

@@ -14,8 +14,6 @@ import os
 import time
 from collections.abc import Callable
 
-import numpy as np
-
 from shared.errors import RoboMorphError, SimulationError
 from shared.sim import runtime
 from shared.sim.config import SimConfig
@@ -27,7 +25,10 @@ from shared.sim.task import Task
 
 log = logging.getLogger(__name__)
 
-_OOM_MARKERS = ("RESOURCE_EXHAUSTED", "out of memory", "Out of memory", "OOM")
+_OOM_MARKERS = (
+    "resource_exhausted",
+    "out of memory",
+)  # XLA: "RESOURCE_EXHAUSTED: Out of memory ..."
 
 
 def evaluate_xml(
@@ -47,8 +48,10 @@ def evaluate_xml(
     compile0 = runtime.compile_seconds()
     phase = ["load"]
 
+    def set_phase(name: str) -> None:
+        phase[0] = name
+
     def progress(event: dict) -> None:
-        phase[0] = event.get("phase", phase[0])
         if progress_fn is not None:
             progress_fn(event)
 
@@ -62,14 +65,19 @@ def evaluate_xml(
                 total_s=time.monotonic() - started,
             ),
             device=(run.device if run and run.device else runtime.device_name()),
-            seeds={"train": seed, **({"eval": run.eval_seed} if run and run.eval_seed is not None else {})},
+            seeds={
+                "train": seed,
+                **({"eval": run.eval_seed} if run and run.eval_seed is not None else {}),
+            },
             versions=Versions(**runtime.versions()),
             config=config.model_dump(mode="json"),
             **fields,
         )
 
     def failed(code: str, message: str, run=None) -> EvaluationResult:
-        return result(status="failed", failure=Failure(code=code, message=message, phase=phase[0]), run=run)
+        return result(
+            status="failed", failure=Failure(code=code, message=message, phase=phase[0]), run=run
+        )
 
     try:
         train_model, eval_model = load_model(train_xml), load_model(eval_xml)
@@ -85,7 +93,7 @@ def evaluate_xml(
         check_stability(eval_model, seed=seed)
         controller = get_controller(config.controller)
         phase[0] = "train"
-        task = Task(train_model, eval_model, config, seed, started, progress)
+        task = Task(train_model, eval_model, config, seed, started, progress, set_phase)
         run = controller(task)
     except SimulationError as e:
         return failed(e.code, e.message)
@@ -93,7 +101,7 @@ def evaluate_xml(
         return failed(e.code, e.message)
     except Exception as e:  # the contract: nothing escapes to the caller
         text = f"{type(e).__name__}: {e}"
-        if any(m in text for m in _OOM_MARKERS):
+        if any(m in text.lower() for m in _OOM_MARKERS):
             return failed("out_of_memory", text[:2000])
         if isinstance(e, FloatingPointError):
             return failed("nan_state", text[:2000])
@@ -121,7 +129,7 @@ def evaluate_xml(
         return res.model_copy(update={"rollouts": rollouts, "training_curve": run.training_curve})
     return result(
         status="ok",
-        fitness=float(np.float64(summary.fitness)),
+        fitness=float(summary.fitness),
         rollouts=rollouts,
         training_curve=run.training_curve,
         run=run,

@@ -44,7 +44,15 @@ def summarize_rollouts(
     good = averages[~bad]
     if good.size == 0:
         nan = float("nan")
-        return RolloutSummary(nan, tuple(map(float, averages)), tuple(map(int, lengths)), nan, nan, nan, int(bad.sum()))
+        return RolloutSummary(
+            nan,
+            tuple(map(float, averages)),
+            tuple(map(int, lengths)),
+            nan,
+            nan,
+            nan,
+            int(bad.sum()),
+        )
     return RolloutSummary(
         fitness=float(good.mean()),
         averages=tuple(float(a) for a in averages),
@@ -98,4 +106,3 @@ def make_policy_fitness(
         return ret, length, bad
 
     return fitness
-

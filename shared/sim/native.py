@@ -155,4 +155,3 @@ class NativeRollouts:
         t_end = state[:, -1, 0]  # time stops advancing in a diverged rollout
         diverged = t_end < self._state[0] + (nstep - 0.5) * self.timestep
         return np.where(diverged | ~np.isfinite(ret), -np.inf, ret)
-

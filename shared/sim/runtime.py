@@ -74,14 +74,16 @@ def device_name() -> str:
 
 
 def versions() -> dict[str, str]:
-    def v(dist: str) -> str:
-        try:
-            return metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            return "missing"
+    def v(dist: str, *fallbacks: str) -> str:
+        for name in (dist, *fallbacks):  # mujoco 4 ships the module in mujoco-core
+            try:
+                return metadata.version(name)
+            except metadata.PackageNotFoundError:
+                continue
+        return "missing"
 
     return {
-        "mujoco": v("mujoco"),
+        "mujoco": v("mujoco", "mujoco-core"),
         "mujoco_mjx": v("mujoco-mjx"),
         "brax": v("brax"),
         "jax": v("jax"),

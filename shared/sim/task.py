@@ -12,12 +12,15 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from shared.errors import SimulationError
 from shared.sim.config import SimConfig
-from shared.sim.model import LoadedModel
+
+if TYPE_CHECKING:  # MuJoCo stays unimported for code that only builds configs
+    from shared.sim.model import LoadedModel
 
 ProgressFn = Callable[[dict], None]
 
@@ -33,6 +36,7 @@ class Task:
     seed: int
     started: float  # time.monotonic() at the start of the evaluation
     progress_fn: ProgressFn = field(default=lambda _: None)
+    on_phase: Callable[[str], None] = field(default=lambda _: None)  # "train" | "evaluate"
 
     @property
     def deadline(self) -> float:
@@ -42,16 +46,20 @@ class Task:
         return time.monotonic() - self.started
 
     def check_deadline(self, phase: str) -> None:
-        """Raise SimulationError `timeout` once the evaluation is over its time limit."""
+        """Raise SimulationError `timeout` once the evaluation is over its time limit.
+        `phase` is "train" or "evaluate" (recorded with a failure)."""
+        self.on_phase(phase)
         if time.monotonic() > self.deadline:
+            what = {"train": "training", "evaluate": "evaluation"}.get(phase, phase)
             raise SimulationError(
-                f"{phase} exceeded the time limit of {self.config.time_limit_s:g} s "
+                f"{what} exceeded the time limit of {self.config.time_limit_s:g} s "
                 f"(elapsed {self.elapsed():.1f} s)",
                 code="timeout",
             )
 
     def report(self, phase: str, done: int, total: int, reward: float | None = None) -> None:
         """Send one progress event: steps done/total, latest reward, elapsed, ETA."""
+        self.on_phase(phase)
         elapsed = self.elapsed()
         eta = elapsed * (total - done) / done if done > 0 and total >= done else None
         self.progress_fn(

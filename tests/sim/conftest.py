@@ -8,9 +8,9 @@ import os
 
 os.environ.setdefault("ROBOMORPH_JAX_CACHE", "off")
 
-import shared.sim  # noqa: E402,F401  (XLA flags before JAX starts)
 import pytest  # noqa: E402
 
+import shared.sim  # noqa: E402,F401  (XLA flags before JAX starts)
 from tests.sim.designs import design_xml  # noqa: E402
 
 REFERENCE = ("flat", "flat")  # RoboGrammar's best flat-terrain walker, on flat ground

@@ -18,7 +18,7 @@ import functools
 
 import numpy as np
 
-from shared.grammar import apply_rule, applicable_matches, build_links, initial_graph, load_grammar
+from shared.grammar import applicable_matches, apply_rule, build_links, initial_graph, load_grammar
 from shared.grammar.robot import Link, link_frames
 
 TERRAINS = ("flat", "frozen", "ridged", "beams")
@@ -83,7 +83,9 @@ def terrain_xml(terrain: str) -> str:
             f'<geom name="terrain_ridge{i}" type="capsule" size="0.1" '
             f'fromto="{x:.3f} -10 {h - 0.1:.3f} {x:.3f} 10 {h - 0.1:.3f}" '
             f'contype="0" conaffinity="1" priority="1" friction="0.45 0.005 0.0001"/>'
-            for i, (x, h) in enumerate(zip([0.676, 1.540, 2.598, 3.724], [0.02, 0.04, 0.06, 0.08]))
+            for i, (x, h) in enumerate(
+                zip([0.676, 1.540, 2.598, 3.724], [0.02, 0.04, 0.06, 0.08], strict=True)
+            )
         ]
         return floor.format(mu=0.45) + "".join(ridges)
     if terrain == "beams":
@@ -109,7 +111,7 @@ def fixture_xml(
     body_length = sum(lk.length for lk in links if abs(lk.radius - 0.045) < 1e-6)
     # World-frame extent of the rest pose, to put the lowest point on z=0 and the front at x=0.
     points = []
-    for lk, (pos, rot) in zip(links, frames):
+    for lk, (pos, rot) in zip(links, frames, strict=True):
         for s in (0.0, lk.length):
             p = _RG_TO_MJ @ (pos + rot @ np.array([s, 0.0, 0.0]))
             points.append((p, lk.radius))

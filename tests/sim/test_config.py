@@ -60,3 +60,24 @@ def test_registry_lists_every_controller_module_without_importing_jax():
 def test_config_round_trips_through_json():
     c = preset("fast", controller="ppo")
     assert SimConfig.model_validate_json(c.model_dump_json()) == c
+
+
+def test_configs_and_results_need_neither_jax_nor_mujoco():
+    """The coordinator builds configs and reads results without the simulation stack."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('jax', 'jaxlib', 'mujoco', 'brax'):\n"
+        "            raise ImportError(name)\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "from shared.sim import EvaluationResult, preset\n"
+        "assert preset('smoke', controller='ppo').controller == 'ppo'\n"
+        "EvaluationResult.model_json_schema()\n"
+    )
+    repo = Path(__file__).resolve().parents[2]
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=repo, timeout=60)

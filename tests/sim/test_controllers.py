@@ -38,7 +38,9 @@ def test_controller_returns_a_finite_fitness(results, name):
     # eq. 2: the fitness is the mean of the per-rollout averages
     assert r.fitness == pytest.approx(sum(r.rollouts.averages) / n)
     assert events and events[-1]["env_steps"] <= events[-1]["total_env_steps"]
-    assert {"phase", "env_steps", "total_env_steps", "reward", "elapsed_s", "eta_s"} <= set(events[0])
+    assert {"phase", "env_steps", "total_env_steps", "reward", "elapsed_s", "eta_s"} <= set(
+        events[0]
+    )
 
 
 @pytest.mark.slow

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shared.sim import evaluate_xml, preset
 from shared.sim import evaluate as evaluate_module
+from shared.sim import evaluate_xml, preset
 from shared.sim.controllers import _brax
 from shared.sim.task import ControllerRun
 from tests.sim.test_model import minimal
@@ -23,34 +23,53 @@ def failed(result, code: str, phase: str | None = None):
 
 def test_simulation_forced_to_nan_fails_with_the_reason():
     exploding = minimal(gear="1e9").replace('timestep="0.005"', 'timestep="0.05"')
-    f = failed(evaluate_xml(exploding, exploding, preset("smoke"), seed=0), "nan_state", "preflight")
+    f = failed(
+        evaluate_xml(exploding, exploding, preset("smoke"), seed=0), "nan_state", "preflight"
+    )
     assert "diverged" in f.message
 
 
 def test_model_mujoco_rejects_fails():
-    f = failed(evaluate_xml("<mujoco><bad", "<mujoco><bad", preset("smoke"), seed=0), "model_rejected", "load")
+    f = failed(
+        evaluate_xml("<mujoco><bad", "<mujoco><bad", preset("smoke"), seed=0),
+        "model_rejected",
+        "load",
+    )
     assert "MuJoCo" in f.message
 
 
 def test_model_mjx_rejects_fails():
     """MJX-JAX cannot collide a cylinder with a box (MJX_BRAX.md §2.1)."""
-    xml = minimal().replace(
-        '<geom name="terrain_floor" type="plane" size="0 0 .1" contype="0" conaffinity="1"/>',
-        '<geom name="terrain_floor" type="box" size="5 5 .1" pos="0 0 -.1" contype="0" conaffinity="1"/>',
-    ).replace('type="capsule" fromto="0 0 0 0.15 0 0" size="0.045"', 'type="cylinder" fromto="0 0 0 0.15 0 0" size="0.045"', 1)
+    xml = (
+        minimal()
+        .replace(
+            '<geom name="terrain_floor" type="plane" size="0 0 .1" contype="0" conaffinity="1"/>',
+            '<geom name="terrain_floor" type="box" size="5 5 .1" pos="0 0 -.1" contype="0" conaffinity="1"/>',
+        )
+        .replace(
+            'type="capsule" fromto="0 0 0 0.15 0 0" size="0.045"',
+            'type="cylinder" fromto="0 0 0 0.15 0 0" size="0.045"',
+            1,
+        )
+    )
     f = failed(evaluate_xml(xml, xml, preset("smoke", controller="sac"), seed=0), "mjx_unsupported")
     assert "MJX" in f.message
 
 
 def test_mismatched_train_and_eval_models_fail():
-    other = minimal().replace("</body>\n  </body>", '<body name="link2" pos="0.15 0 0"><joint name="joint2" type="hinge" axis="0 1 0"/><geom type="sphere" size="0.02"/></body></body>\n  </body>')
-    other = other.replace("</actuator>", '<motor name="act2" joint="joint2" ctrlrange="-1 1"/></actuator>')
+    other = minimal().replace(
+        "</body>\n  </body>",
+        '<body name="link2" pos="0.15 0 0"><joint name="joint2" type="hinge" axis="0 1 0"/><geom type="sphere" size="0.02"/></body></body>\n  </body>',
+    )
+    other = other.replace(
+        "</actuator>", '<motor name="act2" joint="joint2" ctrlrange="-1 1"/></actuator>'
+    )
     failed(evaluate_xml(minimal(), other, preset("smoke"), seed=0), "contract_violation")
 
 
 def test_time_limit_fails_with_timeout(reference_xmls):
     config = preset("smoke", controller="mppi", time_limit_s=0.01)
-    f = failed(evaluate_xml(*reference_xmls, config, seed=0), "timeout")
+    f = failed(evaluate_xml(*reference_xmls, config, seed=0), "timeout", "evaluate")
     assert "time limit" in f.message
 
 
@@ -74,7 +93,9 @@ def test_unexpected_errors_do_not_escape(reference_xmls, monkeypatch):
 def test_diverged_evaluation_rollouts_fail_the_design(reference_xmls, monkeypatch):
     def diverging(task):
         return ControllerRun(
-            returns=np.array([1.0, 0.0]), lengths=np.array([10, 3]), nonfinite=np.array([False, True])
+            returns=np.array([1.0, 0.0]),
+            lengths=np.array([10, 3]),
+            nonfinite=np.array([False, True]),
         )
 
     monkeypatch.setattr(evaluate_module, "get_controller", lambda name: diverging)

@@ -23,7 +23,9 @@ def test_fitness_is_the_mean_of_per_rollout_averages():
 
 
 def test_diverged_rollouts_are_counted_and_left_out():
-    s = summarize_rollouts(np.array([1.0, np.nan, 3.0]), np.array([1, 1, 1]), np.array([False, True, False]))
+    s = summarize_rollouts(
+        np.array([1.0, np.nan, 3.0]), np.array([1, 1, 1]), np.array([False, True, False])
+    )
     assert s.nonfinite == 1 and s.fitness == pytest.approx(2.0)
     none = summarize_rollouts(np.array([np.nan]), np.array([3]))
     assert none.nonfinite == 1 and np.isnan(none.fitness)

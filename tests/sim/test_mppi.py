@@ -51,7 +51,9 @@ def test_update_weights_by_exp_kappa_return():
     w = np.array([1.0, np.exp(-1.0)])
     expected = (w[0] * 1.0 - w[1] * 1.0) / w.sum()
     np.testing.assert_allclose(mppi_update(samples, returns, 1.0), [[expected]])
-    np.testing.assert_allclose(mppi_update(samples, np.array([5.0, 0.0, 0.0]), 50.0), [[1.0]], atol=1e-12)
+    np.testing.assert_allclose(
+        mppi_update(samples, np.array([5.0, 0.0, 0.0]), 50.0), [[1.0]], atol=1e-12
+    )
 
 
 @pytest.mark.slow
@@ -80,3 +82,16 @@ def test_native_and_mjx_rollouts_agree_over_a_short_horizon():
     plan_native = mppi_update(plans, r_native, cfg.kappa)
     plan_mjx = mppi_update(plans, r_mjx, cfg.kappa)
     assert np.abs(plan_native - plan_mjx).max() < 0.25 * np.abs(plan_native).max() + 1e-3
+
+
+@pytest.mark.slow
+def test_mjx_backend_runs_a_closed_loop_episode(reference_xmls):
+    """The accelerator path (planning and execution on MJX), tiny on a CPU."""
+    from shared.sim import evaluate_xml, preset
+
+    mppi = dict(backend="mjx", horizon=4, hold_steps=2, first_samples=8, samples=8)
+    config = preset("smoke", controller="mppi", episode_length=12, mppi=mppi)
+    r = evaluate_xml(*reference_xmls, config, seed=0)
+    assert r.ok, r.failure
+    assert r.rollouts.lengths == (12,) and np.isfinite(r.fitness)
+    assert r.device == "cpu"  # JAX's device, not the native thread pool

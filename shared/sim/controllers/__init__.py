@@ -16,7 +16,9 @@ from shared.sim.task import Controller
 
 
 def controller_names() -> tuple[str, ...]:
-    return tuple(sorted(m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_")))
+    return tuple(
+        sorted(m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_"))
+    )
 
 
 def get_controller(name: str) -> Controller:

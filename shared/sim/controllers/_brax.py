@@ -47,7 +47,7 @@ def curve_recorder(task: Task) -> tuple[Callable[[int, dict], None], list[tuple[
                 f"training produced a non-finite evaluation reward at step {step}",
                 code="nan_reward",
             )
-        task.check_deadline("training")
+        task.check_deadline("train")
 
     return progress, curve
 
@@ -62,7 +62,8 @@ def evaluate_policy(
     train_s: float,
 ) -> ControllerRun:
     """Eq. 2 rollouts of the trained policy, deterministic, on the evaluation model."""
-    task.check_deadline("training")
+    task.check_deadline("train")
+    task.on_phase("evaluate")
     c = task.config
     t0 = time.monotonic()
     fitness = make_policy_fitness(

@@ -75,21 +75,27 @@ def run_mjx_episodes(task: Task, *, on_plan) -> tuple[list[float], list[int], li
         reset_noise_scale=c.reset_noise_scale,
         min_head_height_ratio=c.min_head_height_ratio,
     )
-    planner = MjxRollouts(task.train_model, n_frames=c.n_frames, hold=cfg.hold_steps, discount=cfg.discount)
+    planner = MjxRollouts(
+        task.train_model, n_frames=c.n_frames, hold=cfg.hold_steps, discount=cfg.discount
+    )
     reset, env_step = jax.jit(env.reset), jax.jit(env.step)
+    current = {}  # the episode's env state
+
+    def step(u: np.ndarray) -> tuple[float, bool, bool]:
+        s = env_step(current["state"], jnp.asarray(u, jnp.float32))
+        current["state"] = s
+        return float(s.reward), bool(s.done > 0), bool(s.metrics["nonfinite"] > 0)
+
+    def plan_returns(plans: np.ndarray) -> np.ndarray:
+        return planner.returns(current["state"].pipeline_state, plans)
+
     returns, lengths, bad = [], [], []
     for e in range(cfg.episodes):
         rng = np.random.default_rng([task.seed, e])
-        state = [reset(jax.random.PRNGKey(int(rng.integers(2**31))))]
-
-        def step(u: np.ndarray) -> tuple[float, bool, bool]:
-            s = env_step(state[0], jnp.asarray(u, jnp.float32))
-            state[0] = s
-            return float(s.reward), bool(s.done > 0), bool(s.metrics["nonfinite"] > 0)
-
+        current["state"] = reset(jax.random.PRNGKey(int(rng.integers(2**31))))
         ret, n, b = run_episode(
-            step, lambda plans: planner.returns(state[0].pipeline_state, plans), nu=env.action_size,
-            cfg=cfg, episode_length=c.episode_length, rng=rng, on_plan=on_plan,
+            step, plan_returns, nu=env.action_size, cfg=cfg, episode_length=c.episode_length,
+            rng=rng, on_plan=on_plan,
         )  # fmt: skip
         returns.append(ret), lengths.append(n), bad.append(b)
     return returns, lengths, bad

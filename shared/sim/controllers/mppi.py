@@ -37,7 +37,13 @@ from shared.sim.task import ControllerRun, Task
 
 # RoboGrammar's FIR low-pass filter for the sampling noise.
 FIR = np.array(
-    [0.10422766377112629, 0.3239870556899027, 0.3658903830367387, 0.3239870556899027, 0.10422766377112629]
+    [
+        0.10422766377112629,
+        0.3239870556899027,
+        0.3658903830367387,
+        0.3239870556899027,
+        0.10422766377112629,
+    ]
 )
 
 ReturnsFn = Callable[[np.ndarray], np.ndarray]  # plans (S, H, nu) -> returns (S,)
@@ -114,12 +120,13 @@ def resolve_backend(cfg: MPPIConfig) -> str:
 
 def run(task: Task) -> ControllerRun:
     c, cfg = task.config, task.config.mppi
+    task.on_phase("evaluate")  # nothing to train: planning happens inside the episodes
     backend = resolve_backend(cfg)
     total_steps = cfg.episodes * c.episode_length
     done_steps = 0
 
     def on_plan(t: int) -> None:
-        task.check_deadline("evaluation")
+        task.check_deadline("evaluate")
         task.report("evaluate", done_steps + t, total_steps)
 
     env_kwargs = dict(

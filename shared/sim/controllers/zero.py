@@ -17,6 +17,7 @@ from shared.sim.task import ControllerRun, Task
 
 def run(task: Task) -> ControllerRun:
     c = task.config
+    task.on_phase("evaluate")
     env = NativeEnv(
         task.eval_model,
         n_frames=c.n_frames,
@@ -36,7 +37,7 @@ def run(task: Task) -> ControllerRun:
                 diverged = r.nonfinite
                 break
         returns.append(total), lengths.append(n), bad.append(diverged)
-        task.check_deadline("evaluation")
+        task.check_deadline("evaluate")
         task.report("evaluate", (i + 1) * c.episode_length, c.eval_rollouts * c.episode_length)
     return ControllerRun(
         returns=np.asarray(returns, np.float64),
