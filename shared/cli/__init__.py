@@ -27,7 +27,7 @@ app = typer.Typer(
 def _register() -> None:
     from shared.cli import design  # noqa: F401  (registers the `design` group)
 
-    for optional in ("shared.cli.evaluate", "shared.cli.prompt", "shared.cli.run"):
+    for optional in ("shared.cli.evaluate", "shared.cli.prompt", "shared.cli.run", "shared.cli.report"):
         try:
             __import__(optional)
         except ModuleNotFoundError as exc:
@@ -55,7 +55,14 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # click usage errors and the unexpected: one line, no traceback
         import click
 
-        if isinstance(exc, click.ClickException):
+        click_errors: tuple[type, ...] = (click.ClickException,)
+        try:  # typer may bundle its own click
+            from typer._click.exceptions import ClickException as TyperClickException
+
+            click_errors += (TyperClickException,)
+        except ImportError:
+            pass
+        if isinstance(exc, click_errors):
             exc.show()
             return exc.exit_code
         if os.environ.get("ROBOMORPH_DEBUG"):

@@ -35,8 +35,14 @@ def report(
         ),
     ] = None,
     out: Annotated[
-        Path, typer.Option("--out", "-o", help="Folder for the PNGs, CSVs and report.html.")
-    ] = ...,  # type: ignore[assignment]
+        Path | None,
+        typer.Option(
+            "--out",
+            "-o",
+            help="Folder for the PNGs, CSVs and report.html (required).",
+            show_default=False,
+        ),
+    ] = None,
     db: Annotated[
         Path | None, typer.Option(help="SQLite file (default: $DATABASE_URL, else robomorph.db).")
     ] = None,
@@ -55,9 +61,9 @@ def report(
             "generator, few_shot_mode, fitness_in_prompt, llm_model (comma-separated)."
         ),
     ] = "auto",
-    top: Annotated[int, typer.Option(min=1, max=100, help="Top designs per terrain.")] = 5,
+    top: Annotated[int, typer.Option(help="Top designs per terrain (1 or more).")] = 5,
     confidence: Annotated[
-        float, typer.Option(min=0.5, max=0.999, help="Confidence level of the intervals.")
+        float, typer.Option(help="Confidence level of the intervals, in (0, 1).")
     ] = 0.95,
     title: Annotated[str | None, typer.Option(help="Title of the page.")] = None,
 ) -> None:
@@ -68,6 +74,8 @@ def report(
 
     from shared.report.build import STEPS, build_report
 
+    if out is None:
+        raise RoboMorphError("give the output folder: -o DIR", code="bad_arguments")
     if not run_ids and not experiment:
         raise RoboMorphError("name at least one run id (or --experiment)", code="bad_arguments")
     url = database_url(db, db_url)

@@ -76,7 +76,7 @@ def build_report(
     step = on_step or (lambda _s: None)
     if not 0.0 < confidence < 1.0:
         raise RoboMorphError(
-            f"confidence must be in (0, 1), got {confidence}", code="bad_arguments"
+            f"--confidence must be in (0, 1), got {confidence}", code="bad_arguments"
         )
     if top < 1:
         raise RoboMorphError(f"--top must be at least 1, got {top}", code="bad_arguments")
@@ -102,6 +102,10 @@ def build_report(
     finally:
         engine.dispose()
 
+    # the main figure splits by terrain itself: its groups leave terrain out
+    main_labels = D.group_labels(runs, group_by, ignore={"terrain"})
+    labels = D.group_labels(runs, group_by)
+
     from shared.report import figures as F
     from shared.report.html import ReportPage, Section, render
 
@@ -113,9 +117,6 @@ def build_report(
             f"cannot create {out}: {exc.strerror or type(exc).__name__}", code="write_error"
         ) from None
     result = ReportResult(out_dir=out, run_ids=ids)
-    # the main figure splits by terrain itself: its groups leave terrain out
-    main_labels = D.group_labels(runs, group_by, ignore={"terrain"})
-    labels = D.group_labels(runs, group_by)
     pct = f"{confidence:.0%}"
     sections: list[Section] = []
 
@@ -126,6 +127,7 @@ def build_report(
             _write(out / f"{key}.png", png, result)
         else:
             result.skipped[key] = skipped
+            (out / f"{key}.png").unlink(missing_ok=True)  # an earlier report's figure
         sections.append(Section(key, title_, caption, table, png, skipped))
 
     step(STEPS[1])
@@ -147,7 +149,7 @@ def build_report(
     t3 = D.top_designs_table(tops)
     section("top_designs", "Top designs", (
         f"Per terrain: the {top} best distinct designs (by design id) over all runs."
-    ), t3, lambda: F.top_designs_figure(t3))  # fmt: skip
+    ), t3, lambda: F.top_designs_figure(t3, pictures))  # fmt: skip
 
     step(STEPS[4])
     t4 = D.ablation_table(runs, labels, confidence)
@@ -182,4 +184,6 @@ def build_report(
 def _default_title(runs: Sequence[D.RunRecord]) -> str:
     experiments = list(dict.fromkeys(r.experiment for r in runs if r.experiment))
     what = ", ".join(experiments[:3]) if experiments else f"{len(runs)} run(s)"
+    if len(experiments) > 3:
+        what += f" and {len(experiments) - 3} more"
     return f"RoboMorph report: {what}"

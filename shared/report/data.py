@@ -429,7 +429,8 @@ class TopDesign:
 
 TOP_COLUMNS = (
     "terrain", "rank", "fitness", "design_id", "run", "seed", "generation", "slot",
-    "design_row", "controller", "occurrences", "title", "summary", "has_picture", "text",
+    "design_row", "controller", "occurrences", "title", "summary", "has_picture",
+    "picture_row", "text",
 )  # fmt: skip
 
 
@@ -469,7 +470,8 @@ def top_designs_table(tops: Sequence[TopDesign]) -> Table:
             terrain=t.terrain, rank=t.rank, fitness=d.fitness, design_id=d.design_id,
             run=d.run_id, seed=t.run.seed, generation=d.generation, slot=d.slot,
             design_row=d.row_id, controller=t.run.controller, occurrences=t.occurrences,
-            title=d.title, summary=d.summary, has_picture=t.picture_row is not None, text=d.text,
+            title=d.title, summary=d.summary, has_picture=t.picture_row is not None,
+            picture_row=t.picture_row, text=d.text,
         )  # fmt: skip
     if not table.rows:
         table.note = "no design has a fitness yet"

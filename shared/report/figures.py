@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import io
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 from shared.errors import RoboMorphError
 from shared.report.data import CONTROLLER_FAMILY, Table, controller_table_has_data
@@ -135,11 +135,32 @@ def best_seed_figure(table: Table) -> bytes:
     return _png(fig)
 
 
-def top_designs_figure(table: Table) -> bytes:
-    """One panel per terrain: the top designs' fitness as horizontal bars."""
+def _image(data: bytes):
+    """A picture's pixels, or None where it is not a PNG matplotlib can read."""
+    if not data.startswith(b"\x89PNG\r\n\x1a\n"):
+        return None
+    try:
+        from matplotlib.image import imread
+
+        return imread(io.BytesIO(data), format="png")
+    except Exception:  # a broken picture is no reason to lose the report
+        return None
+
+
+def top_designs_figure(table: Table, pictures: Mapping[int, bytes] | None = None) -> bytes:
+    """The top designs per terrain: a grid of their pictures (one row per terrain) when
+    any has one, else their fitness as horizontal bars, one panel per terrain."""
     rows = table.records()
     if not rows:
         return _empty("Top designs", table.note or "no data")
+    images = {}
+    for r in rows:
+        pic = (pictures or {}).get(r["picture_row"]) if r["picture_row"] is not None else None
+        img = _image(pic) if pic else None
+        if img is not None:
+            images[r["design_row"]] = img
+    if images:
+        return _top_designs_pictures(rows, images)
     terrains = _ordered(r["terrain"] for r in rows)
     most = max(sum(1 for r in rows if r["terrain"] == t) for t in terrains)
     fig, axes = _panels(len(terrains), width=6.4, height=0.9 + 0.45 * most)
@@ -160,6 +181,36 @@ def top_designs_figure(table: Table) -> bytes:
         _style(ax, "fitness", "")
         ax.grid(True, axis="x", alpha=0.3)
         ax.grid(False, axis="y")
+    fig.suptitle("Top designs per terrain")
+    return _png(fig)
+
+
+def _top_designs_pictures(rows: list[dict], images: Mapping[int, object]) -> bytes:
+    terrains = _ordered(r["terrain"] for r in rows)
+    cols = max(sum(1 for r in rows if r["terrain"] == t) for t in terrains)
+    fig = Figure(figsize=(2.6 * cols, 2.5 * len(terrains) + 0.4), layout="constrained")
+    grid = fig.subplots(len(terrains), cols, squeeze=False)
+    for i, terrain in enumerate(terrains):
+        g = [r for r in rows if r["terrain"] == terrain]
+        for j in range(cols):
+            ax = grid[i][j]
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if j >= len(g):
+                ax.set_axis_off()
+                continue
+            r = g[j]
+            img = images.get(r["design_row"])
+            if img is not None:
+                ax.imshow(img)
+            else:
+                ax.text(0.5, 0.5, "no picture", ha="center", va="center", color="#888",
+                        transform=ax.transAxes)  # fmt: skip
+            ax.set_title(f"#{r['rank']}  fitness {float(r['fitness']):.4g}", fontsize=9)
+            ax.set_xlabel(f"{str(r['design_id'])[:10]} (seed {r['seed']}, gen {r['generation']})",
+                          fontsize=7)  # fmt: skip
+            if j == 0:
+                ax.set_ylabel(terrain, fontsize=11)
     fig.suptitle("Top designs per terrain")
     return _png(fig)
 

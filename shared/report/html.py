@@ -161,13 +161,14 @@ def _csv_link(section: Section) -> str:
     return f'<a class="csv" download="{name}" href="{uri}">{escape(name)}</a>'
 
 
-def _section_html(section: Section) -> str:
+def _section_html(section: Section, extra: str = "") -> str:
     parts = [f'<section id="{escape(section.key)}"><h2>{escape(section.title)}</h2>']
     if section.png is not None:
         parts.append(
             f'<figure><img alt="{escape(section.title)}" src="{_data_uri(section.png, "image/png")}">'
             f"<figcaption>{escape(section.caption)}</figcaption></figure>"
         )
+    parts.append(extra)
     if section.skipped:
         parts.append(f'<div class="note">Figure skipped: {escape(section.skipped)}</div>')
     elif section.table.note:
@@ -185,9 +186,9 @@ def _section_html(section: Section) -> str:
 def _design_cards(page: ReportPage) -> str:
     if not page.tops:
         return ""
-    out = ['<section id="top_designs_cards"><h2>Top designs</h2>']
+    out = ['<div id="top_designs_cards">']
     for terrain in dict.fromkeys(t.terrain for t in page.tops):
-        out.append(f"<h3>{escape(terrain)}</h3><div class='cards'>")
+        out.append(f"<h3>Top designs on {escape(terrain)}</h3><div class='cards'>")
         for t in (t for t in page.tops if t.terrain == terrain):
             d = t.design
             pic = page.pictures.get(t.picture_row) if t.picture_row is not None else None
@@ -209,7 +210,7 @@ def _design_cards(page: ReportPage) -> str:
                 "</div>"
             )
         out.append("</div>")
-    out.append("</section>")
+    out.append("</div>")
     return "".join(out)
 
 
@@ -236,9 +237,7 @@ def render(page: ReportPage) -> str:
     )
     sections = []
     for s in page.sections:
-        sections.append(_section_html(s))
-        if s.key == "top_designs":
-            sections.append(_design_cards(page))
+        sections.append(_section_html(s, _design_cards(page) if s.key == "top_designs" else ""))
     return (
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
         "<meta name='viewport' content='width=device-width, initial-scale=1'>"

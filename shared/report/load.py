@@ -90,7 +90,9 @@ def resolve_runs(s: Session, run_ids: Sequence[str], experiments: Sequence[str] 
         if not re.fullmatch(r"[0-9A-Za-z_-]{4,32}", given):
             unknown.append(given)
             continue
-        matches = s.scalars(select(Run.id).where(Run.id.startswith(given)).limit(2)).all()
+        matches = s.scalars(
+            select(Run.id).where(Run.id.startswith(given, autoescape=True)).limit(2)
+        ).all()
         if len(matches) == 1:
             found.append(matches[0])
         elif matches:

@@ -22,7 +22,10 @@ from shared.runconfig import RunConfig
 
 
 def config(seed, *, generator="mutation", controller="mppi", terrain="flat", experiment="main"):
+    # no rendered pictures (software GL is slow): one is stored by hand below
+    extra = {"pictures": False} if "pictures" in RunConfig.model_fields else {}
     return RunConfig(
+        **extra,
         name=f"{terrain} {generator} {controller} seed {seed}",
         experiment=experiment,
         terrain=terrain,

@@ -7,7 +7,9 @@ from shared.report import data as D
 from shared.report.html import ReportPage, Section, image_mime, render
 
 
-def run(run_id, seed=0, curve=(1.0, 2.0), *, terrain="flat", experiment="e", name=None, **evolution):
+def run(
+    run_id, seed=0, curve=(1.0, 2.0), *, terrain="flat", experiment="e", name=None, **evolution
+):
     evo = {"generator": "mutation", "seed": seed, "few_shot_mode": "evolve", "fitness_in_prompt": False,
            "llm_model": "gpt-4o", **evolution}  # fmt: skip
     config = {"terrain": terrain, "controller": "mppi", "name": name, "experiment": experiment,
@@ -24,7 +26,11 @@ def run(run_id, seed=0, curve=(1.0, 2.0), *, terrain="flat", experiment="e", nam
 def test_auto_groups_name_the_differing_fields_and_ignore_seeds():
     runs = [run("a", 0), run("b", 1), run("c", 0, llm_model="gpt-4o-mini")]
     labels = D.group_labels(runs)
-    assert labels == {"a": "llm_model=gpt-4o", "b": "llm_model=gpt-4o", "c": "llm_model=gpt-4o-mini"}
+    assert labels == {
+        "a": "llm_model=gpt-4o",
+        "b": "llm_model=gpt-4o",
+        "c": "llm_model=gpt-4o-mini",
+    }
     assert set(D.group_labels(runs[:2]).values()) == {"e"}  # only seeds differ: the experiment
     assert D.group_labels(runs, "run")["a"] == "a"
     assert D.group_labels(runs, "experiment") == {"a": "e", "b": "e", "c": "e"}
@@ -50,7 +56,11 @@ def test_main_table_uses_the_t_interval_and_a_lone_run_has_none():
     rows = table.records()
     assert [r["n"] for r in rows] == [3, 2]
     mean, low, high = mean_confidence_interval([1.0, 3.0, 2.0])
-    assert (rows[0]["mean_best_fitness"], rows[0]["ci_low"], rows[0]["ci_high"]) == (mean, low, high)
+    assert (rows[0]["mean_best_fitness"], rows[0]["ci_low"], rows[0]["ci_high"]) == (
+        mean,
+        low,
+        high,
+    )
     lone = D.main_table(runs[:1], {"a": "g"}).records()
     assert [r["ci_low"] for r in lone] == [None, None]
 
@@ -67,7 +77,9 @@ def test_controllers_read_the_result_config_and_need_two_controllers():
     runs = [run("a")]
     designs = [D.DesignRecord(row_id=i, run_id="a", generation=1, slot=i, status="evaluated",
                               design_id="x" if i < 3 else "y", fitness=1.0) for i in range(4)]  # fmt: skip
-    assert D.evaluation_controller({"config": {"controller": "sac"}}, {"controller": "mppi"}) == "sac"
+    assert (
+        D.evaluation_controller({"config": {"controller": "sac"}}, {"controller": "mppi"}) == "sac"
+    )
     assert D.evaluation_controller({"status": "ok"}, {"controller": "mppi"}) == "mppi"
     evs = [
         D.EvaluationRecord(1, "a", 0, "x", "done", 1.0, "sac"),
@@ -77,7 +89,10 @@ def test_controllers_read_the_result_config_and_need_two_controllers():
         D.EvaluationRecord(5, "a", 2, "x", "failed", None, "ppo"),
     ]
     rows = D.controller_table(runs, designs, evs).records()
-    assert [(r["design_id"], r["controller"], r["n"]) for r in rows] == [("x", "sac", 2), ("x", "mppi", 1)]
+    assert [(r["design_id"], r["controller"], r["n"]) for r in rows] == [
+        ("x", "sac", 2),
+        ("x", "mppi", 1),
+    ]
     assert rows[0]["ci_low"] is not None and rows[1]["ci_low"] is None
     empty = D.controller_table(runs, designs, evs[3:])
     assert not D.controller_table_has_data(empty) and empty.records()[0]["note"]
@@ -92,8 +107,13 @@ def test_top_designs_count_a_design_once_at_its_best():
         D.DesignRecord(4, "a", 2, 1, "evaluated", "y", 2.0, has_picture=True),
         D.DesignRecord(5, "a", 2, 2, "invalid", None, None),
     ]
-    tops = D.top_designs(runs, rows + [D.DesignRecord(6, "a", 3, 0, "evaluated", "x", None, has_picture=True)])
-    assert [(t.design.design_id, t.design.row_id, t.occurrences) for t in tops] == [("x", 2, 3), ("y", 4, 1)]
+    tops = D.top_designs(
+        runs, rows + [D.DesignRecord(6, "a", 3, 0, "evaluated", "x", None, has_picture=True)]
+    )
+    assert [(t.design.design_id, t.design.row_id, t.occurrences) for t in tops] == [
+        ("x", 2, 3),
+        ("y", 4, 1),
+    ]
     assert tops[0].picture_row == 6 and tops[1].picture_row == 4
 
 
@@ -109,3 +129,30 @@ def test_page_escapes_database_strings():
                              runs=[evil], sections=[Section("main", "Main", "c", D.Table("main", ("x",)), None)]))  # fmt: skip
     assert "<img src=https" not in page and "&lt;img src=https://x.example" in page
     assert image_mime(b"\x89PNG\r\n\x1a\nxx") == "image/png" and image_mime(b"<svg") is None
+
+
+def test_every_figure_draws_from_its_table_even_when_empty():
+    from shared.report import figures as F
+
+    runs = [
+        run("a", 0, (1.0, 2.0)),
+        run("b", 1, (1.5, 2.5)),
+        run("c", 0, (1.0, 1.2), generator="random"),
+    ]
+    designs = [
+        D.DesignRecord(i, r.id, 1, i, "evaluated", f"d{i}", 1.0 + i) for i, r in enumerate(runs)
+    ]
+    labels = D.group_labels(runs)
+    tops = D.top_designs(runs, designs)
+    pngs = [
+        F.main_figure(D.main_table(runs, D.group_labels(runs, ignore={"terrain"}))),
+        F.best_seed_figure(D.best_seed_table(runs)),
+        F.top_designs_figure(D.top_designs_table(tops)),  # no pictures: bars
+        F.top_designs_figure(D.top_designs_table(tops), {1: b"not a png"}),
+        F.ablation_figure(D.ablation_table(runs, labels)),
+        F.controllers_figure(D.controller_table(runs, designs, [])),
+        F.main_figure(D.main_table([], {})),
+        F.ablation_figure(D.ablation_table([], {})),
+        F.top_designs_figure(D.top_designs_table([])),
+    ]
+    assert all(p.startswith(b"\x89PNG\r\n\x1a\n") for p in pngs)

@@ -104,7 +104,9 @@ def test_main_figure_data_matches_the_api(report, experiment, api):
     (ridged,) = experiment["ids"]["ridged"]
     curve = api_best_curve(api, ridged)
     lone = [r for r in rows if r["terrain"] == "ridged"]
-    assert [num(r["mean_best_fitness"]) for r in lone] == [curve[g]["best_fitness"] for g in (1, 2, 3)]
+    assert [num(r["mean_best_fitness"]) for r in lone] == [
+        curve[g]["best_fitness"] for g in (1, 2, 3)
+    ]
     assert all(r["ci_low"] == "" and r["ci_high"] == "" and r["n"] == "1" for r in lone)
     # the 3-seed, random and SAC runs on flat are separate lines (they differ in config)
     assert len({r["group"] for r in rows if r["terrain"] == "flat"}) == 3
@@ -181,7 +183,18 @@ def test_group_by_a_config_field_and_run_id_prefixes(experiment, tmp_path):
     ids = experiment["ids"]["main"] + experiment["ids"]["abl"]
     out = tmp_path / "g"
     prefixes = [i[:8] for i in ids]
-    rc = main(["report", *prefixes, "-o", str(out), "--db", str(experiment["path"]), "--group-by", "generator"])
+    rc = main(
+        [
+            "report",
+            *prefixes,
+            "-o",
+            str(out),
+            "--db",
+            str(experiment["path"]),
+            "--group-by",
+            "generator",
+        ]
+    )
     assert rc == 0
     groups = [r["group"] for r in read_csv(out / "ablation.csv")]
     assert groups == ["generator=mutation", "generator=random"]
@@ -209,7 +222,10 @@ def test_other_errors_are_one_line(experiment, tmp_path, capsys):
     assert main(["report", "-o", out, "--db", str(experiment["path"])]) == 2
     assert "bad_arguments" in one_error_line(capsys)
     ids = experiment["ids"]["main"]
-    assert main(["report", *ids, "-o", out, "--db", str(experiment["path"]), "--group-by", "colour"]) == 2
+    assert (
+        main(["report", *ids, "-o", out, "--db", str(experiment["path"]), "--group-by", "colour"])
+        == 2
+    )
     line = one_error_line(capsys)
     assert "bad_arguments: unknown --group-by field 'colour'" in line and "generator" in line
     assert main(["report", *ids, "-o", out, "--db", "a.db", "--database-url", "sqlite://"]) == 2
@@ -219,3 +235,24 @@ def test_other_errors_are_one_line(experiment, tmp_path, capsys):
     assert main(["report", "abcd1234", "-o", out, "--db", str(empty)]) == 2
     line = one_error_line(capsys)
     assert "database_error" in line and str(empty) not in line
+    assert not (tmp_path / "x").exists()  # nothing written after an error
+
+
+def test_a_run_without_finished_generations_still_reports(tmp_path, capsys):
+    from shared.coordination.embedded import EmbeddedRunner
+    from tests.report.conftest import config
+
+    url = f"sqlite:///{tmp_path / 'pending.db'}"
+    runner = EmbeddedRunner(url)
+    (run_id,) = runner.create([config(0, experiment="pending")])
+    runner.close()
+    out = tmp_path / "p"
+    assert main(["report", run_id, "-o", str(out), "--database-url", url, "--top", "3"]) == 0
+    err = capsys.readouterr().err
+    assert f"not completed (figures show what is finished): {run_id[:8]}" in err
+    assert read_csv(out / "main.csv") == [] and read_csv(out / "ablation.csv") == []
+    page = (out / "report.html").read_text()
+    assert "no run has a finished generation yet" in page
+    assert (out / "main.png").read_bytes().startswith(b"\x89PNG")
+    assert main(["report", run_id, "-o", str(out), "--database-url", url, "--top", "0"]) == 2
+    assert "bad_arguments: --top must be at least 1" in one_error_line(capsys)
