@@ -7,7 +7,7 @@ from collections.abc import Iterator
 from datetime import UTC, datetime
 from typing import Annotated
 
-from fastapi import Depends, Header, HTTPException, Request, status
+from fastapi import Depends, Header, HTTPException, Path, Query, Request, status
 from sqlalchemy.orm import Session
 
 
@@ -64,3 +64,11 @@ def require_worker_token(
 
 ApiAuth = Depends(require_api_token)
 WorkerAuth = Depends(require_worker_token)
+
+
+# Ids and attempt numbers are bounded so no input can overflow a database integer.
+MAX_ID = 2**62
+RowId = Annotated[int, Path(ge=1, le=MAX_ID)]
+Attempt = Annotated[int, Query(ge=1, le=1_000_000)]
+RunId = Annotated[str, Path(min_length=1, max_length=64)]
+WorkerName = Annotated[str, Path(min_length=1, max_length=121)]

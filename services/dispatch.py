@@ -11,8 +11,8 @@ from typing import Protocol
 
 from kombu import Queue
 
-from shared.coordination.scheduler import EvaluateTask, GenerateTask, Task
-from shared.queues import GENERATE_QUEUE, TASK_EVALUATE, TASK_GENERATE, validate_queue
+from shared.coordination.scheduler import EvaluateTask, GenerateTask, Task, VideoTask
+from shared.queues import GENERATE_QUEUE, TASK_EVALUATE, TASK_GENERATE, TASK_VIDEO, validate_queue
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +40,12 @@ class CeleryDispatcher:
                         TASK_GENERATE, args=[task.design_row, task.attempt],
                         queue=Queue(GENERATE_QUEUE, routing_key=GENERATE_QUEUE),
                         task_id=f"gen-{task.design_row}-{task.attempt}",
+                    )  # fmt: skip
+                elif isinstance(task, VideoTask):
+                    self.app.send_task(
+                        TASK_VIDEO, args=[task.design_row],
+                        queue=Queue(GENERATE_QUEUE, routing_key=GENERATE_QUEUE),
+                        task_id=f"video-{task.design_row}",
                     )  # fmt: skip
                 elif isinstance(task, EvaluateTask):
                     name = validate_queue(task.queue)

@@ -158,3 +158,8 @@ class CompleteIn(AttemptIn):
 class ProposalIn(BaseModel):
     attempt: int = Field(ge=1, le=1_000_000)
     proposal: dict[str, Any]
+
+
+class VideoIn(BaseModel):
+    video_b64: str = Field(max_length=64 * 1024 * 1024)
+    format: str = Field(default="mp4", pattern="^(mp4|gif)$")

@@ -14,6 +14,7 @@ GENERATE_QUEUE = "generate"
 GPU_QUEUE_PREFIX = "gpu."
 TASK_GENERATE = "robomorph.generate_design"
 TASK_EVALUATE = "robomorph.evaluate_design"
+TASK_VIDEO = "robomorph.render_video"
 
 _QUEUE_NAME = re.compile(r"^gpu\.[A-Za-z0-9][A-Za-z0-9_.@-]{0,120}$")
 _WORKER_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.@-]{0,120}$")

@@ -15,7 +15,7 @@ import uuid
 from celery import shared_task
 from celery.exceptions import SoftTimeLimitExceeded
 
-from shared.queues import TASK_EVALUATE, TASK_GENERATE
+from shared.queues import TASK_EVALUATE, TASK_GENERATE, TASK_VIDEO
 from workers import runtime
 
 log = logging.getLogger(__name__)
@@ -32,6 +32,23 @@ def generate_design(design_row: int, attempt: int) -> None:
         return
     proposal = generate_proposal(payload)
     client.proposal(design_row, attempt, proposal)
+
+
+@shared_task(name=TASK_VIDEO, acks_late=True)
+def render_video(design_row: int) -> None:
+    """A video of a design's trained policy, from the rollout its evaluation recorded."""
+    from shared.coordination.engine import in_render_thread
+    from shared.coordination.evaluation import render_design_video
+
+    client = runtime.client()
+    payload = client.video_task(design_row)
+    if payload is None:
+        return
+    out = in_render_thread(render_design_video, payload)
+    if "video_b64" in out:
+        client.video(design_row, out["video_b64"], out["format"])
+    else:
+        log.warning("no video for design %s: %s", design_row, out.get("error"))
 
 
 @shared_task(name=TASK_EVALUATE, acks_late=True)

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Response
 from sqlalchemy import select
 
-from services.deps import SessionDep
+from services.deps import RowId, SessionDep
 from services.schemas import DesignDetail
 from services.views import design_fields
 from shared.db.models import DesignRow, Evaluation, Run
@@ -16,7 +16,7 @@ from shared.errors import NotFoundError
 router = APIRouter(prefix="/v1/designs", tags=["designs"])
 
 
-def _row(s, row_id: int) -> DesignRow:
+def _row(s, row_id: RowId) -> DesignRow:
     row = s.get(DesignRow, row_id)
     if row is None:
         raise NotFoundError(f"no design {row_id}")
@@ -24,7 +24,7 @@ def _row(s, row_id: int) -> DesignRow:
 
 
 @router.get("/{row_id}", response_model=DesignDetail)
-def get_design(row_id: int, s: SessionDep) -> DesignDetail:
+def get_design(row_id: RowId, s: SessionDep) -> DesignDetail:
     row = _row(s, row_id)
     ev = s.scalars(select(Evaluation).where(Evaluation.design_row == row.id)).first()
     return DesignDetail(
@@ -37,7 +37,7 @@ def get_design(row_id: int, s: SessionDep) -> DesignDetail:
 
 @router.get("/{row_id}/robot.xml", response_class=Response)
 def design_xml(
-    row_id: int,
+    row_id: RowId,
     s: SessionDep,
     self_collisions: Annotated[bool, Query()] = True,
 ) -> Response:
@@ -58,7 +58,7 @@ def design_xml(
 
 
 @router.get("/{row_id}/picture.png", response_class=Response)
-def design_picture(row_id: int, s: SessionDep) -> Response:
+def design_picture(row_id: RowId, s: SessionDep) -> Response:
     row = _row(s, row_id)
     if row.picture is None:
         raise NotFoundError(f"design {row_id} has no picture yet")
@@ -66,8 +66,9 @@ def design_picture(row_id: int, s: SessionDep) -> Response:
 
 
 @router.get("/{row_id}/video.mp4", response_class=Response)
-def design_video(row_id: int, s: SessionDep) -> Response:
+def design_video(row_id: RowId, s: SessionDep) -> Response:
     row = _row(s, row_id)
     if row.video is None:
         raise NotFoundError(f"design {row_id} has no video")
-    return Response(row.video, media_type="video/mp4")
+    media = "image/gif" if row.video[:6] in (b"GIF87a", b"GIF89a") else "video/mp4"
+    return Response(row.video, media_type=media, headers={"Cache-Control": "max-age=3600"})

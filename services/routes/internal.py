@@ -8,12 +8,21 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request
 
-from services.deps import SessionDep, WorkerAuth, commit_and_send, now
+from services.deps import (
+    Attempt,
+    RowId,
+    SessionDep,
+    WorkerAuth,
+    WorkerName,
+    commit_and_send,
+    now,
+)
 from services.schemas import (
     ClaimIn,
     CompleteIn,
     HeartbeatIn,
     ProposalIn,
+    VideoIn,
     WorkerBeat,
     WorkerRegister,
 )
@@ -40,7 +49,7 @@ def register(body: WorkerRegister, s: SessionDep, request: Request) -> dict:
 
 
 @router.post("/workers/{name}/heartbeat")
-def worker_heartbeat(name: str, body: WorkerBeat, s: SessionDep, request: Request) -> dict:
+def worker_heartbeat(name: WorkerName, body: WorkerBeat, s: SessionDep, request: Request) -> dict:
     w = scheduler.worker_heartbeat(s, name, now=now(), draining=body.draining)
     tasks = (
         []
@@ -52,26 +61,37 @@ def worker_heartbeat(name: str, body: WorkerBeat, s: SessionDep, request: Reques
 
 
 @router.post("/workers/{name}/deregister")
-def deregister(name: str, s: SessionDep, request: Request) -> dict:
+def deregister(name: WorkerName, s: SessionDep, request: Request) -> dict:
     commit_and_send(request, s, scheduler.deregister_worker(s, name, now=now()))
     return {"name": name, "status": "offline"}
 
 
 @router.get("/designs/{row_id}/task")
-def generate_task(row_id: int, attempt: int, s: SessionDep) -> dict:
+def generate_task(row_id: RowId, attempt: Attempt, s: SessionDep) -> dict:
     payload = scheduler.generate_payload(s, row_id, attempt, now=now())
     return {"stale": payload is None, "task": payload}
 
 
 @router.post("/designs/{row_id}/proposal")
-def proposal(row_id: int, body: ProposalIn, s: SessionDep, request: Request) -> dict:
+def proposal(row_id: RowId, body: ProposalIn, s: SessionDep, request: Request) -> dict:
     tasks = scheduler.record_proposal(s, row_id, body.attempt, body.proposal, now=now())
     commit_and_send(request, s, tasks)
     return {"ok": True}
 
 
+@router.get("/designs/{row_id}/video-task")
+def video_task(row_id: RowId, s: SessionDep) -> dict:
+    payload = scheduler.video_payload(s, row_id)
+    return {"stale": payload is None, "task": payload}
+
+
+@router.post("/designs/{row_id}/video")
+def video(row_id: RowId, body: VideoIn, s: SessionDep) -> dict:
+    return {"stored": scheduler.record_video(s, row_id, body.video_b64, now=now())}
+
+
 @router.post("/evaluations/{eval_id}/claim")
-def claim(eval_id: int, body: ClaimIn, s: SessionDep, request: Request) -> dict:
+def claim(eval_id: RowId, body: ClaimIn, s: SessionDep, request: Request) -> dict:
     payload = scheduler.claim_evaluation(
         s,
         eval_id,
@@ -85,14 +105,14 @@ def claim(eval_id: int, body: ClaimIn, s: SessionDep, request: Request) -> dict:
 
 
 @router.post("/evaluations/{eval_id}/heartbeat")
-def heartbeat(eval_id: int, body: HeartbeatIn, s: SessionDep, request: Request) -> dict:
+def heartbeat(eval_id: RowId, body: HeartbeatIn, s: SessionDep, request: Request) -> dict:
     return scheduler.heartbeat_evaluation(
         s, eval_id, body.attempt, body.worker, body.progress, now=now(), timers=_timers(request)
     )
 
 
 @router.post("/evaluations/{eval_id}/complete")
-def complete(eval_id: int, body: CompleteIn, s: SessionDep, request: Request) -> dict:
+def complete(eval_id: RowId, body: CompleteIn, s: SessionDep, request: Request) -> dict:
     tasks = scheduler.complete_evaluation(s, eval_id, body.attempt, body.result, now=now())
     commit_and_send(request, s, tasks)
     return {"ok": True}

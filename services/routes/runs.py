@@ -7,7 +7,13 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Request, status
 from sqlalchemy import func, select
 
-from services.deps import ApiAuth, SessionDep, commit_and_send, now
+from services.deps import (
+    ApiAuth,
+    RunId,
+    SessionDep,
+    commit_and_send,
+    now,
+)
 from services.schemas import DesignsPublic, GenerationPublic, RunPublic, RunsPublic
 from services.views import design_public, run_public
 from shared.coordination import scheduler
@@ -47,12 +53,12 @@ def list_runs(
 
 
 @router.get("/{run_id}", response_model=RunPublic)
-def get_run(run_id: str, s: SessionDep) -> RunPublic:
+def get_run(run_id: RunId, s: SessionDep) -> RunPublic:
     return run_public(s, scheduler.get_run(s, run_id), detail=True)
 
 
 @router.get("/{run_id}/generations", response_model=list[GenerationPublic])
-def generations(run_id: str, s: SessionDep) -> list[GenerationPublic]:
+def generations(run_id: RunId, s: SessionDep) -> list[GenerationPublic]:
     scheduler.get_run(s, run_id)
     gens = s.scalars(
         select(Generation).where(Generation.run_id == run_id).order_by(Generation.number)
@@ -72,7 +78,7 @@ def generations(run_id: str, s: SessionDep) -> list[GenerationPublic]:
 
 @router.get("/{run_id}/designs", response_model=DesignsPublic)
 def designs(
-    run_id: str,
+    run_id: RunId,
     s: SessionDep,
     generation: Annotated[int | None, Query(ge=0, le=100_000)] = None,
     limit: Annotated[int, Query(ge=1, le=5000)] = 1000,
@@ -92,12 +98,12 @@ def designs(
 
 
 @router.post("/{run_id}/cancel", response_model=RunPublic, dependencies=[ApiAuth])
-def cancel(run_id: str, s: SessionDep) -> RunPublic:
+def cancel(run_id: RunId, s: SessionDep) -> RunPublic:
     run = scheduler.cancel_run(s, run_id, now=now())
     return run_public(s, run, detail=True)
 
 
 @router.post("/{run_id}/resume", response_model=RunPublic, dependencies=[ApiAuth])
-def resume(run_id: str, s: SessionDep, request: Request) -> RunPublic:
+def resume(run_id: RunId, s: SessionDep, request: Request) -> RunPublic:
     commit_and_send(request, s, scheduler.resume_run(s, run_id, now=now()))
     return run_public(s, scheduler.get_run(s, run_id), detail=True)

@@ -98,6 +98,8 @@ class EmbeddedRunner:
                 task = tasks.popleft()
                 if isinstance(task, scheduler.GenerateTask):
                     pending.append(self._pool.submit(self._generate, task))
+                elif isinstance(task, scheduler.VideoTask):
+                    pending.append(self._pool.submit(self._video, task))
                 else:
                     tasks.extend(self._evaluate(task))
             done = [f for f in pending if f.done()]
@@ -146,6 +148,17 @@ class EmbeddedRunner:
                 s, task.design_row, task.attempt, proposal, now=_now()
             )
         )
+
+    def _video(self, task: scheduler.VideoTask) -> list[scheduler.Task]:
+        from shared.coordination.engine import in_render_thread
+        from shared.coordination.evaluation import render_design_video
+
+        payload = self._tx(lambda s: scheduler.video_payload(s, task.design_row))
+        if payload is not None:
+            out = in_render_thread(render_design_video, payload)
+            if "video_b64" in out:
+                self._tx(lambda s: scheduler.record_video(s, task.design_row, out["video_b64"], now=_now()))
+        return []
 
     def _evaluate(self, task: scheduler.EvaluateTask) -> list[scheduler.Task]:
         payload = self._tx(

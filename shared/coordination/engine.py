@@ -107,16 +107,21 @@ def generate_proposal(payload: dict, *, generator=None) -> dict:
 _renderer = None  # one thread renders for the whole process: GL contexts belong to a thread
 
 
-def _render(xml: str) -> bytes:
+def in_render_thread(fn, *args, timeout: float = 600, **kwargs):
+    """Run `fn` on this process's one rendering thread."""
     global _renderer
     from concurrent.futures import ThreadPoolExecutor
-
-    from shared.compiler.render import render_png
 
     with _render_lock:
         if _renderer is None:
             _renderer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="render")
-    return _renderer.submit(render_png, xml, width=320, height=240).result(timeout=120)
+    return _renderer.submit(fn, *args, **kwargs).result(timeout=timeout)
+
+
+def _render(xml: str) -> bytes:
+    from shared.compiler.render import render_png
+
+    return in_render_thread(render_png, xml, width=320, height=240, timeout=120)
 
 
 _render_lock = threading.Lock()

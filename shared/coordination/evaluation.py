@@ -100,3 +100,28 @@ def _synthetic(config: RunConfig, plan, seed: int, progress_fn, started: float) 
         "device": "synthetic",
         "seeds": {"train": seed},
     }
+
+
+def render_design_video(payload: dict) -> dict:
+    """The video of a design's recorded rollout: {"video_b64", "format"} or {"error"}.
+    Runs wherever MuJoCo and a GL backend are (a generate or GPU worker, the embedded
+    runner)."""
+    import base64
+
+    try:
+        from shared.compiler import CompileOptions, compile_design
+        from shared.compiler.video import render_video
+
+        config = RunConfig.model_validate(payload["config"])
+        xml = compile_design(parse_design(payload["design_text"]), config.terrain, CompileOptions(self_collisions=True))
+        traj = payload["trajectory"]
+        try:
+            data = render_video(xml, traj["qpos"], traj["fps"], fmt="mp4")
+            fmt = "mp4"
+        except RoboMorphError as exc:
+            if exc.code != "no_video_encoder":
+                raise
+            data, fmt = render_video(xml, traj["qpos"], traj["fps"], fmt="gif"), "gif"
+    except RoboMorphError as exc:
+        return {"error": exc.one_line()}
+    return {"video_b64": base64.b64encode(data).decode(), "format": fmt}

@@ -58,7 +58,14 @@ class EvaluateTask:
     worker: str
 
 
-Task = GenerateTask | EvaluateTask
+@dataclass(frozen=True)
+class VideoTask:
+    """Render the trained policy's recorded rollout of a design (best-effort)."""
+
+    design_row: int
+
+
+Task = GenerateTask | EvaluateTask | VideoTask
 
 
 @dataclass(frozen=True)
@@ -568,6 +575,7 @@ def _maybe_advance(s: Session, run: Run, number: int, *, now: datetime) -> list[
     stats["best_design_row"] = run.best_design
     gen.stats = stats
     run.updated_at = now
+    videos = _video_tasks(s, run, config, rows, stats)
     budget = config.evolution.budget_usd
     over_budget = budget is not None and run.cost_usd >= budget
     if state.get("phase") == "done" or number >= config.evolution.generations or over_budget:
@@ -575,8 +583,59 @@ def _maybe_advance(s: Session, run: Run, number: int, *, now: datetime) -> list[
         run.finished_at = now
         if over_budget or state.get("stop_reason"):
             run.error = f"stopped early: LLM budget of {budget} USD spent"
+        return videos + _final_videos(s, run, config, state)
+    return videos + _open_generation(s, run, config, number + 1, now=now)
+
+
+def _video_tasks(s: Session, run: Run, config: RunConfig, rows, stats: dict) -> list[Task]:
+    """The generation's best evaluated design gets a video of its trained policy."""
+    if not config.videos:
         return []
-    return _open_generation(s, run, config, number + 1, now=now)
+    scored = [r for r in rows if r.status == DesignStatus.EVALUATED and r.fitness is not None]
+    if not scored:
+        return []
+    best = max(scored, key=lambda r: (r.fitness, -r.slot))
+    return [VideoTask(best.id)] if best.video is None else []
+
+
+def _final_videos(s: Session, run: Run, config: RunConfig, state: dict) -> list[Task]:
+    """At the end, the final top-K (Q) get videos too."""
+    if not config.videos:
+        return []
+    tasks: list[Task] = []
+    for elite in state.get("q", []):
+        row = s.scalars(
+            select(DesignRow).where(
+                DesignRow.run_id == run.id,
+                DesignRow.generation == elite["generation"],
+                DesignRow.slot == elite["slot"],
+            )
+        ).first()
+        if row is not None and row.video is None and row.status == DesignStatus.EVALUATED:
+            tasks.append(VideoTask(row.id))
+    return list(dict.fromkeys(tasks))
+
+
+def video_payload(s: Session, design_row: int, *, even_if_stored: bool = False) -> dict | None:
+    """What a video task needs: the design, its terrain and the recorded rollout."""
+    row = s.get(DesignRow, design_row)
+    if row is None or (row.video is not None and not even_if_stored) or not row.text:
+        return None
+    ev = s.scalars(select(Evaluation).where(Evaluation.design_row == row.id)).first()
+    trajectory = (ev.result or {}).get("trajectory") if ev is not None else None
+    if not trajectory:
+        return None
+    run = s.get(Run, row.run_id)
+    return {"design_row": row.id, "design_text": row.text, "config": run.config, "trajectory": trajectory}
+
+
+def record_video(s: Session, design_row: int, video_b64: str, *, now: datetime) -> bool:
+    row = s.get(DesignRow, design_row, with_for_update=True)
+    if row is None or row.video is not None:
+        return False  # a duplicate: the first video stays
+    row.video = _decode_picture(video_b64)
+    row.updated_at = now
+    return row.video is not None
 
 
 # --------------------------------------------------------------------- the sweeper

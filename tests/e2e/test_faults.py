@@ -177,3 +177,27 @@ def test_the_same_task_delivered_twice_has_one_effect(service, postgres_db_url):
     rows, history = check_invariants(postgres_db_url, run["id"])
     assert sent
     assert all(h["outcome"] == "ok" for h in history)  # every duplicate was fenced off
+
+
+def test_postgres_connections_dropped_under_load(service, postgres_db_url):
+    """Every connection to the run's database is terminated repeatedly mid-run: requests
+    fail and are retried (workers retry 5xx; pools pre-ping), nothing is half-written."""
+    from sqlalchemy import create_engine, text
+
+    start_all(service, gpus=("cpu0",))
+    run = service.api("POST", "/v1/runs", json=run_config(population=4, generations=2, seconds=0.5)).json()
+    name = postgres_db_url.rsplit("/", 1)[1]
+    admin = create_engine("postgresql+psycopg://postgres@127.0.0.1:5432/postgres", isolation_level="AUTOCOMMIT")
+    killed = 0
+    deadline = time.monotonic() + 20
+    with admin.connect() as conn:
+        while time.monotonic() < deadline:
+            killed += conn.execute(
+                text("SELECT count(pg_terminate_backend(pid)) FROM pg_stat_activity WHERE datname = :d AND pid <> pg_backend_pid()"),
+                {"d": name},
+            ).scalar()
+            time.sleep(1.5)
+    admin.dispose()
+    assert killed > 0
+    service.wait_run(run["id"], timeout=180)
+    check_invariants(postgres_db_url, run["id"])
