@@ -15,8 +15,7 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
-from shared.design import body_plan, parse_design, print_design, validate_design
-from shared.design.identity import design_id as compute_design_id
+from shared.design import parse_design, validate_design
 from shared.errors import RoboMorphError
 from shared.evolution import (
     Evolution,
@@ -30,9 +29,21 @@ from shared.evolution.loop import derive_seed
 from shared.grammar import load_grammar
 from shared.runconfig import RunConfig
 
+_engines: dict[str, Evolution] = {}
+_engines_lock = threading.Lock()
+
 
 def _engine(config: RunConfig) -> Evolution:
-    return Evolution(config.evolution, load_grammar(config.grammar))
+    """One engine per configuration in this process, so its cache of checked designs
+    (filled as proposals arrive) makes the barrier's tell cheap."""
+    key = config.model_dump_json(include={"evolution", "grammar"})
+    with _engines_lock:
+        evo = _engines.get(key)
+        if evo is None:
+            if len(_engines) > 64:
+                _engines.clear()
+            evo = _engines[key] = Evolution(config.evolution, load_grammar(config.grammar))
+    return evo
 
 
 def initial_state(config: RunConfig) -> dict:
@@ -182,18 +193,10 @@ def check_proposal(proposal: dict, config: RunConfig) -> Checked:
             error_message=proposal.get("error_message") or "the generator returned no design",
         )  # fmt: skip
     try:
-        grammar = load_grammar(config.grammar)
-        design = parse_design(text)
-        derivation = validate_design(design, grammar)
+        canonical, identity, plan = _engine(config).check_text(text)
     except RoboMorphError as exc:
         return Checked(False, text, error_code=exc.code, error_message=exc.one_line())
-    plan = body_plan(derivation.graph, grammar)
-    return Checked(
-        True,
-        print_design(design, derivation.created),
-        design_id=compute_design_id(derivation.graph),
-        plan=_plan_json(plan),
-    )
+    return Checked(True, canonical, design_id=identity, plan=_plan_json(plan))
 
 
 def _plan_json(plan) -> dict:

@@ -347,6 +347,12 @@ class Evolution:
         )
         return record, design
 
+    def check_text(self, text: str) -> tuple[str, str, BodyPlan]:
+        """Parse and validate a design text (raising DesignError): its canonical text, id
+        and plan. Cached, so a caller that checks proposals as they arrive makes the
+        generation's tell cheap."""
+        return self._check(text, parse_design(text))
+
     def _check(self, text: str, design: Design) -> tuple[str, str, BodyPlan]:
         """Validate (raising DesignError), with the canonical text, id and plan."""
         hit = self._checked.get(text)

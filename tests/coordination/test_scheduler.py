@@ -63,6 +63,8 @@ def drive(sessions, clock, tasks, worker="w1"):
         t = tasks.pop(0)
         if isinstance(t, scheduler.GenerateTask):
             tasks += generate(sessions, clock, t)
+        elif isinstance(t, scheduler.VideoTask):
+            continue  # videos need a recorded rollout; the synthetic evaluator has none
         else:
             tasks += evaluate(sessions, clock, t, worker=t.worker)
 

@@ -143,6 +143,8 @@ class Bench:
         tasks = list(tasks)
         while tasks:
             t = tasks.pop(0)
+            if isinstance(t, scheduler.VideoTask):
+                continue  # no recorded rollout with the synthetic evaluator
             tasks += self.generate(t) if isinstance(t, scheduler.GenerateTask) else self.evaluate(t)
 
 
