@@ -124,4 +124,6 @@ def render_design_video(payload: dict) -> dict:
             data, fmt = render_video(xml, traj["qpos"], traj["fps"], fmt="gif"), "gif"
     except RoboMorphError as exc:
         return {"error": exc.one_line()}
+    except Exception as exc:  # a video is best-effort: never fail a run for one
+        return {"error": f"{type(exc).__name__}: {exc}"}
     return {"video_b64": base64.b64encode(data).decode(), "format": fmt}
