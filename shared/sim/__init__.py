@@ -3,7 +3,7 @@
 Public API:
   evaluate_xml(train_xml, eval_xml, config, *, seed, progress_fn=None) -> EvaluationResult
   SimConfig, preset(name, **overrides), preset_names()
-  EvaluationResult (and its parts in shared.sim.result)
+  EvaluationResult (and its parts in shared.sim.result; `Trajectory`: rollout 0's qpos)
   controller_names()  -- sac, ppo, mppi, zero, ... (one module each in controllers/)
   LocomotionEnv       -- the MJX environment (shared.sim.env; imports JAX)
 
@@ -19,7 +19,7 @@ from importlib import metadata
 
 from shared.sim.config import PRESETS, SimConfig, preset, preset_names
 from shared.sim.controllers import controller_names
-from shared.sim.result import EvaluationResult
+from shared.sim.result import EvaluationResult, Trajectory
 
 _FUSION_EMITTERS_FLAG = "--xla_cpu_use_fusion_emitters=false"
 
@@ -63,6 +63,7 @@ __all__ = [
     "EvaluationResult",
     "LocomotionEnv",
     "SimConfig",
+    "Trajectory",
     "controller_names",
     "evaluate_xml",
     "preset",

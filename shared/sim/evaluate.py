@@ -1,9 +1,10 @@
 """`evaluate_xml`: one design's fitness (paper eq. 2) from its two MuJoCo XMLs.
 
 Train (or plan) on `train_xml` (self-collisions off), score on `eval_xml` (self-collisions
-on), return an `EvaluationResult`. Failures never escape as exceptions: a model MuJoCo or
-MJX rejects, a diverging simulation, a non-finite reward, a training over its time limit
-and device out-of-memory each come back as `status="failed"` with a stable code.
+on), return an `EvaluationResult`, with rollout 0's qpos as its `trajectory` (for a
+video). Failures never escape as exceptions: a model MuJoCo or MJX rejects, a diverging
+simulation, a non-finite reward, a training over its time limit and device out-of-memory
+each come back as `status="failed"` with a stable code.
 """
 
 from __future__ import annotations
@@ -126,11 +127,18 @@ def evaluate_xml(
             f"reward); at most {config.max_nonfinite_fraction:.0%} are tolerated",
             run=run,
         )
-        return res.model_copy(update={"rollouts": rollouts, "training_curve": run.training_curve})
+        return res.model_copy(
+            update={
+                "rollouts": rollouts,
+                "training_curve": run.training_curve,
+                "trajectory": run.trajectory,
+            }
+        )
     return result(
         status="ok",
         fitness=float(summary.fitness),
         rollouts=rollouts,
         training_curve=run.training_curve,
+        trajectory=run.trajectory,
         run=run,
     )

@@ -4,7 +4,8 @@
 and its spread; `make_policy_fitness` builds the jitted program that runs N deterministic
 rollouts of a trained policy on MJX. The rollouts run on the evaluation model
 (self-collisions on), on the unwrapped env (no auto-reset), and stop early once every
-rollout has terminated (`lax.while_loop`). Rewards are masked with `where`, never
+rollout has terminated (`lax.while_loop`); rollout 0's qpos can be recorded on the way,
+for a video (`record_stride`). Rewards are masked with `where`, never
 multiplied by the alive mask, so a diverged rollout cannot turn the sum into NaN.
 """
 
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -64,7 +66,16 @@ def summarize_rollouts(
     )
 
 
-PolicyFitness = Callable[[object, jax.Array], tuple[jax.Array, jax.Array, jax.Array]]
+class PolicyRollouts(NamedTuple):
+    """What the fitness program returns: (N,) arrays, and rollout 0's recorded qpos."""
+
+    returns: jax.Array  # (N,) sum of rewards while alive
+    lengths: jax.Array  # (N,) steps while alive (T_i)
+    nonfinite: jax.Array  # (N,) bool: the rollout's simulation diverged
+    frames: jax.Array  # (F, nq) rollout 0's qpos every `record_stride` steps; NaN: none
+
+
+PolicyFitness = Callable[[object, jax.Array], PolicyRollouts]
 
 
 def make_policy_fitness(
@@ -73,11 +84,36 @@ def make_policy_fitness(
     *,
     episode_length: int,
     num_rollouts: int,
+    record_stride: int = 0,
 ) -> PolicyFitness:
-    """`fitness(params, key) -> (returns, lengths, nonfinite)`, each of shape (N,), for the
-    deterministic policy `make_policy(params, deterministic=True)`."""
+    """`fitness(params, key) -> PolicyRollouts` (returns, lengths, nonfinite, frames) for
+    the deterministic policy `make_policy(params, deterministic=True)`.
+
+    With `record_stride` > 0, `frames` holds rollout 0's qpos after 0, s, 2s, ... steps
+    (s = record_stride; row 0 is the reset pose), F = episode_length // s + 1 rows, kept
+    in a preallocated buffer written with `dynamic_update_slice` inside the loop. A step
+    is written only while rollout 0 is alive before it and its state is finite; the rows
+    never written stay NaN (`shared.sim.trajectory.trajectory_from_rows` drops them).
+    With 0, `frames` has no rows and the program is the one without recording.
+
+    Recording does not change what is computed, but it changes the compiled program, and
+    XLA may then fuse the physics differently: float32 rounding differs in the last bit,
+    and chaotic rollouts (a robot tumbling) amplify that, so for the same seed the
+    fitness can differ from the non-recording program's (each program is deterministic;
+    measured on the CPU: 0.0019293 vs 0.0019419 for the smoke SAC policy on the flat
+    walker).
+    """
     reset, step = jax.vmap(env.reset), jax.vmap(env.step)
     n = num_rollouts
+    stride = int(record_stride)
+    nq = int(env.model.mj_model.nq)
+    rows = episode_length // stride + 1 if stride > 0 else 0
+
+    def record(frames, t, qpos, write):
+        """Row t // stride := qpos when `write` and t is a multiple of the stride; else
+        the write lands in the spare last row (dynamic_update_slice has no predicate)."""
+        row = jnp.where(write & (t % stride == 0), t // stride, rows)
+        return jax.lax.dynamic_update_slice(frames, qpos[None].astype(frames.dtype), (row, 0))
 
     @jax.jit
     def fitness(params, key):
@@ -85,24 +121,31 @@ def make_policy_fitness(
         key, k_reset = jax.random.split(key)
         state = reset(jax.random.split(k_reset, n))
         ones, zeros = jnp.ones(n, bool), jnp.zeros(n)
-        carry = (0, state, ones, zeros, zeros, jnp.zeros(n, bool), key)
+        frames = jnp.full((rows + 1 if stride else 0, nq), jnp.nan, jnp.float32)
+        if stride:
+            qpos0 = state.pipeline_state.qpos[0]
+            frames = record(frames, 0, qpos0, jnp.all(jnp.isfinite(qpos0)))
+        carry = (0, state, ones, zeros, zeros, jnp.zeros(n, bool), key, frames)
 
         def cond(c):
             t, _, alive, *_ = c
             return (t < episode_length) & jnp.any(alive)
 
         def body(c):
-            t, s, alive, ret, length, bad, key = c
+            t, s, alive, ret, length, bad, key, frames = c
             key, k_act = jax.random.split(key)
             action, _ = policy(s.obs, k_act)
             s = step(s, action)
+            if stride:
+                finite0 = s.metrics["nonfinite"][0] == 0
+                frames = record(frames, t + 1, s.pipeline_state.qpos[0], alive[0] & finite0)
             ret = ret + jnp.where(alive, s.reward, 0.0)
             length = length + alive
             bad = bad | (alive & (s.metrics["nonfinite"] > 0))
             alive = alive & (s.done == 0)
-            return t + 1, s, alive, ret, length, bad, key
+            return t + 1, s, alive, ret, length, bad, key, frames
 
-        _, _, _, ret, length, bad, _ = jax.lax.while_loop(cond, body, carry)
-        return ret, length, bad
+        _, _, _, ret, length, bad, _, frames = jax.lax.while_loop(cond, body, carry)
+        return PolicyRollouts(ret, length, bad, frames[:rows])
 
     return fitness

@@ -7,7 +7,8 @@ front segment's centre of mass; terrain geoms `terrain_*`.
 
 `load_model` turns an XML string into a `LoadedModel` (the native `MjModel` plus the
 indices and rest-pose quantities the environment needs) or raises `SimulationError` with a
-stable code. `check_stability` is the cheap native pre-flight that catches models which
+stable code (`load_mj_model` is the same compilation without the checks, for renderers).
+`check_stability` is the cheap native pre-flight that catches models which
 blow up before any XLA compilation is paid for. No JAX here: the native paths and the
 pre-flight run without it.
 """
@@ -63,6 +64,16 @@ def compile_xml(xml: str, *, head_sensor: bool = False) -> mujoco.MjModel:
             objname=HEAD_SITE,
         )
     return spec.compile()
+
+
+def load_mj_model(xml: str) -> mujoco.MjModel:
+    """The MjModel whose qpos a recorded `Trajectory` (`shared.sim.result`) is in: the
+    XML compiled exactly as `load_model` compiles it (`compile_xml`, fusestatic), without
+    the contract checks. Renderers must load the evaluation XML with this, not with
+    `MjModel.from_xml_string`: fusing welded bodies can change the body and joint order,
+    so another loader's qpos layout is not guaranteed to match. Raises what MuJoCo's
+    compiler raises (ValueError) for an XML it rejects."""
+    return compile_xml(xml)
 
 
 def load_model(xml: str) -> LoadedModel:

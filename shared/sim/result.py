@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, model_validator
 
 
 class _Frozen(BaseModel):
@@ -43,6 +43,33 @@ class Timings(_Frozen):
     total_s: float
 
 
+class Trajectory(_Frozen):
+    """The joint positions of one recorded evaluation rollout, for a video of it.
+
+    `qpos[k]` is the full `qpos` (nq floats, rounded to 5 decimals) after `k × stride`
+    control steps: frame 0 is the reset pose, the last frame is at or before the
+    rollout's end. `fps = 1 / (control dt × stride)` plays it back in real time.
+
+    The qpos order is that of the model MuJoCo compiles from the *evaluation* XML with
+    `fusestatic` (welded bodies merged into their parents): load the XML with
+    `shared.sim.model.load_mj_model(eval_xml)` (as `shared.compiler.video.render_video`
+    does) before writing these rows into an `MjData`, never with
+    `MjModel.from_xml_string`, whose body and joint order may differ.
+    """
+
+    fps: float
+    nq: int
+    stride: int = 1  # control steps between two frames
+    qpos: tuple[tuple[float, ...], ...]
+
+    @model_validator(mode="after")
+    def _rows_have_nq_columns(self) -> Trajectory:
+        bad = [i for i, row in enumerate(self.qpos) if len(row) != self.nq]
+        if bad:
+            raise ValueError(f"trajectory rows {bad[:5]} do not have nq={self.nq} values")
+        return self
+
+
 class Versions(_Frozen):
     mujoco: str
     mujoco_mjx: str
@@ -62,6 +89,9 @@ class EvaluationResult(_Frozen):
     seeds: dict[str, int]
     versions: Versions
     config: dict[str, Any]  # SimConfig.model_dump(): every value used
+    # rollout 0 of the fitness rollouts (MPPI: its first episode), for a video; see
+    # `Trajectory`. None when the controller recorded none or the evaluation failed early.
+    trajectory: Trajectory | None = None
 
     @property
     def ok(self) -> bool:

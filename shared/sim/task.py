@@ -21,6 +21,7 @@ from shared.sim.config import SimConfig
 
 if TYPE_CHECKING:  # MuJoCo stays unimported for code that only builds configs
     from shared.sim.model import LoadedModel
+    from shared.sim.result import Trajectory
 
 ProgressFn = Callable[[dict], None]
 
@@ -87,6 +88,7 @@ class ControllerRun:
     eval_s: float = 0.0
     eval_seed: int | None = None
     device: str | None = None  # where the rollouts ran, when not JAX's default device
+    trajectory: Trajectory | None = None  # rollout 0's qpos (shared.sim.trajectory)
 
 
 Controller = Callable[[Task], ControllerRun]

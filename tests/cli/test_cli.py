@@ -93,3 +93,15 @@ def test_embedded_run_without_a_key_uses_the_offline_generator(tmp_path):
     assert b"offline mutation generator" in out.stderr and b"CPU-sized budget" in out.stderr
     assert b"completed: best fitness" in out.stdout
     assert db.exists()
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(f"sqlite:///{db}")
+    with engine.connect() as conn:
+        rows = conn.execute(text("SELECT id, picture, video FROM designs WHERE design_id IS NOT NULL")).all()
+    engine.dispose()
+    assert rows and all(r.picture.startswith(b"\x89PNG") for r in rows)  # a picture of every valid design
+    assert any(r.video is not None for r in rows)  # the best designs' trained policies on video
+    video = tmp_path / "best.mp4"
+    made = robomorph("video", str(rows[0].id), "--db", str(db), "-o", str(video))
+    assert made.returncode == 0, made.stderr
+    assert video.read_bytes()[4:8] == b"ftyp"

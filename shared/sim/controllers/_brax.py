@@ -16,6 +16,7 @@ from shared.sim import compat
 from shared.sim.env import LocomotionEnv
 from shared.sim.fitness import make_policy_fitness
 from shared.sim.task import ControllerRun, Task
+from shared.sim.trajectory import stride_for, trajectory_from_rows
 
 EVAL_SEED_OFFSET = 10_000  # fitness rollouts use seed + this: never the training streams
 
@@ -61,16 +62,19 @@ def evaluate_policy(
     curve: list[tuple[int, float]],
     train_s: float,
 ) -> ControllerRun:
-    """Eq. 2 rollouts of the trained policy, deterministic, on the evaluation model."""
+    """Eq. 2 rollouts of the trained policy, deterministic, on the evaluation model;
+    rollout 0 is recorded (`ControllerRun.trajectory`)."""
     task.check_deadline("train")
     task.on_phase("evaluate")
     c = task.config
     t0 = time.monotonic()
+    stride = stride_for(c.episode_length)
     fitness = make_policy_fitness(
-        eval_env, make_policy, episode_length=c.episode_length, num_rollouts=c.eval_rollouts
-    )
+        eval_env, make_policy, episode_length=c.episode_length, num_rollouts=c.eval_rollouts,
+        record_stride=stride,
+    )  # fmt: skip
     eval_seed = task.seed + EVAL_SEED_OFFSET
-    returns, lengths, bad = jax.device_get(fitness(params, jax.random.PRNGKey(eval_seed)))
+    returns, lengths, bad, frames = jax.device_get(fitness(params, jax.random.PRNGKey(eval_seed)))
     steps = int(np.sum(lengths))
     task.report("evaluate", steps, steps, float(np.mean(returns / np.maximum(lengths, 1))))
     return ControllerRun(
@@ -81,4 +85,5 @@ def evaluate_policy(
         train_s=train_s,
         eval_s=time.monotonic() - t0,
         eval_seed=eval_seed,
+        trajectory=trajectory_from_rows(frames, control_dt=eval_env.dt, stride=stride),
     )

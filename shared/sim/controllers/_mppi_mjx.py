@@ -12,7 +12,9 @@ from shared.sim import compat
 from shared.sim.controllers.mppi import run_episode
 from shared.sim.env import LocomotionEnv, put_model, quat_to_mat
 from shared.sim.model import LoadedModel
+from shared.sim.result import Trajectory
 from shared.sim.task import Task
+from shared.sim.trajectory import TrajectoryRecorder
 
 
 class MjxRollouts:
@@ -65,8 +67,11 @@ class MjxRollouts:
         return np.asarray(out, np.float64)
 
 
-def run_mjx_episodes(task: Task, *, on_plan) -> tuple[list[float], list[int], list[bool]]:
-    """MPPI episodes with planning and execution on MJX (one episode at a time)."""
+def run_mjx_episodes(
+    task: Task, *, on_plan
+) -> tuple[list[float], list[int], list[bool], Trajectory | None]:
+    """MPPI episodes with planning and execution on MJX (one episode at a time): returns,
+    lengths, diverged flags, and the first episode's recorded qpos."""
     compat.install()
     c, cfg = task.config, task.config.mppi
     env = LocomotionEnv(
@@ -80,11 +85,15 @@ def run_mjx_episodes(task: Task, *, on_plan) -> tuple[list[float], list[int], li
     )
     reset, env_step = jax.jit(env.reset), jax.jit(env.step)
     current = {}  # the episode's env state
+    recorder = TrajectoryRecorder(control_dt=env.dt, episode_length=c.episode_length)
 
     def step(u: np.ndarray) -> tuple[float, bool, bool]:
         s = env_step(current["state"], jnp.asarray(u, jnp.float32))
         current["state"] = s
-        return float(s.reward), bool(s.done > 0), bool(s.metrics["nonfinite"] > 0)
+        bad = bool(s.metrics["nonfinite"] > 0)
+        if recorder.recording:  # one more device-to-host copy per step, episode 0 only
+            recorder.step(np.asarray(s.pipeline_state.qpos), ok=not bad)
+        return float(s.reward), bool(s.done > 0), bad
 
     def plan_returns(plans: np.ndarray) -> np.ndarray:
         return planner.returns(current["state"].pipeline_state, plans)
@@ -93,9 +102,13 @@ def run_mjx_episodes(task: Task, *, on_plan) -> tuple[list[float], list[int], li
     for e in range(cfg.episodes):
         rng = np.random.default_rng([task.seed, e])
         current["state"] = reset(jax.random.PRNGKey(int(rng.integers(2**31))))
+        if e == 0:  # the first scored episode is the one recorded
+            recorder.reset(np.asarray(current["state"].pipeline_state.qpos))
+        else:
+            recorder.stop()
         ret, n, b = run_episode(
             step, plan_returns, nu=env.action_size, cfg=cfg, episode_length=c.episode_length,
             rng=rng, on_plan=on_plan,
         )  # fmt: skip
         returns.append(ret), lengths.append(n), bad.append(b)
-    return returns, lengths, bad
+    return returns, lengths, bad, recorder.trajectory()

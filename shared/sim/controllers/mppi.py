@@ -21,7 +21,8 @@ Two rollout engines behind one planner: batched MJX rollouts (`vmap` over sample
 (`mujoco.rollout` in a thread pool), much faster there. `backend="auto"` picks native when
 JAX's default device is a CPU. Planning uses the training model (self-collisions off, as
 the learners train); the executed episodes that make up the fitness run on the evaluation
-model. The fitness is eq. 2 over `mppi.episodes` closed-loop episodes.
+model. The fitness is eq. 2 over `mppi.episodes` closed-loop episodes; the first one's
+qpos is recorded for a video (`ControllerRun.trajectory`).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ import numpy as np
 from shared.sim.config import MPPIConfig
 from shared.sim.native import NativeEnv, NativeRollouts
 from shared.sim.task import ControllerRun, Task
+from shared.sim.trajectory import TrajectoryRecorder
 
 # RoboGrammar's FIR low-pass filter for the sampling noise.
 FIR = np.array(
@@ -142,13 +144,20 @@ def run(task: Task) -> ControllerRun:
             task.train_model, n_frames=c.n_frames, hold=cfg.hold_steps, discount=cfg.discount,
             threads=cfg.threads,
         )  # fmt: skip
+        recorder = TrajectoryRecorder(control_dt=env.dt, episode_length=c.episode_length)
         try:
             for e in range(cfg.episodes):
                 rng = np.random.default_rng([task.seed, e])
                 env.reset(rng)
+                if e == 0:  # the first scored episode is the one recorded
+                    recorder.reset(env.d.qpos)
+                else:
+                    recorder.stop()
 
                 def step(u: np.ndarray) -> tuple[float, bool, bool]:
                     r = env.step(u)
+                    # MuJoCo C resets diverged data to qpos0: record finite steps only
+                    recorder.step(env.d.qpos, ok=not r.nonfinite)
                     return r.reward, r.done, r.nonfinite
 
                 ret, n, b = run_episode(
@@ -160,10 +169,11 @@ def run(task: Task) -> ControllerRun:
         finally:
             planner.close()
         device = f"cpu:native-mujoco({planner.nthread} threads)"
+        trajectory = recorder.trajectory()
     else:
         from shared.sim.controllers._mppi_mjx import run_mjx_episodes
 
-        returns, lengths, bad = run_mjx_episodes(task, on_plan=on_plan)
+        returns, lengths, bad, trajectory = run_mjx_episodes(task, on_plan=on_plan)
         device = None
     return ControllerRun(
         returns=np.asarray(returns, np.float64),
@@ -172,4 +182,5 @@ def run(task: Task) -> ControllerRun:
         eval_s=time.monotonic() - t0,
         eval_seed=task.seed,
         device=device,
+        trajectory=trajectory,
     )

@@ -2,7 +2,7 @@
 
 What a design scores by falling, sliding or rolling on its own: the floor any controller
 has to beat. Runs `eval_rollouts` episodes (eq. 2's N) of native MuJoCo on the evaluation
-model; no JAX, no compilation.
+model; no JAX, no compilation. Rollout 0 is recorded (`ControllerRun.trajectory`).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import numpy as np
 
 from shared.sim.native import NativeEnv
 from shared.sim.task import ControllerRun, Task
+from shared.sim.trajectory import TrajectoryRecorder
 
 
 def run(task: Task) -> ControllerRun:
@@ -27,11 +28,17 @@ def run(task: Task) -> ControllerRun:
     zero = np.zeros(env.m.nu)
     t0 = time.monotonic()
     returns, lengths, bad = [], [], []
+    recorder = TrajectoryRecorder(control_dt=env.dt, episode_length=c.episode_length)
     for i in range(c.eval_rollouts):
         env.reset(np.random.default_rng([task.seed, i]))
+        if i == 0:  # rollout 0 is the one recorded
+            recorder.reset(env.d.qpos)
+        else:
+            recorder.stop()
         total, n, diverged = 0.0, 0, False
         while n < c.episode_length:
             r = env.step(zero)
+            recorder.step(env.d.qpos, ok=not r.nonfinite)
             total, n = total + r.reward, n + 1
             if r.done:
                 diverged = r.nonfinite
@@ -46,4 +53,5 @@ def run(task: Task) -> ControllerRun:
         eval_s=time.monotonic() - t0,
         eval_seed=task.seed,
         device="cpu:native-mujoco",
+        trajectory=recorder.trajectory(),
     )
