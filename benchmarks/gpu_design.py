@@ -49,10 +49,12 @@ def throughput(xml: str, batches: list[int], steps: int = 100) -> list[dict]:
         reset = jax.jit(jax.vmap(env.reset))
         state = reset(jax.random.split(jax.random.PRNGKey(0), n))
 
+        action = 0.5 * jnp.ones((n, env.action_size))
+
         @jax.jit
-        def run(s):
+        def run(s, action=action):
             def body(s, _):
-                return jax.vmap(env.step)(s, 0.5 * jnp.ones((n, env.action_size))), None
+                return jax.vmap(env.step)(s, action), None
 
             return jax.lax.scan(body, s, None, length=steps)[0]
 

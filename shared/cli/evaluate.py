@@ -37,7 +37,13 @@ def evaluate(
     train_xml = compile_design(design, terrain, CompileOptions(self_collisions=False))
     eval_xml = compile_design(design, terrain, CompileOptions(self_collisions=True))
 
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     from shared.sim.config import preset as make_preset
     from shared.sim.evaluate import evaluate_xml

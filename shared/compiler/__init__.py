@@ -6,6 +6,7 @@ parameters in `shared.compiler.terrains`. `shared.compiler.render.render_png` (M
 offscreen OpenGL) is imported on demand.
 """
 
+from shared.compiler.design import compile_design, design_links  # noqa: E402  (needs mjcf)
 from shared.compiler.mjcf import (
     RG_TO_MJ,
     ROOT_QUAT,
@@ -15,7 +16,6 @@ from shared.compiler.mjcf import (
     rest_extents,
     root_position,
 )
-from shared.compiler.design import compile_design, design_links  # noqa: E402  (needs mjcf)
 from shared.compiler.terrains import (
     PAPER_TERRAINS,
     TERRAINS,

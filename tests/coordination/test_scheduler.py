@@ -140,7 +140,7 @@ def test_expired_lease_goes_to_another_worker_then_fails_after_max_attempts(sess
     with sessions() as s:
         assert s.get(Evaluation, task.evaluation).status == "dispatched"
     # attempts 2 and 3 also die
-    for attempt in (2, 3):
+    for _attempt in (2, 3):
         clock.advance(61)
         for name in ("w1", "w2"):
             tx(sessions, lambda s, n=name: scheduler.worker_heartbeat(s, n, now=clock()))

@@ -5,7 +5,14 @@ import numpy as np
 import pytest
 
 from shared.errors import GrammarError
-from shared.grammar import applicable_matches, apply_rule, build_links, initial_graph, is_complete, load_grammar
+from shared.grammar import (
+    applicable_matches,
+    apply_rule,
+    build_links,
+    initial_graph,
+    is_complete,
+    load_grammar,
+)
 from shared.grammar.model import loads_grammar
 from shared.grammar.robot import link_frames
 from tests.conftest import ROBOGRAMMAR_DESIGNS
