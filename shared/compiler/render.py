@@ -52,6 +52,25 @@ def choose_gl_backend() -> None:
         os.environ["MUJOCO_GL"] = "egl"
 
 
+def default_camera(mujoco, model) -> str | int:
+    """The compiler's tracking camera where the model has one, else the free camera."""
+    return "track" if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "track") >= 0 else -1
+
+
+def open_renderer(mujoco, model, *, width: int, height: int):
+    """An offscreen `mujoco.Renderer`, or CompileError("no_gl") saying what to set."""
+    backend = os.environ.get("MUJOCO_GL", "") or "glfw"
+    if backend == "glfw" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        # GLFW without a display makes MuJoCo abort the process: refuse before trying
+        raise _no_gl(RuntimeError("GLFW needs a display and there is none"))
+    try:
+        return mujoco.Renderer(model, height=int(height), width=int(width))
+    except ValueError:
+        raise  # image larger than the offscreen buffer: a caller error, not a GL problem
+    except Exception as e:  # ImportError, RuntimeError, mujoco.FatalError, AttributeError
+        raise _no_gl(e) from e
+
+
 def encode_png(rgb: np.ndarray) -> bytes:
     """An (H, W, 3) uint8 image as PNG bytes (no dependency beyond zlib)."""
     rgb = np.ascontiguousarray(rgb, dtype=np.uint8)
@@ -102,19 +121,8 @@ def render_rgb(
         data.qpos[:] = qpos
     mujoco.mj_forward(model, data)
     if camera is None:
-        camera = (
-            "track" if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "track") >= 0 else -1
-        )
-    backend = os.environ.get("MUJOCO_GL", "") or "glfw"
-    if backend == "glfw" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        # GLFW without a display makes MuJoCo abort the process: refuse before trying
-        raise _no_gl(RuntimeError("GLFW needs a display and there is none"))
-    try:
-        renderer = mujoco.Renderer(model, height=height, width=width)
-    except ValueError:
-        raise  # image larger than the offscreen buffer: a caller error, not a GL problem
-    except Exception as e:  # ImportError, RuntimeError, mujoco.FatalError, AttributeError
-        raise _no_gl(e) from e
+        camera = default_camera(mujoco, model)
+    renderer = open_renderer(mujoco, model, width=width, height=height)
     try:
         renderer.update_scene(data, camera=camera)
         return renderer.render().copy()

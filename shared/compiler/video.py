@@ -33,7 +33,7 @@ from typing import Literal
 
 import numpy as np
 
-from shared.compiler.render import _no_gl, choose_gl_backend
+from shared.compiler.render import _no_gl, choose_gl_backend, default_camera, open_renderer
 from shared.errors import CompileError
 
 VideoFormat = Literal["mp4", "gif"]
@@ -124,22 +124,12 @@ def render_frames(
         raise CompileError(f"MuJoCo rejected the model: {e}", code="mujoco_rejected") from e
     frames = _as_frames(qpos_frames, int(model.nq))
     if camera is None:
-        track = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "track")
-        camera = "track" if track >= 0 else -1
+        camera = default_camera(mujoco, model)
     # our own model: make the offscreen buffer large enough for the requested size
     model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), int(width))
     model.vis.global_.offheight = max(int(model.vis.global_.offheight), int(height))
-    backend = os.environ.get("MUJOCO_GL", "") or "glfw"
-    if backend == "glfw" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        # GLFW without a display makes MuJoCo abort the process: refuse before trying
-        raise _no_gl(RuntimeError("GLFW needs a display and there is none"))
     data = mujoco.MjData(model)
-    try:
-        renderer = mujoco.Renderer(model, height=int(height), width=int(width))
-    except ValueError:
-        raise
-    except Exception as e:  # ImportError, RuntimeError, mujoco.FatalError, AttributeError
-        raise _no_gl(e) from e
+    renderer = open_renderer(mujoco, model, width=width, height=height)
     try:
         for row in frames:
             data.qpos[:] = row
