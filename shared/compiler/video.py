@@ -33,7 +33,12 @@ from typing import Literal
 
 import numpy as np
 
-from shared.compiler.render import _no_gl, choose_gl_backend, default_camera, open_renderer
+from shared.compiler.render import (
+    _no_gl,
+    choose_gl_backend,
+    default_camera,
+    open_renderer,
+)
 from shared.errors import CompileError
 
 VideoFormat = Literal["mp4", "gif"]

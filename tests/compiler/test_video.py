@@ -18,7 +18,7 @@ import pytest
 
 from shared.compiler import CompileOptions, compile_links
 from shared.compiler import video as video_mod
-from shared.compiler.video import ffmpeg_exe, render_frames, render_video
+from shared.compiler.video import render_frames, render_video
 from shared.errors import CompileError
 from tests.sim.designs import links_for
 
@@ -70,7 +70,6 @@ def test_frames_follow_the_qpos_rows(walker):
     assert np.array_equal(same, frames[0])  # deterministic
 
 
-@pytest.mark.skipif(ffmpeg_exe() is None, reason="no ffmpeg (pip install imageio-ffmpeg)")
 def test_mp4_is_h264_with_one_frame_per_row(walker, tmp_path):
     xml, rows = walker
     data = render_video(xml, rows, 50.0, width=W, height=H, fmt="mp4")
@@ -88,7 +87,6 @@ def test_mp4_is_h264_with_one_frame_per_row(walker, tmp_path):
     assert n == len(rows) and seconds == pytest.approx(len(rows) / 50.0, abs=0.03)
 
 
-@pytest.mark.skipif(ffmpeg_exe() is None, reason="no ffmpeg (pip install imageio-ffmpeg)")
 def test_mp4_pads_odd_sizes(walker):
     xml, rows = walker
     data = render_video(xml, rows[:2], 10.0, width=W + 1, height=H - 1, fmt="mp4")
@@ -96,7 +94,7 @@ def test_mp4_pads_odd_sizes(walker):
 
 
 def test_gif_loops_in_real_time(walker):
-    Image = pytest.importorskip("PIL.Image")
+    from PIL import Image  # a declared dependency (the mujoco extra)
     xml, rows = walker
     data = render_video(xml, rows, 50.0, width=W, height=H, fmt="gif")
     assert data[:6] == b"GIF89a"
@@ -112,7 +110,6 @@ def test_gif_loops_in_real_time(walker):
     assert np.abs(pictures[0] - pictures[-1]).mean() > 0.5
 
 
-@pytest.mark.skipif(ffmpeg_exe() is None, reason="no ffmpeg (pip install imageio-ffmpeg)")
 def test_gif_without_pillow_uses_ffmpeg(walker, monkeypatch):
     monkeypatch.setattr(video_mod, "_pillow", lambda: None)
     xml, rows = walker
