@@ -6,7 +6,7 @@ import pytest
 
 from shared.evolution import Evolution, EvolutionConfig, LLMGenerator, run_evolution
 from tests.evolution.support import CountingEvaluator
-from tests.llm.fake_openai import SECRET_KEY, FakeOpenAI, Reply, Status
+from tests.llm.fake_openai import FakeOpenAI, Reply, Status, use_fake_key
 
 DESIGN = """title: Two-segment walker
 reason: One leg pair in front pushes, a roll joint lets the back follow.
@@ -33,17 +33,7 @@ COST = (100 * 2.50 + 50 * 10.0) / 1e6
 
 @pytest.fixture
 def server(monkeypatch):
-    monkeypatch.setenv("OPENAI_API_KEY", SECRET_KEY)
-    monkeypatch.delenv("OPENAI_BASE_URL", raising=False)
-    for name in (
-        "HTTP_PROXY",
-        "HTTPS_PROXY",
-        "ALL_PROXY",
-        "http_proxy",
-        "https_proxy",
-        "all_proxy",
-    ):
-        monkeypatch.delenv(name, raising=False)
+    use_fake_key(monkeypatch)
     with FakeOpenAI() as fake:
         yield fake
 

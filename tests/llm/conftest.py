@@ -6,7 +6,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
-from fake_openai import SECRET_KEY, FakeOpenAI
+from fake_openai import FakeOpenAI, use_fake_key
 
 from shared.llm import ChatClient, LLMConfig
 
@@ -21,19 +21,7 @@ FAST = {
 
 @pytest.fixture
 def api_key(monkeypatch: pytest.MonkeyPatch) -> str:
-    monkeypatch.setenv("OPENAI_API_KEY", SECRET_KEY)
-    monkeypatch.delenv("OPENAI_BASE_URL", raising=False)
-    # A proxy from the environment would route 127.0.0.1 traffic away from the fake.
-    for name in (
-        "HTTP_PROXY",
-        "HTTPS_PROXY",
-        "ALL_PROXY",
-        "http_proxy",
-        "https_proxy",
-        "all_proxy",
-    ):
-        monkeypatch.delenv(name, raising=False)
-    return SECRET_KEY
+    return use_fake_key(monkeypatch)
 
 
 @pytest.fixture

@@ -35,6 +35,25 @@ CHAT_PATH = "/v1/chat/completions"
 # A recognisable fake key for tests that check it is never leaked.
 SECRET_KEY = "sk-test-SECRET-123"
 
+_PROXY_VARIABLES = (
+    "HTTP_PROXY",
+    "HTTPS_PROXY",
+    "ALL_PROXY",
+    "http_proxy",
+    "https_proxy",
+    "all_proxy",
+)
+
+
+def use_fake_key(monkeypatch) -> str:
+    """Set the fake API key and clear what would send a client elsewhere: a base-URL
+    override, or a proxy that would route 127.0.0.1 traffic away from the fake."""
+    monkeypatch.setenv("OPENAI_API_KEY", SECRET_KEY)
+    monkeypatch.delenv("OPENAI_BASE_URL", raising=False)
+    for name in _PROXY_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    return SECRET_KEY
+
 
 @dataclass(frozen=True)
 class Reply:
