@@ -1,38 +1,50 @@
-"""Cost of one design on a GPU: compile, training, evaluation seconds and fitness per
-preset, plus raw MJX stepping throughput as the hardware ceiling.
+"""Cost per design on a GPU.
 
-    python benchmarks/gpu_design.py --design flat --presets fast,paper --out result.json
+Two modes, one script, each runnable on the device in one call.
 
-`--design` is one of RoboGrammar's published designs (ridged, flat, frozen, gap). Every
-result carries its device name and library versions.
+One design, in this process (compile, training, evaluation seconds and fitness per preset,
+then raw MJX stepping throughput as the hardware ceiling):
+
+    python benchmarks/gpu_design.py --design robogrammar-flat --presets fast,paper --out r.json
+
+A batch of jobs through S warm evaluator processes, the way one GPU worker with S slots runs
+them (`workers.evaluator`, the same code the Celery task uses; JAX memory not preallocated):
+
+    python benchmarks/gpu_design.py --panel --slots 4 --presets fast --out r.json
+    python benchmarks/gpu_design.py --panel --designs robogrammar-flat --slots 4 \\
+        --variant '{}' --variant '{"sac.reward_scaling": 10}' --seeds 0,1 --out r.json
+
+A job is (design, variant, preset, seed); `--variant` is a JSON object of simulation
+overrides (any `SimConfig` field, or `section.field`). Reported: every job's timings and
+fitness, the wall time, designs per hour and GPU-seconds per design (wall × GPUs / jobs).
+Designs come from the saved panel (`benchmarks/panel.json`, see `benchmarks/panel.py`).
+Every result carries the device name and library versions.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import queue
 import sys
+import threading
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-ROBOGRAMMAR = {
-    "ridged": "0, 7, 1, 13, 1, 2, 16, 12, 13, 6, 4, 19, 4, 17, 5, 3, 2, 16, 4, 5, 18, 9, 8, 9, 9, 8",
-    "flat": "0, 12, 7, 1, 12, 3, 10, 1, 3, 1, 12, 12, 1, 3, 10, 2, 16, 8, 1, 3, 12, 4, 1, 3, 2, 12, 18, 9, 18, 8, 5, 5, 1, 12, 6, 3",
-    "gap": "0, 1, 1, 7, 1, 6, 10, 3, 2, 4, 10, 10, 3, 16, 4, 16, 18, 2, 5, 16, 8, 4, 8, 8, 18, 4, 5, 15, 9, 8, 8",
-    "frozen": "0, 1, 1, 1, 6, 7, 10, 11, 13, 2, 4, 3, 4, 16, 8, 14, 4, 8, 3, 15, 15, 5, 3, 9, 8",
-}
+from benchmarks.panel import PanelDesign, load_panel  # noqa: E402
 
 
-def xmls(name: str, terrain: str) -> tuple[str, str]:
+def xmls(design: PanelDesign, terrain: str | None = None) -> tuple[str, str]:
     from shared.compiler import CompileOptions, compile_design
-    from shared.design import from_rule_indices, parse_rule_indices
+    from shared.design import parse_design
 
-    design = from_rule_indices(parse_rule_indices(ROBOGRAMMAR[name]))
+    parsed, terrain = parse_design(design.text), terrain or design.terrain
     return (
-        compile_design(design, terrain, CompileOptions(self_collisions=False)),
-        compile_design(design, terrain, CompileOptions(self_collisions=True)),
+        compile_design(parsed, terrain, CompileOptions(self_collisions=False)),
+        compile_design(parsed, terrain, CompileOptions(self_collisions=True)),
     )
 
 
@@ -69,50 +81,142 @@ def throughput(xml: str, batches: list[int], steps: int = 100) -> list[dict]:
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--design", default="flat", choices=sorted(ROBOGRAMMAR))
-    ap.add_argument("--terrain", default=None)
-    ap.add_argument("--controller", default="sac")
-    ap.add_argument("--presets", default="fast,paper")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--throughput", default="1024,4096,16384", help="batch sizes; empty to skip")
-    ap.add_argument("--out", type=Path, default=None)
-    args = ap.parse_args()
+def _row(res: dict, **keys) -> dict:
+    """One job's figures from an EvaluationResult dict."""
+    t = res.get("timings") or {}
+    rollouts = res.get("rollouts") or {}
+    return {
+        **keys, "status": res.get("status"), "fitness": res.get("fitness"),
+        "spread": rollouts.get("std"), "compile_s": t.get("xla_compile_s"),
+        "train_s": t.get("train_s"), "eval_s": t.get("eval_s"), "total_s": t.get("total_s"),
+        "failure": res.get("failure"), "training_curve": res.get("training_curve"),
+    }  # fmt: skip
 
+
+def _print_row(r: dict) -> None:
+    def f(x, nd=1):
+        return "-" if x is None else f"{x:.{nd}f}"
+
+    print(f"  {r['design']:20} {r['preset']:6} v{r['variant']} s{r['seed']} slot{r.get('slot', '-')}: "
+          f"{r['status']} fitness {f(r['fitness'], 4)} ± {f(r['spread'], 4)}; compile {f(r['compile_s'])}s "
+          f"train {f(r['train_s'])}s eval {f(r['eval_s'])}s total {f(r['total_s'])}s", flush=True)  # fmt: skip
+
+
+def single(args, design: PanelDesign, report: dict) -> None:
+    """One design in this process, preset by preset, then the stepping ceiling."""
     from shared.sim.config import preset
     from shared.sim.evaluate import evaluate_xml
-    from shared.sim.runtime import device_name, versions
 
-    terrain = args.terrain or args.design
-    train_xml, eval_xml = xmls(args.design, terrain)
-    report = {"design": args.design, "terrain": terrain, "controller": args.controller,
-              "device": device_name(), "versions": versions(), "results": []}  # fmt: skip
-    print(f"device {report['device']}; design {args.design} on {terrain}", flush=True)
-    for name in [p for p in args.presets.split(",") if p]:
-        config = preset(name, controller=args.controller)
-        t = time.perf_counter()
-        res = evaluate_xml(train_xml, eval_xml, config, seed=args.seed)
-        wall = time.perf_counter() - t
-        row = {
-            "preset": name, "status": res.status, "fitness": res.fitness,
-            "spread": res.rollouts.std if res.rollouts else None,
-            "compile_s": round(res.timings.xla_compile_s, 1), "train_s": round(res.timings.train_s, 1),
-            "eval_s": round(res.timings.eval_s, 1), "total_s": round(res.timings.total_s, 1),
-            "wall_s": round(wall, 1), "failure": res.failure.model_dump() if res.failure else None,
-            "training_curve": res.training_curve, "config": res.config,
-        }  # fmt: skip
-        report["results"].append(row)
-        print(f"  {name}: {res.status} fitness {res.fitness} ± {row['spread']}; compile {row['compile_s']}s "
-              f"train {row['train_s']}s eval {row['eval_s']}s total {row['total_s']}s", flush=True)  # fmt: skip
-        if args.out:
-            args.out.write_text(json.dumps(report, indent=2, default=str))
+    train_xml, eval_xml = xmls(design, args.terrain)
+    for name in args.presets:
+        for v, variant in enumerate(args.variants):
+            config = preset(name, controller=args.controller, **variant)
+            res = evaluate_xml(train_xml, eval_xml, config, seed=args.seeds[0])
+            row = _row(res.model_dump(mode="json"), design=design.name, preset=name, variant=v, seed=args.seeds[0])
+            row["config"] = res.config
+            report["results"].append(row)
+            _print_row(row)
+            _save(args, report)
     batches = [int(b) for b in args.throughput.split(",") if b]
     if batches:
         report["throughput"] = throughput(train_xml, batches)
-    text = json.dumps(report, indent=2, default=str)
+
+
+def batch(args, designs: list[PanelDesign], report: dict) -> None:
+    """Every job through `--slots` warm evaluator processes fed from one queue."""
+    from workers.evaluator import EvaluatorProcess
+
+    jobs: queue.Queue = queue.Queue()
+    for name in args.presets:
+        for v, variant in enumerate(args.variants):
+            for seed in args.seeds:
+                for d in designs:
+                    config = {"terrain": args.terrain or d.terrain, "controller": args.controller,
+                              "preset": name, "sim_overrides": variant, "pictures": False}  # fmt: skip
+                    jobs.put((d, name, v, seed, {"design_text": d.text, "config": config, "seed": seed}))
+    total = jobs.qsize()
+    lock = threading.Lock()
+
+    def slot(i: int) -> None:
+        proc = EvaluatorProcess()
+        try:
+            while True:
+                try:
+                    d, name, v, seed, payload = jobs.get_nowait()
+                except queue.Empty:
+                    return
+                t = time.perf_counter()
+                res = proc.run(payload)
+                row = _row(res, design=d.name, preset=name, variant=v, seed=seed, slot=i)
+                row["wall_s"] = round(time.perf_counter() - t, 1)
+                row["finished_at_s"] = round(time.perf_counter() - t0, 1)
+                with lock:
+                    report["results"].append(row)
+                    _print_row(row)
+                    _save(args, report)
+        finally:
+            proc.close()
+
+    t0 = time.perf_counter()
+    threads = [threading.Thread(target=slot, args=(i,)) for i in range(min(args.slots, total))]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    wall = time.perf_counter() - t0
+    ok = sum(1 for r in report["results"] if r["status"] == "ok")
+    report["batch"] = {
+        "jobs": total, "ok": ok, "slots": args.slots, "gpus": args.gpus, "wall_s": round(wall, 1),
+        "designs_per_hour": round(3600 * total / wall, 1),
+        "gpu_s_per_design": round(wall * args.gpus / total, 1),
+    }  # fmt: skip
+    print(f"batch: {total} jobs ({ok} ok) through {args.slots} slot(s) in {wall:.1f}s: "
+          f"{report['batch']['designs_per_hour']} designs/h, {report['batch']['gpu_s_per_design']} GPU-s/design",
+          flush=True)  # fmt: skip
+
+
+def _save(args, report: dict) -> None:
     if args.out:
-        args.out.write_text(text)
+        args.out.write_text(json.dumps(report, indent=2, default=str))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--design", default="robogrammar-flat", help="a panel design (single mode)")
+    ap.add_argument("--panel", action="store_true", help="batch mode over the panel")
+    ap.add_argument("--designs", default="", help="comma-separated panel names (batch; default all)")
+    ap.add_argument("--slots", type=int, default=1, help="warm evaluator processes (batch)")
+    ap.add_argument("--gpus", type=int, default=1, help="GPUs the slots share (for GPU-s/design)")
+    ap.add_argument("--terrain", default=None, help="override every design's terrain")
+    ap.add_argument("--controller", default="sac")
+    ap.add_argument("--presets", default="fast,paper")
+    ap.add_argument("--variant", action="append", default=[], help="JSON overrides; repeatable")
+    ap.add_argument("--seeds", default="0")
+    ap.add_argument("--throughput", default="1024,4096,16384", help="batch sizes (single); empty to skip")
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    args.presets = [p for p in args.presets.split(",") if p]
+    args.seeds = [int(s) for s in args.seeds.split(",") if s]
+    args.variants = [json.loads(v) for v in args.variant] or [{}]
+
+    panel = {d.name: d for d in load_panel()}
+    names = [n for n in args.designs.split(",") if n] if args.panel else [args.design]
+    unknown = [n for n in names if n not in panel]
+    if unknown:
+        sys.exit(f"unknown panel design(s) {', '.join(unknown)}; valid: {', '.join(panel)}")
+    designs = [panel[n] for n in names] if names else list(panel.values())
+
+    if args.panel:
+        os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")  # as `worker gpu --slots`
+    from shared.sim.runtime import device_name, versions
+
+    report = {"mode": "batch" if args.panel else "single", "controller": args.controller,
+              "presets": args.presets, "variants": args.variants, "seeds": args.seeds,
+              "designs": [d.name for d in designs], "device": device_name(), "versions": versions(),
+              "results": []}  # fmt: skip
+    print(f"device {report['device']}; {len(designs)} design(s), variants {args.variants}", flush=True)
+    (batch if args.panel else single)(args, designs if args.panel else designs[0], report)
+    _save(args, report)
     print(json.dumps({k: v for k, v in report.items() if k != "results"}, default=str))
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator
 
 from shared.evolution.config import EvolutionConfig
 from shared.grammar.model import DEFAULT_GRAMMAR
@@ -77,10 +77,24 @@ class RunConfig(BaseModel):
 
     @field_validator("sim_overrides")
     @classmethod
-    def _overrides(cls, value: dict) -> dict:
-        for key in value:
-            if not key.isidentifier() or len(key) > 64:
+    def _overrides(cls, value: dict, info: ValidationInfo) -> dict:
+        for key in value:  # a SimConfig field, or section.field (e.g. sac.reward_scaling)
+            if len(key) > 64 or not all(part.isidentifier() for part in key.split(".")):
                 raise ValueError(f"{key!r} is not a simulation setting name")
+        if "preset" not in info.data or "controller" not in info.data:
+            return value  # those fields failed already; their errors say so
+        # Refuse at submission what every evaluation would fail on: build the SimConfig.
+        from shared.sim.config import preset
+
+        sim = {k: v for k, v in value.items() if not k.startswith("synthetic_")}
+        try:
+            preset(info.data["preset"], controller=info.data["controller"], **sim)
+        except ValidationError as e:
+            problems = "; ".join(
+                f"{'.'.join(str(p) for p in err['loc']) or 'settings'}: {err['msg']}"
+                for err in e.errors()
+            )
+            raise ValueError(f"not valid simulation settings: {problems}") from None
         return value
 
     @property

@@ -164,7 +164,8 @@ def preset_names() -> tuple[str, ...]:
 
 
 def preset(name: str, **overrides: Any) -> SimConfig:
-    """The named preset with `overrides` applied (sub-config dicts are merged key by key).
+    """The named preset with `overrides` applied (sub-config dicts are merged key by key;
+    a dotted key such as "sac.reward_scaling" sets one field of a sub-config).
 
     Raises NotFoundError (`unknown_preset`) listing the valid names.
     """
@@ -177,6 +178,10 @@ def preset(name: str, **overrides: Any) -> SimConfig:
         k: (dict(v) if isinstance(v, dict) else v) for k, v in PRESETS[name].items()
     }
     for key, value in overrides.items():
+        if "." in key:  # "sac.reward_scaling": one field of a sub-config
+            key, field = key.split(".", 1)
+            value = {field: value}
+            values.setdefault(key, {})
         if isinstance(value, dict) and isinstance(values.get(key), dict):
             values[key] = {**values[key], **value}
         else:
