@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 PANEL_FILE = Path(__file__).with_name("panel.json")
 SAMPLE_SEED = 2026  # the seed the sampled part of the panel was drawn with
-SAMPLE_COUNT = 8
+SAMPLE_COUNT = 28  # 4 + 28 = one 32-design generation for the throughput runs
 
 # RoboGrammar's published rule sequences (ROBOGRAMMAR.md §6), scored on their own terrain.
 ROBOGRAMMAR = {

@@ -237,7 +237,7 @@ def _parent(row: DesignRow | None, shot: dict | None) -> dict:
         "fitness": pick("fitness", "fitness"),
         "reasoning": pick("reasoning", "reasoning"),
         "design_text": pick("design_text", "text"),
-        "has_picture": bool(row is not None and row.picture is not None),
+        "has_picture": bool(row is not None and row.has_picture),
     }
 
 

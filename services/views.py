@@ -80,7 +80,7 @@ def design_fields(row: DesignRow, ev: Evaluation | None, *, with_result: bool = 
         status=row.status, design_id=row.design_id, text=row.text, reasoning=row.reasoning,
         error_code=row.error_code, error_message=row.error_message, fitness=row.fitness,
         reused_from=row.reused_from, plan=row.plan, parents=row.parents,
-        has_picture=row.picture is not None, has_video=row.video is not None,
+        has_picture=bool(row.has_picture), has_video=bool(row.has_video),
         evaluation=evaluation_public(ev, with_result=with_result),
     )  # fmt: skip
 

@@ -468,7 +468,7 @@ def complete_evaluation(
     row = s.get(DesignRow, ev.design_row)
     result = dict(result)
     picture = result.pop("picture_b64", None)
-    if picture is not None and row.picture is None:
+    if picture is not None and not row.has_picture:
         row.picture = _decode_picture(picture)
     ok = result.get("status") == "ok" and _finite(result.get("fitness"))
     ev.finished_at = now
@@ -584,7 +584,8 @@ def _maybe_advance(s: Session, run: Run, number: int, *, now: datetime) -> list[
         if over_budget or state.get("stop_reason"):
             run.error = f"stopped early: LLM budget of {budget} USD spent"
         return videos + _final_videos(s, run, config, state)
-    return videos + _open_generation(s, run, config, number + 1, now=now)
+    # the next generation's tasks go first: they are on the critical path, videos are not
+    return _open_generation(s, run, config, number + 1, now=now) + videos
 
 
 def _video_tasks(s: Session, run: Run, config: RunConfig, rows, stats: dict) -> list[Task]:
@@ -595,7 +596,7 @@ def _video_tasks(s: Session, run: Run, config: RunConfig, rows, stats: dict) -> 
     if not scored:
         return []
     best = max(scored, key=lambda r: (r.fitness, -r.slot))
-    return [VideoTask(best.id)] if best.video is None else []
+    return [] if best.has_video else [VideoTask(best.id)]
 
 
 def _final_videos(s: Session, run: Run, config: RunConfig, state: dict) -> list[Task]:
@@ -611,7 +612,7 @@ def _final_videos(s: Session, run: Run, config: RunConfig, state: dict) -> list[
                 DesignRow.slot == elite["slot"],
             )
         ).first()
-        if row is not None and row.video is None and row.status == DesignStatus.EVALUATED:
+        if row is not None and not row.has_video and row.status == DesignStatus.EVALUATED:
             tasks.append(VideoTask(row.id))
     return list(dict.fromkeys(tasks))
 
@@ -619,7 +620,7 @@ def _final_videos(s: Session, run: Run, config: RunConfig, state: dict) -> list[
 def video_payload(s: Session, design_row: int, *, even_if_stored: bool = False) -> dict | None:
     """What a video task needs: the design, its terrain and the recorded rollout."""
     row = s.get(DesignRow, design_row)
-    if row is None or (row.video is not None and not even_if_stored) or not row.text:
+    if row is None or (row.has_video and not even_if_stored) or not row.text:
         return None
     ev = s.scalars(select(Evaluation).where(Evaluation.design_row == row.id)).first()
     trajectory = (ev.result or {}).get("trajectory") if ev is not None else None
@@ -631,7 +632,7 @@ def video_payload(s: Session, design_row: int, *, even_if_stored: bool = False) 
 
 def record_video(s: Session, design_row: int, video_b64: str, *, now: datetime) -> bool:
     row = s.get(DesignRow, design_row, with_for_update=True)
-    if row is None or row.video is not None:
+    if row is None or row.has_video:
         return False  # a duplicate: the first video stays
     row.video = _decode_picture(video_b64)
     row.updated_at = now

@@ -44,7 +44,7 @@ def make_engine(url: str, *, echo: bool = False, **kwargs) -> Engine:
     if url.startswith("postgresql://"):
         url = "postgresql+psycopg://" + url.removeprefix("postgresql://")
     if "poolclass" not in kwargs:
-        kwargs.update(pool_size=10, max_overflow=20)
+        kwargs.update(pool_size=20, max_overflow=20)
     return create_engine(url, echo=echo, pool_pre_ping=True, **kwargs)
 
 

@@ -24,7 +24,7 @@ from sqlalchemy import (
     Text,
     UniqueConstraint,
 )
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+from sqlalchemy.orm import DeclarativeBase, Mapped, column_property, mapped_column, relationship
 
 # Named constraints: Alembic's batch mode on SQLite needs names to rebuild tables.
 NAMING = {
@@ -95,8 +95,9 @@ class Run(Base):
     cost_usd: Mapped[float] = mapped_column(Float, default=0.0)
     prompt_tokens: Mapped[int] = mapped_column(Integer, default=0)
     completion_tokens: Mapped[int] = mapped_column(Integer, default=0)
-    # the evolution engine's state after the last finished generation (resume point)
-    engine_state: Mapped[dict | None] = mapped_column(JSON)
+    # the evolution engine's state after the last finished generation (resume point). It
+    # grows with the run (~14 KB a generation of 32): deferred, so status polls never load it.
+    engine_state: Mapped[dict | None] = mapped_column(JSON, deferred=True)
     error: Mapped[str | None] = mapped_column(Text)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
@@ -141,7 +142,7 @@ class DesignRow(Base):
     design_id: Mapped[str | None] = mapped_column(String(32))
     text: Mapped[str | None] = mapped_column(Text)
     reasoning: Mapped[str | None] = mapped_column(Text)
-    prompt: Mapped[dict | None] = mapped_column(JSON)
+    prompt: Mapped[dict | None] = mapped_column(JSON, deferred=True)  # the whole chat request
     raw_reply: Mapped[str | None] = mapped_column(Text)
     error_code: Mapped[str | None] = mapped_column(String(64))
     error_message: Mapped[str | None] = mapped_column(Text)
@@ -149,8 +150,11 @@ class DesignRow(Base):
     fitness: Mapped[float | None] = mapped_column(Float)
     reused_from: Mapped[int | None] = mapped_column(Integer)
     parents: Mapped[list | None] = mapped_column(JSON)  # few-shot design rows shown
-    picture: Mapped[bytes | None] = mapped_column(LargeBinary)
-    video: Mapped[bytes | None] = mapped_column(LargeBinary)
+    # Media are loaded only when asked for; lists and the barrier read has_picture/has_video.
+    picture: Mapped[bytes | None] = mapped_column(LargeBinary, deferred=True)
+    video: Mapped[bytes | None] = mapped_column(LargeBinary, deferred=True)
+    has_picture: Mapped[bool] = column_property(picture.is_not(None))
+    has_video: Mapped[bool] = column_property(video.is_not(None))
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
 
@@ -174,7 +178,7 @@ class Evaluation(Base):
     lease_expires_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     progress: Mapped[dict | None] = mapped_column(JSON)
     fitness: Mapped[float | None] = mapped_column(Float)
-    result: Mapped[dict | None] = mapped_column(JSON)
+    result: Mapped[dict | None] = mapped_column(JSON, deferred=True)  # with the recorded rollout: large
     error_code: Mapped[str | None] = mapped_column(String(64))
     error_message: Mapped[str | None] = mapped_column(Text)
     device: Mapped[str | None] = mapped_column(String(128))

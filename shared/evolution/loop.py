@@ -366,6 +366,8 @@ class Evolution:
             if len(self._checked) >= _CHECK_CACHE:
                 self._checked.clear()
             self._checked[text] = hit
+            # what callers store and tell back later is the canonical text: same answer
+            self._checked[hit[0]] = hit
         return hit
 
     def _elite(self, record: DesignRecord) -> Elite:

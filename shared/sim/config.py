@@ -24,7 +24,10 @@ class SACConfig(_Frozen):
     """Brax SAC settings the paper leaves open."""
 
     tau: float = Field(0.005, gt=0, le=1)  # target-network averaging (SAC paper)
-    reward_scaling: float = 1.0
+    # 10: per-step rewards are head speeds of ~0.01-0.1 m/s, small against SAC's entropy
+    # term; with 256 envs x 16 updates it learnt at least as well as 1.0 with 128 x 32 on
+    # RoboGrammar's flat design for a quarter of the updates (docs/benchmarks.md, H100).
+    reward_scaling: float = 10.0
     min_replay_size: int = Field(8192, ge=0)  # random-policy prefill (Playground's value)
     max_replay_size: int = Field(1_000_000, gt=0)  # = the paper's step budget
 
@@ -82,11 +85,11 @@ class SimConfig(_Frozen):
 
     # learning (sac, ppo): the paper's budget and networks
     num_timesteps: int = Field(1_000_000, gt=0)
-    num_envs: int = Field(128, gt=0)
+    num_envs: int = Field(256, gt=0)  # SAC: 256 envs x 3907 steps (docs/benchmarks.md)
     batch_size: int = Field(256, gt=0)
     learning_rate: float = Field(3e-4, gt=0)  # Adam, actor and critic
     discounting: float = Field(0.99, gt=0, le=1)
-    grad_updates_per_step: int = Field(32, gt=0)  # SAC: 128 envs × 7813 steps → 250k updates
+    grad_updates_per_step: int = Field(16, gt=0)  # SAC: 3907 steps x 16 -> 62.5k updates
     hidden_layers: tuple[int, ...] = (256, 256)  # actor and critic, ReLU (paper)
     normalize_observations: bool = True
     num_evals: int = Field(5, gt=0)  # points on the training curve (brax's evaluator)

@@ -15,7 +15,7 @@ def test_saved_panel_is_its_definition():
     assert [d.design_id for d in saved] == [d.design_id for d in build_panel()]
     names = [d.name for d in saved]
     assert names[:4] == [f"robogrammar-{t}" for t in ("ridged", "flat", "gap", "frozen")]
-    assert len(set(names)) == len(names) == 12
+    assert len(set(names)) == len(names) == 32
 
 
 def test_a_changed_design_is_refused(tmp_path):

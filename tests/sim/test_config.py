@@ -34,8 +34,8 @@ def test_overrides_merge_into_sub_configs():
 
 def test_dotted_overrides_set_one_sub_config_field():
     # the form a run's flat `sim_overrides` can carry (RunConfig allows "section.field")
-    c = preset("fast", **{"sac.reward_scaling": 10.0, "num_envs": 256})
-    assert c.sac.reward_scaling == 10.0 and c.num_envs == 256
+    c = preset("fast", **{"sac.reward_scaling": 3.0, "num_envs": 512})
+    assert c.sac.reward_scaling == 3.0 and c.num_envs == 512
     assert c.sac.max_replay_size == preset("fast").sac.max_replay_size  # preset's value kept
     assert preset("paper", **{"sac.tau": 0.01}).sac.min_replay_size == 8192
     with pytest.raises(pydantic.ValidationError, match="sac.bogus"):
