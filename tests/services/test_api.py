@@ -168,3 +168,32 @@ def test_production_refuses_placeholder_secrets():
         Settings(ROBOMORPH_ENV="production")
     ok = Settings(ROBOMORPH_ENV="production", ROBOMORPH_API_TOKEN="a" * 32, ROBOMORPH_WORKER_TOKEN="b" * 32)
     assert ok.environment == "production"
+
+
+def _preflight(client, origin):
+    return client.options(
+        "/v1/runs",
+        headers={"Origin": origin, "Access-Control-Request-Method": "POST",
+                 "Access-Control-Request-Headers": "authorization"},
+    )  # fmt: skip
+
+
+def test_cors_is_off_by_default(sqlite_db_url):
+    migrate(sqlite_db_url)
+    app = create_app(Settings(DATABASE_URL=sqlite_db_url), dispatcher=Recorder(), sweeper=False)
+    with TestClient(app) as client:
+        r = _preflight(client, "https://evil.example")
+        assert "access-control-allow-origin" not in r.headers
+        r = client.get("/healthz", headers={"Origin": "https://evil.example"})
+        assert "access-control-allow-origin" not in r.headers
+
+
+def test_cors_allows_only_the_configured_origins(sqlite_db_url):
+    migrate(sqlite_db_url)
+    settings = Settings(DATABASE_URL=sqlite_db_url, ROBOMORPH_CORS_ORIGINS="https://lab.example")
+    app = create_app(settings, dispatcher=Recorder(), sweeper=False)
+    with TestClient(app) as client:
+        r = _preflight(client, "https://lab.example")
+        assert r.headers.get("access-control-allow-origin") == "https://lab.example"
+        r = _preflight(client, "https://evil.example")
+        assert "access-control-allow-origin" not in r.headers
