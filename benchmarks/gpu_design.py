@@ -14,6 +14,8 @@ them (`workers.evaluator`, the same code the Celery task uses; JAX memory not pr
     python benchmarks/gpu_design.py --panel --designs robogrammar-flat --slots 4 \\
         --variant '{}' --variant '{"sac.reward_scaling": 10}' --seeds 0,1 --out r.json
 
+A batch longer than one device call can be spread over several: `--resume EARLIER.json`
+keeps that file's finished jobs (same presets, variants and device) and runs the rest.
 A job is (design, variant, preset, seed); `--variant` is a JSON object of simulation
 overrides (any `SimConfig` field, or `section.field`). Reported: every job's timings and
 fitness, the wall time, designs per hour and GPU-seconds per design (wall × GPUs / jobs).
@@ -126,11 +128,14 @@ def batch(args, designs: list[PanelDesign], report: dict) -> None:
     """Every job through `--slots` warm evaluator processes fed from one queue."""
     from workers.evaluator import EvaluatorProcess
 
+    done = {(r["design"], r["preset"], r["variant"], r["seed"]) for r in report["results"]}
     jobs: queue.Queue = queue.Queue()
     for name in args.presets:
         for v, variant in enumerate(args.variants):
             for seed in args.seeds:
                 for d in designs:
+                    if (d.name, name, v, seed) in done:
+                        continue
                     config = {"terrain": args.terrain or d.terrain, "controller": args.controller,
                               "preset": name, "sim_overrides": variant, "pictures": False}  # fmt: skip
                     jobs.put((d, name, v, seed, {"design_text": d.text, "config": config, "seed": seed}))
@@ -164,15 +169,26 @@ def batch(args, designs: list[PanelDesign], report: dict) -> None:
     for th in threads:
         th.join()
     wall = time.perf_counter() - t0
-    ok = sum(1 for r in report["results"] if r["status"] == "ok")
-    report["batch"] = {
+    ok = sum(1 for r in report["results"][len(done):] if r["status"] == "ok")
+    if total == 0:
+        print("batch: nothing left to run", flush=True)
+        return
+    this = {
         "jobs": total, "ok": ok, "slots": args.slots, "gpus": args.gpus, "wall_s": round(wall, 1),
         "designs_per_hour": round(3600 * total / wall, 1),
         "gpu_s_per_design": round(wall * args.gpus / total, 1),
     }  # fmt: skip
+    report["batch"] = this
+    report.setdefault("calls", []).append(this)
     print(f"batch: {total} jobs ({ok} ok) through {args.slots} slot(s) in {wall:.1f}s: "
-          f"{report['batch']['designs_per_hour']} designs/h, {report['batch']['gpu_s_per_design']} GPU-s/design",
+          f"{this['designs_per_hour']} designs/h, {this['gpu_s_per_design']} GPU-s/design",
           flush=True)  # fmt: skip
+    if len(report["calls"]) > 1:  # a batch spread over several calls (--resume)
+        jobs_all = sum(c["jobs"] for c in report["calls"])
+        wall_all = sum(c["wall_s"] for c in report["calls"])
+        report["batch_total"] = {"jobs": jobs_all, "calls": len(report["calls"]), "wall_s": wall_all,
+                                 "gpu_s_per_design": round(wall_all * args.gpus / jobs_all, 1)}  # fmt: skip
+        print(f"all calls: {report['batch_total']}", flush=True)
 
 
 def _save(args, report: dict) -> None:
@@ -194,6 +210,8 @@ def main() -> None:
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--throughput", default="1024,4096,16384", help="batch sizes (single); empty to skip")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--resume", type=Path, default=None, metavar="JSON",
+                    help="batch: an earlier call's output; keep its finished jobs, run the rest")  # fmt: skip
     args = ap.parse_args()
     args.presets = [p for p in args.presets.split(",") if p]
     args.seeds = [int(s) for s in args.seeds.split(",") if s]
@@ -210,10 +228,20 @@ def main() -> None:
         os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")  # as `worker gpu --slots`
     from shared.sim.runtime import device_name, versions
 
+    previous = None
+    if args.resume is not None:
+        previous = json.loads(args.resume.read_text())
+        if previous.get("variants") != args.variants or previous.get("presets") != args.presets:
+            sys.exit(f"--resume: {args.resume} was made with other presets or variants")
     report = {"mode": "batch" if args.panel else "single", "controller": args.controller,
               "presets": args.presets, "variants": args.variants, "seeds": args.seeds,
               "designs": [d.name for d in designs], "device": device_name(), "versions": versions(),
               "results": []}  # fmt: skip
+    if previous is not None:  # keep what finished; failed jobs run again
+        if previous.get("device") != report["device"]:
+            sys.exit(f"--resume: {args.resume} ran on {previous.get('device')}, this is {report['device']}")
+        report["results"] = [r for r in previous["results"] if r["status"] == "ok"]
+        report["calls"] = previous.get("calls", [])
     print(f"device {report['device']}; {len(designs)} design(s), variants {args.variants}", flush=True)
     (batch if args.panel else single)(args, designs if args.panel else designs[0], report)
     _save(args, report)

@@ -6,8 +6,9 @@ evaluator (no physics: the machinery is what is measured) while `pollers` thread
 the run like dashboards do, and reports:
 
 - p50/p99 latency of `GET /v1/runs/{id}` under that load,
-- for each generation boundary, the time from the last result of generation g to the
-  first generate task of generation g+1 being picked up by a worker (target < 1 s),
+- for each generation boundary, the time from the last result of generation g (its last
+  evaluation, or a later proposal that needed none) to the first generate task of
+  generation g+1 being picked up by a worker (target < 1 s),
 - designs per second through the whole loop.
 
 Bounded: every loop stops at `--time-limit`; requests only go to 127.0.0.1.
@@ -158,24 +159,35 @@ def run_load(
 
 
 def _barrier_latencies(database_url: str, run_id: str) -> list[float]:
-    """Per boundary: first generate task of g+1 taken - last evaluation of g finished."""
+    """Per boundary: the first generate task of g+1 taken − the last result of g.
+
+    A generation's last result is its last evaluation finishing or, when later, its last
+    proposal that needed no evaluation (invalid, or a reused design): the barrier waits for
+    every row, so those count too (an evaluation-only clock would charge the generate
+    worker's time on that late proposal to the barrier)."""
     from sqlalchemy import func, select
 
     from shared.db.engine import make_engine, make_session_factory
-    from shared.db.models import DesignRow, Evaluation
+    from shared.db.models import DesignRow, DesignStatus, Evaluation
 
     engine = make_engine(database_url)
     out = []
     with make_session_factory(engine)() as s:
-        last = dict(s.execute(select(Evaluation.generation, func.max(Evaluation.finished_at))
-                              .where(Evaluation.run_id == run_id).group_by(Evaluation.generation)).all())  # fmt: skip
+        evaluated = dict(s.execute(select(Evaluation.generation, func.max(Evaluation.finished_at))
+                                   .where(Evaluation.run_id == run_id).group_by(Evaluation.generation)).all())  # fmt: skip
+        unevaluated = dict(s.execute(
+            select(DesignRow.generation, func.max(DesignRow.updated_at))
+            .where(DesignRow.run_id == run_id,
+                   DesignRow.status.in_((DesignStatus.INVALID, DesignStatus.REUSED)))
+            .group_by(DesignRow.generation)).all())  # fmt: skip
         first = dict(s.execute(select(DesignRow.generation, func.min(DesignRow.taken_at))
                                .where(DesignRow.run_id == run_id).group_by(DesignRow.generation)).all())  # fmt: skip
     engine.dispose()
-    for g, end in last.items():
+    for g in sorted(set(evaluated) | set(unevaluated)):
+        ends = [t for t in (evaluated.get(g), unevaluated.get(g)) if t is not None]
         nxt = first.get(g + 1)
-        if end is not None and nxt is not None:
-            out.append((nxt - end).total_seconds())
+        if ends and nxt is not None:
+            out.append((nxt - max(ends)).total_seconds())
     return out
 
 

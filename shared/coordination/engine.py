@@ -212,9 +212,13 @@ def _plan_json(plan) -> dict:
 # ---------------------------------------------------------------- the barrier
 
 
-def select(state: dict, config: RunConfig, number: int, rows: list[Any]) -> tuple[dict, dict]:
+def select(
+    state: dict, config: RunConfig, number: int, rows: list[Any],
+    *, usage: dict[int, tuple[int, int, float | None]] | None = None,
+) -> tuple[dict, dict]:  # fmt: skip
     """Tell the engine generation `number` (all rows terminal); returns the new state and
-    the generation's stats."""
+    the generation's stats. `usage`: design row id -> (prompt tokens, completion tokens,
+    cost in USD) of its LLM calls, so the generation's stats carry its cost."""
     evo = _engine(config)
     st = EvolutionState.model_validate(state)
     if st.generation != number or st.phase != "ask":
@@ -224,8 +228,10 @@ def select(state: dict, config: RunConfig, number: int, rows: list[Any]) -> tupl
         )
     st, _ = evo.ask(st)
     proposals = []
+    usage = usage or {}
     for row in sorted(rows, key=lambda r: r.slot):
         failed = row.status == "invalid"
+        prompt_tokens, completion_tokens, cost = usage.get(row.id, (0, 0, 0.0))
         proposals.append(
             Proposal(
                 slot=row.slot,
@@ -234,6 +240,9 @@ def select(state: dict, config: RunConfig, number: int, rows: list[Any]) -> tupl
                 raw=row.raw_reply,
                 error_code=row.error_code if failed else None,
                 error_message=row.error_message if failed else None,
+                prompt_tokens=prompt_tokens,
+                completion_tokens=completion_tokens,
+                cost_usd=cost,
             )
         )
     st, candidates = evo.tell_proposals(st, proposals)

@@ -295,15 +295,18 @@ def record_proposal(
         return _maybe_advance(s, run, row.generation, now=now)
     row.design_id, row.plan = checked.design_id, checked.plan
     if not config.evolution.reevaluate_duplicates:
+        # The same design evaluated earlier, or being evaluated now (a repeat within the
+        # generation): reuse it. A repeat of one in flight gets its fitness (or failure)
+        # when that evaluation ends (`_settle_repeats`); the barrier waits for it anyway.
         earlier = s.scalars(
             select(DesignRow)
             .where(
                 DesignRow.run_id == run.id,
                 DesignRow.design_id == checked.design_id,
-                DesignRow.status == DesignStatus.EVALUATED,
+                DesignRow.status.in_((DesignStatus.EVALUATED, DesignStatus.EVALUATING)),
                 DesignRow.id != row.id,
             )
-            .order_by(DesignRow.id)
+            .order_by(DesignRow.status != DesignStatus.EVALUATED, DesignRow.id)
         ).first()
         if earlier is not None:
             row.status = DesignStatus.REUSED
@@ -492,9 +495,29 @@ def complete_evaluation(
         ev.error_message = _clip(failure.get("message") or result.get("error_message"), 5000)
         row.status = DesignStatus.FAILED
     row.updated_at = now
+    _settle_repeats(s, row, ev, now=now)
     if run.status == RunStatus.CANCELLING:
         return _finish_cancelling(s, run, now=now)
     return _maybe_advance(s, run, ev.generation, now=now) + dispatch_evaluations(s, now=now)
+
+
+def _settle_repeats(s: Session, row: DesignRow, ev: Evaluation, *, now: datetime) -> None:
+    """Rows that reused `row` while it was being evaluated take its outcome."""
+    repeats = s.scalars(
+        select(DesignRow).where(
+            DesignRow.reused_from == row.id,
+            DesignRow.status == DesignStatus.REUSED,
+            DesignRow.fitness.is_(None),
+        )
+    ).all()
+    for r in repeats:
+        r.updated_at = now
+        if row.status == DesignStatus.EVALUATED:
+            r.fitness = row.fitness
+        else:
+            r.status = DesignStatus.FAILED
+            r.error_code = ev.error_code
+            r.error_message = _clip(f"the same design (row {row.id}) failed: {ev.error_message}", 5000)
 
 
 def _decode_picture(data: str) -> bytes | None:
@@ -561,7 +584,17 @@ def _maybe_advance(s: Session, run: Run, number: int, *, now: datetime) -> list[
         return []
     s.refresh(gen)
     config = run_config(run)
-    state, stats = engine.select(run.engine_state, config, number, rows)
+    usage = {  # a call without a price (unknown model) leaves its design's cost unknown
+        design_row: (int(p or 0), int(c or 0), float(cost or 0.0) if priced == calls else None)
+        for design_row, p, c, cost, priced, calls in s.execute(
+            select(LLMCall.design_row, func.sum(LLMCall.prompt_tokens),
+                   func.sum(LLMCall.completion_tokens), func.sum(LLMCall.cost_usd),
+                   func.count(LLMCall.cost_usd), func.count())
+            .where(LLMCall.design_row.in_([r.id for r in rows]))
+            .group_by(LLMCall.design_row)
+        )
+    }  # fmt: skip
+    state, stats = engine.select(run.engine_state, config, number, rows, usage=usage)
     run.engine_state = state
     run.best_fitness = stats.get("best_fitness")
     if stats.get("best_generation") is not None:

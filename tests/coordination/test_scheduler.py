@@ -124,6 +124,47 @@ def test_duplicate_and_stale_deliveries_have_one_effect(sessions, clock):
         assert s.get(Run, run_id).status == "completed"
 
 
+def _propose_same_design(sessions, clock, tasks):
+    """Both generate tasks of a generation propose the first one's design."""
+    payload = tx(sessions, lambda s: scheduler.generate_payload(s, tasks[0].design_row, 1, now=clock()))
+    proposal = generate_proposal(payload)
+    out = []
+    for t in tasks:
+        tx(sessions, lambda s: scheduler.generate_payload(s, t.design_row, 1, now=clock()))
+        out += tx(sessions, lambda s, t=t: scheduler.record_proposal(s, t.design_row, 1, dict(proposal), now=clock()))
+    return out
+
+
+def test_a_repeat_within_a_generation_is_evaluated_once(sessions, clock):
+    add_worker(sessions, clock)
+    run_id, tasks = start(sessions, clock, config(population=2, generations=1))
+    evals = _propose_same_design(sessions, clock, tasks)
+    assert len(evals) == 1  # one evaluation for the two slots
+    with sessions() as s:
+        first, repeat = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id).order_by(DesignRow.slot)).all()
+        assert (first.status, repeat.status, repeat.reused_from) == ("evaluating", "reused", first.id)
+        assert s.get(Run, run_id).status == "running"  # the barrier waits for the original
+    drive(sessions, clock, evals)
+    with sessions() as s:
+        first, repeat = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id).order_by(DesignRow.slot)).all()
+        assert first.fitness is not None and repeat.fitness == first.fitness
+        assert s.scalar(select(func.count()).select_from(Evaluation).where(Evaluation.run_id == run_id)) == 1
+        assert s.get(Run, run_id).status == "completed"
+
+
+def test_a_repeat_of_a_failed_evaluation_fails_with_it(sessions, clock):
+    add_worker(sessions, clock)
+    cfg = config(population=2, generations=1).model_copy(update={"sim_overrides": {"synthetic_nan": True}})
+    run_id, tasks = start(sessions, clock, cfg)
+    drive(sessions, clock, _propose_same_design(sessions, clock, tasks))
+    with sessions() as s:
+        first, repeat = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id).order_by(DesignRow.slot)).all()
+        ev = s.scalars(select(Evaluation).where(Evaluation.design_row == first.id)).one()
+        assert first.status == repeat.status == "failed" and repeat.error_code == ev.error_code
+        assert f"row {first.id}" in repeat.error_message
+        assert s.get(Run, run_id).status == "completed"
+
+
 def test_expired_lease_goes_to_another_worker_then_fails_after_max_attempts(sessions, clock):
     add_worker(sessions, clock, "w1", slots=1)
     run_id, tasks = start(sessions, clock, config(population=1, generations=1))

@@ -39,6 +39,10 @@ def test_llm_run_records_every_outcome_and_leaks_no_secret(service, postgres_db_
     detail = service.api("GET", f"/v1/designs/{invalid[0]['id']}").json()
     assert detail["raw_reply"] and detail["error_code"]
     assert done["cost_usd"] > 0 and done["prompt_tokens"] > 0
+    # each generation's stats carry its own LLM usage; together they are the run's
+    gens = service.api("GET", f"/v1/runs/{run['id']}/generations").json()
+    assert sum(g["stats"]["prompt_tokens"] for g in gens) == done["prompt_tokens"]
+    assert abs(sum(g["stats"]["cost_usd"] for g in gens) - done["cost_usd"]) < 1e-9
     valid = [d for d in designs if d["status"] in ("evaluated", "reused")]
     prompt = service.api("GET", f"/v1/designs/{valid[0]['id']}").json()["prompt"]
     assert prompt["messages"][0]["role"] == "system"
