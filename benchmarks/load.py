@@ -20,11 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import signal
-import socket
 import statistics
-import subprocess
 import sys
 import tempfile
 import threading
@@ -33,15 +29,9 @@ from pathlib import Path
 
 import httpx
 
-ROOT = Path(__file__).resolve().parents[1]
-API_TOKEN = "load-api-token-0123456789"
-WORKER_TOKEN = "load-worker-token-0123456789"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from benchmarks.stack import Stack  # noqa: E402
 
 
 def _percentile(values: list[float], q: float) -> float | None:
@@ -56,46 +46,18 @@ def run_load(
     *, database_url: str, redis_url: str, population: int, generations: int, pollers: int,
     gpu_workers: int, slots: int, time_limit: float, log_dir: Path,
 ) -> dict:  # fmt: skip
-    import redis
-
-    redis.Redis.from_url(redis_url).flushdb()
-    port = _free_port()
-    url = f"http://127.0.0.1:{port}"
-    env = {
-        **os.environ, "DATABASE_URL": database_url, "REDIS_URL": redis_url,
-        "ROBOMORPH_API_TOKEN": API_TOKEN, "ROBOMORPH_WORKER_TOKEN": WORKER_TOKEN,
-        "ROBOMORPH_COORDINATOR_URL": url, "ROBOMORPH_HEARTBEAT_S": "2", "ROBOMORPH_SWEEP_S": "1",
-        "PYTHONUNBUFFERED": "1",
-    }  # fmt: skip
-    procs: list[subprocess.Popen] = []
-
-    def start(name: str, *args: str) -> None:
-        log = open(log_dir / f"{name}.log", "ab")
-        procs.append(subprocess.Popen([sys.executable, "-m", "shared.cli", *args], cwd=ROOT, env=env,
-                                      stdout=log, stderr=subprocess.STDOUT, start_new_session=True))  # fmt: skip
-
-    http = httpx.Client(base_url=url, timeout=30)
-    try:
-        start("coordinator", "serve", "--port", str(port))
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                if http.get("/healthz").status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.3)
-        start("generate", "worker", "generate", "--concurrency", "4", "--name", "gen")
+    with Stack(database_url, redis_url, log_dir) as stack:
+        stack.start_generate(concurrency=4)
         for i in range(gpu_workers):
-            start(f"gpu{i}", "worker", "gpu", "--device", "0", "--slots", str(slots), "--name", f"load{i}")
-        while time.monotonic() < deadline and len(http.get("/v1/workers").json()) < gpu_workers + 1:
-            time.sleep(0.3)
+            stack.start_gpu(f"load{i}", device=0, slots=slots)
+        stack.wait_workers(gpu_workers + 1)
+        url = stack.url
         body = {
             "terrain": "flat", "controller": "mppi", "preset": "smoke", "evaluator": "synthetic",
             "evolution": {"generator": "mutation", "population": population, "generations": generations, "k": 3, "seed": 0},
         }  # fmt: skip
         started = time.monotonic()
-        run = http.post("/v1/runs", json=body, headers={"Authorization": f"Bearer {API_TOKEN}"}).json()
-        run_id = run["id"]
+        run_id = stack.submit(body)
         latencies: list[float] = []
         stop = threading.Event()
         errors = [0]
@@ -119,12 +81,7 @@ def run_load(
         threads = [threading.Thread(target=poll, daemon=True) for _ in range(pollers)]
         for t in threads:
             t.start()
-        status = "running"
-        while time.monotonic() - started < time_limit:
-            status = http.get(f"/v1/runs/{run_id}").json()["status"]
-            if status in ("completed", "failed", "cancelled"):
-                break
-            time.sleep(0.5)
+        status = stack.wait_run(run_id, time_limit)
         elapsed = time.monotonic() - started
         stop.set()
         for t in threads:
@@ -144,18 +101,6 @@ def run_load(
                 "max": round(max(barrier), 3) if barrier else None, "n": len(barrier),
             },
         }  # fmt: skip
-    finally:
-        http.close()
-        for p in procs:
-            try:
-                os.killpg(p.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
 
 
 def _barrier_latencies(database_url: str, run_id: str) -> list[float]:

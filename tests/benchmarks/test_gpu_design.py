@@ -46,3 +46,33 @@ def test_resume_refuses_a_file_made_with_other_settings(tmp_path):
 def test_unknown_design_names_the_valid_ones():
     r = _bench("--designs", "robogrammar-moon")
     assert r.returncode != 0 and "robogrammar-flat" in r.stderr
+
+
+def test_generation_benchmark_through_the_service(tmp_path):
+    """benchmarks/generation.py: one generation through coordinator, generate worker and
+    1 then 2 GPU workers (CPU, synthetic evaluator), with the work spread over both."""
+    import shutil
+
+    redis_args = ["--redis-url", "redis://127.0.0.1:6379/14"]
+    if shutil.which("redis-server"):  # the way it runs on the device: a server of its own
+        redis_args = ["--redis-server", shutil.which("redis-server")]
+    out = tmp_path / "gen.json"
+    cmd = [sys.executable, "benchmarks/generation.py", "--gpus", "1,2", "--slots", "2",
+           "--population", "8", "--evaluator", "synthetic", "--synthetic-seconds", "0.5",
+           "--controller", "mppi", "--preset", "smoke", "--out", str(out), "--logs", str(tmp_path / "logs.tar.gz"),
+           *redis_args]  # fmt: skip
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    rows = json.loads(out.read_text())["rows"]
+    assert [(row["gpus"], row["status"]) for row in rows] == [(1, "completed"), (2, "completed")]
+    one, two = rows
+    assert one["evaluations"] == two["evaluations"] > 0  # same designs for both counts
+    assert one["scaling_efficiency"] == 1.0 and two["scaling_efficiency"] > 0
+    assert set(two["workers"]) == {"gpu0", "gpu1"}  # both cards got work
+    assert all(w["evaluations"] > 0 for w in two["workers"].values())
+    assert two["load_balance"] is not None and 0 < two["load_balance"] <= 1
+    import tarfile
+
+    with tarfile.open(tmp_path / "logs.tar.gz") as logs:
+        names = logs.getnames()
+    assert "g2-s2/gpu1.log" in names and "g1-s2/coordinator.log" in names

@@ -1,0 +1,161 @@
+"""One generation through the real service on one host, with 1..N GPU workers.
+
+For each GPU count N in `--gpus` (and each slot count in `--slots`): start the stack
+(coordinator on SQLite, one generate worker, N GPU workers pinned to cards 0..N-1 with S
+slots each; Redis from `--redis-url` or a `--redis-server` binary started for it), submit
+a one-generation run of `--population` designs, wait for it, and report designs per hour,
+GPU-seconds per design, how many evaluations and busy seconds each worker had, and the
+scaling efficiency against the one-GPU rate (N-card rate / (N × 1-card rate)).
+
+    python benchmarks/generation.py --gpus 1,2 --slots 4 --preset fast --out gen.json
+    python benchmarks/generation.py --gpus 1 --slots 1,2,4,8 --preset paper ...
+
+Every measurement gets a fresh stack, database and JAX compilation cache, so no count
+profits from compiles an earlier one paid for. The designs are the same for every count
+(generator and seed fixed). `--evaluator synthetic` runs the machinery without physics
+(the test uses it on a CPU).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.stack import Stack  # noqa: E402
+
+
+def _gpu_count() -> int:
+    try:
+        import subprocess
+
+        out = subprocess.run(["nvidia-smi", "-L"], capture_output=True, text=True, timeout=30)
+        return sum(1 for line in out.stdout.splitlines() if line.startswith("GPU "))
+    except (OSError, subprocess.SubprocessError):
+        return 0
+
+
+def worker_load(database_url: str, run_id: str) -> dict[str, dict]:
+    """Per worker: evaluations finished and busy seconds (dispatch to finish: a worker
+    is sent an evaluation only when it has a free slot, so that is time in a slot)."""
+    from sqlalchemy import select
+
+    from shared.db.engine import make_engine, make_session_factory
+    from shared.db.models import Evaluation
+
+    engine = make_engine(database_url)
+    out: dict[str, dict] = {}
+    with make_session_factory(engine)() as s:
+        rows = s.execute(
+            select(Evaluation.worker, Evaluation.status, Evaluation.dispatched_at, Evaluation.finished_at)
+            .where(Evaluation.run_id == run_id)
+        ).all()  # fmt: skip
+    engine.dispose()
+    for worker, status, dispatched, finished in rows:
+        w = out.setdefault(worker or "-", {"evaluations": 0, "ok": 0, "busy_s": 0.0})
+        w["evaluations"] += 1
+        w["ok"] += status == "done"
+        if dispatched is not None and finished is not None:
+            w["busy_s"] = round(w["busy_s"] + (finished - dispatched).total_seconds(), 1)
+    return out
+
+
+def measure(args, gpus: int, slots: int, work: Path) -> dict:
+    db = f"sqlite:///{work / 'run.db'}"
+    cache = work / "jax-cache"
+    from shared.db.engine import migrate
+
+    migrate(db)
+    body = {
+        "terrain": args.terrain, "controller": args.controller, "preset": args.preset,
+        "evaluator": args.evaluator, "pictures": False, "videos": False,
+        "evolution": {"generator": args.generator, "population": args.population,
+                      "generations": 1, "k": min(3, args.population), "seed": args.seed},
+    }  # fmt: skip
+    if args.evaluator == "synthetic" and args.synthetic_seconds:
+        body["sim_overrides"] = {"synthetic_seconds": args.synthetic_seconds}
+    with Stack(db, args.redis_url, work, redis_server=args.redis_server,
+               env={"ROBOMORPH_JAX_CACHE": str(cache)}) as stack:  # fmt: skip
+        stack.start_generate(concurrency=4)
+        for i in range(gpus):
+            stack.start_gpu(f"gpu{i}", device=i, slots=slots)
+        stack.wait_workers(gpus + 1)
+        t0 = time.monotonic()
+        run_id = stack.submit(body)
+        status = stack.wait_run(run_id, args.time_limit)
+        wall = time.monotonic() - t0
+        run = stack.http.get(f"/v1/runs/{run_id}").json()
+    workers = worker_load(db, run_id)
+    evaluated = sum(w["evaluations"] for w in workers.values())
+    busy = [w["busy_s"] for w in workers.values()]
+    row = {
+        "gpus": gpus, "slots": slots, "status": status, "wall_s": round(wall, 1),
+        "evaluations": evaluated, "designs": args.population,
+        "designs_per_hour": round(3600 * args.population / wall, 1),
+        "gpu_s_per_design": round(wall * gpus / max(1, evaluated), 1),
+        "best_fitness": run.get("best_fitness"), "workers": workers,
+        "load_balance": round(min(busy) / max(busy), 3) if busy and max(busy) > 0 else None,
+    }  # fmt: skip
+    print(f"  {gpus} GPU(s) × {slots} slot(s): {status} in {wall:.1f}s, {row['designs_per_hour']} designs/h, "
+          f"{row['gpu_s_per_design']} GPU-s/design, balance {row['load_balance']}, "
+          f"per worker {[(k, v['evaluations'], v['busy_s']) for k, v in workers.items()]}", flush=True)  # fmt: skip
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--gpus", default="1", help="GPU counts, e.g. 1,2,4,8 (capped at the cards present)")
+    ap.add_argument("--slots", default="1", help="slot counts per GPU worker, e.g. 1,2,4,8")
+    ap.add_argument("--population", type=int, default=32)
+    ap.add_argument("--terrain", default="flat")
+    ap.add_argument("--controller", default="sac")
+    ap.add_argument("--preset", default="fast")
+    ap.add_argument("--generator", default="mutation")
+    ap.add_argument("--evaluator", default="simulation", choices=["simulation", "synthetic"])
+    ap.add_argument("--synthetic-seconds", type=float, default=0.0, help="synthetic: seconds per design")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--redis-url", default=None, help="default: start --redis-server")
+    ap.add_argument("--redis-server", default="redis-server", help="binary started when no --redis-url")
+    ap.add_argument("--time-limit", type=float, default=540)
+    ap.add_argument("--logs", type=Path, default=None, help="a .tar.gz to keep every stack's logs in")
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+
+    cards = _gpu_count()
+    wanted = [int(g) for g in args.gpus.split(",") if g]
+    counts = [g for g in wanted if cards == 0 or g <= cards]  # no cards: CPU workers, any count
+    report = {"cards": cards, "args": {k: str(v) for k, v in vars(args).items()}, "rows": []}
+    print(f"{cards} card(s); measuring GPU counts {counts}", flush=True)
+    logs = tarfile.open(args.logs, "w:gz") if args.logs else None  # one file: $OUT takes few
+    try:
+        for slots in [int(s) for s in args.slots.split(",") if s]:
+            for gpus in counts:
+                with tempfile.TemporaryDirectory() as tmp:
+                    try:
+                        report["rows"].append(measure(args, gpus, slots, Path(tmp)))
+                    finally:
+                        for log in sorted(Path(tmp).glob("*.log")) if logs else ():
+                            logs.add(log, arcname=f"g{gpus}-s{slots}/{log.name}")
+                if args.out:
+                    args.out.write_text(json.dumps(report, indent=2))
+    finally:
+        if logs:
+            logs.close()
+    for slots in {r["slots"] for r in report["rows"]}:
+        rows = {r["gpus"]: r for r in report["rows"] if r["slots"] == slots and r["status"] == "completed"}
+        if 1 in rows:
+            for n, r in rows.items():
+                r["scaling_efficiency"] = round(r["designs_per_hour"] / (n * rows[1]["designs_per_hour"]), 3)
+    if args.out:
+        args.out.write_text(json.dumps(report, indent=2))
+    print(json.dumps([{k: v for k, v in r.items() if k != "workers"} for r in report["rows"]], indent=1))
+
+
+if __name__ == "__main__":
+    main()
