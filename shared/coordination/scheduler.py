@@ -68,6 +68,9 @@ class VideoTask:
 Task = GenerateTask | EvaluateTask | VideoTask
 
 
+VIDEO_ATTEMPTS = 3  # video tasks sent per design at most (best effort, bounded)
+
+
 @dataclass(frozen=True)
 class Timers:
     lease_s: float = 120.0
@@ -608,7 +611,7 @@ def _maybe_advance(s: Session, run: Run, number: int, *, now: datetime) -> list[
     stats["best_design_row"] = run.best_design
     gen.stats = stats
     run.updated_at = now
-    videos = _video_tasks(s, run, config, rows, stats)
+    videos = _video_tasks(s, run, config, rows, stats, now=now)
     budget = config.evolution.budget_usd
     over_budget = budget is not None and run.cost_usd >= budget
     if state.get("phase") == "done" or number >= config.evolution.generations or over_budget:
@@ -616,12 +619,21 @@ def _maybe_advance(s: Session, run: Run, number: int, *, now: datetime) -> list[
         run.finished_at = now
         if over_budget or state.get("stop_reason"):
             run.error = f"stopped early: LLM budget of {budget} USD spent"
-        return videos + _final_videos(s, run, config, state)
+        return videos + _final_videos(s, run, config, state, now=now)
     # the next generation's tasks go first: they are on the critical path, videos are not
     return _open_generation(s, run, config, number + 1, now=now) + videos
 
 
-def _video_tasks(s: Session, run: Run, config: RunConfig, rows, stats: dict) -> list[Task]:
+def _request_video(row: DesignRow, *, now: datetime) -> VideoTask:
+    """A video task, remembered so the sweeper can send it again if it is lost."""
+    row.video_requested_at = now
+    row.video_attempts = (row.video_attempts or 0) + 1
+    return VideoTask(row.id)
+
+
+def _video_tasks(
+    s: Session, run: Run, config: RunConfig, rows, stats: dict, *, now: datetime
+) -> list[Task]:
     """The generation's best evaluated design gets a video of its trained policy."""
     if not config.videos:
         return []
@@ -629,10 +641,12 @@ def _video_tasks(s: Session, run: Run, config: RunConfig, rows, stats: dict) -> 
     if not scored:
         return []
     best = max(scored, key=lambda r: (r.fitness, -r.slot))
-    return [] if best.has_video else [VideoTask(best.id)]
+    return [] if best.has_video or best.video_requested_at else [_request_video(best, now=now)]
 
 
-def _final_videos(s: Session, run: Run, config: RunConfig, state: dict) -> list[Task]:
+def _final_videos(
+    s: Session, run: Run, config: RunConfig, state: dict, *, now: datetime
+) -> list[Task]:
     """At the end, the final top-K (Q) get videos too."""
     if not config.videos:
         return []
@@ -645,9 +659,12 @@ def _final_videos(s: Session, run: Run, config: RunConfig, state: dict) -> list[
                 DesignRow.slot == elite["slot"],
             )
         ).first()
-        if row is not None and not row.has_video and row.status == DesignStatus.EVALUATED:
-            tasks.append(VideoTask(row.id))
-    return list(dict.fromkeys(tasks))
+        if (
+            row is not None and not row.has_video and not row.video_requested_at
+            and row.status == DesignStatus.EVALUATED
+        ):  # fmt: skip
+            tasks.append(_request_video(row, now=now))
+    return tasks
 
 
 def video_payload(s: Session, design_row: int, *, even_if_stored: bool = False) -> dict | None:
@@ -658,6 +675,7 @@ def video_payload(s: Session, design_row: int, *, even_if_stored: bool = False) 
     ev = s.scalars(select(Evaluation).where(Evaluation.design_row == row.id)).first()
     trajectory = (ev.result or {}).get("trajectory") if ev is not None else None
     if not trajectory:
+        row.video_attempts = VIDEO_ATTEMPTS  # nothing to draw from: asking again won't help
         return None
     run = s.get(Run, row.run_id)
     return {"design_row": row.id, "design_text": row.text, "config": run.config, "trajectory": trajectory}
@@ -713,6 +731,7 @@ def sweep(s: Session, *, now: datetime, timers: Timers = Timers()) -> list[Task]
             ev.status = EvalStatus.QUEUED
             ev.worker = None
             ev.lease_expires_at = None
+    tasks += _resend_lost_videos(s, now=now, timers=timers)
     stale = now - timedelta(seconds=timers.generate_timeout_s)
     rows = s.scalars(
         select(DesignRow)
@@ -734,6 +753,21 @@ def sweep(s: Session, *, now: datetime, timers: Timers = Timers()) -> list[Task]
     for run in s.scalars(select(Run).where(Run.status == RunStatus.CANCELLING)).all():
         _finish_cancelling(s, run, now=now)
     return tasks + dispatch_evaluations(s, now=now, timers=timers)
+
+
+def _resend_lost_videos(s: Session, *, now: datetime, timers: Timers) -> list[Task]:
+    """A video asked for but not stored within the generate time limit: its message or
+    its worker was lost. Ask again, up to VIDEO_ATTEMPTS times in all."""
+    stale = now - timedelta(seconds=timers.generate_timeout_s)
+    rows = s.scalars(
+        select(DesignRow).where(
+            DesignRow.video_requested_at < stale,
+            DesignRow.video_attempts < VIDEO_ATTEMPTS,
+            DesignRow.video.is_(None),
+            DesignRow.status == DesignStatus.EVALUATED,
+        )
+    ).all()
+    return [_request_video(row, now=now) for row in rows if _aware(row.video_requested_at) < stale]
 
 
 def resend_undelivered(s: Session, *, now: datetime, older_than_s: float = 0.0) -> list[Task]:

@@ -153,6 +153,8 @@ class DesignRow(Base):
     # Media are loaded only when asked for; lists and the barrier read has_picture/has_video.
     picture: Mapped[bytes | None] = mapped_column(LargeBinary, deferred=True)
     video: Mapped[bytes | None] = mapped_column(LargeBinary, deferred=True)
+    video_requested_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+    video_attempts: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     has_picture: Mapped[bool] = column_property(picture.is_not(None))
     has_video: Mapped[bool] = column_property(video.is_not(None))
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
