@@ -130,7 +130,7 @@ def _propose_same_design(sessions, clock, tasks):
     proposal = generate_proposal(payload)
     out = []
     for t in tasks:
-        tx(sessions, lambda s: scheduler.generate_payload(s, t.design_row, 1, now=clock()))
+        tx(sessions, lambda s, t=t: scheduler.generate_payload(s, t.design_row, 1, now=clock()))
         out += tx(sessions, lambda s, t=t: scheduler.record_proposal(s, t.design_row, 1, dict(proposal), now=clock()))
     return out
 
