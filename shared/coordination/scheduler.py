@@ -342,9 +342,20 @@ def _record_llm_call(s: Session, run: Run, row: DesignRow, usage: dict, *, now: 
         attempts=int(usage.get("attempts") or 1), error_code=usage.get("error_code"), created_at=now,
     )  # fmt: skip
     s.add(call)
-    run.prompt_tokens += call.prompt_tokens
-    run.completion_tokens += call.completion_tokens
-    run.cost_usd += call.cost_usd or 0.0
+    # In SQL, not read-modify-write: proposals of one run are recorded concurrently, and
+    # on Postgres two such transactions would otherwise lose one's tokens and cost (the
+    # budget cap reads cost_usd).
+    s.execute(
+        update(Run)
+        .where(Run.id == run.id)
+        .values(
+            prompt_tokens=Run.prompt_tokens + call.prompt_tokens,
+            completion_tokens=Run.completion_tokens + call.completion_tokens,
+            cost_usd=Run.cost_usd + (call.cost_usd or 0.0),
+        )
+        .execution_options(synchronize_session=False)
+    )
+    s.expire(run, ["prompt_tokens", "completion_tokens", "cost_usd"])
 
 
 def _clip(text: str | None, limit: int) -> str | None:

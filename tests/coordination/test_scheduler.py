@@ -277,3 +277,38 @@ def test_a_video_that_cannot_be_made_is_not_asked_for_again(sessions, clock):
         assert tx(sessions, lambda s, row=row: scheduler.video_payload(s, row)) is None
     clock.advance(TIMERS.generate_timeout_s + 1)
     assert _videos_sent(tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))) == []
+
+
+def test_concurrent_proposals_lose_no_llm_usage(sessions, clock):
+    """Proposals of one run are recorded in concurrent transactions; the run's token and
+    cost totals (the budget cap reads them) must count every one."""
+    import threading
+    import time
+
+    run_id, tasks = start(sessions, clock, config(population=4, generations=1))
+    proposals = []
+    for t in tasks:
+        payload = tx(sessions, lambda s, t=t: scheduler.generate_payload(s, t.design_row, 1, now=clock()))
+        usage = {"model": "m", "prompt_tokens": 100, "completion_tokens": 10, "cost_usd": 0.01}
+        proposals.append((t, dict(generate_proposal(payload), usage=usage)))
+    errors = []
+
+    def record(t, proposal):
+        try:
+            with sessions() as s:
+                scheduler.record_proposal(s, t.design_row, 1, proposal, now=clock())
+                time.sleep(0.2)  # hold the transaction open while the others run
+                s.commit()
+        except Exception as exc:  # pragma: no cover - the failure message
+            errors.append(exc)
+
+    threads = [threading.Thread(target=record, args=p) for p in proposals]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(timeout=60)
+    assert not errors
+    with sessions() as s:
+        run = s.get(Run, run_id)
+        assert (run.prompt_tokens, run.completion_tokens) == (400, 40)
+        assert abs(run.cost_usd - 0.04) < 1e-9
