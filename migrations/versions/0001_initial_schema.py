@@ -5,9 +5,8 @@ Revises:
 Create Date: 2026-12-12 17:12:02.212014
 """
 
-from alembic import op
 import sqlalchemy as sa
-
+from alembic import op
 
 revision = "0001"
 down_revision = None

@@ -178,7 +178,7 @@ def _preflight(client, origin):
     )  # fmt: skip
 
 
-def test_cors_is_off_by_default(sqlite_db_url):
+def test_cors_is_off_by_default(sqlite_db_url):  # noqa: F811
     migrate(sqlite_db_url)
     app = create_app(Settings(DATABASE_URL=sqlite_db_url), dispatcher=Recorder(), sweeper=False)
     with TestClient(app) as client:
@@ -188,7 +188,7 @@ def test_cors_is_off_by_default(sqlite_db_url):
         assert "access-control-allow-origin" not in r.headers
 
 
-def test_cors_allows_only_the_configured_origins(sqlite_db_url):
+def test_cors_allows_only_the_configured_origins(sqlite_db_url):  # noqa: F811
     migrate(sqlite_db_url)
     settings = Settings(DATABASE_URL=sqlite_db_url, ROBOMORPH_CORS_ORIGINS="https://lab.example")
     app = create_app(settings, dispatcher=Recorder(), sweeper=False)
