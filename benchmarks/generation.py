@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 import tarfile
 import tempfile
@@ -33,8 +34,6 @@ from benchmarks.stack import Stack  # noqa: E402
 
 def _gpu_count() -> int:
     try:
-        import subprocess
-
         out = subprocess.run(["nvidia-smi", "-L"], capture_output=True, text=True, timeout=30)
         return sum(1 for line in out.stdout.splitlines() if line.startswith("GPU "))
     except (OSError, subprocess.SubprocessError):
@@ -68,10 +67,7 @@ def worker_load(database_url: str, run_id: str) -> dict[str, dict]:
 
 def measure(args, gpus: int, slots: int, work: Path) -> dict:
     db = f"sqlite:///{work / 'run.db'}"
-    cache = work / "jax-cache"
-    from shared.db.engine import migrate
-
-    migrate(db)
+    cache = work / "jax-cache"  # `robomorph serve` migrates the fresh database itself
     body = {
         "terrain": args.terrain, "controller": args.controller, "preset": args.preset,
         "evaluator": args.evaluator, "pictures": False, "videos": False,
