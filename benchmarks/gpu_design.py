@@ -104,18 +104,45 @@ def _print_row(r: dict) -> None:
           f"train {f(r['train_s'])}s eval {f(r['eval_s'])}s total {f(r['total_s'])}s", flush=True)  # fmt: skip
 
 
+class ProgramCompiles:
+    """XLA backend-compile seconds per jitted program name (jax.monitoring events)."""
+
+    def __init__(self) -> None:
+        import jax
+
+        self.seconds: dict[str, float] = {}
+        self.counts: dict[str, int] = {}
+        jax.monitoring.register_event_duration_secs_listener(self._on)
+
+    def _on(self, event: str, duration: float, **kw) -> None:
+        if event == "/jax/core/compile/backend_compile_duration":
+            name = str(kw.get("fun_name", "?"))
+            self.seconds[name] = self.seconds.get(name, 0.0) + duration
+            self.counts[name] = self.counts.get(name, 0) + 1
+
+    def take(self, min_s: float = 0.5) -> dict[str, dict]:
+        """The programs that took at least `min_s` since the last call, biggest first."""
+        out = {n: {"s": round(t, 1), "compiles": self.counts[n]}
+               for n, t in sorted(self.seconds.items(), key=lambda kv: -kv[1]) if t >= min_s}  # fmt: skip
+        self.seconds, self.counts = {}, {}
+        return out
+
+
 def single(args, design: PanelDesign, report: dict) -> None:
     """One design in this process, preset by preset, then the stepping ceiling."""
     from shared.sim.config import preset
     from shared.sim.evaluate import evaluate_xml
 
     train_xml, eval_xml = xmls(design, args.terrain)
+    programs = ProgramCompiles()
     for name in args.presets:
         for v, variant in enumerate(args.variants):
             config = preset(name, controller=args.controller, **variant)
             res = evaluate_xml(train_xml, eval_xml, config, seed=args.seeds[0])
             row = _row(res.model_dump(mode="json"), design=design.name, preset=name, variant=v, seed=args.seeds[0])
             row["config"] = res.config
+            row["compile_programs"] = programs.take()
+            print(f"  compile by program: {row['compile_programs']}", flush=True)
             report["results"].append(row)
             _print_row(row)
             _save(args, report)
@@ -146,6 +173,8 @@ def batch(args, designs: list[PanelDesign], report: dict) -> None:
         proc = EvaluatorProcess()
         try:
             while True:
+                if args.deadline and time.perf_counter() - t0 > args.deadline:
+                    return  # leave the rest to a --resume call
                 try:
                     d, name, v, seed, payload = jobs.get_nowait()
                 except queue.Empty:
@@ -169,18 +198,19 @@ def batch(args, designs: list[PanelDesign], report: dict) -> None:
     for th in threads:
         th.join()
     wall = time.perf_counter() - t0
+    ran = len(report["results"]) - len(done)  # fewer than `total` when --deadline stopped it
     ok = sum(1 for r in report["results"][len(done):] if r["status"] == "ok")
-    if total == 0:
-        print("batch: nothing left to run", flush=True)
+    if ran == 0:
+        print("batch: nothing left to run" if total == 0 else "batch: no job ran", flush=True)
         return
     this = {
-        "jobs": total, "ok": ok, "slots": args.slots, "gpus": args.gpus, "wall_s": round(wall, 1),
-        "designs_per_hour": round(3600 * total / wall, 1),
-        "gpu_s_per_design": round(wall * args.gpus / total, 1),
+        "jobs": ran, "ok": ok, "left": total - ran, "slots": args.slots, "gpus": args.gpus,
+        "wall_s": round(wall, 1), "designs_per_hour": round(3600 * ran / wall, 1),
+        "gpu_s_per_design": round(wall * args.gpus / ran, 1),
     }  # fmt: skip
     report["batch"] = this
     report.setdefault("calls", []).append(this)
-    print(f"batch: {total} jobs ({ok} ok) through {args.slots} slot(s) in {wall:.1f}s: "
+    print(f"batch: {ran} jobs ({ok} ok, {total - ran} left) through {args.slots} slot(s) in {wall:.1f}s: "
           f"{this['designs_per_hour']} designs/h, {this['gpu_s_per_design']} GPU-s/design",
           flush=True)  # fmt: skip
     if len(report["calls"]) > 1:  # a batch spread over several calls (--resume)
@@ -210,6 +240,8 @@ def main() -> None:
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--throughput", default="1024,4096,16384", help="batch sizes (single); empty to skip")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--deadline", type=float, default=0.0, metavar="S",
+                    help="batch: start no job after S seconds (so a call ends inside its limit)")
     ap.add_argument("--resume", type=Path, default=None, metavar="JSON",
                     help="batch: an earlier call's output; keep its finished jobs, run the rest")  # fmt: skip
     args = ap.parse_args()

@@ -36,6 +36,24 @@ def test_batch_through_evaluator_slots_then_resume(tmp_path):
     assert report["batch_total"]["jobs"] == 2
 
 
+def test_deadline_leaves_the_rest_for_a_resume_call(tmp_path):
+    out = tmp_path / "bench.json"
+    first = _bench("--designs", "sampled-1,sampled-5", "--slots", "1", "--deadline", "1",
+                   "--out", str(out))  # fmt: skip
+    assert first.returncode == 0, first.stderr[-2000:]
+    report = json.loads(out.read_text())
+    assert [r["design"] for r in report["results"]] == ["sampled-1"]
+    assert report["batch"]["jobs"] == 1 and report["batch"]["left"] == 1
+
+    out2 = tmp_path / "bench2.json"
+    again = _bench("--designs", "sampled-1,sampled-5", "--slots", "1", "--out", str(out2),
+                   "--resume", str(out))  # fmt: skip
+    assert again.returncode == 0, again.stderr[-2000:]
+    report = json.loads(out2.read_text())
+    assert [r["design"] for r in report["results"]] == ["sampled-1", "sampled-5"]
+    assert report["batch"]["left"] == 0 and report["batch_total"]["jobs"] == 2
+
+
 def test_resume_refuses_a_file_made_with_other_settings(tmp_path):
     out = tmp_path / "bench.json"
     out.write_text(json.dumps({"presets": ["paper"], "variants": [{}], "results": []}))

@@ -34,3 +34,43 @@ def test_brax_broadcast_helper_runs_through_the_shim():
     # a pmap over the replicated value sees one copy per device, axis 'i'
     total = jax.pmap(lambda x: jax.lax.psum(x, "i"), axis_name="i")(out)
     np.testing.assert_allclose(np.asarray(total), np.ones((1, 4)))
+
+
+def test_brax_evaluator_compiles_its_rollout_once(reference_xmls):
+    """The second evaluation used to miss jit's cache (its donated state came back on the
+    pmap mesh) and compile the whole rollout again; with the shim every evaluation reuses
+    one executable. Parameters reach the evaluator the way brax's SAC passes them."""
+    compat.install()
+    from brax.envs.wrappers.training import wrap
+    from brax.training import acting
+    from brax.training.agents.sac.train import _unpmap
+
+    from shared.sim.env import LocomotionEnv
+
+    env = LocomotionEnv(reference_xmls[1])
+    compiles: list[str] = []
+
+    def on_event(event: str, duration: float, **kw) -> None:
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(str(kw.get("fun_name")))
+
+    jax.monitoring.register_event_duration_secs_listener(on_event)
+
+    def policy_fn(params):
+        def policy(obs, key):
+            return jnp.tanh(params * jnp.ones(obs.shape[:-1] + (env.action_size,))), {}
+
+        return policy
+
+    batched = wrap(env, episode_length=8, action_repeat=1)  # as brax's trainers do
+    evaluator = acting.Evaluator(
+        batched, policy_fn, num_eval_envs=2, episode_length=8, action_repeat=1,
+        key=jax.random.PRNGKey(0),
+    )  # fmt: skip
+    params = jax.device_put_replicated(jnp.float32(0.3), jax.local_devices())
+    for step in range(3):  # as brax: first from the initial state, then after training epochs
+        if step:
+            params = jax.pmap(lambda p: p * 0.5, axis_name="i")(params)
+        metrics = evaluator.run_evaluation(_unpmap(params), training_metrics={})
+        assert np.isfinite(metrics["eval/episode_reward"])
+    assert compiles.count("jit(generate_eval_unroll)") == 1, compiles
