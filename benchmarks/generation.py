@@ -10,6 +10,9 @@ scaling efficiency against the one-GPU rate (N-card rate / (N × 1-card rate)).
     python benchmarks/generation.py --gpus 1,2 --slots 4 --preset fast --out gen.json
     python benchmarks/generation.py --gpus 1 --slots 1,2,4,8 --preset paper ...
 
+`--generations G` runs G generations instead of one (a short evolution on the GPU host):
+each generation's fitness statistics and wall time are kept with the row.
+
 Every measurement gets a fresh stack, database and JAX compilation cache, so no count
 profits from compiles an earlier one paid for. The designs are the same for every count
 (generator and seed fixed). `--evaluator synthetic` runs the machinery without physics
@@ -65,6 +68,20 @@ def worker_load(database_url: str, run_id: str) -> dict[str, dict]:
     return out
 
 
+def _generation(g: dict) -> dict:
+    """One generation's figures from `GET /v1/runs/{id}/generations`."""
+    from datetime import datetime
+
+    stats = g.get("stats") or {}
+    wall = None
+    if g.get("finished_at"):
+        t0, t1 = (datetime.fromisoformat(g[k]) for k in ("started_at", "finished_at"))
+        wall = round((t1 - t0).total_seconds(), 1)
+    keep = ("max_fitness", "mean_fitness", "median_fitness", "best_fitness", "evaluated", "invalid", "failed")
+    return {"number": g["number"], "status": g["status"], "wall_s": wall,
+            **{k: stats[k] for k in keep if k in stats}}  # fmt: skip
+
+
 def measure(args, gpus: int, slots: int, work: Path) -> dict:
     db = f"sqlite:///{work / 'run.db'}"
     cache = work / "jax-cache"  # `robomorph serve` migrates the fresh database itself
@@ -72,7 +89,8 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
         "terrain": args.terrain, "controller": args.controller, "preset": args.preset,
         "evaluator": args.evaluator, "pictures": False, "videos": False,
         "evolution": {"generator": args.generator, "population": args.population,
-                      "generations": 1, "k": min(3, args.population), "seed": args.seed},
+                      "generations": args.generations, "k": min(3, args.population),
+                      "seed": args.seed},
     }  # fmt: skip
     if args.evaluator == "synthetic" and args.synthetic_seconds:
         body["sim_overrides"] = {"synthetic_seconds": args.synthetic_seconds}
@@ -87,13 +105,15 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
         status = stack.wait_run(run_id, args.time_limit)
         wall = time.monotonic() - t0
         run = stack.http.get(f"/v1/runs/{run_id}").json()
+        generations = [_generation(g) for g in stack.http.get(f"/v1/runs/{run_id}/generations").json()]
     workers = worker_load(db, run_id)
     evaluated = sum(w["evaluations"] for w in workers.values())
     busy = [w["busy_s"] for w in workers.values()]
+    designs = args.population * len(generations)
     row = {
         "gpus": gpus, "slots": slots, "status": status, "wall_s": round(wall, 1),
-        "evaluations": evaluated, "designs": args.population,
-        "designs_per_hour": round(3600 * args.population / wall, 1),
+        "evaluations": evaluated, "designs": designs, "generations": generations,
+        "designs_per_hour": round(3600 * designs / wall, 1),
         "gpu_s_per_design": round(wall * gpus / max(1, evaluated), 1),
         "best_fitness": run.get("best_fitness"), "workers": workers,
         "load_balance": round(min(busy) / max(busy), 3) if busy and max(busy) > 0 else None,
@@ -109,6 +129,7 @@ def main() -> None:
     ap.add_argument("--gpus", default="1", help="GPU counts, e.g. 1,2,4,8 (capped at the cards present)")
     ap.add_argument("--slots", default="1", help="slot counts per GPU worker, e.g. 1,2,4,8")
     ap.add_argument("--population", type=int, default=32)
+    ap.add_argument("--generations", type=int, default=1)
     ap.add_argument("--terrain", default="flat")
     ap.add_argument("--controller", default="sac")
     ap.add_argument("--preset", default="fast")

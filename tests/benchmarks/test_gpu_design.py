@@ -94,3 +94,21 @@ def test_generation_benchmark_through_the_service(tmp_path):
     with tarfile.open(tmp_path / "logs.tar.gz") as logs:
         names = logs.getnames()
     assert "g2-s2/gpu1.log" in names and "g1-s2/coordinator.log" in names
+
+
+def test_generation_benchmark_runs_a_short_evolution(tmp_path):
+    """--generations: several generations through the service, each one's figures kept."""
+    out = tmp_path / "evo.json"
+    cmd = [sys.executable, "benchmarks/generation.py", "--gpus", "1", "--slots", "2",
+           "--population", "4", "--generations", "3", "--evaluator", "synthetic",
+           "--controller", "mppi", "--preset", "smoke", "--out", str(out),
+           "--redis-url", "redis://127.0.0.1:6379/13"]  # fmt: skip
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    [row] = json.loads(out.read_text())["rows"]
+    assert row["status"] == "completed" and row["designs"] == 12
+    gens = row["generations"]
+    assert [g["number"] for g in gens] == [1, 2, 3]
+    assert all(g["status"] == "done" and g["wall_s"] is not None for g in gens)
+    best = [g["best_fitness"] for g in gens]
+    assert all(b is not None for b in best) and best == sorted(best)  # Q's best never falls
