@@ -23,7 +23,7 @@ x-gpu-worker: &gpu-worker
     <<: *common-env
     OPENAI_API_KEY: ${OPENAI_API_KEY:-}
     JAX_COMPILATION_CACHE_DIR: /cache/jax
-    XLA_FLAGS: --xla_gpu_triton_gemm_any=true
+    XLA_FLAGS: --xla_gpu_triton_gemm_any=true --xla_gpu_autotune_level=0  # docs/benchmarks.md
   volumes:
     - jax-cache:/cache/jax
   depends_on:
