@@ -104,44 +104,33 @@ def _print_row(r: dict) -> None:
           f"train {f(r['train_s'])}s eval {f(r['eval_s'])}s total {f(r['total_s'])}s", flush=True)  # fmt: skip
 
 
-class ProgramCompiles:
-    """XLA backend-compile seconds per jitted program name (jax.monitoring events)."""
+def _compiles_since(before: dict[str, tuple[float, int]], min_s: float = 0.5) -> dict[str, dict]:
+    """The programs that took at least `min_s` of XLA compile since `before`, biggest first."""
+    from shared.sim.runtime import compile_by_program
 
-    def __init__(self) -> None:
-        import jax
-
-        self.seconds: dict[str, float] = {}
-        self.counts: dict[str, int] = {}
-        jax.monitoring.register_event_duration_secs_listener(self._on)
-
-    def _on(self, event: str, duration: float, **kw) -> None:
-        if event == "/jax/core/compile/backend_compile_duration":
-            name = str(kw.get("fun_name", "?"))
-            self.seconds[name] = self.seconds.get(name, 0.0) + duration
-            self.counts[name] = self.counts.get(name, 0) + 1
-
-    def take(self, min_s: float = 0.5) -> dict[str, dict]:
-        """The programs that took at least `min_s` since the last call, biggest first."""
-        out = {n: {"s": round(t, 1), "compiles": self.counts[n]}
-               for n, t in sorted(self.seconds.items(), key=lambda kv: -kv[1]) if t >= min_s}  # fmt: skip
-        self.seconds, self.counts = {}, {}
-        return out
+    out = {}
+    for name, (t, n) in compile_by_program().items():
+        t0, n0 = before.get(name, (0.0, 0))
+        if t - t0 >= min_s:
+            out[name] = {"s": round(t - t0, 1), "compiles": n - n0}
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]["s"]))
 
 
 def single(args, design: PanelDesign, report: dict) -> None:
     """One design in this process, preset by preset, then the stepping ceiling."""
     from shared.sim.config import preset
     from shared.sim.evaluate import evaluate_xml
+    from shared.sim.runtime import compile_by_program
 
     train_xml, eval_xml = xmls(design, args.terrain)
-    programs = ProgramCompiles()
     for name in args.presets:
         for v, variant in enumerate(args.variants):
             config = preset(name, controller=args.controller, **variant)
+            before = compile_by_program()
             res = evaluate_xml(train_xml, eval_xml, config, seed=args.seeds[0])
             row = _row(res.model_dump(mode="json"), design=design.name, preset=name, variant=v, seed=args.seeds[0])
             row["config"] = res.config
-            row["compile_programs"] = programs.take()
+            row["compile_programs"] = _compiles_since(before)
             print(f"  compile by program: {row['compile_programs']}", flush=True)
             report["results"].append(row)
             _print_row(row)

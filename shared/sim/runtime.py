@@ -21,6 +21,7 @@ _BACKEND_COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 _lock = threading.Lock()
 _cache_dir: str | None = None
 _compile_seconds = 0.0
+_compile_by_program: dict[str, list] = {}  # jitted program name -> [seconds, compiles]
 _meter_installed = False
 
 
@@ -50,11 +51,14 @@ def enable_compilation_cache(cache_dir: str | os.PathLike | None = None) -> str 
         return _cache_dir
 
 
-def _on_duration(event: str, duration: float, **_: object) -> None:
+def _on_duration(event: str, duration: float, **kwargs: object) -> None:
     global _compile_seconds
     if event == _BACKEND_COMPILE_EVENT:
         with _lock:
             _compile_seconds += duration
+            entry = _compile_by_program.setdefault(str(kwargs.get("fun_name", "?")), [0.0, 0])
+            entry[0] += duration
+            entry[1] += 1
 
 
 def compile_seconds() -> float:
@@ -65,6 +69,15 @@ def compile_seconds() -> float:
             jax.monitoring.register_event_duration_secs_listener(_on_duration)
             _meter_installed = True
         return _compile_seconds
+
+
+def compile_by_program() -> dict[str, tuple[float, int]]:
+    """Per jitted program name (e.g. `jit(generate_eval_unroll)`): XLA backend-compile
+    seconds and compiles in this process so far, counted from the first call of this or
+    `compile_seconds` (take differences)."""
+    compile_seconds()  # installs the meter
+    with _lock:
+        return {name: (t, n) for name, (t, n) in _compile_by_program.items()}
 
 
 def device_name() -> str:

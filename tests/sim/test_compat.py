@@ -46,15 +46,10 @@ def test_brax_evaluator_compiles_its_rollout_once(reference_xmls):
     from brax.training.agents.sac.train import _unpmap
 
     from shared.sim.env import LocomotionEnv
+    from shared.sim.runtime import compile_by_program
 
     env = LocomotionEnv(reference_xmls[1])
-    compiles: list[str] = []
-
-    def on_event(event: str, duration: float, **kw) -> None:
-        if event == "/jax/core/compile/backend_compile_duration":
-            compiles.append(str(kw.get("fun_name")))
-
-    jax.monitoring.register_event_duration_secs_listener(on_event)
+    before = compile_by_program().get("jit(generate_eval_unroll)", (0.0, 0))[1]
 
     def policy_fn(params):
         def policy(obs, key):
@@ -73,4 +68,4 @@ def test_brax_evaluator_compiles_its_rollout_once(reference_xmls):
             params = jax.pmap(lambda p: p * 0.5, axis_name="i")(params)
         metrics = evaluator.run_evaluation(_unpmap(params), training_metrics={})
         assert np.isfinite(metrics["eval/episode_reward"])
-    assert compiles.count("jit(generate_eval_unroll)") == 1, compiles
+    assert compile_by_program()["jit(generate_eval_unroll)"][1] - before == 1

@@ -36,6 +36,25 @@ def test_compilation_cache_is_written_to_the_configured_directory(tmp_path):
     assert any(tmp_path.iterdir())
 
 
+def test_compile_time_is_metered_per_program():
+    import jax
+    import jax.numpy as jnp
+
+    from shared.sim import runtime
+
+    before = runtime.compile_by_program()
+
+    @jax.jit
+    def metered_square(x):
+        return x * x
+
+    metered_square(jnp.ones(5)).block_until_ready()
+    metered_square(jnp.ones(5)).block_until_ready()  # cached: no second compile
+    seconds, compiles = runtime.compile_by_program()["jit(metered_square)"]
+    assert compiles - before.get("jit(metered_square)", (0.0, 0))[1] == 1 and seconds > 0
+    assert runtime.compile_seconds() >= seconds
+
+
 def test_cache_can_be_switched_off(tmp_path):
     code = "import shared.sim.runtime as rt\nassert rt.enable_compilation_cache('off') is None\n"
     subprocess.run(
