@@ -34,10 +34,15 @@ from jax.sharding import PartitionSpec as P
 PMAP_AXIS = "i"  # brax.training.agents.{sac,ppo}.train._PMAP_AXIS_NAME
 
 
+def _pmap_mesh(devices: Sequence[jax.Device]) -> Mesh:
+    """The one-axis mesh brax's pmapped programs run on (axis 'i')."""
+    return Mesh(np.array(list(devices)), (PMAP_AXIS,))
+
+
 def device_put_replicated(x: Any, devices: Sequence[jax.Device]) -> Any:
     """Stack `len(devices)` copies of every leaf of `x`, sharded over mesh axis 'i'."""
     devices = list(devices)
-    sharding = NamedSharding(Mesh(np.array(devices), (PMAP_AXIS,)), P(PMAP_AXIS))
+    sharding = NamedSharding(_pmap_mesh(devices), P(PMAP_AXIS))
 
     def put(leaf: Any) -> jax.Array:
         stacked = jnp.stack([jnp.asarray(leaf)] * len(devices))
@@ -60,7 +65,7 @@ def _evaluator_state_on_mesh() -> None:
         init(self, *args, **kwargs)
         devices = jax.local_devices()
         if len(devices) == 1:
-            on_mesh = NamedSharding(Mesh(np.array(devices), (PMAP_AXIS,)), P())
+            on_mesh = NamedSharding(_pmap_mesh(devices), P())
             self._eval_state_to_donate = jax.device_put(self._eval_state_to_donate, on_mesh)
 
     __init__.__robomorph_shim__ = True  # type: ignore[attr-defined]
