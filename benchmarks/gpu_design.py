@@ -14,6 +14,9 @@ them (`workers.evaluator`, the same code the Celery task uses; JAX memory not pr
     python benchmarks/gpu_design.py --panel --designs robogrammar-flat --slots 4 \\
         --variant '{}' --variant '{"sac.reward_scaling": 10}' --seeds 0,1 --out r.json
 
+`--also NAME:SEED` (repeatable) adds one job for that design and seed after the others
+(e.g. repeat trainings of a few designs in the same call as the rest of the panel).
+
 A batch longer than one device call can be spread over several: `--resume EARLIER.json`
 keeps that file's finished jobs (same presets, variants and device) and runs the rest.
 A job is (design, variant, preset, seed); `--variant` is a JSON object of simulation
@@ -144,17 +147,19 @@ def batch(args, designs: list[PanelDesign], report: dict) -> None:
     """Every job through `--slots` warm evaluator processes fed from one queue."""
     from workers.evaluator import EvaluatorProcess
 
+    kept = len(report["results"])  # finished in earlier calls (--resume)
     done = {(r["design"], r["preset"], r["variant"], r["seed"]) for r in report["results"]}
     jobs: queue.Queue = queue.Queue()
     for name in args.presets:
         for v, variant in enumerate(args.variants):
-            for seed in args.seeds:
-                for d in designs:
-                    if (d.name, name, v, seed) in done:
-                        continue
-                    config = {"terrain": args.terrain or d.terrain, "controller": args.controller,
-                              "preset": name, "sim_overrides": variant, "pictures": False}  # fmt: skip
-                    jobs.put((d, name, v, seed, {"design_text": d.text, "config": config, "seed": seed}))
+            wanted = [(d, seed) for seed in args.seeds for d in designs] + args.also
+            for d, seed in wanted:
+                if (d.name, name, v, seed) in done:
+                    continue
+                done.add((d.name, name, v, seed))  # an --also job the panel already holds runs once
+                config = {"terrain": args.terrain or d.terrain, "controller": args.controller,
+                          "preset": name, "sim_overrides": variant, "pictures": False}  # fmt: skip
+                jobs.put((d, name, v, seed, {"design_text": d.text, "config": config, "seed": seed}))
     total = jobs.qsize()
     lock = threading.Lock()
 
@@ -187,8 +192,8 @@ def batch(args, designs: list[PanelDesign], report: dict) -> None:
     for th in threads:
         th.join()
     wall = time.perf_counter() - t0
-    ran = len(report["results"]) - len(done)  # fewer than `total` when --deadline stopped it
-    ok = sum(1 for r in report["results"][len(done):] if r["status"] == "ok")
+    ran = len(report["results"]) - kept  # fewer than `total` when --deadline stopped it
+    ok = sum(1 for r in report["results"][kept:] if r["status"] == "ok")
     if ran == 0:
         print("batch: nothing left to run" if total == 0 else "batch: no job ran", flush=True)
         return
@@ -227,6 +232,8 @@ def main() -> None:
     ap.add_argument("--presets", default="fast,paper")
     ap.add_argument("--variant", action="append", default=[], help="JSON overrides; repeatable")
     ap.add_argument("--seeds", default="0")
+    ap.add_argument("--also", action="append", default=[], metavar="NAME:SEED",
+                    help="batch: one more job, that design with that seed; repeatable")  # fmt: skip
     ap.add_argument("--throughput", default="1024,4096,16384", help="batch sizes (single); empty to skip")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--deadline", type=float, default=0.0, metavar="S",
@@ -244,6 +251,11 @@ def main() -> None:
     if unknown:
         sys.exit(f"unknown panel design(s) {', '.join(unknown)}; valid: {', '.join(panel)}")
     designs = [panel[n] for n in names] if names else list(panel.values())
+    also = [a.rpartition(":") for a in args.also]
+    bad = [a for a, (n, _, s) in zip(args.also, also, strict=True) if n not in panel or not s.isdigit()]
+    if bad:
+        sys.exit(f"--also wants NAME:SEED with a panel design and a seed; got {', '.join(bad)}")
+    args.also = [(panel[n], int(s)) for n, _, s in also]
 
     if args.panel:
         os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")  # as `worker gpu --slots`

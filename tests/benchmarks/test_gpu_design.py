@@ -61,6 +61,22 @@ def test_resume_refuses_a_file_made_with_other_settings(tmp_path):
     assert r.returncode != 0 and "other presets or variants" in r.stderr
 
 
+def test_also_adds_repeat_trainings_after_the_panel_jobs(tmp_path):
+    out = tmp_path / "bench.json"
+    r = _bench("--designs", "sampled-1", "--slots", "1", "--also", "sampled-5:3",
+               "--also", "sampled-1:0", "--out", str(out))  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    report = json.loads(out.read_text())
+    # sampled-1 seed 0 is a panel job already: it runs once, the extra one after it
+    assert [(x["design"], x["seed"]) for x in report["results"]] == [("sampled-1", 0), ("sampled-5", 3)]
+    assert report["batch"]["jobs"] == 2
+
+
+def test_also_names_what_it_wants():
+    r = _bench("--also", "sampled-1")
+    assert r.returncode != 0 and "NAME:SEED" in r.stderr and "sampled-1" in r.stderr
+
+
 def test_unknown_design_names_the_valid_ones():
     r = _bench("--designs", "robogrammar-moon")
     assert r.returncode != 0 and "robogrammar-flat" in r.stderr
