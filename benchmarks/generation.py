@@ -32,6 +32,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.host import host_info  # noqa: E402
 from benchmarks.stack import Stack  # noqa: E402
 
 
@@ -147,7 +148,7 @@ def main() -> None:
     cards = _gpu_count()
     wanted = [int(g) for g in args.gpus.split(",") if g]
     counts = [g for g in wanted if cards == 0 or g <= cards]  # no cards: CPU workers, any count
-    report = {"cards": cards, "args": {k: str(v) for k, v in vars(args).items()}, "rows": []}
+    report = {"cards": cards, "host": host_info(), "args": {k: str(v) for k, v in vars(args).items()}, "rows": []}
     print(f"{cards} card(s); measuring GPU counts {counts}", flush=True)
     logs = tarfile.open(args.logs, "w:gz") if args.logs else None  # one file: $OUT takes few
     try:

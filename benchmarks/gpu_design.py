@@ -39,6 +39,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.host import host_info  # noqa: E402
 from benchmarks.panel import PanelDesign, load_panel  # noqa: E402
 
 
@@ -200,7 +201,7 @@ def batch(args, designs: list[PanelDesign], report: dict) -> None:
     this = {
         "jobs": ran, "ok": ok, "left": total - ran, "slots": args.slots, "gpus": args.gpus,
         "wall_s": round(wall, 1), "designs_per_hour": round(3600 * ran / wall, 1),
-        "gpu_s_per_design": round(wall * args.gpus / ran, 1),
+        "gpu_s_per_design": round(wall * args.gpus / ran, 1), "host": report["host"],
     }  # fmt: skip
     report["batch"] = this
     report.setdefault("calls", []).append(this)
@@ -268,7 +269,8 @@ def main() -> None:
             sys.exit(f"--resume: {args.resume} was made with other presets or variants")
     report = {"mode": "batch" if args.panel else "single", "controller": args.controller,
               "presets": args.presets, "variants": args.variants, "seeds": args.seeds,
-              "designs": [d.name for d in designs], "device": device_name(), "versions": versions(),
+              "designs": [d.name for d in designs], "device": device_name(), "host": host_info(),
+              "versions": versions(),
               "results": []}  # fmt: skip
     if previous is not None:  # keep what finished; failed jobs run again
         if previous.get("device") != report["device"]:

@@ -25,6 +25,7 @@ def test_batch_through_evaluator_slots_then_resume(tmp_path):
     [row] = report["results"]
     assert row["status"] == "ok" and row["fitness"] is not None and row["slot"] in (0, 1)
     assert report["batch"]["jobs"] == 1 and report["batch"]["gpu_s_per_design"] > 0
+    assert report["host"]["cpus"] >= 1 and report["batch"]["host"] == report["host"]
 
     out2 = tmp_path / "bench2.json"
     again = _bench("--designs", "sampled-1,sampled-5", "--out", str(out2), "--resume", str(out))
