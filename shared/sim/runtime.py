@@ -16,13 +16,18 @@ import jax
 
 CACHE_ENV = "ROBOMORPH_JAX_CACHE"  # a directory, or "off"
 DEFAULT_CACHE_DIR = Path.home() / ".cache" / "robomorph" / "jax"
+# JAX records this around "compile, or load from the persistent cache" (pxla), and the
+# cache-hit event inside it, on the same thread, just before.
 _BACKEND_COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+_CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
 
 _lock = threading.Lock()
 _cache_dir: str | None = None
 _compile_seconds = 0.0
 _compile_by_program: dict[str, list] = {}  # jitted program name -> [seconds, compiles]
+_loads_by_program: dict[str, list] = {}  # ... -> [seconds, executables loaded from the cache]
 _meter_installed = False
+_hit = threading.local()
 
 
 def enable_compilation_cache(cache_dir: str | os.PathLike | None = None) -> str | None:
@@ -51,33 +56,52 @@ def enable_compilation_cache(cache_dir: str | os.PathLike | None = None) -> str 
         return _cache_dir
 
 
+def _on_event(event: str, **kwargs: object) -> None:
+    if event == _CACHE_HIT_EVENT:
+        _hit.pending = True
+
+
 def _on_duration(event: str, duration: float, **kwargs: object) -> None:
     global _compile_seconds
     if event == _BACKEND_COMPILE_EVENT:
+        loaded = getattr(_hit, "pending", False)
+        _hit.pending = False
         with _lock:
             _compile_seconds += duration
-            entry = _compile_by_program.setdefault(str(kwargs.get("fun_name", "?")), [0.0, 0])
+            table = _loads_by_program if loaded else _compile_by_program
+            entry = table.setdefault(str(kwargs.get("fun_name", "?")), [0.0, 0])
             entry[0] += duration
             entry[1] += 1
 
 
 def compile_seconds() -> float:
-    """XLA backend-compile seconds spent in this process so far (take differences)."""
+    """Seconds this process spent getting XLA executables so far: compiling them, or
+    loading them from the persistent cache (take differences)."""
     global _meter_installed
     with _lock:
         if not _meter_installed:
+            jax.monitoring.register_event_listener(_on_event)
             jax.monitoring.register_event_duration_secs_listener(_on_duration)
             _meter_installed = True
         return _compile_seconds
 
 
 def compile_by_program() -> dict[str, tuple[float, int]]:
-    """Per jitted program name (e.g. `jit(generate_eval_unroll)`): XLA backend-compile
-    seconds and compiles in this process so far, counted from the first call of this or
-    `compile_seconds` (take differences)."""
+    """Per jitted program name (e.g. `jit(generate_eval_unroll)`): XLA compile seconds
+    and compiles in this process so far, counted from the first call of this or
+    `compile_seconds` (take differences). Executables loaded from the persistent cache
+    are not compiles: `cache_loads_by_program` counts those."""
     compile_seconds()  # installs the meter
     with _lock:
         return {name: (t, n) for name, (t, n) in _compile_by_program.items()}
+
+
+def cache_loads_by_program() -> dict[str, tuple[float, int]]:
+    """Per jitted program name: seconds and executables loaded from the persistent
+    compilation cache instead of compiled (as `compile_by_program`)."""
+    compile_seconds()
+    with _lock:
+        return {name: (t, n) for name, (t, n) in _loads_by_program.items()}
 
 
 def device_name() -> str:
