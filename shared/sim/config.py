@@ -82,6 +82,11 @@ class SimConfig(_Frozen):
     n_frames: int = Field(4, gt=0)  # physics steps per control step (4 × 0.005 s = 0.02 s)
     reset_noise_scale: float = Field(0.05, ge=0)  # uniform noise on hinge angles, velocities
     min_head_height_ratio: float = Field(0.25, ge=0)  # unhealthy below this × rest height
+    # the MJX model as an argument of the compiled training and fitness programs rather
+    # than constants in them: designs of one topology share programs through JAX's
+    # persistent cache (shared.sim.env, "Where the model lives"). Off until its effect on
+    # training speed is measured on a GPU (docs/benchmarks.md).
+    model_in_state: bool = False
 
     # learning (sac, ppo): the paper's budget and networks
     num_timesteps: int = Field(1_000_000, gt=0)

@@ -26,6 +26,18 @@ kinematics pass after the step, so they belong to the new state. A non-finite st
 reward 0 and a zeroed observation (so NaN never reaches a replay buffer) and ends the
 episode.
 
+Where the model lives (`model_in_state`). By default the `mjx.Model` and the design's own
+numbers (rest pose, head offset, height threshold) are attributes, so every program brax
+compiles holds them as constants: two designs that differ only in link lengths or joint
+axes compile everything again (MJX_BRAX.md §3). With `model_in_state=True` they travel in
+`State.info["env"]` (an `EnvParams`), which brax's training programs take as an argument
+like the rest of the env state; designs of one topology (same static structure) then
+lower to the same programs, and JAX's persistent cache serves the second one. Only
+`reset` (and what calls it inside one program, e.g. brax's evaluator) still bakes them
+in. The cost: each parallel env carries its own copy of the model (vmap batches it), and
+XLA cannot fold the model's values into the physics, so floats differ in the last bits
+from the default programs.
+
 Termination ("unhealthy", paper: "based on z-height"): head height below
 `min_head_height_ratio` × its rest height, or the root's rest-pose up axis pointing below
 the horizon (upside down), or a non-finite state. Episode length is not the env's business:
@@ -33,6 +45,8 @@ brax's EpisodeWrapper and the fitness loop truncate at `SimConfig.episode_length
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -56,6 +70,17 @@ def put_model(model: LoadedModel) -> mjx.Model:
         raise SimulationError(f"MJX rejected the model: {e}", code="mjx_unsupported") from e
 
 
+class EnvParams(NamedTuple):
+    """Everything design-specific that the env's step reads (a pytree; see the module
+    docstring, "Where the model lives")."""
+
+    model: mjx.Model
+    qpos0: jax.Array  # (nq,) rest pose
+    up_local: jax.Array  # (3,) the root's rest-pose up axis in its own frame
+    head_offset: jax.Array  # (3,) head site in the root frame
+    min_head_z: jax.Array  # () unhealthy below this height
+
+
 class LocomotionEnv(Env):
     """Forward-locomotion task for any contract-following XML (see module docstring)."""
 
@@ -67,22 +92,27 @@ class LocomotionEnv(Env):
         reset_noise_scale: float = 0.05,
         min_head_height_ratio: float = 0.25,
         min_up_z: float = 0.0,
+        model_in_state: bool = False,
     ) -> None:
         self.model = xml if isinstance(xml, LoadedModel) else load_model(xml)
         self.mjx_model = put_model(self.model)
         self.n_frames = int(n_frames)
         self.reset_noise_scale = float(reset_noise_scale)
-        self.min_head_z = float(min_head_height_ratio * self.model.head_z0)
         self.min_up_z = float(min_up_z)
+        self.model_in_state = bool(model_in_state)
         m = self.model.mj_model
-        self._qpos0 = jnp.asarray(m.qpos0, dtype=jnp.float32)
-        self._up_local = jnp.asarray(self.model.up_local, dtype=jnp.float32)
         self._head = self.model.head_site
         self._root = self.model.root_body
         # The contract puts `head` on the root body: its pose then follows from qpos
         # alone, which saves a kinematics pass (≈3.5 s of XLA compile on a CPU) per program.
         self._head_on_root = int(m.site_bodyid[self._head]) == self._root
-        self._head_offset = jnp.asarray(m.site_pos[self._head], dtype=jnp.float32)
+        self.params = EnvParams(
+            model=self.mjx_model,
+            qpos0=jnp.asarray(m.qpos0, dtype=jnp.float32),
+            up_local=jnp.asarray(self.model.up_local, dtype=jnp.float32),
+            head_offset=jnp.asarray(m.site_pos[self._head], dtype=jnp.float32),
+            min_head_z=jnp.asarray(min_head_height_ratio * self.model.head_z0, dtype=jnp.float32),
+        )
 
     # -- brax Env interface ---------------------------------------------------------------
 
@@ -104,23 +134,29 @@ class LocomotionEnv(Env):
         return "mjx"
 
     def reset(self, rng: jax.Array) -> State:
-        m = self.mjx_model
+        return self.reset_with(self.params, rng)
+
+    def reset_with(self, p: EnvParams, rng: jax.Array) -> State:
+        """`reset` for the design `p` (an argument of the caller's program, not a constant)."""
+        m = p.model
         k_pos, k_vel = jax.random.split(rng)
         s = self.reset_noise_scale
-        nq, nv = self._qpos0.shape[0], m.nv
+        nq, nv = p.qpos0.shape[0], m.nv
         hinge_noise = jax.random.uniform(k_pos, (nq - FREE_QPOS,), minval=-s, maxval=s)
-        qpos = self._qpos0.at[FREE_QPOS:].add(hinge_noise)
+        qpos = p.qpos0.at[FREE_QPOS:].add(hinge_noise)
         qvel = jax.random.uniform(k_vel, (nv,), minval=-s, maxval=s)
         data = mjx.make_data(m).replace(qpos=qpos, qvel=qvel)
         if not self._head_on_root:
             data = mjx.kinematics(m, data)
         zero = jnp.zeros(())
-        head, _ = self._head_and_root_rot(data)
+        head, _ = self._head_and_root_rot(p, data)
         metrics = {"head_vx": zero, "head_z": head[2], "nonfinite": zero}
-        return State(data, self._obs(data), zero, zero, metrics, {})
+        info = {"env": p} if self.model_in_state else {}
+        return State(data, self._obs(p, data), zero, zero, metrics, info)
 
     def step(self, state: State, action: jax.Array) -> State:
-        m = self.mjx_model
+        p = state.info["env"] if self.model_in_state else self.params
+        m = p.model
         before = state.pipeline_state
         ctrl = jnp.clip(action, -1.0, 1.0)
 
@@ -131,15 +167,15 @@ class LocomotionEnv(Env):
         if not self._head_on_root:
             data = mjx.kinematics(m, data)  # positions of the new state, not the last substep
 
-        head0, _ = self._head_and_root_rot(before)
-        head, rot = self._head_and_root_rot(data)
+        head0, _ = self._head_and_root_rot(p, before)
+        head, rot = self._head_and_root_rot(p, data)
         vx = (head[0] - head0[0]) / self.dt
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         finite = finite & jnp.isfinite(vx)
-        up_z = (rot @ self._up_local)[2]
-        unhealthy = (head[2] < self.min_head_z) | (up_z < self.min_up_z) | ~finite
+        up_z = (rot @ p.up_local)[2]
+        unhealthy = (head[2] < p.min_head_z) | (up_z < self.min_up_z) | ~finite
 
-        obs = self._obs(data)
+        obs = self._obs(p, data)
         obs = jnp.where(finite & jnp.all(jnp.isfinite(obs)), obs, jnp.zeros_like(obs))
         reward = jnp.where(finite, vx, 0.0)
         done = unhealthy.astype(jnp.float32)
@@ -155,15 +191,15 @@ class LocomotionEnv(Env):
 
     # -- observation ----------------------------------------------------------------------
 
-    def _head_and_root_rot(self, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
+    def _head_and_root_rot(self, p: EnvParams, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
         """World position of the head site and the root's rotation (root frame -> world)."""
         if not self._head_on_root:
             return data.site_xpos[self._head], data.xmat[self._root]
         rot = quat_to_mat(data.qpos[3:7])
-        return data.qpos[0:3] + rot @ self._head_offset, rot
+        return data.qpos[0:3] + rot @ p.head_offset, rot
 
-    def _obs(self, data: mjx.Data) -> jax.Array:
-        _, rot = self._head_and_root_rot(data)
+    def _obs(self, p: EnvParams, data: mjx.Data) -> jax.Array:
+        _, rot = self._head_and_root_rot(p, data)
         gravity_local = rot.T @ jnp.array([0.0, 0.0, -1.0])
         lin_vel_local = rot.T @ data.qvel[0:3]  # free joint: linear velocity in world frame
         ang_vel_local = data.qvel[3:6]  # free joint: angular velocity in the body frame

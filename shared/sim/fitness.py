@@ -103,7 +103,7 @@ def make_policy_fitness(
     measured on the CPU: 0.0019293 vs 0.0019419 for the smoke SAC policy on the flat
     walker).
     """
-    reset, step = jax.vmap(env.reset), jax.vmap(env.step)
+    step = jax.vmap(env.step)
     n = num_rollouts
     stride = int(record_stride)
     nq = int(env.model.mj_model.nq)
@@ -115,11 +115,10 @@ def make_policy_fitness(
         row = jnp.where(write & (t % stride == 0), t // stride, rows)
         return jax.lax.dynamic_update_slice(frames, qpos[None].astype(frames.dtype), (row, 0))
 
-    @jax.jit
-    def fitness(params, key):
+    def rollouts(params, key, env_params):
         policy = make_policy(params, deterministic=True)
         key, k_reset = jax.random.split(key)
-        state = reset(jax.random.split(k_reset, n))
+        state = jax.vmap(env.reset_with, in_axes=(None, 0))(env_params, jax.random.split(k_reset, n))
         ones, zeros = jnp.ones(n, bool), jnp.zeros(n)
         frames = jnp.full((rows + 1 if stride else 0, nq), jnp.nan, jnp.float32)
         if stride:
@@ -148,4 +147,7 @@ def make_policy_fitness(
         _, _, _, ret, length, bad, _, frames = jax.lax.while_loop(cond, body, carry)
         return PolicyRollouts(ret, length, bad, frames[:rows])
 
-    return fitness
+    if env.model_in_state:  # the design is an argument: one program per topology
+        program = jax.jit(rollouts)
+        return lambda params, key: program(params, key, env.params)
+    return jax.jit(lambda params, key: rollouts(params, key, env.params))

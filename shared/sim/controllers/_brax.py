@@ -29,6 +29,7 @@ def make_envs(task: Task) -> tuple[LocomotionEnv, LocomotionEnv]:
         n_frames=c.n_frames,
         reset_noise_scale=c.reset_noise_scale,
         min_head_height_ratio=c.min_head_height_ratio,
+        model_in_state=c.model_in_state,
     )
     return LocomotionEnv(task.train_model, **kwargs), LocomotionEnv(task.eval_model, **kwargs)
 

@@ -1,0 +1,130 @@
+"""`model_in_state`: the MJX model as an argument of the compiled programs, so designs of
+one topology share them (shared.sim.env, "Where the model lives")."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from shared.compiler import CompileOptions, compile_design
+from shared.design import parse_design
+from shared.sim.env import LocomotionEnv
+
+REPO = Path(__file__).resolve().parents[2]
+
+# One body segment with a leg pair; the second differs only in the link's length, so the
+# two share their topology (bodies, joints, geoms, actuators) but not one number of it.
+LONG = """1. make_robot robot => head, body1, tail
+2. end_head head
+3. end_tail tail
+4. make_body_with_legs body1 => mount1, link1, limb1
+5. end_limb limb1
+6. make_long_limb_link link1
+7. make_obtuse_lift_limb_joint mount1->link1
+"""
+SHORT = LONG.replace("make_long_limb_link", "make_normal_limb_link")
+
+
+def _xml(text: str) -> str:
+    return compile_design(parse_design(text), "flat", CompileOptions(self_collisions=False))
+
+
+def test_the_env_in_the_state_steps_like_the_env_in_the_program():
+    xml = _xml(LONG)
+    plain, carried = LocomotionEnv(xml), LocomotionEnv(xml, model_in_state=True)
+    keys = jax.random.split(jax.random.PRNGKey(3), 4)
+    s0, s1 = jax.jit(jax.vmap(plain.reset))(keys), jax.jit(jax.vmap(carried.reset))(keys)
+    assert "env" not in s0.info and s1.info["env"].min_head_z.shape == (4,)  # one copy per env
+    step0, step1 = jax.jit(jax.vmap(plain.step)), jax.jit(jax.vmap(carried.step))
+    action = jnp.full((4, plain.action_size), 0.7)
+    for _ in range(25):
+        s0, s1 = step0(s0, action), step1(s1, action)
+    # the same physics; only float rounding differs (XLA folds constants, not arguments)
+    np.testing.assert_allclose(s1.pipeline_state.qpos, s0.pipeline_state.qpos, atol=1e-4)
+    np.testing.assert_allclose(s1.reward, s0.reward, atol=1e-3)
+    np.testing.assert_array_equal(s1.done, s0.done)
+
+
+# In a fresh process with its own persistent cache: evaluate the fitness program of the
+# long-link design, then of the short-link one, and count the second one's XLA compiles.
+PROBE = """
+import json, sys
+import jax, jax.numpy as jnp
+import shared.sim.runtime as rt
+from shared.sim.env import LocomotionEnv
+from shared.sim.fitness import make_policy_fitness
+rt.enable_compilation_cache()
+def make_policy(params, deterministic=True):
+    return lambda obs, key: (jnp.tanh(obs[..., :1] * params) * jnp.ones(2), {})
+out = []
+for xml in json.loads(sys.stdin.read()):
+    env = LocomotionEnv(xml, model_in_state=sys.argv[1] == "1")
+    fitness = make_policy_fitness(env, make_policy, episode_length=30, num_rollouts=3)
+    before = [sum(n for _, n in f().values()) for f in (rt.compile_by_program, rt.cache_loads_by_program)]
+    returns = fitness(jnp.float32(0.5), jax.random.PRNGKey(0)).returns
+    after = [sum(n for _, n in f().values()) for f in (rt.compile_by_program, rt.cache_loads_by_program)]
+    out.append({"compiles": after[0] - before[0], "loads": after[1] - before[1],
+                "returns": [float(r) for r in returns]})
+print(json.dumps(out))
+"""
+
+
+def _probe(model_in_state: bool, cache: Path) -> list[dict]:
+    env = {**os.environ, "ROBOMORPH_JAX_CACHE": str(cache), "PYTHONPATH": str(REPO)}
+    r = subprocess.run([sys.executable, "-c", PROBE, "1" if model_in_state else "0"], cwd=REPO, env=env,
+                       input=json.dumps([_xml(LONG), _xml(SHORT)]), capture_output=True, text=True,
+                       timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_a_design_of_the_same_topology_reuses_the_compiled_program(tmp_path):
+    first, second = _probe(True, tmp_path / "carried")
+    assert first["compiles"] >= 1 and second["compiles"] == 0
+    assert second["loads"] >= 1  # served by the persistent cache
+    assert second["returns"] != first["returns"]  # ... and run with the second design's numbers
+
+    _, baked = _probe(False, tmp_path / "baked")  # the default: the model is in the program
+    assert baked["compiles"] >= 1 and baked["loads"] == 0
+
+
+TRAIN_PROBE = """
+import json, sys
+import shared.sim.runtime as rt
+from shared.sim.config import preset
+from shared.sim.evaluate import evaluate_xml
+out = []
+for train_xml, eval_xml in json.loads(sys.stdin.read()):
+    before = rt.compile_by_program()
+    res = evaluate_xml(train_xml, eval_xml, preset("smoke", model_in_state=True), seed=0)
+    assert res.status == "ok", res.failure
+    out.append({k: n - before.get(k, (0, 0))[1] for k, (_, n) in rt.compile_by_program().items()
+                if n > before.get(k, (0, 0))[1]})
+print(json.dumps(out))
+"""
+
+
+@pytest.mark.slow
+def test_sac_training_of_a_same_topology_design_compiles_only_what_resets(tmp_path):
+    """Through brax's SAC trainer: the second design's training and fitness programs come
+    from the cache; what still compiles is what calls `reset` inside one program (the
+    initial pmapped reset and brax's evaluator), which holds the model as constants."""
+    designs = [[_xml(t), compile_design(parse_design(t), "flat", CompileOptions(self_collisions=True))]
+               for t in (LONG, SHORT)]  # fmt: skip
+    env = {**os.environ, "ROBOMORPH_JAX_CACHE": str(tmp_path), "PYTHONPATH": str(REPO)}
+    r = subprocess.run([sys.executable, "-c", TRAIN_PROBE], cwd=REPO, env=env, input=json.dumps(designs),
+                       capture_output=True, text=True, timeout=900)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    first, second = json.loads(r.stdout.strip().splitlines()[-1])
+    assert "jit(rollouts)" in first and "jit(rollouts)" not in second
+    assert sum(first.values()) >= 5 and set(second) <= {"jit(_fun)", "jit(reset)", "jit(generate_eval_unroll)"}
+    assert second.get("jit(_fun)", 0) < first["jit(_fun)"]  # the training programs were loaded
