@@ -11,15 +11,9 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_a_length_change_keeps_the_topology_a_new_leg_does_not():
     from benchmarks.topology import topology
     from shared.design import parse_design
+    from tests.sim.designs import ONE_LEG_PAIR
 
-    base = """1. make_robot robot => head, body1, tail
-2. end_head head
-3. end_tail tail
-4. make_body_with_legs body1 => mount1, link1, limb1
-5. end_limb limb1
-6. make_long_limb_link link1
-7. make_obtuse_lift_limb_joint mount1->link1
-"""
+    base = ONE_LEG_PAIR
     shorter = base.replace("make_long_limb_link", "make_normal_limb_link")
     wheeled = base.replace("5. end_limb limb1", "5. end_limb_with_wheel limb1 => wheel1")
     t = [topology(parse_design(x)) for x in (base, shorter, wheeled)]

@@ -34,6 +34,18 @@ SEQUENCES = {
     "wheels": [0, 1, 7, 6, 13, 2, 16, 8, 20, 2, 16, 9, 5],
 }  # fmt: skip
 
+# A design-language text: one body segment with a leg pair of one long link. Its
+# `make_long_limb_link` -> `make_normal_limb_link` twin differs only in a number (same
+# topology); ending the leg in a wheel changes the topology.
+ONE_LEG_PAIR = """1. make_robot robot => head, body1, tail
+2. end_head head
+3. end_tail tail
+4. make_body_with_legs body1 => mount1, link1, limb1
+5. end_limb limb1
+6. make_long_limb_link link1
+7. make_obtuse_lift_limb_joint mount1->link1
+"""
+
 # RoboGrammar world (x forward, y up, z lateral) after its 180-degree turn about y,
 # expressed in MuJoCo's z-up world: (x, y, z) -> (-x, z, y).
 _RG_TO_MJ = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])

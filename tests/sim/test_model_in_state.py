@@ -17,19 +17,13 @@ import pytest
 from shared.compiler import CompileOptions, compile_design
 from shared.design import parse_design
 from shared.sim.env import LocomotionEnv
+from tests.sim.designs import ONE_LEG_PAIR
 
 REPO = Path(__file__).resolve().parents[2]
 
-# One body segment with a leg pair; the second differs only in the link's length, so the
-# two share their topology (bodies, joints, geoms, actuators) but not one number of it.
-LONG = """1. make_robot robot => head, body1, tail
-2. end_head head
-3. end_tail tail
-4. make_body_with_legs body1 => mount1, link1, limb1
-5. end_limb limb1
-6. make_long_limb_link link1
-7. make_obtuse_lift_limb_joint mount1->link1
-"""
+# The second differs only in the link's length: the two share their topology (bodies,
+# joints, geoms, actuators) but not one number of it.
+LONG = ONE_LEG_PAIR
 SHORT = LONG.replace("make_long_limb_link", "make_normal_limb_link")
 
 
