@@ -34,9 +34,10 @@ axes compile everything again (MJX_BRAX.md §3). With `model_in_state=True` they
 like the rest of the env state; designs of one topology (same static structure) then
 lower to the same programs, and JAX's persistent cache serves the second one. Only
 `reset` (and what calls it inside one program, e.g. brax's evaluator) still bakes them
-in. The cost: each parallel env carries its own copy of the model (vmap batches it), and
-XLA cannot fold the model's values into the physics, so floats differ in the last bits
-from the default programs.
+in. A batch of envs shares one copy: `vmap_env` maps every part of the state over the
+batch except `info["env"]` (brax's own `VmapWrapper` would copy the model into every env;
+`shared.sim.controllers._brax` wraps with ours). XLA cannot fold the model's values into
+the physics any more, so floats differ in the last bits from the default programs.
 
 Termination ("unhealthy", paper: "based on z-height"): head height below
 `min_head_height_ratio` × its rest height, or the root's rest-pose up axis pointing below
@@ -213,6 +214,29 @@ class LocomotionEnv(Env):
                 data.qvel[FREE_QVEL:],
             ]
         )
+
+
+def state_axes(state: State) -> State:
+    """`vmap` axes for a batch of `LocomotionEnv` states: 0 everywhere, except the
+    design's `EnvParams` in `info["env"]` (one copy for the batch: None)."""
+    axes = jax.tree.map(lambda _: 0, state)
+    if "env" in state.info:
+        axes = axes.replace(info={**axes.info, "env": None})
+    return axes
+
+
+def vmap_env(env: LocomotionEnv):
+    """(reset, step) over a batch of envs that share the design (`state_axes`):
+    `reset(rngs)`, `step(states, actions)`. Without `model_in_state`, plain vmaps."""
+    if not env.model_in_state:
+        return jax.vmap(env.reset), jax.vmap(env.step)
+
+    def step(states: State, actions: jax.Array) -> State:
+        axes = state_axes(states)  # wrappers add their own info keys: take the batch's
+        return jax.vmap(env.step, in_axes=(axes, 0), out_axes=axes)(states, actions)
+
+    axes = state_axes(jax.eval_shape(env.reset, jax.random.PRNGKey(0)))
+    return jax.vmap(env.reset, out_axes=axes), step
 
 
 def quat_to_mat(q: jax.Array) -> jax.Array:

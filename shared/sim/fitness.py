@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from shared.sim.env import LocomotionEnv
+from shared.sim.env import LocomotionEnv, state_axes, vmap_env
 
 
 @dataclass(frozen=True)
@@ -103,7 +103,6 @@ def make_policy_fitness(
     measured on the CPU: 0.0019293 vs 0.0019419 for the smoke SAC policy on the flat
     walker).
     """
-    step = jax.vmap(env.step)
     n = num_rollouts
     stride = int(record_stride)
     nq = int(env.model.mj_model.nq)
@@ -115,10 +114,15 @@ def make_policy_fitness(
         row = jnp.where(write & (t % stride == 0), t // stride, rows)
         return jax.lax.dynamic_update_slice(frames, qpos[None].astype(frames.dtype), (row, 0))
 
+    # the batch shares the design: with `model_in_state` its EnvParams stay one copy
+    axes = state_axes(jax.eval_shape(env.reset, jax.random.PRNGKey(0)))
+    reset_batch = jax.vmap(env.reset_with, in_axes=(None, 0), out_axes=axes)
+    _, step = vmap_env(env)
+
     def rollouts(params, key, env_params):
         policy = make_policy(params, deterministic=True)
         key, k_reset = jax.random.split(key)
-        state = jax.vmap(env.reset_with, in_axes=(None, 0))(env_params, jax.random.split(k_reset, n))
+        state = reset_batch(env_params, jax.random.split(k_reset, n))
         ones, zeros = jnp.ones(n, bool), jnp.zeros(n)
         frames = jnp.full((rows + 1 if stride else 0, nq), jnp.nan, jnp.float32)
         if stride:

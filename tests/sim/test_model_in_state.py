@@ -16,7 +16,7 @@ import pytest
 
 from shared.compiler import CompileOptions, compile_design
 from shared.design import parse_design
-from shared.sim.env import LocomotionEnv
+from shared.sim.env import LocomotionEnv, vmap_env
 from tests.sim.designs import ONE_LEG_PAIR
 
 REPO = Path(__file__).resolve().parents[2]
@@ -35,9 +35,12 @@ def test_the_env_in_the_state_steps_like_the_env_in_the_program():
     xml = _xml(LONG)
     plain, carried = LocomotionEnv(xml), LocomotionEnv(xml, model_in_state=True)
     keys = jax.random.split(jax.random.PRNGKey(3), 4)
-    s0, s1 = jax.jit(jax.vmap(plain.reset))(keys), jax.jit(jax.vmap(carried.reset))(keys)
-    assert "env" not in s0.info and s1.info["env"].min_head_z.shape == (4,)  # one copy per env
-    step0, step1 = jax.jit(jax.vmap(plain.step)), jax.jit(jax.vmap(carried.step))
+    (reset0, step0), (reset1, step1) = vmap_env(plain), vmap_env(carried)
+    s0, s1 = jax.jit(reset0)(keys), jax.jit(reset1)(keys)
+    assert "env" not in s0.info
+    assert s1.info["env"].min_head_z.shape == ()  # the batch shares one copy of the design
+    assert s1.info["env"].model.body_pos.shape == plain.mjx_model.body_pos.shape
+    step0, step1 = jax.jit(step0), jax.jit(step1)
     action = jnp.full((4, plain.action_size), 0.7)
     for _ in range(25):
         s0, s1 = step0(s0, action), step1(s1, action)
@@ -45,6 +48,19 @@ def test_the_env_in_the_state_steps_like_the_env_in_the_program():
     np.testing.assert_allclose(s1.pipeline_state.qpos, s0.pipeline_state.qpos, atol=1e-4)
     np.testing.assert_allclose(s1.reward, s0.reward, atol=1e-3)
     np.testing.assert_array_equal(s1.done, s0.done)
+
+
+def test_the_training_wrapper_keeps_one_copy_through_episodes_and_resets():
+    """brax's episode and auto-reset wrappers around our shared-design vmap."""
+    from shared.sim.controllers._brax import wrap_for_training
+
+    env = wrap_for_training(LocomotionEnv(_xml(LONG), model_in_state=True), episode_length=5)
+    state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), 3))
+    step = jax.jit(env.step)
+    for _ in range(7):  # past the episode length: every env auto-resets once
+        state = step(state, jnp.zeros((3, env.action_size)))
+    assert state.info["env"].min_head_z.shape == () and state.info["steps"].shape == (3,)
+    assert np.all(np.asarray(state.info["steps"]) == 2)
 
 
 # In a fresh process with its own persistent cache: evaluate the fitness program of the

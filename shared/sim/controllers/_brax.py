@@ -10,10 +10,12 @@ from collections.abc import Callable
 
 import jax
 import numpy as np
+from brax.envs.base import State, Wrapper
+from brax.envs.wrappers import training as brax_training
 
 from shared.errors import SimulationError
 from shared.sim import compat
-from shared.sim.env import LocomotionEnv
+from shared.sim.env import LocomotionEnv, vmap_env
 from shared.sim.fitness import make_policy_fitness
 from shared.sim.task import ControllerRun, Task
 from shared.sim.trajectory import stride_for, trajectory_from_rows
@@ -32,6 +34,31 @@ def make_envs(task: Task) -> tuple[LocomotionEnv, LocomotionEnv]:
         model_in_state=c.model_in_state,
     )
     return LocomotionEnv(task.train_model, **kwargs), LocomotionEnv(task.eval_model, **kwargs)
+
+
+class _SharedDesignVmap(Wrapper):
+    """brax's `VmapWrapper`, but the batch shares one copy of the design (`vmap_env`)."""
+
+    def __init__(self, env: LocomotionEnv) -> None:
+        super().__init__(env)
+        self._reset, self._step = vmap_env(env)
+
+    def reset(self, rng: jax.Array) -> State:
+        return self._reset(rng)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        return self._step(state, action)
+
+
+def wrap_for_training(env: LocomotionEnv, episode_length: int = 1000, action_repeat: int = 1,
+                      randomization_fn: Callable | None = None) -> Wrapper:  # fmt: skip
+    """brax's `envs.training.wrap` (vmap, episode, auto-reset) for our env; with
+    `model_in_state` the vmap shares the design across the batch."""
+    if not env.model_in_state or randomization_fn is not None:
+        return brax_training.wrap(env, episode_length, action_repeat, randomization_fn)
+    wrapped = _SharedDesignVmap(env)
+    wrapped = brax_training.EpisodeWrapper(wrapped, episode_length, action_repeat)
+    return brax_training.AutoResetWrapper(wrapped)
 
 
 def curve_recorder(task: Task) -> tuple[Callable[[int, dict], None], list[tuple[int, float]]]:

@@ -13,7 +13,12 @@ from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import train as ppo_train
 from flax import linen
 
-from shared.sim.controllers._brax import curve_recorder, evaluate_policy, make_envs
+from shared.sim.controllers._brax import (
+    curve_recorder,
+    evaluate_policy,
+    make_envs,
+    wrap_for_training,
+)
 from shared.sim.task import ControllerRun, Task
 
 
@@ -51,6 +56,7 @@ def run(task: Task) -> ControllerRun:
         num_eval_envs=c.train_eval_envs,
         deterministic_eval=True,
         progress_fn=progress,
+        wrap_env_fn=wrap_for_training,
     )
     train_s = time.monotonic() - t0
     return evaluate_policy(task, eval_env, make_policy, params, curve=curve, train_s=train_s)

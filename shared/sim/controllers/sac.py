@@ -16,7 +16,12 @@ import time
 from brax.training.agents.sac import networks as sac_networks
 from brax.training.agents.sac import train as sac_train
 
-from shared.sim.controllers._brax import curve_recorder, evaluate_policy, make_envs
+from shared.sim.controllers._brax import (
+    curve_recorder,
+    evaluate_policy,
+    make_envs,
+    wrap_for_training,
+)
 from shared.sim.task import ControllerRun, Task
 
 
@@ -48,6 +53,7 @@ def run(task: Task) -> ControllerRun:
         deterministic_eval=True,
         network_factory=network_factory,
         progress_fn=progress,
+        wrap_env_fn=wrap_for_training,
         eval_env=eval_env,
     )
     train_s = time.monotonic() - t0
