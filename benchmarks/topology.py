@@ -7,7 +7,7 @@ axes, masses, ranges) share one; with `model_in_state` they share compiled progr
 
     python benchmarks/topology.py                      # the panel
     python benchmarks/topology.py --children 96 --generation 32 \\
-        --parents sampled-5,sampled-14,sampled-21     # mutation children of panel designs
+        --parents sampled-5,sampled-14,sampled-21     # MutationGenerator children of panel designs
 
 Prints the count of distinct topologies, how many designs share theirs with another, and
 the largest groups; `--out` writes the same as JSON. CPU only (MuJoCo, no JAX).
@@ -63,7 +63,7 @@ def summary(signatures: list[str]) -> dict:
 
 def main() -> None:
     from shared.design import parse_design
-    from shared.design.operators import crossover_designs, mutate_design
+    from shared.evolution.generators import MutationGenerator
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--parents", default="", help="panel designs to breed from (default: count the panel)")
@@ -85,14 +85,8 @@ def main() -> None:
         if unknown:
             sys.exit(f"unknown panel design(s) {', '.join(unknown)}; valid: {', '.join(panel)}")
         parents = [parse_design(panel[n].text) for n in names]
-        rng = random.Random(args.seed)
-        kids = []
-        for _ in range(args.children):
-            if len(parents) >= 2 and rng.random() < args.crossover:
-                a, b = rng.sample(parents, 2)
-                kids.append(topology(crossover_designs(a, b, rng)))
-            else:
-                kids.append(topology(mutate_design(rng.choice(parents), rng)))
+        rng, generator = random.Random(args.seed), MutationGenerator(crossover_rate=args.crossover)
+        kids = [topology(generator.child(parents, rng)) for _ in range(args.children)]
         parent_sigs = {topology(p) for p in parents}
         report["same_as_a_parent"] = sum(k in parent_sigs for k in kids)
         report["generations"] = [summary(kids[i : i + args.generation])

@@ -92,14 +92,16 @@ class MutationGenerator:
                     if shot.design_text not in parsed:
                         parsed[shot.design_text] = parse_design(shot.design_text)
                 parents = [parsed[shot.design_text] for shot in request.fewshots]
-                design = self._child(parents, random.Random(request.seed))
+                design = self.child(parents, random.Random(request.seed))
             except RoboMorphError as exc:
                 out.append(Proposal.failed(request.slot, exc.code, exc.one_line()))
                 continue
             out.append(_proposal(request, design))
         return out
 
-    def _child(self, parents: list[Design], rng: random.Random) -> Design:
+    def child(self, parents: list[Design], rng: random.Random) -> Design:
+        """One design from `parents`: a crossover of two (at `crossover_rate`), else a
+        mutation of one; with none, a random sample."""
         if not parents:
             return sample_design(rng, self.grammar, self.limits)
         if len(parents) >= 2 and rng.random() < self.crossover_rate:
