@@ -226,17 +226,16 @@ def state_axes(state: State) -> State:
 
 
 def vmap_env(env: LocomotionEnv):
-    """(reset, step) over a batch of envs that share the design (`state_axes`):
-    `reset(rngs)`, `step(states, actions)`. Without `model_in_state`, plain vmaps."""
-    if not env.model_in_state:
-        return jax.vmap(env.reset), jax.vmap(env.step)
+    """(reset, step) over a batch of envs that share one design (`state_axes`):
+    `reset(params, rngs)` (params: `env.params`, or that of another design of the same
+    topology), `step(states, actions)`. Without `model_in_state` these are plain vmaps."""
 
     def step(states: State, actions: jax.Array) -> State:
         axes = state_axes(states)  # wrappers add their own info keys: take the batch's
         return jax.vmap(env.step, in_axes=(axes, 0), out_axes=axes)(states, actions)
 
     axes = state_axes(jax.eval_shape(env.reset, jax.random.PRNGKey(0)))
-    return jax.vmap(env.reset, out_axes=axes), step
+    return jax.vmap(env.reset_with, in_axes=(None, 0), out_axes=axes), step
 
 
 def quat_to_mat(q: jax.Array) -> jax.Array:

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from shared.sim.env import LocomotionEnv, state_axes, vmap_env
+from shared.sim.env import LocomotionEnv, vmap_env
 
 
 @dataclass(frozen=True)
@@ -114,10 +114,7 @@ def make_policy_fitness(
         row = jnp.where(write & (t % stride == 0), t // stride, rows)
         return jax.lax.dynamic_update_slice(frames, qpos[None].astype(frames.dtype), (row, 0))
 
-    # the batch shares the design: with `model_in_state` its EnvParams stay one copy
-    axes = state_axes(jax.eval_shape(env.reset, jax.random.PRNGKey(0)))
-    reset_batch = jax.vmap(env.reset_with, in_axes=(None, 0), out_axes=axes)
-    _, step = vmap_env(env)
+    reset_batch, step = vmap_env(env)  # with `model_in_state`, one copy of the design
 
     def rollouts(params, key, env_params):
         policy = make_policy(params, deterministic=True)

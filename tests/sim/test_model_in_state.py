@@ -36,7 +36,7 @@ def test_the_env_in_the_state_steps_like_the_env_in_the_program():
     plain, carried = LocomotionEnv(xml), LocomotionEnv(xml, model_in_state=True)
     keys = jax.random.split(jax.random.PRNGKey(3), 4)
     (reset0, step0), (reset1, step1) = vmap_env(plain), vmap_env(carried)
-    s0, s1 = jax.jit(reset0)(keys), jax.jit(reset1)(keys)
+    s0, s1 = jax.jit(reset0)(plain.params, keys), jax.jit(reset1)(carried.params, keys)
     assert "env" not in s0.info
     assert s1.info["env"].min_head_z.shape == ()  # the batch shares one copy of the design
     assert s1.info["env"].model.body_pos.shape == plain.mjx_model.body_pos.shape

@@ -44,7 +44,7 @@ class _SharedDesignVmap(Wrapper):
         self._reset, self._step = vmap_env(env)
 
     def reset(self, rng: jax.Array) -> State:
-        return self._reset(rng)
+        return self._reset(self.env.params, rng)
 
     def step(self, state: State, action: jax.Array) -> State:
         return self._step(state, action)
