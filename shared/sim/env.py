@@ -96,7 +96,6 @@ class LocomotionEnv(Env):
         model_in_state: bool = False,
     ) -> None:
         self.model = xml if isinstance(xml, LoadedModel) else load_model(xml)
-        self.mjx_model = put_model(self.model)
         self.n_frames = int(n_frames)
         self.reset_noise_scale = float(reset_noise_scale)
         self.min_up_z = float(min_up_z)
@@ -108,12 +107,16 @@ class LocomotionEnv(Env):
         # alone, which saves a kinematics pass (≈3.5 s of XLA compile on a CPU) per program.
         self._head_on_root = int(m.site_bodyid[self._head]) == self._root
         self.params = EnvParams(
-            model=self.mjx_model,
+            model=put_model(self.model),
             qpos0=jnp.asarray(m.qpos0, dtype=jnp.float32),
             up_local=jnp.asarray(self.model.up_local, dtype=jnp.float32),
             head_offset=jnp.asarray(m.site_pos[self._head], dtype=jnp.float32),
             min_head_z=jnp.asarray(min_head_height_ratio * self.model.head_z0, dtype=jnp.float32),
         )
+
+    @property
+    def mjx_model(self) -> mjx.Model:
+        return self.params.model
 
     # -- brax Env interface ---------------------------------------------------------------
 

@@ -36,8 +36,10 @@ def enable_compilation_cache(cache_dir: str | os.PathLike | None = None) -> str 
     `cache_dir` None means `$ROBOMORPH_JAX_CACHE`, else ~/.cache/robomorph/jax; "off"
     disables it. The first call in a process decides. Returns the directory in use.
 
-    The cache only helps for an identical model (re-evaluations, retries): brax closes over
-    the model, so its arrays are HLO constants and a new design misses (MJX_BRAX.md §3.3).
+    By default it only helps for an identical model (re-evaluations, retries): brax closes
+    over the model, so its arrays are HLO constants and a new design misses (MJX_BRAX.md
+    §3.3). With `SimConfig.model_in_state` a design of an already-seen topology loads
+    most of its programs from it (`shared.sim.env`, "Where the model lives").
     """
     global _cache_dir
     with _lock:
