@@ -11,7 +11,10 @@ scaling efficiency against the one-GPU rate (N-card rate / (N × 1-card rate)).
     python benchmarks/generation.py --gpus 1 --slots 1,2,4,8 --preset paper ...
 
 `--generations G` runs G generations instead of one (a short evolution on the GPU host):
-each generation's fitness statistics and wall time are kept with the row.
+each generation's fitness statistics and wall time are kept with the row, and every
+design (generation, slot, status, fitness, text, worker, seconds in a slot) under
+`design_list`, so the best ones outlive the machine. `--sim-overrides JSON` is passed as the
+run's `sim_overrides` (e.g. '{"model_in_state": false}').
 
 Every measurement gets a fresh stack, database and JAX compilation cache, so no count
 profits from compiles an earlier one paid for. The designs are the same for every count
@@ -44,9 +47,10 @@ def _gpu_count() -> int:
         return 0
 
 
-def worker_load(database_url: str, run_id: str) -> dict[str, dict]:
+def worker_load(database_url: str, run_id: str, per_design: dict[int, float] | None = None) -> dict[str, dict]:
     """Per worker: evaluations finished and busy seconds (dispatch to finish: a worker
-    is sent an evaluation only when it has a free slot, so that is time in a slot)."""
+    is sent an evaluation only when it has a free slot, so that is time in a slot).
+    `per_design`, if given, is filled with each design row's seconds in a slot."""
     from sqlalchemy import select
 
     from shared.db.engine import make_engine, make_session_factory
@@ -56,16 +60,20 @@ def worker_load(database_url: str, run_id: str) -> dict[str, dict]:
     out: dict[str, dict] = {}
     with make_session_factory(engine)() as s:
         rows = s.execute(
-            select(Evaluation.worker, Evaluation.status, Evaluation.dispatched_at, Evaluation.finished_at)
+            select(Evaluation.worker, Evaluation.status, Evaluation.dispatched_at, Evaluation.finished_at,
+                   Evaluation.design_row)
             .where(Evaluation.run_id == run_id)
         ).all()  # fmt: skip
     engine.dispose()
-    for worker, status, dispatched, finished in rows:
+    for worker, status, dispatched, finished, design_row in rows:
         w = out.setdefault(worker or "-", {"evaluations": 0, "ok": 0, "busy_s": 0.0})
         w["evaluations"] += 1
         w["ok"] += status == "done"
         if dispatched is not None and finished is not None:
-            w["busy_s"] = round(w["busy_s"] + (finished - dispatched).total_seconds(), 1)
+            seconds = (finished - dispatched).total_seconds()
+            w["busy_s"] = round(w["busy_s"] + seconds, 1)
+            if per_design is not None:
+                per_design[design_row] = round(seconds, 1)
     return out
 
 
@@ -83,6 +91,15 @@ def _generation(g: dict) -> dict:
             **{k: stats[k] for k in keep if k in stats}}  # fmt: skip
 
 
+def _design(d: dict, slot_seconds: dict[int, float]) -> dict:
+    """One design from `GET /v1/runs/{id}/designs`: what it was, what it scored, where
+    and how long it was evaluated."""
+    ev = d.get("evaluation") or {}
+    return {"generation": d["generation"], "slot": d["slot"], "status": d["status"], "fitness": d["fitness"],
+            "reused_from": d["reused_from"], "worker": ev.get("worker"), "slot_s": slot_seconds.get(d["id"]),
+            "text": d["text"]}  # fmt: skip
+
+
 def measure(args, gpus: int, slots: int, work: Path) -> dict:
     db = f"sqlite:///{work / 'run.db'}"
     cache = work / "jax-cache"  # `robomorph serve` migrates the fresh database itself
@@ -93,8 +110,11 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
                       "generations": args.generations, "k": min(3, args.population),
                       "seed": args.seed},
     }  # fmt: skip
+    overrides = dict(args.sim_overrides)
     if args.evaluator == "synthetic" and args.synthetic_seconds:
-        body["sim_overrides"] = {"synthetic_seconds": args.synthetic_seconds}
+        overrides["synthetic_seconds"] = args.synthetic_seconds
+    if overrides:
+        body["sim_overrides"] = overrides
     with Stack(db, args.redis_url, work, redis_server=args.redis_server,
                env={"ROBOMORPH_JAX_CACHE": str(cache)}) as stack:  # fmt: skip
         stack.start_generate(concurrency=4)
@@ -107,17 +127,20 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
         wall = time.monotonic() - t0
         run = stack.http.get(f"/v1/runs/{run_id}").json()
         generations = [_generation(g) for g in stack.http.get(f"/v1/runs/{run_id}/generations").json()]
-    workers = worker_load(db, run_id)
+        listed = stack.http.get(f"/v1/runs/{run_id}/designs").json()["items"]
+    slot_seconds: dict[int, float] = {}
+    workers = worker_load(db, run_id, slot_seconds)
+    designs = [_design(d, slot_seconds) for d in listed]
     evaluated = sum(w["evaluations"] for w in workers.values())
     busy = [w["busy_s"] for w in workers.values()]
-    designs = args.population * len(generations)
     row = {
         "gpus": gpus, "slots": slots, "status": status, "wall_s": round(wall, 1),
-        "evaluations": evaluated, "designs": designs, "generations": generations,
-        "designs_per_hour": round(3600 * designs / wall, 1),
+        "evaluations": evaluated, "designs": len(designs), "generations": generations,
+        "designs_per_hour": round(3600 * len(designs) / wall, 1),
         "gpu_s_per_design": round(wall * gpus / max(1, evaluated), 1),
         "best_fitness": run.get("best_fitness"), "workers": workers,
         "load_balance": round(min(busy) / max(busy), 3) if busy and max(busy) > 0 else None,
+        "design_list": designs,
     }  # fmt: skip
     print(f"  {gpus} GPU(s) × {slots} slot(s): {status} in {wall:.1f}s, {row['designs_per_hour']} designs/h, "
           f"{row['gpu_s_per_design']} GPU-s/design, balance {row['load_balance']}, "
@@ -138,6 +161,7 @@ def main() -> None:
     ap.add_argument("--evaluator", default="simulation", choices=["simulation", "synthetic"])
     ap.add_argument("--synthetic-seconds", type=float, default=0.0, help="synthetic: seconds per design")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sim-overrides", type=json.loads, default={}, help="JSON: the run's sim_overrides")
     ap.add_argument("--redis-url", default=None, help="default: start --redis-server")
     ap.add_argument("--redis-server", default="redis-server", help="binary started when no --redis-url")
     ap.add_argument("--time-limit", type=float, default=540)

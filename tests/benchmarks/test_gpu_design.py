@@ -114,10 +114,12 @@ def test_generation_benchmark_through_the_service(tmp_path):
 
 
 def test_generation_benchmark_runs_a_short_evolution(tmp_path):
-    """--generations: several generations through the service, each one's figures kept."""
+    """--generations: several generations through the service, each one's figures and
+    every design kept; --sim-overrides reaches the run."""
     out = tmp_path / "evo.json"
     cmd = [sys.executable, "benchmarks/generation.py", "--gpus", "1", "--slots", "2",
            "--population", "4", "--generations", "3", "--evaluator", "synthetic",
+           "--sim-overrides", '{"synthetic_seconds": 0.3}',
            "--controller", "mppi", "--preset", "smoke", "--out", str(out),
            "--redis-url", "redis://127.0.0.1:6379/13"]  # fmt: skip
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
@@ -129,3 +131,9 @@ def test_generation_benchmark_runs_a_short_evolution(tmp_path):
     assert all(g["status"] == "done" and g["wall_s"] is not None for g in gens)
     best = [g["best_fitness"] for g in gens]
     assert all(b is not None for b in best) and best == sorted(best)  # Q's best never falls
+    designs = row["design_list"]
+    assert len(designs) == 12 and all(d["text"] for d in designs)
+    assert max(d["fitness"] for d in designs if d["fitness"] is not None) == row["best_fitness"]
+    evaluated = [d for d in designs if d["status"] == "evaluated" and d["reused_from"] is None]
+    assert len(evaluated) == row["evaluations"]
+    assert all(d["worker"] == "gpu0" and d["slot_s"] >= 0.3 for d in evaluated)  # the override ran
