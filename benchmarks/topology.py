@@ -16,7 +16,6 @@ the largest groups; `--out` writes the same as JSON. CPU only (MuJoCo, no JAX).
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import random
 import sys
@@ -27,28 +26,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.panel import load_panel  # noqa: E402
 
-# MjModel fields that MJX keeps as static numpy structure (MJX_BRAX.md §3.4) plus sizes.
-STATIC_FIELDS = (
-    "body_parentid", "jnt_type", "jnt_bodyid", "geom_type", "geom_bodyid", "geom_contype",
-    "geom_conaffinity", "geom_condim", "actuator_trntype", "actuator_dyntype",
-    "actuator_gaintype", "actuator_biastype", "actuator_trnid",
-)  # fmt: skip
-SIZES = ("nq", "nv", "nu", "nbody", "ngeom")
-
 
 def topology(design, terrain: str = "flat") -> str:
     """A short hash of the design's static model structure on `terrain`."""
-    import mujoco
-    import numpy as np
+    from shared.compiler.topology import design_topology
 
-    from shared.compiler import CompileOptions, compile_design
-
-    m = mujoco.MjModel.from_xml_string(compile_design(design, terrain, CompileOptions(self_collisions=False)))
-    h = hashlib.sha1()
-    for name in SIZES + STATIC_FIELDS:
-        h.update(name.encode())
-        h.update(np.ascontiguousarray(getattr(m, name)).tobytes())
-    return h.hexdigest()[:12]
+    return design_topology(design, terrain)
 
 
 def summary(signatures: list[str]) -> dict:

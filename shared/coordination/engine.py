@@ -105,13 +105,15 @@ def generate_proposal(payload: dict, *, generator=None) -> dict:
             "cost_usd": proposal.cost_usd,
         }
     if proposal.design_text is not None and proposal.error_code is None:
-        problem = compile_problem(proposal.design_text, config)
+        problem, topology = compile_check(proposal.design_text, config)
         if problem is not None:
             out["error_code"], out["error_message"] = problem
-        elif config.pictures:
-            picture = design_picture(proposal.design_text, config)
-            if picture is not None:
-                out["picture_b64"] = picture
+        else:
+            out["topology"] = topology  # None without MuJoCo: no grouping for dispatch
+            if config.pictures:
+                picture = design_picture(proposal.design_text, config)
+                if picture is not None:
+                    out["picture_b64"] = picture
     return out
 
 
@@ -151,9 +153,10 @@ def design_picture(text: str, config: RunConfig) -> str | None:
     return base64.b64encode(png).decode()
 
 
-def compile_problem(text: str, config: RunConfig) -> tuple[str, str] | None:
+def compile_check(text: str, config: RunConfig) -> tuple[tuple[str, str] | None, str | None]:
     """The paper's "corrupted XML" check: the design must compile and load in MuJoCo.
-    Returns (code, message) or None. Without MuJoCo installed only the XML is built."""
+    Returns ((code, message) or None, the loaded model's topology key or None). Without
+    MuJoCo installed only the XML is built (and there is no topology)."""
     try:
         design = parse_design(text)
         validate_design(design, load_grammar(config.grammar))
@@ -162,16 +165,18 @@ def compile_problem(text: str, config: RunConfig) -> tuple[str, str] | None:
 
         xml = compile_design(design, config.terrain, CompileOptions(self_collisions=True))
     except RoboMorphError as exc:
-        return exc.code, exc.one_line()
+        return (exc.code, exc.one_line()), None
     try:
         import mujoco
     except ImportError:
-        return None
+        return None, None
     try:
-        mujoco.MjModel.from_xml_string(xml)
+        model = mujoco.MjModel.from_xml_string(xml)
     except Exception as exc:  # MuJoCo's compiler error text
-        return "model_rejected", f"MuJoCo rejects the compiled design: {exc}"
-    return None
+        return ("model_rejected", f"MuJoCo rejects the compiled design: {exc}"), None
+    from shared.compiler.topology import model_topology
+
+    return None, model_topology(model)
 
 
 @dataclass(frozen=True)

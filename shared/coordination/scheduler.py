@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import base64
 import binascii
+import re
 import uuid
+from collections import Counter
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any
@@ -297,6 +299,7 @@ def record_proposal(
         row.error_code, row.error_message = checked.error_code, _clip(checked.error_message, 5000)
         return _maybe_advance(s, run, row.generation, now=now)
     row.design_id, row.plan = checked.design_id, checked.plan
+    row.topology = _topology_key(proposal.get("topology"))
     if not config.evolution.reevaluate_duplicates:
         # The same design evaluated earlier, or being evaluated now (a repeat within the
         # generation): reuse it. A repeat of one in flight gets its fitness (or failure)
@@ -371,32 +374,73 @@ def live_workers(s: Session, *, now: datetime, timers: Timers = Timers()) -> lis
     return [w for w in workers if _aware(w.last_heartbeat) >= cutoff]
 
 
+DISPATCH_WINDOW = 512  # queued evaluations (oldest first) one dispatch orders and picks from
+_TOPOLOGY_KEY = re.compile(r"^[0-9a-f]{1,32}$")
+
+
+def _topology_key(value: Any) -> str | None:
+    """A proposal's topology key (`shared.compiler.topology`), or None if it has none or
+    it is not one: the key only orders dispatch, so a bad one is dropped, not an error."""
+    return value if isinstance(value, str) and _TOPOLOGY_KEY.match(value) else None
+
+
+def topology_order(queued: list[tuple[Any, str, str | None]], in_flight: Counter) -> list[Any]:
+    """`queued` items (item, run id, topology; oldest first) in dispatch order: each
+    item's rank is how many of its run's evaluations of its topology are ahead of it (in
+    flight, or queued before it), and items go by rank, then age. So a generation starts
+    one design per topology first, and the rest of a topology follow once its first has
+    compiled the programs they share (`SimConfig.model_in_state`) — while any other
+    work is waiting; no slot is left idle for it. Items without a topology rank 0."""
+    ahead = Counter(in_flight)
+    ranked = []
+    for age, (item, run_id, topology) in enumerate(queued):
+        rank = 0
+        if topology is not None:
+            rank = ahead[(run_id, topology)]
+            ahead[(run_id, topology)] += 1
+        ranked.append((rank, age, item))
+    return [item for _, _, item in sorted(ranked, key=lambda r: r[:2])]
+
+
 def dispatch_evaluations(s: Session, *, now: datetime, timers: Timers = Timers()) -> list[Task]:
-    """Send queued evaluations to workers with free slots (least loaded first)."""
+    """Send queued evaluations to workers with free slots (least loaded first), one
+    design per topology ahead of the rest (`topology_order`)."""
     workers = live_workers(s, now=now, timers=timers)
     if not workers:
         return []
+    active = (EvalStatus.DISPATCHED, EvalStatus.RUNNING)
     busy = dict(
         s.execute(
             select(Evaluation.worker, func.count())
-            .where(Evaluation.status.in_((EvalStatus.DISPATCHED, EvalStatus.RUNNING)))
+            .where(Evaluation.status.in_(active))
             .group_by(Evaluation.worker)
         ).all()
     )
     free = {w.name: w.slots - busy.get(w.name, 0) for w in workers}
-    if sum(max(0, f) for f in free.values()) <= 0:
+    n_free = sum(max(0, f) for f in free.values())
+    if n_free <= 0:
         return []
-    queued = s.scalars(
-        select(Evaluation)
+    queued = s.execute(
+        select(Evaluation, DesignRow.topology)
         .join(Run, Run.id == Evaluation.run_id)
+        .join(DesignRow, DesignRow.id == Evaluation.design_row)
         .where(Evaluation.status == EvalStatus.QUEUED, Run.status == RunStatus.RUNNING)
         .order_by(Evaluation.id)
-        .limit(sum(max(0, f) for f in free.values()))
-        .with_for_update(skip_locked=True)
+        .limit(DISPATCH_WINDOW)
+        .with_for_update(of=Evaluation, skip_locked=True)
     ).all()
+    in_flight = Counter(
+        (run_id, topology)
+        for run_id, topology in s.execute(
+            select(Evaluation.run_id, DesignRow.topology)
+            .join(DesignRow, DesignRow.id == Evaluation.design_row)
+            .where(Evaluation.status.in_(active), DesignRow.topology.is_not(None))
+        )
+    )
+    ordered = topology_order([(ev, ev.run_id, topology) for ev, topology in queued], in_flight)
     by_name = {w.name: w for w in workers}
     tasks: list[Task] = []
-    for ev in queued:
+    for ev in ordered[:n_free]:
         name = max(free, key=lambda n: (free[n], n))
         if free[name] <= 0:
             break

@@ -312,3 +312,48 @@ def test_concurrent_proposals_lose_no_llm_usage(sessions, clock):
         run = s.get(Run, run_id)
         assert (run.prompt_tokens, run.completion_tokens) == (400, 40)
         assert abs(run.cost_usd - 0.04) < 1e-9
+
+
+def test_topology_order_puts_one_design_per_topology_first():
+    from collections import Counter
+
+    queued = [(i, "r", t) for i, t in enumerate("AABBAC")] + [(6, "r", None), (7, "other", "A")]
+    # nothing in flight: the first of A, B, C (and the keyless, and the other run's A) first
+    assert scheduler.topology_order(queued, Counter()) == [0, 2, 5, 6, 7, 1, 3, 4]
+    # one of run r's A already running: r's queued As wait behind the rest
+    assert scheduler.topology_order(queued, Counter({("r", "A"): 1})) == [2, 5, 6, 7, 0, 3, 1, 4]
+
+
+def test_dispatch_starts_one_design_per_topology_first(sessions, clock):
+    """Designs carry their topology from the generate side; with two free slots and
+    queued designs of topologies A, A, B, B (oldest first), A and B go first."""
+    run_id, tasks = start(sessions, clock, config(population=4, generations=1))
+    recorded = []
+    for task, topology in zip(tasks, ["aaaa", "aaaa", "bbbb", "bbbb"], strict=True):
+        payload = tx(sessions, lambda s, t=task: scheduler.generate_payload(s, t.design_row, t.attempt, now=clock()))
+        proposal = generate_proposal(payload)
+        assert len(proposal["topology"]) == 16  # the real key, from the loaded MuJoCo model
+        recorded += tx(sessions, lambda s, t=task, p=dict(proposal, topology=topology):
+                       scheduler.record_proposal(s, t.design_row, t.attempt, p, now=clock()))  # fmt: skip
+    assert recorded == []  # no worker yet: all four wait in the database
+    add_worker(sessions, clock, slots=2)
+    sent = tx(sessions, lambda s: scheduler.dispatch_evaluations(s, now=clock(), timers=TIMERS))
+    with sessions() as s:
+        topology_of = {ev.id: row.topology for ev, row in s.execute(
+            select(Evaluation, DesignRow).join(DesignRow, DesignRow.id == Evaluation.design_row)
+            .where(Evaluation.run_id == run_id))}  # fmt: skip
+    assert sorted(topology_of[t.evaluation] for t in sent) == ["aaaa", "bbbb"]
+    drive(sessions, clock, sent)
+    with sessions() as s:
+        assert s.get(Run, run_id).status == "completed"
+
+
+def test_a_malformed_topology_key_is_dropped_not_stored(sessions, clock):
+    run_id, tasks = start(sessions, clock, config(population=1, generations=1))
+    (task,) = tasks
+    payload = tx(sessions, lambda s: scheduler.generate_payload(s, task.design_row, task.attempt, now=clock()))
+    proposal = dict(generate_proposal(payload), topology="'; DROP TABLE designs; --")
+    tx(sessions, lambda s: scheduler.record_proposal(s, task.design_row, task.attempt, proposal, now=clock()))
+    with sessions() as s:
+        (row,) = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id)).all()
+        assert row.status == "evaluating" and row.topology is None
