@@ -84,9 +84,10 @@ class SimConfig(_Frozen):
     min_head_height_ratio: float = Field(0.25, ge=0)  # unhealthy below this × rest height
     # the MJX model as an argument of the compiled training and fitness programs rather
     # than constants in them: designs of one topology share programs through JAX's
-    # persistent cache (shared.sim.env, "Where the model lives"). Off until its effect on
-    # training speed is measured on a GPU (docs/benchmarks.md).
-    model_in_state: bool = False
+    # persistent cache (shared.sim.env, "Where the model lives"). On an H100 the first
+    # design of a topology compiles and trains as with the model baked in, later ones
+    # compile 2.4x shorter (docs/benchmarks.md, session 5); False restores the old programs.
+    model_in_state: bool = True
 
     # learning (sac, ppo): the paper's budget and networks
     num_timesteps: int = Field(1_000_000, gt=0)
