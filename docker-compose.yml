@@ -22,7 +22,7 @@ x-gpu-worker: &gpu-worker
   environment:
     <<: *common-env
     OPENAI_API_KEY: ${OPENAI_API_KEY:-}
-    JAX_COMPILATION_CACHE_DIR: /cache/jax
+    ROBOMORPH_JAX_CACHE: /cache/jax  # shared by the host's GPU workers: same-topology designs reuse programs
     XLA_FLAGS: --xla_gpu_triton_gemm_any=true --xla_gpu_autotune_level=0  # docs/benchmarks.md
   volumes:
     - jax-cache:/cache/jax

@@ -59,4 +59,8 @@ def test_one_gpu_worker_per_gpu(resolved):
         cmd = svc["command"]
         assert cmd[:3] == ["robomorph", "worker", "gpu"] and cmd[cmd.index("--name") + 1] == name
         assert svc["init"] is True and svc["environment"]["ROBOMORPH_ENV"] == "production"
+        # the compilation cache the evaluator uses (shared.sim.runtime) is the shared volume
+        cache = svc["environment"]["ROBOMORPH_JAX_CACHE"]
+        targets = [v["target"] if isinstance(v, dict) else v.split(":")[1] for v in svc["volumes"]]
+        assert cache in targets
     assert sorted(ids) == ["0", "1"]
