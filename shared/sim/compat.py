@@ -16,8 +16,16 @@ cache and compiles the 1000-step rollout again (MJX_BRAX.md §3.1 (b); `generate
 also places the `Evaluator`'s first donated state on the mesh, so every evaluation reuses
 one executable.
 
-This is the one module that patches a third-party library; delete it once brax ships a
-release without `device_put_replicated`.
+brax's evaluator also resets its envs inside the rollout program, so with
+`SimConfig.model_in_state` that program still held the design as constants and compiled
+again for every design of a topology (the largest program left: 23.6 s on an H100).
+When the eval env can reset with a design given to it (`design_from`, our shared-design
+vmap wrapper), `install()` rebuilds the `Evaluator`'s rollout to reset with the design
+carried in the donated state (`info["env"]`): an argument, as in training. Same
+function, same donation; only where the design's arrays come from changes.
+
+This is the one module that patches a third-party library; delete the first two shims
+once brax ships a release without `device_put_replicated`.
 """
 
 from __future__ import annotations
@@ -51,33 +59,44 @@ def device_put_replicated(x: Any, devices: Sequence[jax.Device]) -> Any:
     return jax.tree.map(put, x)
 
 
-def _evaluator_state_on_mesh() -> None:
-    """Wrap `brax.training.acting.Evaluator.__init__` so that its first donated state has
-    the sharding of every later one (see the module docstring). One local device only:
-    that is how workers run (one process per GPU); with several, brax is left as it is."""
+def _patch_evaluator() -> None:
+    """Wrap `brax.training.acting.Evaluator.__init__`: (a) with our
+    `device_put_replicated` active and one local device (how workers run: one process
+    per GPU), its first donated state gets the sharding of every later one; (b) with an
+    eval env that has `design_from`, its rollout takes the design from the donated
+    state (see the module docstring). Idempotent."""
     from brax.training import acting
 
     init = acting.Evaluator.__init__
     if getattr(init, "__robomorph_shim__", False):
         return
 
-    def __init__(self, *args, **kwargs):
-        init(self, *args, **kwargs)
+    def __init__(self, eval_env, *args, **kwargs):
+        init(self, eval_env, *args, **kwargs)
         devices = jax.local_devices()
-        if len(devices) == 1:
+        if getattr(jax.device_put_replicated, "__robomorph_shim__", False) and len(devices) == 1:
             on_mesh = NamedSharding(_pmap_mesh(devices), P())
             self._eval_state_to_donate = jax.device_put(self._eval_state_to_donate, on_mesh)
+        design_from = getattr(eval_env, "design_from", None)
+        if design_from is not None and "env" in self._eval_state_to_donate.info:
+            unroll = self._generate_eval_unroll.__wrapped__  # brax's function, not yet traced
+
+            def generate_eval_unroll(donated, policy_params, key):
+                with design_from(donated.info["env"]):
+                    return unroll(donated, policy_params, key)
+
+            self._generate_eval_unroll = jax.jit(generate_eval_unroll, donate_argnums=(0,), keep_unused=True)
 
     __init__.__robomorph_shim__ = True  # type: ignore[attr-defined]
     acting.Evaluator.__init__ = __init__
 
 
 def install() -> bool:
-    """Install the shims if this jax lacks `device_put_replicated`. Returns True when the
-    shim is (now) the active implementation. Idempotent."""
-    if hasattr(jax, "device_put_replicated"):
-        return getattr(jax.device_put_replicated, "__robomorph_shim__", False)
-    device_put_replicated.__robomorph_shim__ = True  # type: ignore[attr-defined]
-    jax.device_put_replicated = device_put_replicated  # type: ignore[attr-defined]
-    _evaluator_state_on_mesh()
-    return True
+    """Install the shims: `device_put_replicated` if this jax lacks it, and the
+    `Evaluator` patch. Returns True when our `device_put_replicated` is (now) the active
+    implementation. Idempotent."""
+    if not hasattr(jax, "device_put_replicated"):
+        device_put_replicated.__robomorph_shim__ = True  # type: ignore[attr-defined]
+        jax.device_put_replicated = device_put_replicated  # type: ignore[attr-defined]
+    _patch_evaluator()
+    return getattr(jax.device_put_replicated, "__robomorph_shim__", False)

@@ -26,15 +26,17 @@ kinematics pass after the step, so they belong to the new state. A non-finite st
 reward 0 and a zeroed observation (so NaN never reaches a replay buffer) and ends the
 episode.
 
-Where the model lives (`model_in_state`). By default the `mjx.Model` and the design's own
+Where the model lives (`model_in_state`; `SimConfig` turns it on, the class's own default
+is off). Off, the `mjx.Model` and the design's own
 numbers (rest pose, head offset, height threshold) are attributes, so every program brax
 compiles holds them as constants: two designs that differ only in link lengths or joint
 axes compile everything again (MJX_BRAX.md §3). With `model_in_state=True` they travel in
 `State.info["env"]` (an `EnvParams`), which brax's training programs take as an argument
 like the rest of the env state; designs of one topology (same static structure) then
 lower to the same programs, and JAX's persistent cache serves the second one. Only
-`reset` (and what calls it inside one program, e.g. brax's evaluator) still bakes them
-in. A batch of envs shares one copy: `vmap_env` maps every part of the state over the
+`reset` still bakes them in, and what calls it inside one program: brax's initial reset;
+brax's evaluator rollout resets with the design from its donated state instead
+(`shared.sim.compat`). A batch of envs shares one copy: `vmap_env` maps every part of the state over the
 batch except `info["env"]` (brax's own `VmapWrapper` would copy the model into every env;
 `shared.sim.controllers._brax` wraps with ours). XLA cannot fold the model's values into
 the physics any more, so floats differ in the last bits from the default programs.

@@ -103,7 +103,7 @@ def test_a_design_of_the_same_topology_reuses_the_compiled_program(tmp_path):
     assert second["loads"] >= 1  # served by the persistent cache
     assert second["returns"] != first["returns"]  # ... and run with the second design's numbers
 
-    _, baked = _probe(False, tmp_path / "baked")  # the default: the model is in the program
+    _, baked = _probe(False, tmp_path / "baked")  # model_in_state off: the model is in the program
     assert baked["compiles"] >= 1 and baked["loads"] == 0
 
 
@@ -125,9 +125,10 @@ print(json.dumps(out))
 
 @pytest.mark.slow
 def test_sac_training_of_a_same_topology_design_compiles_only_what_resets(tmp_path):
-    """Through brax's SAC trainer: the second design's training and fitness programs come
-    from the cache; what still compiles is what calls `reset` inside one program (the
-    initial pmapped reset and brax's evaluator), which holds the model as constants."""
+    """Through brax's SAC trainer: the second design's training, evaluator and fitness
+    programs come from the cache; what still compiles is the small programs that only
+    reset (brax's initial pmapped reset, the evaluator's first state), which hold the
+    model as constants."""
     designs = [[_xml(t), compile_design(parse_design(t), "flat", CompileOptions(self_collisions=True))]
                for t in (LONG, SHORT)]  # fmt: skip
     env = {**os.environ, "ROBOMORPH_JAX_CACHE": str(tmp_path), "PYTHONPATH": str(REPO)}
@@ -136,5 +137,6 @@ def test_sac_training_of_a_same_topology_design_compiles_only_what_resets(tmp_pa
     assert r.returncode == 0, r.stderr[-3000:]
     first, second = json.loads(r.stdout.strip().splitlines()[-1])
     assert "jit(rollouts)" in first and "jit(rollouts)" not in second
-    assert sum(first.values()) >= 5 and set(second) <= {"jit(_fun)", "jit(reset)", "jit(generate_eval_unroll)"}
+    assert "jit(generate_eval_unroll)" in first and "jit(generate_eval_unroll)" not in second
+    assert sum(first.values()) >= 5 and set(second) <= {"jit(_fun)", "jit(reset)"}
     assert second.get("jit(_fun)", 0) < first["jit(_fun)"]  # the training programs were loaded

@@ -4,9 +4,11 @@ Private module: not a controller."""
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import jax
 import numpy as np
@@ -37,14 +39,29 @@ def make_envs(task: Task) -> tuple[LocomotionEnv, LocomotionEnv]:
 
 
 class _SharedDesignVmap(Wrapper):
-    """brax's `VmapWrapper`, but the batch shares one copy of the design (`vmap_env`)."""
+    """brax's `VmapWrapper`, but the batch shares one copy of the design (`vmap_env`).
+
+    `reset` resets with this env's design, which a program that calls it holds as
+    constants; inside `design_from(params)` it resets with `params` instead, so a
+    program traced there takes the design as an argument. brax's `Evaluator` is rebuilt
+    that way (`shared.sim.compat`), so its rollout too is one program per topology."""
 
     def __init__(self, env: LocomotionEnv) -> None:
         super().__init__(env)
         self._reset, self._step = vmap_env(env)
+        self._design: contextvars.ContextVar = contextvars.ContextVar("design", default=None)
+
+    @contextlib.contextmanager
+    def design_from(self, params) -> Iterator[None]:
+        token = self._design.set(params)
+        try:
+            yield
+        finally:
+            self._design.reset(token)
 
     def reset(self, rng: jax.Array) -> State:
-        return self._reset(self.env.params, rng)
+        params = self._design.get()
+        return self._reset(self.env.params if params is None else params, rng)
 
     def step(self, state: State, action: jax.Array) -> State:
         return self._step(state, action)
