@@ -25,13 +25,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.panel import load_panel  # noqa: E402
-
-
-def topology(design, terrain: str = "flat") -> str:
-    """A short hash of the design's static model structure on `terrain`."""
-    from shared.compiler.topology import design_topology
-
-    return design_topology(design, terrain)
+from shared.compiler.topology import design_topology as topology  # noqa: E402  (the dispatcher's key)
 
 
 def summary(signatures: list[str]) -> dict:
