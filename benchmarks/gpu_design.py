@@ -267,6 +267,9 @@ def main() -> None:
         previous = json.loads(args.resume.read_text())
         if previous.get("variants") != args.variants or previous.get("presets") != args.presets:
             sys.exit(f"--resume: {args.resume} was made with other presets or variants")
+        other = {c["slots"] for c in previous.get("calls", [])} - {args.slots}
+        if other:  # a slot sweep's passes must not mix in one file
+            sys.exit(f"--resume: {args.resume} ran with --slots {sorted(other)}, this is --slots {args.slots}")
     report = {"mode": "batch" if args.panel else "single", "controller": args.controller,
               "presets": args.presets, "variants": args.variants, "seeds": args.seeds,
               "designs": [d.name for d in designs], "device": device_name(), "host": host_info(),

@@ -61,6 +61,12 @@ def test_resume_refuses_a_file_made_with_other_settings(tmp_path):
     r = _bench("--designs", "sampled-1", "--resume", str(out))
     assert r.returncode != 0 and "other presets or variants" in r.stderr
 
+    # a slot sweep keeps one file per slot count: a pass of 2 slots cannot continue one of 4
+    calls = [{"slots": 4, "jobs": 1, "wall_s": 1.0}]
+    out.write_text(json.dumps({"presets": ["smoke"], "variants": [{}], "results": [], "calls": calls}))
+    r = _bench("--designs", "sampled-1", "--resume", str(out))
+    assert r.returncode != 0 and "--slots [4]" in r.stderr
+
 
 def test_also_adds_repeat_trainings_after_the_panel_jobs(tmp_path):
     out = tmp_path / "bench.json"
