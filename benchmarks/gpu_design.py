@@ -22,7 +22,9 @@ keeps that file's finished jobs (same presets, variants and device) and runs the
 A job is (design, variant, preset, seed); `--variant` is a JSON object of simulation
 overrides (any `SimConfig` field, or `section.field`). Reported: every job's timings and
 fitness, the wall time, designs per hour and GPU-seconds per design (wall × GPUs / jobs).
-Designs come from the saved panel (`benchmarks/panel.json`, see `benchmarks/panel.py`).
+Designs come from the saved panel (`benchmarks/panel.json`, see `benchmarks/panel.py`),
+or from another file in its format (`--designs-file benchmarks/evolved.json`: our own
+runs' best designs).
 Every result carries the device name and library versions.
 """
 
@@ -40,7 +42,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.host import host_info  # noqa: E402
-from benchmarks.panel import PanelDesign, load_panel  # noqa: E402
+from benchmarks.panel import PANEL_FILE, PanelDesign, load_panel  # noqa: E402
 
 
 def xmls(design: PanelDesign, terrain: str | None = None) -> tuple[str, str]:
@@ -226,6 +228,8 @@ def main() -> None:
     ap.add_argument("--design", default="robogrammar-flat", help="a panel design (single mode)")
     ap.add_argument("--panel", action="store_true", help="batch mode over the panel")
     ap.add_argument("--designs", default="", help="comma-separated panel names (batch; default all)")
+    ap.add_argument("--designs-file", type=Path, default=PANEL_FILE, metavar="JSON",
+                    help="designs in the panel's format (e.g. benchmarks/evolved.json); default the panel")  # fmt: skip
     ap.add_argument("--slots", type=int, default=1, help="warm evaluator processes (batch)")
     ap.add_argument("--gpus", type=int, default=1, help="GPUs the slots share (for GPU-s/design)")
     ap.add_argument("--terrain", default=None, help="override every design's terrain")
@@ -246,7 +250,7 @@ def main() -> None:
     args.seeds = [int(s) for s in args.seeds.split(",") if s]
     args.variants = [json.loads(v) for v in args.variant] or [{}]
 
-    panel = {d.name: d for d in load_panel()}
+    panel = {d.name: d for d in load_panel(args.designs_file)}
     names = [n for n in args.designs.split(",") if n] if args.panel else [args.design]
     unknown = [n for n in names if n not in panel]
     if unknown:

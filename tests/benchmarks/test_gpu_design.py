@@ -143,3 +143,15 @@ def test_generation_benchmark_runs_a_short_evolution(tmp_path):
     evaluated = [d for d in designs if d["status"] == "evaluated" and d["reused_from"] is None]
     assert len(evaluated) == row["evaluations"]
     assert all(d["worker"] == "gpu0" and d["slot_s"] >= 0.3 for d in evaluated)  # the override ran
+
+
+def test_designs_file_runs_our_own_best_designs(tmp_path):
+    out = tmp_path / "bench.json"
+    r = _bench("--designs-file", "benchmarks/evolved.json", "--designs", "evolved-mpc-flat",
+               "--slots", "1", "--out", str(out))  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    [row] = json.loads(out.read_text())["results"]
+    assert row["design"] == "evolved-mpc-flat" and row["status"] == "ok"
+
+    r = _bench("--designs-file", "benchmarks/evolved.json", "--designs", "sampled-1")
+    assert r.returncode != 0 and "unknown panel design" in r.stderr and "evolved-mpc-flat" in r.stderr
