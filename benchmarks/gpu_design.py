@@ -250,7 +250,10 @@ def main() -> None:
     args.seeds = [int(s) for s in args.seeds.split(",") if s]
     args.variants = [json.loads(v) for v in args.variant] or [{}]
 
-    panel = {d.name: d for d in load_panel(args.designs_file)}
+    try:
+        panel = {d.name: d for d in load_panel(args.designs_file)}
+    except (OSError, ValueError, KeyError, TypeError) as e:  # missing, not JSON, not the format, stale ids
+        sys.exit(f"--designs-file {args.designs_file}: {type(e).__name__}: {e}")
     names = [n for n in args.designs.split(",") if n] if args.panel else [args.design]
     unknown = [n for n in names if n not in panel]
     if unknown:
@@ -276,7 +279,8 @@ def main() -> None:
             sys.exit(f"--resume: {args.resume} ran with --slots {sorted(other)}, this is --slots {args.slots}")
     report = {"mode": "batch" if args.panel else "single", "controller": args.controller,
               "presets": args.presets, "variants": args.variants, "seeds": args.seeds,
-              "designs": [d.name for d in designs], "device": device_name(), "host": host_info(),
+              "designs": [d.name for d in designs], "designs_file": str(args.designs_file),
+              "device": device_name(), "host": host_info(),
               "versions": versions(),
               "results": []}  # fmt: skip
     if previous is not None:  # keep what finished; failed jobs run again

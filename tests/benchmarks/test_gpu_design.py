@@ -150,8 +150,18 @@ def test_designs_file_runs_our_own_best_designs(tmp_path):
     r = _bench("--designs-file", "benchmarks/evolved.json", "--designs", "evolved-mpc-flat",
                "--slots", "1", "--out", str(out))  # fmt: skip
     assert r.returncode == 0, r.stderr[-2000:]
-    [row] = json.loads(out.read_text())["results"]
+    report = json.loads(out.read_text())
+    [row] = report["results"]
     assert row["design"] == "evolved-mpc-flat" and row["status"] == "ok"
+    assert report["designs_file"] == "benchmarks/evolved.json"
 
     r = _bench("--designs-file", "benchmarks/evolved.json", "--designs", "sampled-1")
     assert r.returncode != 0 and "unknown panel design" in r.stderr and "evolved-mpc-flat" in r.stderr
+
+    bad = tmp_path / "designs.json"
+    for text in ("not json", '{"designs": [{"name": "x"}]}'):
+        bad.write_text(text)
+        r = _bench("--designs-file", str(bad))
+        assert r.returncode != 0 and f"--designs-file {bad}:" in r.stderr and "Traceback" not in r.stderr
+    r = _bench("--designs-file", str(tmp_path / "missing.json"))
+    assert r.returncode != 0 and "FileNotFoundError" in r.stderr and "Traceback" not in r.stderr
