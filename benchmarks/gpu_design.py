@@ -18,7 +18,8 @@ them (`workers.evaluator`, the same code the Celery task uses; JAX memory not pr
 (e.g. repeat trainings of a few designs in the same call as the rest of the panel).
 
 A batch longer than one device call can be spread over several: `--resume EARLIER.json`
-keeps that file's finished jobs (same presets, variants and device) and runs the rest.
+keeps that file's finished jobs (same presets, variants, device and slot count) and runs
+the rest.
 A job is (design, variant, preset, seed); `--variant` is a JSON object of simulation
 overrides (any `SimConfig` field, or `section.field`). Reported: every job's timings and
 fitness, the wall time, designs per hour and GPU-seconds per design (wall × GPUs / jobs).
