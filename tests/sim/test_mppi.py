@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from shared.sim.config import MPPIConfig
-from shared.sim.controllers.mppi import FIR, mppi_update, sample_plans
+from shared.sim.controllers._mppi_planner import FIR, mppi_update, sample_plans
 from shared.sim.model import load_model
 from shared.sim.native import NativeEnv, NativeRollouts
 from tests.sim.designs import design_xml

@@ -9,7 +9,7 @@ import numpy as np
 from mujoco import mjx
 
 from shared.sim import compat
-from shared.sim.controllers.mppi import run_episode
+from shared.sim.controllers._mppi_planner import run_episode
 from shared.sim.env import LocomotionEnv, put_model, quat_to_mat
 from shared.sim.model import LoadedModel
 from shared.sim.result import Trajectory
