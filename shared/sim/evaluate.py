@@ -43,7 +43,25 @@ def evaluate_xml(
 ) -> EvaluationResult:
     """Fitness of one design. `progress_fn(event)` gets dicts with phase, env_steps,
     total_env_steps, reward, elapsed_s and eta_s. `cache_dir`: see
-    `runtime.enable_compilation_cache`."""
+    `runtime.enable_compilation_cache`. The design's compiled programs are dropped from
+    memory when it returns (`runtime.release_programs`), so a process can evaluate
+    designs without end."""
+    try:
+        return _evaluate(train_xml, eval_xml, config, seed=seed, progress_fn=progress_fn,
+                         cache_dir=cache_dir)  # fmt: skip
+    finally:
+        runtime.release_programs()
+
+
+def _evaluate(
+    train_xml: str,
+    eval_xml: str,
+    config: SimConfig,
+    *,
+    seed: int,
+    progress_fn: Callable[[dict], None] | None,
+    cache_dir: str | os.PathLike | None,
+) -> EvaluationResult:
     started = time.monotonic()
     runtime.enable_compilation_cache(cache_dir)
     compile0 = runtime.compile_seconds()

@@ -106,6 +106,23 @@ def cache_loads_by_program() -> dict[str, tuple[float, int]]:
         return {name: (t, n) for name, (t, n) in _loads_by_program.items()}
 
 
+def release_programs() -> None:
+    """Drop every compiled program this process holds in memory (JAX's caches), and
+    the objects that kept them.
+
+    Each design compiles (or loads from the persistent cache) its own executables, and
+    JAX keeps them all: in a process that evaluates design after design that grows by
+    about 1,600–4,400 memory mappings a training on a CPU until the kernel's limit
+    (`vm.max_map_count`, 65,530 by default) stops LLVM (`Unable to allocate section
+    memory`): an embedded run at the `fast` preset on a CPU died so in its 15th training.
+    The persistent cache
+    keeps the programs for the next design of the same topology."""
+    import gc
+
+    jax.clear_caches()
+    gc.collect()
+
+
 def device_name() -> str:
     d = jax.devices()[0]
     kind = getattr(d, "device_kind", "") or d.platform

@@ -117,26 +117,45 @@ for train_xml, eval_xml in json.loads(sys.stdin.read()):
     before = rt.compile_by_program()
     res = evaluate_xml(train_xml, eval_xml, preset("smoke", model_in_state=True), seed=0)
     assert res.status == "ok", res.failure
-    out.append({k: n - before.get(k, (0, 0))[1] for k, (_, n) in rt.compile_by_program().items()
-                if n > before.get(k, (0, 0))[1]})
+    out.append({"compiled": {k: n - before.get(k, (0, 0))[1] for k, (_, n) in rt.compile_by_program().items()
+                             if n > before.get(k, (0, 0))[1]},
+                "maps": sum(1 for _ in open("/proc/self/maps"))})  # memory mappings held after it
 print(json.dumps(out))
 """
 
 
+@pytest.fixture(scope="module")
+def two_trainings(tmp_path_factory) -> list[dict]:
+    """The long-link design's SAC training (smoke preset), then the short-link one's, in
+    one fresh process with its own persistent cache: what each compiled, and the
+    process's memory mappings after each."""
+    designs = [[_xml(t), compile_design(parse_design(t), "flat", CompileOptions(self_collisions=True))]
+               for t in (LONG, SHORT)]  # fmt: skip
+    env = {**os.environ, "ROBOMORPH_JAX_CACHE": str(tmp_path_factory.mktemp("cache")), "PYTHONPATH": str(REPO)}
+    r = subprocess.run([sys.executable, "-c", TRAIN_PROBE], cwd=REPO, env=env, input=json.dumps(designs),
+                       capture_output=True, text=True, timeout=900)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
 @pytest.mark.slow
-def test_sac_training_of_a_same_topology_design_compiles_only_what_resets(tmp_path):
+def test_sac_training_of_a_same_topology_design_compiles_only_what_resets(two_trainings):
     """Through brax's SAC trainer: the second design's training, evaluator and fitness
     programs come from the cache; what still compiles is the small programs that only
     reset (brax's initial pmapped reset, the evaluator's first state), which hold the
     model as constants."""
-    designs = [[_xml(t), compile_design(parse_design(t), "flat", CompileOptions(self_collisions=True))]
-               for t in (LONG, SHORT)]  # fmt: skip
-    env = {**os.environ, "ROBOMORPH_JAX_CACHE": str(tmp_path), "PYTHONPATH": str(REPO)}
-    r = subprocess.run([sys.executable, "-c", TRAIN_PROBE], cwd=REPO, env=env, input=json.dumps(designs),
-                       capture_output=True, text=True, timeout=900)  # fmt: skip
-    assert r.returncode == 0, r.stderr[-3000:]
-    first, second = json.loads(r.stdout.strip().splitlines()[-1])
+    first, second = (e["compiled"] for e in two_trainings)
     assert "jit(rollouts)" in first and "jit(rollouts)" not in second
     assert "jit(generate_eval_unroll)" in first and "jit(generate_eval_unroll)" not in second
     assert sum(first.values()) >= 5 and set(second) <= {"jit(_fun)", "jit(reset)"}
     assert second.get("jit(_fun)", 0) < first["jit(_fun)"]  # the training programs were loaded
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="counts Linux memory mappings")
+def test_an_evaluation_leaves_no_compiled_programs_in_memory(two_trainings):
+    """A process that evaluates design after design must not grow: JAX keeps every
+    executable it compiles or loads, about 1,600 memory mappings per smoke training on a
+    CPU, until the kernel's per-process limit stops LLVM. `evaluate_xml` drops them."""
+    first, second = (e["maps"] for e in two_trainings)
+    assert second - first < 400, (first, second)
