@@ -112,7 +112,7 @@ def release_programs() -> None:
 
     Each design compiles (or loads from the persistent cache) its own executables, and
     JAX keeps them all: in a process that evaluates design after design that grows by
-    about 1,600–4,400 memory mappings a training on a CPU until the kernel's limit
+    about 1,500–4,400 memory mappings a training on a CPU until the kernel's limit
     (`vm.max_map_count`, 65,530 by default) stops LLVM (`Unable to allocate section
     memory`): an embedded run at the `fast` preset on a CPU died so in its 15th training.
     The persistent cache

@@ -155,7 +155,7 @@ def test_sac_training_of_a_same_topology_design_compiles_only_what_resets(two_tr
 @pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="counts Linux memory mappings")
 def test_an_evaluation_leaves_no_compiled_programs_in_memory(two_trainings):
     """A process that evaluates design after design must not grow: JAX keeps every
-    executable it compiles or loads, about 1,600 memory mappings per smoke training on a
+    executable it compiles or loads, about 1,500 memory mappings per smoke training on a
     CPU, until the kernel's per-process limit stops LLVM. `evaluate_xml` drops them."""
     first, second = (e["maps"] for e in two_trainings)
     assert second - first < 400, (first, second)
