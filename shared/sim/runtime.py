@@ -7,6 +7,7 @@ This is the impure shell of the package: it reads one environment variable
 
 from __future__ import annotations
 
+import gc
 import os
 import threading
 from importlib import metadata
@@ -115,10 +116,7 @@ def release_programs() -> None:
     about 1,500–4,400 memory mappings a training on a CPU until the kernel's limit
     (`vm.max_map_count`, 65,530 by default) stops LLVM (`Unable to allocate section
     memory`): an embedded run at the `fast` preset on a CPU died so in its 15th training.
-    The persistent cache
-    keeps the programs for the next design of the same topology."""
-    import gc
-
+    The persistent cache keeps the programs for the next design of the same topology."""
     jax.clear_caches()
     gc.collect()
 
