@@ -14,6 +14,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from shared.errors import NotFoundError
+from shared.sim.registry import controller_names
 
 
 class _Frozen(BaseModel):
@@ -126,8 +127,6 @@ class SimConfig(_Frozen):
     @field_validator("controller")
     @classmethod
     def _known_controller(cls, name: str) -> str:
-        from shared.sim.controllers import controller_names
-
         names = controller_names()
         if name not in names:
             raise ValueError(f"unknown controller {name!r}; valid: {', '.join(names)}")

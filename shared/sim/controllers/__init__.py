@@ -9,16 +9,12 @@ not import the modules (so no JAX is imported by config validation).
 from __future__ import annotations
 
 import importlib
-import pkgutil
 
 from shared.errors import NotFoundError
+from shared.sim.registry import controller_names
 from shared.sim.task import Controller
 
-
-def controller_names() -> tuple[str, ...]:
-    return tuple(
-        sorted(m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_"))
-    )
+__all__ = ["controller_names", "get_controller"]
 
 
 def get_controller(name: str) -> Controller:
