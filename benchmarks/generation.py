@@ -16,8 +16,22 @@ design (generation, slot, status, fitness, text, worker, seconds in a slot) unde
 `design_list`, so the best ones outlive the machine. `--sim-overrides JSON` is passed as the
 run's `sim_overrides` (e.g. '{"model_in_state": false}').
 
+A run longer than one device call: `--state DIR` keeps the run's database and a ledger
+(`run.json`: the run id, its request, each call's figures) in DIR, and a later call given
+the same DIR continues that run instead of submitting one — the coordinator resumes it
+from the database, the sweeper re-sends what the old broker held. `--drain-at S` stops the
+call at S seconds the way an operator takes a GPU worker away: SIGTERM, the worker's
+evaluations finish and are recorded, it takes nothing new; what is left waits in the
+database for the next call. Copy DIR back between calls (it is small; the JAX cache is
+not in it: `--jax-cache` puts that where a warm machine keeps it).
+
+    python benchmarks/generation.py --slots 10 --population 10 --generations 3 --preset paper \
+        --state $OUT/state --drain-at 300 --jax-cache /tmp/jaxcache ...     # then, with the
+    python benchmarks/generation.py ... --state state-from-last-call ...      # same arguments
+
 Every measurement gets a fresh stack, database and JAX compilation cache, so no count
-profits from compiles an earlier one paid for. The designs are the same for every count
+profits from compiles an earlier one paid for (a `--state` run's later calls keep its
+database, and with `--jax-cache` the cache). The designs are the same for every count
 (generator and seed fixed). `--evaluator synthetic` runs the machinery without physics
 (the test uses it on a CPU).
 """
@@ -36,7 +50,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.host import host_info  # noqa: E402
-from benchmarks.stack import Stack  # noqa: E402
+from benchmarks.stack import TERMINAL, Stack  # noqa: E402
 
 
 def _gpu_count() -> int:
@@ -101,8 +115,9 @@ def _design(d: dict, slot_seconds: dict[int, float]) -> dict:
 
 
 def measure(args, gpus: int, slots: int, work: Path) -> dict:
-    db = f"sqlite:///{work / 'run.db'}"
-    cache = work / "jax-cache"  # `robomorph serve` migrates the fresh database itself
+    home = args.state or work  # --state: the database and the ledger outlive the call
+    db = f"sqlite:///{home / 'run.db'}"
+    cache = args.jax_cache or work / "jax-cache"  # `robomorph serve` migrates a fresh database
     body = {
         "terrain": args.terrain, "controller": args.controller, "preset": args.preset,
         "evaluator": args.evaluator, "pictures": False, "videos": False,
@@ -115,15 +130,28 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
         overrides["synthetic_seconds"] = args.synthetic_seconds
     if overrides:
         body["sim_overrides"] = overrides
+    ledger_file = home / "run.json"
+    ledger = json.loads(ledger_file.read_text()) if ledger_file.exists() else None
+    if ledger is not None and (ledger["body"], ledger["gpus"], ledger["slots"]) != (body, gpus, slots):
+        sys.exit(f"--state: {home} holds a run made with other arguments: {ledger['body']}, "
+                 f"{ledger['gpus']} GPU(s) × {ledger['slots']} slot(s)")  # fmt: skip
     with Stack(db, args.redis_url, work, redis_server=args.redis_server,
                env={"ROBOMORPH_JAX_CACHE": str(cache)}) as stack:  # fmt: skip
         stack.start_generate(concurrency=4)
-        for i in range(gpus):
-            stack.start_gpu(f"gpu{i}", device=i, slots=slots)
+        gpu_names = [f"gpu{i}" for i in range(gpus)]
+        for i, name in enumerate(gpu_names):
+            stack.start_gpu(name, device=i, slots=slots)
         stack.wait_workers(gpus + 1)
         t0 = time.monotonic()
-        run_id = stack.submit(body)
-        status = stack.wait_run(run_id, args.time_limit)
+        if ledger is None:
+            ledger = {"run_id": stack.submit(body), "body": body, "gpus": gpus, "slots": slots, "calls": []}
+        run_id = ledger["run_id"]  # a continued run: the coordinator resumed it at start-up
+        status = stack.wait_run(run_id, args.drain_at or args.time_limit)
+        drained = None
+        if args.drain_at and status not in TERMINAL:
+            left = stack.drain(gpu_names, max(0.0, args.time_limit - (time.monotonic() - t0)))
+            drained = {"at_s": round(time.monotonic() - t0, 1), "not_exited": left}
+            status = stack.http.get(f"/v1/runs/{run_id}").json()["status"]
         wall = time.monotonic() - t0
         run = stack.http.get(f"/v1/runs/{run_id}").json()
         generations = [_generation(g) for g in stack.http.get(f"/v1/runs/{run_id}/generations").json()]
@@ -133,6 +161,12 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
     designs = [_design(d, slot_seconds) for d in listed]
     evaluated = sum(w["evaluations"] for w in workers.values())
     busy = [w["busy_s"] for w in workers.values()]
+    finished_before = sum(c["finished"] for c in ledger["calls"])
+    call = {"wall_s": round(wall, 1), "finished": len(slot_seconds) - finished_before,
+            "status": status, "drained": drained}  # fmt: skip
+    ledger["calls"].append(call)
+    if args.state:
+        ledger_file.write_text(json.dumps(ledger, indent=2))
     row = {
         "gpus": gpus, "slots": slots, "status": status, "wall_s": round(wall, 1),
         "evaluations": evaluated, "designs": len(designs), "generations": generations,
@@ -142,7 +176,14 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
         "load_balance": round(min(busy) / max(busy), 3) if busy and max(busy) > 0 else None,
         "design_list": designs,
     }  # fmt: skip
-    print(f"  {gpus} GPU(s) × {slots} slot(s): {status} in {wall:.1f}s, {row['designs_per_hour']} designs/h, "
+    if len(ledger["calls"]) > 1 or drained:  # one run over several calls: count per call
+        walls = sum(c["wall_s"] for c in ledger["calls"])
+        finished = sum(c["finished"] for c in ledger["calls"])
+        row.update(designs_per_hour=round(3600 * finished / walls, 1),
+                   gpu_s_per_design=round(walls * gpus / max(1, finished), 1),
+                   run_id=run_id, calls=ledger["calls"])  # fmt: skip
+    print(f"  {gpus} GPU(s) × {slots} slot(s): {status} in {wall:.1f}s (call {len(ledger['calls'])}, "
+          f"{call['finished']} evaluations finished), {row['designs_per_hour']} designs/h, "
           f"{row['gpu_s_per_design']} GPU-s/design, balance {row['load_balance']}, "
           f"per worker {[(k, v['evaluations'], v['busy_s']) for k, v in workers.items()]}", flush=True)  # fmt: skip
     return row
@@ -165,6 +206,12 @@ def main() -> None:
     ap.add_argument("--redis-url", default=None, help="default: start --redis-server")
     ap.add_argument("--redis-server", default="redis-server", help="binary started when no --redis-url")
     ap.add_argument("--time-limit", type=float, default=540)
+    ap.add_argument("--state", type=Path, default=None, metavar="DIR",
+                    help="keep the run's database and ledger in DIR; continue the run DIR holds")
+    ap.add_argument("--drain-at", type=float, default=0.0, metavar="S",
+                    help="at S seconds drain the GPU workers (running evaluations finish) and stop")
+    ap.add_argument("--jax-cache", type=Path, default=None, metavar="DIR",
+                    help="JAX compilation cache (default: a fresh one per measurement)")
     ap.add_argument("--logs", type=Path, default=None, help="a .tar.gz to keep every stack's logs in")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
@@ -172,6 +219,10 @@ def main() -> None:
     cards = _gpu_count()
     wanted = [int(g) for g in args.gpus.split(",") if g]
     counts = [g for g in wanted if cards == 0 or g <= cards]  # no cards: CPU workers, any count
+    if args.state is not None:
+        if len(counts) != 1 or "," in args.slots:
+            sys.exit("--state keeps one run: give one GPU count and one slot count")
+        args.state.mkdir(parents=True, exist_ok=True)
     report = {"cards": cards, "host": host_info(), "args": {k: str(v) for k, v in vars(args).items()}, "rows": []}
     print(f"{cards} card(s); measuring GPU counts {counts}", flush=True)
     logs = tarfile.open(args.logs, "w:gz") if args.logs else None  # one file: $OUT takes few

@@ -46,6 +46,7 @@ class Stack:
         free port for this stack."""
         self.log_dir = Path(log_dir)
         self.procs: list[subprocess.Popen] = []
+        self.named: dict[str, subprocess.Popen] = {}
         self.database_url = database_url
         self._redis_server = redis_server
         self.redis_url = redis_url
@@ -108,8 +109,10 @@ class Stack:
 
     def _spawn(self, name: str, cmd: list[str], env: dict[str, str] | None = None) -> None:
         log = open(self.log_dir / f"{name}.log", "ab")
-        self.procs.append(subprocess.Popen(cmd, cwd=ROOT, env=env or self.env, stdout=log,
-                                           stderr=subprocess.STDOUT, start_new_session=True))  # fmt: skip
+        proc = subprocess.Popen(cmd, cwd=ROOT, env=env or self.env, stdout=log,
+                                stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
+        self.procs.append(proc)
+        self.named[name] = proc
 
     @staticmethod
     def _wait(check, timeout: float, what: str) -> None:
@@ -132,6 +135,22 @@ class Stack:
     def start_gpu(self, name: str, *, device: int = 0, slots: int = 1, env: dict | None = None) -> None:
         self._spawn(name, [sys.executable, "-m", "shared.cli", "worker", "gpu", "--device", str(device),
                            "--slots", str(slots), "--name", name], env={**self.env, **(env or {})})  # fmt: skip
+
+    def drain(self, names: list[str], timeout: float) -> list[str]:
+        """SIGTERM to each named worker's main process: Celery's warm shutdown, so the
+        evaluations it runs finish and are reported while the coordinator is still up, and
+        it takes nothing new (it heartbeats `draining`). Waits up to `timeout` seconds in
+        all; returns the names that had not exited by then (stopped with the stack)."""
+        for name in names:
+            self.named[name].send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + timeout
+        left = []
+        for name in names:
+            try:
+                self.named[name].wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                left.append(name)
+        return left
 
     def wait_workers(self, count: int, timeout: float = 120) -> None:
         self._wait(lambda: len(self.http.get("/v1/workers").json()) >= count, timeout, f"{count} workers")

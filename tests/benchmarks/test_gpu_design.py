@@ -145,6 +145,43 @@ def test_generation_benchmark_runs_a_short_evolution(tmp_path):
     assert all(d["worker"] == "gpu0" and d["slot_s"] >= 0.3 for d in evaluated)  # the override ran
 
 
+def test_generation_benchmark_continues_a_drained_run_in_a_later_call(tmp_path):
+    """--state and --drain-at: the first call drains its GPU worker part-way (the running
+    evaluations finish, nothing new is taken) and leaves the run in the state folder; a
+    second call with the same arguments continues that run, not a new one, to the end.
+    Every design is evaluated once over the two calls, and the calls' counts add up."""
+    state = tmp_path / "state"
+    cmd = [sys.executable, "benchmarks/generation.py", "--gpus", "1", "--slots", "2",
+           "--population", "4", "--generations", "3", "--evaluator", "synthetic",
+           "--synthetic-seconds", "1.5", "--controller", "mppi", "--preset", "smoke",
+           "--redis-url", "redis://127.0.0.1:6379/12", "--state", str(state)]  # fmt: skip
+    first = subprocess.run([*cmd, "--drain-at", "2", "--out", str(tmp_path / "1.json")],
+                           cwd=ROOT, capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
+    [one] = json.loads((tmp_path / "1.json").read_text())["rows"]
+    assert one["status"] == "running"  # stopped part-way, by the drain
+    [call] = one["calls"]
+    assert call["drained"]["not_exited"] == []  # the worker finished what it ran and left
+    assert 0 < call["finished"] < 12
+    assert (state / "run.db").exists() and json.loads((state / "run.json").read_text())["run_id"] == one["run_id"]
+
+    other = subprocess.run([*cmd[:-2], "--state", str(state), "--population", "5"], cwd=ROOT,
+                           capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert other.returncode != 0 and "holds a run made with other arguments" in other.stderr
+
+    second = subprocess.run([*cmd, "--out", str(tmp_path / "2.json")],
+                            cwd=ROOT, capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert second.returncode == 0, second.stdout[-2000:] + second.stderr[-2000:]
+    [two] = json.loads((tmp_path / "2.json").read_text())["rows"]
+    assert two["status"] == "completed" and two["run_id"] == one["run_id"]
+    assert [g["number"] for g in two["generations"]] == [1, 2, 3]
+    assert len(two["calls"]) == 2 and two["calls"][0] == call
+    evaluated = [d for d in two["design_list"] if d["status"] == "evaluated" and d["reused_from"] is None]
+    assert len(two["design_list"]) == 12
+    assert sum(c["finished"] for c in two["calls"]) == len(evaluated) == two["evaluations"]
+    assert two["gpu_s_per_design"] > 0
+
+
 def test_designs_file_runs_our_own_best_designs(tmp_path):
     out = tmp_path / "bench.json"
     r = _bench("--designs-file", "benchmarks/evolved.json", "--designs", "evolved-mpc-flat",
