@@ -22,12 +22,13 @@ the same DIR continues that run instead of submitting one — the coordinator re
 from the database, the sweeper re-sends what the old broker held. `--drain-at S` stops the
 call at S seconds the way an operator takes a GPU worker away: SIGTERM, the worker's
 evaluations finish and are recorded, it takes nothing new; what is left waits in the
-database for the next call. Copy DIR back between calls (it is small; the JAX cache is
-not in it: `--jax-cache` puts that where a warm machine keeps it).
+database for the next call. Bring DIR back between calls (it is small; the JAX cache is
+not in it: `--jax-cache` puts that where a warm machine keeps it). On the device:
 
     python benchmarks/generation.py --slots 10 --population 10 --generations 3 --preset paper \
-        --state $OUT/state --drain-at 300 --jax-cache /tmp/jaxcache ...     # then, with the
-    python benchmarks/generation.py ... --state state-from-last-call ...      # same arguments
+        --state $OUT/state --drain-at 120 --jax-cache /tmp/jaxcache ...
+    # copy the returned state/ into the tree as .state/, carry it, and in the next call:
+    cp -r .state $OUT/state && python benchmarks/generation.py <the same arguments>
 
 Every measurement gets a fresh stack, database and JAX compilation cache, so no count
 profits from compiles an earlier one paid for (a `--state` run's later calls keep its
