@@ -45,8 +45,7 @@ class Stack:
         """`redis_url` None with `redis_server` (a redis-server binary): start one on a
         free port for this stack."""
         self.log_dir = Path(log_dir)
-        self.procs: list[subprocess.Popen] = []
-        self.named: dict[str, subprocess.Popen] = {}
+        self.procs: dict[str, subprocess.Popen] = {}  # by name, in start order
         self.database_url = database_url
         self._redis_server = redis_server
         self.redis_url = redis_url
@@ -73,12 +72,12 @@ class Stack:
 
     def __exit__(self, *exc: object) -> None:
         self.http.close()
-        for p in reversed(self.procs):
+        for p in reversed(self.procs.values()):
             try:
                 os.killpg(p.pid, signal.SIGTERM)
             except ProcessLookupError:
                 pass
-        for p in reversed(self.procs):
+        for p in reversed(self.procs.values()):
             try:
                 p.wait(timeout=30)
             except subprocess.TimeoutExpired:
@@ -108,11 +107,11 @@ class Stack:
         }  # fmt: skip
 
     def _spawn(self, name: str, cmd: list[str], env: dict[str, str] | None = None) -> None:
+        if name in self.procs:
+            raise ValueError(f"this stack already started a process named {name!r}")
         log = open(self.log_dir / f"{name}.log", "ab")
-        proc = subprocess.Popen(cmd, cwd=ROOT, env=env or self.env, stdout=log,
-                                stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
-        self.procs.append(proc)
-        self.named[name] = proc
+        self.procs[name] = subprocess.Popen(cmd, cwd=ROOT, env=env or self.env, stdout=log,
+                                            stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
 
     @staticmethod
     def _wait(check, timeout: float, what: str) -> None:
@@ -142,12 +141,12 @@ class Stack:
         it takes nothing new (it heartbeats `draining`). Waits up to `timeout` seconds in
         all; returns the names that had not exited by then (stopped with the stack)."""
         for name in names:
-            self.named[name].send_signal(signal.SIGTERM)
+            self.procs[name].send_signal(signal.SIGTERM)
         deadline = time.monotonic() + timeout
         left = []
         for name in names:
             try:
-                self.named[name].wait(timeout=max(0.0, deadline - time.monotonic()))
+                self.procs[name].wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 left.append(name)
         return left
