@@ -152,9 +152,9 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
         if args.drain_at and status not in TERMINAL:
             left = stack.drain(gpu_names, max(0.0, args.time_limit - (time.monotonic() - t0)))
             drained = {"at_s": round(time.monotonic() - t0, 1), "not_exited": left}
-            status = stack.http.get(f"/v1/runs/{run_id}").json()["status"]
         wall = time.monotonic() - t0
         run = stack.http.get(f"/v1/runs/{run_id}").json()
+        status = run["status"]  # after a drain: still running, in the database
         generations = [_generation(g) for g in stack.http.get(f"/v1/runs/{run_id}/generations").json()]
         listed = stack.http.get(f"/v1/runs/{run_id}/designs").json()["items"]
     slot_seconds: dict[int, float] = {}
