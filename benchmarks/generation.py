@@ -54,12 +54,14 @@ from benchmarks.host import host_info  # noqa: E402
 from benchmarks.stack import TERMINAL, Stack  # noqa: E402
 
 
-def _gpu_count() -> int:
+def _gpu_names() -> list[str]:
+    """The cards of this host by name (none where there is no nvidia-smi)."""
     try:
-        out = subprocess.run(["nvidia-smi", "-L"], capture_output=True, text=True, timeout=30)
-        return sum(1 for line in out.stdout.splitlines() if line.startswith("GPU "))
+        out = subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"],
+                             capture_output=True, text=True, timeout=30)  # fmt: skip
     except (OSError, subprocess.SubprocessError):
-        return 0
+        return []
+    return [line.strip() for line in out.stdout.splitlines() if line.strip()] if out.returncode == 0 else []
 
 
 def worker_load(database_url: str, run_id: str, per_design: dict[int, float] | None = None) -> dict[str, dict]:
@@ -164,7 +166,8 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
     busy = [w["busy_s"] for w in workers.values()]
     finished_before = sum(c["finished"] for c in ledger["calls"])
     call = {"wall_s": round(wall, 1), "finished": len(slot_seconds) - finished_before,
-            "status": status, "drained": drained}  # fmt: skip
+            "status": status, "drained": drained,
+            "cards": args.card_names, "host": host_info()}  # a run's calls may land on other machines  # fmt: skip
     ledger["calls"].append(call)
     if args.state:
         ledger_file.write_text(json.dumps(ledger, indent=2))
@@ -217,14 +220,15 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
 
-    cards = _gpu_count()
+    args.card_names = _gpu_names()
+    cards = len(args.card_names)
     wanted = [int(g) for g in args.gpus.split(",") if g]
     counts = [g for g in wanted if cards == 0 or g <= cards]  # no cards: CPU workers, any count
     if args.state is not None:
         if len(counts) != 1 or "," in args.slots:
             sys.exit("--state keeps one run: give one GPU count and one slot count")
         args.state.mkdir(parents=True, exist_ok=True)
-    report = {"cards": cards, "host": host_info(), "args": {k: str(v) for k, v in vars(args).items()}, "rows": []}
+    report = {"cards": cards, "card_names": args.card_names, "host": host_info(), "args": {k: str(v) for k, v in vars(args).items() if k != "card_names"}, "rows": []}
     print(f"{cards} card(s); measuring GPU counts {counts}", flush=True)
     logs = tarfile.open(args.logs, "w:gz") if args.logs else None  # one file: $OUT takes few
     try:

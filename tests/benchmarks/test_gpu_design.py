@@ -163,6 +163,7 @@ def test_generation_benchmark_continues_a_drained_run_in_a_later_call(tmp_path):
     [call] = one["calls"]
     assert call["drained"]["not_exited"] == []  # the worker finished what it ran and left
     assert 0 < call["finished"] < 12
+    assert call["cards"] == [] and call["host"]["cpus"] > 0  # which machine each call ran on (no cards here)
     assert (state / "run.db").exists() and json.loads((state / "run.json").read_text())["run_id"] == one["run_id"]
 
     other = subprocess.run([*cmd[:-2], "--state", str(state), "--population", "5"], cwd=ROOT,
