@@ -153,9 +153,9 @@ def test_generation_benchmark_continues_a_drained_run_in_a_later_call(tmp_path):
     state = tmp_path / "state"
     cmd = [sys.executable, "benchmarks/generation.py", "--gpus", "1", "--slots", "2",
            "--population", "4", "--generations", "3", "--evaluator", "synthetic",
-           "--synthetic-seconds", "1.5", "--controller", "mppi", "--preset", "smoke",
+           "--synthetic-seconds", "3", "--controller", "mppi", "--preset", "smoke",
            "--redis-url", "redis://127.0.0.1:6379/12", "--state", str(state)]  # fmt: skip
-    first = subprocess.run([*cmd, "--drain-at", "2", "--out", str(tmp_path / "1.json")],
+    first = subprocess.run([*cmd, "--drain-at", "6", "--out", str(tmp_path / "1.json")],
                            cwd=ROOT, capture_output=True, text=True, timeout=600)  # fmt: skip
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
     [one] = json.loads((tmp_path / "1.json").read_text())["rows"]
