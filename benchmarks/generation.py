@@ -165,9 +165,9 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
     evaluated = sum(w["evaluations"] for w in workers.values())
     busy = [w["busy_s"] for w in workers.values()]
     finished_before = sum(c["finished"] for c in ledger["calls"])
+    # the machine too: one run's calls may land on different cards and hosts
     call = {"wall_s": round(wall, 1), "finished": len(slot_seconds) - finished_before,
-            "status": status, "drained": drained,
-            "cards": args.card_names, "host": host_info()}  # a run's calls may land on other machines  # fmt: skip
+            "status": status, "drained": drained, "cards": args.card_names, "host": host_info()}  # fmt: skip
     ledger["calls"].append(call)
     if args.state:
         ledger_file.write_text(json.dumps(ledger, indent=2))
@@ -228,7 +228,8 @@ def main() -> None:
         if len(counts) != 1 or "," in args.slots:
             sys.exit("--state keeps one run: give one GPU count and one slot count")
         args.state.mkdir(parents=True, exist_ok=True)
-    report = {"cards": cards, "card_names": args.card_names, "host": host_info(), "args": {k: str(v) for k, v in vars(args).items() if k != "card_names"}, "rows": []}
+    given = {k: str(v) for k, v in vars(args).items() if k != "card_names"}
+    report = {"cards": cards, "card_names": args.card_names, "host": host_info(), "args": given, "rows": []}
     print(f"{cards} card(s); measuring GPU counts {counts}", flush=True)
     logs = tarfile.open(args.logs, "w:gz") if args.logs else None  # one file: $OUT takes few
     try:
