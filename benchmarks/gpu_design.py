@@ -35,6 +35,7 @@ import argparse
 import json
 import os
 import queue
+import signal
 import sys
 import threading
 import time
@@ -166,6 +167,29 @@ def batch(args, designs: list[PanelDesign], report: dict) -> None:
                 jobs.put((d, name, v, seed, {"design_text": d.text, "config": config, "seed": seed}))
     total = jobs.qsize()
     lock = threading.Lock()
+    # This call's entry is in the file from the start and kept current, so a call killed at
+    # its limit (SIGKILL: up to its last finished job; SIGTERM: up to the signal) still
+    # counts its card time when a --resume call sums the calls.
+    this = {"jobs": 0, "ok": 0, "left": total, "slots": args.slots, "gpus": args.gpus,
+            "wall_s": 0.0, "designs_per_hour": None, "gpu_s_per_design": None,
+            "cut": True, "host": report["host"]}  # fmt: skip
+    report.setdefault("calls", []).append(this)
+
+    def tally() -> None:
+        wall = time.perf_counter() - t0
+        ran = len(report["results"]) - kept
+        this.update(jobs=ran, ok=sum(1 for r in report["results"][kept:] if r["status"] == "ok"),
+                    left=total - ran, wall_s=round(wall, 1),
+                    designs_per_hour=round(3600 * ran / wall, 1) if ran else None,
+                    gpu_s_per_design=round(wall * args.gpus / ran, 1) if ran else None)  # fmt: skip
+
+    def on_term(signum, frame) -> None:  # `timeout` at the end of a device call
+        if lock.acquire(timeout=10):
+            tally()
+            _save(args, report)
+        print(f"batch: stopped by signal {signum} after {this['wall_s']}s, {this['jobs']} job(s) "
+              f"finished; this call is recorded as cut", flush=True)  # fmt: skip
+        os._exit(128 + signum)  # the evaluator processes die with this one
 
     def slot(i: int) -> None:
         proc = EvaluatorProcess()
@@ -185,43 +209,43 @@ def batch(args, designs: list[PanelDesign], report: dict) -> None:
                 with lock:
                     report["results"].append(row)
                     _print_row(row)
+                    tally()
                     _save(args, report)
         finally:
             proc.close()
 
     t0 = time.perf_counter()
+    signal.signal(signal.SIGTERM, on_term)
     threads = [threading.Thread(target=slot, args=(i,)) for i in range(min(args.slots, total))]
     for th in threads:
         th.start()
     for th in threads:
         th.join()
-    wall = time.perf_counter() - t0
-    ran = len(report["results"]) - kept  # fewer than `total` when --deadline stopped it
-    ok = sum(1 for r in report["results"][kept:] if r["status"] == "ok")
-    if ran == 0:
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    tally()  # fewer than `total` jobs when --deadline stopped it
+    this["cut"] = False
+    if this["jobs"] == 0:
+        report["calls"].remove(this)
         print("batch: nothing left to run" if total == 0 else "batch: no job ran", flush=True)
         return
-    this = {
-        "jobs": ran, "ok": ok, "left": total - ran, "slots": args.slots, "gpus": args.gpus,
-        "wall_s": round(wall, 1), "designs_per_hour": round(3600 * ran / wall, 1),
-        "gpu_s_per_design": round(wall * args.gpus / ran, 1), "host": report["host"],
-    }  # fmt: skip
     report["batch"] = this
-    report.setdefault("calls", []).append(this)
-    print(f"batch: {ran} jobs ({ok} ok, {total - ran} left) through {args.slots} slot(s) in {wall:.1f}s: "
-          f"{this['designs_per_hour']} designs/h, {this['gpu_s_per_design']} GPU-s/design",
+    print(f"batch: {this['jobs']} jobs ({this['ok']} ok, {this['left']} left) through {args.slots} slot(s) "
+          f"in {this['wall_s']}s: {this['designs_per_hour']} designs/h, {this['gpu_s_per_design']} GPU-s/design",
           flush=True)  # fmt: skip
     if len(report["calls"]) > 1:  # a batch spread over several calls (--resume)
         jobs_all = sum(c["jobs"] for c in report["calls"])
-        wall_all = sum(c["wall_s"] for c in report["calls"])
+        wall_all = round(sum(c["wall_s"] for c in report["calls"]), 1)
         report["batch_total"] = {"jobs": jobs_all, "calls": len(report["calls"]), "wall_s": wall_all,
+                                 "cut_calls": sum(1 for c in report["calls"] if c.get("cut")),
                                  "gpu_s_per_design": round(wall_all * args.gpus / jobs_all, 1)}  # fmt: skip
         print(f"all calls: {report['batch_total']}", flush=True)
 
 
 def _save(args, report: dict) -> None:
-    if args.out:
-        args.out.write_text(json.dumps(report, indent=2, default=str))
+    if args.out:  # whole or not at all: a call killed mid-write keeps the previous file
+        part = args.out.with_name(args.out.name + ".part")
+        part.write_text(json.dumps(report, indent=2, default=str))
+        os.replace(part, args.out)
 
 
 def main() -> None:

@@ -3,8 +3,10 @@ compile): jobs go through real warm evaluator processes, results and throughput 
 written, and --resume runs only what is missing."""
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -53,6 +55,44 @@ def test_deadline_leaves_the_rest_for_a_resume_call(tmp_path):
     report = json.loads(out2.read_text())
     assert [r["design"] for r in report["results"]] == ["sampled-1", "sampled-5"]
     assert report["batch"]["left"] == 0 and report["batch_total"]["jobs"] == 2
+
+
+def test_a_call_killed_at_its_limit_still_counts_its_time(tmp_path):
+    """`timeout` ends a device call with SIGTERM: the finished jobs and the call's card time
+    stay in the file, marked cut, and a --resume call counts that time in the total."""
+    out = tmp_path / "bench.json"
+    cmd = [sys.executable, "benchmarks/gpu_design.py", "--panel", "--controller", "mppi",
+           "--presets", "smoke", "--slots", "1", "--designs", "sampled-1,sampled-5,sampled-7",
+           "--out", str(out)]  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None:
+            if out.exists() and len(json.loads(out.read_text() or "{}").get("results", [])) == 1:
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None, proc.stdout.read()[-2000:]
+        proc.send_signal(signal.SIGTERM)
+        log = proc.communicate(timeout=60)[0]
+    finally:
+        proc.kill()
+    assert proc.returncode == 128 + signal.SIGTERM, log[-2000:]
+    assert "recorded as cut" in log
+    report = json.loads(out.read_text())
+    [call] = report["calls"]
+    assert call["cut"] is True and call["jobs"] == 1 and call["left"] == 2 and call["slots"] == 1
+    first_wall = call["wall_s"]
+    assert first_wall >= report["results"][0]["finished_at_s"]  # counted to the signal
+
+    out2 = tmp_path / "bench2.json"
+    again = _bench("--designs", "sampled-1,sampled-5,sampled-7", "--slots", "1", "--out", str(out2),
+                   "--resume", str(out))  # fmt: skip
+    assert again.returncode == 0, again.stderr[-2000:]
+    report = json.loads(out2.read_text())
+    assert [c["cut"] for c in report["calls"]] == [True, False]
+    total = report["batch_total"]
+    assert total["jobs"] == 3 and total["cut_calls"] == 1
+    assert total["wall_s"] == round(first_wall + report["calls"][1]["wall_s"], 1)
 
 
 def test_resume_refuses_a_file_made_with_other_settings(tmp_path):
