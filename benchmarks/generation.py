@@ -51,6 +51,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.host import host_info  # noqa: E402
+from benchmarks.rollouts import rollout_lengths  # noqa: E402
 from benchmarks.stack import TERMINAL, Stack  # noqa: E402
 
 
@@ -94,6 +95,24 @@ def worker_load(database_url: str, run_id: str, per_design: dict[int, float] | N
     return out
 
 
+def design_lengths(database_url: str, run_id: str) -> dict[int, dict]:
+    """Per design row: how long its fitness rollouts lasted (`benchmarks.rollouts`), from
+    its finished evaluation's stored result."""
+    from sqlalchemy import select
+
+    from shared.db.engine import make_engine, make_session_factory
+    from shared.db.models import Evaluation
+
+    engine = make_engine(database_url)
+    with make_session_factory(engine)() as s:
+        rows = s.execute(
+            select(Evaluation.design_row, Evaluation.result)
+            .where(Evaluation.run_id == run_id, Evaluation.status == "done")
+        ).all()  # fmt: skip
+    engine.dispose()
+    return {row: lengths for row, result in rows if (lengths := rollout_lengths(result or {}))}
+
+
 def _generation(g: dict) -> dict:
     """One generation's figures from `GET /v1/runs/{id}/generations`."""
     from datetime import datetime
@@ -108,13 +127,13 @@ def _generation(g: dict) -> dict:
             **{k: stats[k] for k in keep if k in stats}}  # fmt: skip
 
 
-def _design(d: dict, slot_seconds: dict[int, float]) -> dict:
-    """One design from `GET /v1/runs/{id}/designs`: what it was, what it scored, where
-    and how long it was evaluated."""
+def _design(d: dict, slot_seconds: dict[int, float], lengths: dict[int, dict]) -> dict:
+    """One design from `GET /v1/runs/{id}/designs`: what it was, what it scored (and how
+    long its rollouts lasted), where and how long it was evaluated."""
     ev = d.get("evaluation") or {}
     return {"generation": d["generation"], "slot": d["slot"], "status": d["status"], "fitness": d["fitness"],
-            "reused_from": d["reused_from"], "worker": ev.get("worker"), "slot_s": slot_seconds.get(d["id"]),
-            "text": d["text"]}  # fmt: skip
+            "lengths": lengths.get(d["id"]), "reused_from": d["reused_from"], "worker": ev.get("worker"),
+            "slot_s": slot_seconds.get(d["id"]), "text": d["text"]}  # fmt: skip
 
 
 def measure(args, gpus: int, slots: int, work: Path) -> dict:
@@ -161,7 +180,8 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
         listed = stack.http.get(f"/v1/runs/{run_id}/designs").json()["items"]
     slot_seconds: dict[int, float] = {}
     workers = worker_load(db, run_id, slot_seconds)
-    designs = [_design(d, slot_seconds) for d in listed]
+    lengths = design_lengths(db, run_id)
+    designs = [_design(d, slot_seconds, lengths) for d in listed]
     evaluated = sum(w["evaluations"] for w in workers.values())
     busy = [w["busy_s"] for w in workers.values()]
     finished_before = sum(c["finished"] for c in ledger["calls"])

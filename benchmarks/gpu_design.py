@@ -45,6 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.host import host_info  # noqa: E402
 from benchmarks.panel import PANEL_FILE, PanelDesign, load_panel  # noqa: E402
+from benchmarks.rollouts import rollout_lengths  # noqa: E402
 
 
 def xmls(design: PanelDesign, terrain: str | None = None) -> tuple[str, str]:
@@ -99,7 +100,8 @@ def _row(res: dict, **keys) -> dict:
         **keys, "status": res.get("status"), "fitness": res.get("fitness"),
         "spread": rollouts.get("std"), "compile_s": t.get("xla_compile_s"),
         "train_s": t.get("train_s"), "eval_s": t.get("eval_s"), "total_s": t.get("total_s"),
-        "failure": res.get("failure"), "training_curve": res.get("training_curve"),
+        "failure": res.get("failure"), "lengths": rollout_lengths(res),
+        "training_curve": res.get("training_curve"),
     }  # fmt: skip
 
 
@@ -107,8 +109,10 @@ def _print_row(r: dict) -> None:
     def f(x, nd=1):
         return "-" if x is None else f"{x:.{nd}f}"
 
+    n = r.get("lengths")
+    ran = "" if not n else f" ({n['full_length']}/{n['rollouts']} rollouts to the end, median {n['median_length']} steps)"
     print(f"  {r['design']:20} {r['preset']:6} v{r['variant']} s{r['seed']} slot{r.get('slot', '-')}: "
-          f"{r['status']} fitness {f(r['fitness'], 4)} ± {f(r['spread'], 4)}; compile {f(r['compile_s'])}s "
+          f"{r['status']} fitness {f(r['fitness'], 4)} ± {f(r['spread'], 4)}{ran}; compile {f(r['compile_s'])}s "
           f"train {f(r['train_s'])}s eval {f(r['eval_s'])}s total {f(r['total_s'])}s", flush=True)  # fmt: skip
 
 

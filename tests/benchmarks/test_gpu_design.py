@@ -26,6 +26,9 @@ def test_batch_through_evaluator_slots_then_resume(tmp_path):
     assert report["device"] == "cpu" and report["designs"] == ["sampled-1"]
     [row] = report["results"]
     assert row["status"] == "ok" and row["fitness"] is not None and row["slot"] in (0, 1)
+    lengths = row["lengths"]  # how long the fitness rollouts lasted, beside the fitness
+    assert lengths["rollouts"] == 1 and lengths["episode_length"] > 0
+    assert 0 < lengths["median_length"] <= lengths["episode_length"] and lengths["full_length"] in (0, 1)
     assert report["batch"]["jobs"] == 1 and report["batch"]["gpu_s_per_design"] > 0
     assert report["host"]["cpus"] >= 1 and report["batch"]["host"] == report["host"]
 
@@ -93,6 +96,19 @@ def test_a_call_killed_at_its_limit_still_counts_its_time(tmp_path):
     total = report["batch_total"]
     assert total["jobs"] == 3 and total["cut_calls"] == 1
     assert total["wall_s"] == round(first_wall + report["calls"][1]["wall_s"], 1)
+
+
+def test_rollout_lengths_tell_a_dive_from_a_walk():
+    """Eq. 2 averages over each rollout's own length: a robot that falls forward in a few
+    steps scores like a fast walker. The lengths beside the fitness show which it was."""
+    from benchmarks.rollouts import rollout_lengths
+
+    config = {"episode_length": 1000}
+    dive = {"rollouts": {"lengths": [13, 14, 14, 1000]}, "config": config}
+    walk = {"rollouts": {"lengths": [1000, 1000, 1000, 1000]}, "config": config}
+    assert rollout_lengths(dive) == {"rollouts": 4, "full_length": 1, "median_length": 14.0, "episode_length": 1000}
+    assert rollout_lengths(walk)["full_length"] == 4
+    assert rollout_lengths({"status": "failed", "rollouts": None}) is None
 
 
 def test_resume_refuses_a_file_made_with_other_settings(tmp_path):
@@ -183,6 +199,30 @@ def test_generation_benchmark_runs_a_short_evolution(tmp_path):
     evaluated = [d for d in designs if d["status"] == "evaluated" and d["reused_from"] is None]
     assert len(evaluated) == row["evaluations"]
     assert all(d["worker"] == "gpu0" and d["slot_s"] >= 0.3 for d in evaluated)  # the override ran
+    assert all(d["lengths"] is None for d in evaluated)  # the synthetic evaluator runs no rollouts
+
+
+def test_design_lengths_read_from_a_stored_run(tmp_path):
+    """The `paper` evolution's stored results (benchmarks/runs/paper-flat-seed0): its best
+    fitness, 0.546 m/s, came from a policy that falls forward within ~14 control steps in
+    most rollouts; generation 3's 0.254 ran every rollout to the end."""
+    import shutil
+
+    from benchmarks.generation import design_lengths
+
+    db = tmp_path / "run.db"
+    shutil.copy(ROOT / "benchmarks/runs/paper-flat-seed0/run.db", db)
+    run_id = json.loads((ROOT / "benchmarks/runs/paper-flat-seed0/run.json").read_text())["run_id"]
+    lengths = design_lengths(f"sqlite:///{db}", run_id)
+    assert len(lengths) == 28  # every evaluation that ran (reused designs have none of their own)
+    import sqlite3
+
+    with sqlite3.connect(db) as c:
+        ranked = [row for (row,) in c.execute(
+            "SELECT design_row FROM evaluations WHERE status = 'done' ORDER BY fitness DESC")]  # fmt: skip
+    best, second = lengths[ranked[0]], lengths[ranked[1]]
+    assert best == {"rollouts": 128, "full_length": 7, "median_length": 14.0, "episode_length": 1000}
+    assert second["full_length"] == 128  # 0.254 m/s for the whole 20 s
 
 
 def test_generation_benchmark_continues_a_drained_run_in_a_later_call(tmp_path):
