@@ -24,6 +24,20 @@ app = typer.Typer(
 )
 
 
+FITNESS_HELP = (
+    "T_i in eq. 2: 'rollout' (the paper) divides each rollout by its own length, so a fall "
+    "scores the speed it had; 'episode' divides by the episode length, so a dive forward "
+    "scores little."
+)
+
+
+def fitness_per(value: str) -> str:
+    """The `--fitness` option's value, checked: `SimConfig.fitness_per`."""
+    if value not in ("rollout", "episode"):
+        raise RoboMorphError(f"--fitness must be 'rollout' or 'episode', not {value!r}", code="bad_arguments")
+    return value
+
+
 def _register() -> None:
     from shared.cli import design  # noqa: F401  (registers the `design` group)
 

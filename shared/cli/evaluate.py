@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from shared.cli import app
+from shared.cli import FITNESS_HELP, app, fitness_per
 from shared.errors import RoboMorphError
 
 
@@ -21,6 +21,7 @@ def evaluate(
     preset: Annotated[str, typer.Option(help="paper, fast or smoke.")] = "smoke",
     seed: Annotated[int, typer.Option(min=0, help="Training and evaluation seed.")] = 0,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the whole result as JSON.")] = None,
+    fitness: Annotated[str, typer.Option(help=FITNESS_HELP)] = "rollout",
 ) -> None:
     """Train a controller for a design and print its fitness with the spread over rollouts."""
     from shared.cli.design import load_design_file
@@ -48,7 +49,7 @@ def evaluate(
     from shared.sim.config import preset as make_preset
     from shared.sim.evaluate import evaluate_xml
 
-    config = make_preset(preset, controller=controller)
+    config = make_preset(preset, controller=controller, fitness_per=fitness_per(fitness))
     with Progress(
         TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:,.0f}/{task.total:,.0f} steps"),
         TextColumn("reward {task.fields[reward]}"), TimeElapsedColumn(), TimeRemainingColumn(),

@@ -14,7 +14,7 @@ from typing import Annotated
 
 import typer
 
-from shared.cli import app
+from shared.cli import FITNESS_HELP, app, fitness_per
 from shared.errors import RoboMorphError
 
 
@@ -63,6 +63,7 @@ def run(
     experiment: Annotated[
         str | None, typer.Option(help="Experiment label grouping the seeds.")
     ] = None,
+    fitness: Annotated[str, typer.Option(help=FITNESS_HELP)] = "rollout",
 ) -> None:
     """Run an evolution (the paper's Algorithm 1) on this machine."""
     from shared.coordination.embedded import EmbeddedRunner
@@ -104,6 +105,7 @@ def run(
             preset=preset,
             experiment=experiment,
             name=f"{terrain} {generator} seed {seed + i}",
+            sim_overrides={} if fitness_per(fitness) == "rollout" else {"fitness_per": fitness},
             evolution=EvolutionConfig(
                 generator=generator,
                 generations=generations,

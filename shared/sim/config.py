@@ -104,6 +104,12 @@ class SimConfig(_Frozen):
 
     # fitness (eq. 2)
     eval_rollouts: int = Field(128, gt=0)  # N
+    # T_i in eq. 2. "rollout" (the paper): each rollout's return over its own length, so a
+    # rollout that ends early (a fall) scores the speed it had until then, and a design that
+    # dives forward can outscore one that walks the whole episode. "episode": over
+    # `episode_length` for every rollout, so a fall stops the robot's progress but not the
+    # clock: the fitness is the distance covered per second of the whole episode.
+    fitness_per: Literal["rollout", "episode"] = "rollout"
     max_nonfinite_fraction: float = Field(0.0, ge=0, le=1)  # diverged rollouts tolerated
     time_limit_s: float = Field(3600.0, gt=0)  # whole evaluation; over it -> failed "timeout"
 

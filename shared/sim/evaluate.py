@@ -127,7 +127,8 @@ def _evaluate(
         log.exception("simulation failed unexpectedly")
         return failed("internal_error", text[:2000])
 
-    summary = summarize_rollouts(run.returns, run.lengths, run.nonfinite)
+    per_steps = config.episode_length if config.fitness_per == "episode" else None
+    summary = summarize_rollouts(run.returns, run.lengths, run.nonfinite, per_steps=per_steps)
     rollouts = Rollouts(
         lengths=summary.lengths,
         averages=summary.averages,

@@ -25,7 +25,7 @@ from shared.sim.env import LocomotionEnv, vmap_env
 @dataclass(frozen=True)
 class RolloutSummary:
     fitness: float
-    averages: tuple[float, ...]  # per rollout: return / own length
+    averages: tuple[float, ...]  # per rollout: return / own length (or / per_steps)
     lengths: tuple[int, ...]
     std: float
     min: float
@@ -34,14 +34,23 @@ class RolloutSummary:
 
 
 def summarize_rollouts(
-    returns: np.ndarray, lengths: np.ndarray, nonfinite: np.ndarray | None = None
+    returns: np.ndarray,
+    lengths: np.ndarray,
+    nonfinite: np.ndarray | None = None,
+    *,
+    per_steps: int | None = None,
 ) -> RolloutSummary:
     """Eq. 2 over the finite rollouts' per-step averages (diverged ones are counted, and
-    left out of the mean; `evaluate_xml` decides whether too many diverged)."""
+    left out of the mean; `evaluate_xml` decides whether too many diverged).
+
+    Each rollout's return is divided by its own length T_i, as in the paper, or, with
+    `per_steps`, by that many steps for every rollout (`SimConfig.fitness_per="episode"`:
+    the episode length, so a rollout that ended early is not scored as if it had gone on
+    at its last speed)."""
     returns = np.asarray(returns, dtype=np.float64)
     lengths = np.asarray(lengths, dtype=np.int64)
     bad = np.zeros(len(returns), bool) if nonfinite is None else np.asarray(nonfinite, bool)
-    averages = returns / np.maximum(lengths, 1)
+    averages = returns / (np.maximum(lengths, 1) if per_steps is None else per_steps)
     bad = bad | ~np.isfinite(averages)
     good = averages[~bad]
     if good.size == 0:

@@ -26,7 +26,8 @@ class Failure(_Frozen):
 
 
 class Rollouts(_Frozen):
-    """Eq. 2 rollouts: each one's length T_i and average reward (return / T_i)."""
+    """Eq. 2 rollouts: each one's length T_i and average reward (return / T_i, or
+    return / episode length where `SimConfig.fitness_per` is "episode")."""
 
     lengths: tuple[int, ...]
     averages: tuple[float, ...]

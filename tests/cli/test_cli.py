@@ -52,6 +52,8 @@ def test_design_tools_round_trip(tmp_path):
         (("design", "convert", "--rules", "0, 99"), None, b"out of range"),
         (("design", "compile", "-", "--terrain", "moon"), FROZEN.encode(), b"error"),
         (("evaluate", "--rules", "0, 7", "--controller", "mppi"), None, b"incomplete_derivation"),
+        (("evaluate", "--rules", FROZEN, "--fitness", "distance"), None, b"--fitness must be"),
+        (("run", "--fitness", "distance", "--generations", "1"), None, b"--fitness must be"),
     ],
 )
 def test_bad_input_is_one_line_and_non_zero(args, stdin, needle):
@@ -84,6 +86,28 @@ def test_evaluate_prints_fitness_with_spread(tmp_path):
     assert b"fitness" in out.stdout and b"\xc2\xb1" in out.stdout  # the ± spread
     data = json.loads(result.read_text())
     assert data["status"] == "ok" and data["timings"]["total_s"] > 0
+    assert data["config"]["fitness_per"] == "rollout"  # eq. 2 as the paper has it, unless asked
+
+
+def test_evaluate_and_run_take_the_fitness_per_episode(tmp_path):
+    result = tmp_path / "r.json"
+    out = robomorph("evaluate", "--rules", FROZEN, "--terrain", "flat", "--controller", "mppi",
+                    "--preset", "smoke", "--fitness", "episode", "--json", str(result))  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert json.loads(result.read_text())["config"]["fitness_per"] == "episode"
+
+    db = tmp_path / "run.db"
+    out = robomorph("run", "--generations", "1", "--population", "2", "--fitness", "episode", "--db", str(db))
+    assert out.returncode == 0, out.stderr
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(f"sqlite:///{db}")
+    with engine.connect() as conn:
+        [config] = conn.execute(text("SELECT config FROM runs")).scalars().all()
+        results = conn.execute(text("SELECT result FROM evaluations WHERE status = 'done'")).scalars().all()
+    engine.dispose()
+    assert json.loads(config)["sim_overrides"] == {"fitness_per": "episode"}
+    assert results and all(json.loads(r)["config"]["fitness_per"] == "episode" for r in results)
 
 
 def test_embedded_run_without_a_key_uses_the_offline_generator(tmp_path):

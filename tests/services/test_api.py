@@ -70,6 +70,7 @@ def test_mutating_endpoints_need_the_api_token(api):
         ("sim_overrides", {"no_such_setting": 1}),
         ("sim_overrides", {"sac.no_such_setting": 1}),
         ("sim_overrides", {"num_envs": 0}),
+        ("sim_overrides", {"fitness_per": "distance"}),
         ("evolution.k", 0),
         ("evolution.population", 0),
         ("evolution.population", 5000),

@@ -22,6 +22,12 @@ def test_fitness_is_the_mean_of_per_rollout_averages():
     assert s.lengths == (10, 1, 5) and s.nonfinite == 0
 
 
+def test_fitness_per_episode_divides_every_rollout_by_the_episode_length():
+    s = summarize_rollouts(np.array([10.0, 2.0, 0.0]), np.array([10, 1, 5]), per_steps=10)
+    assert s.averages == (1.0, 0.2, 0.0)  # the one-step rollout no longer scores 2.0
+    assert s.fitness == pytest.approx(0.4) and s.lengths == (10, 1, 5)
+
+
 def test_diverged_rollouts_are_counted_and_left_out():
     s = summarize_rollouts(
         np.array([1.0, np.nan, 3.0]), np.array([1, 1, 1]), np.array([False, True, False])
@@ -65,3 +71,31 @@ def test_robot_pushed_backward_scores_negative(walker):
     r = evaluate_xml(*pushed, preset("smoke", controller="zero"), seed=0)
     assert r.ok and r.fitness < -0.1
     assert max(r.rollouts.averages) < 0
+
+
+@pytest.mark.slow
+def test_a_fall_scores_its_speed_per_rollout_and_its_distance_per_episode(walker):
+    """A robot pushed forward (gravity tilted toward +x) that counts as fallen at once
+    (`min_head_height_ratio` above its head): per rollout (eq. 2, the paper) it scores the
+    speed of its one step; per episode that step's distance over the whole episode."""
+    tilt = 'gravity="6 0 -9.81"'
+
+    def push(xml: str) -> str:
+        if "gravity=" in xml:
+            return re.sub(r'gravity="[^"]*"', tilt, xml, count=1)
+        return xml.replace("<option ", f"<option {tilt} ", 1)
+
+    pushed = tuple(push(x) for x in walker)
+    config = dict(controller="zero", episode_length=50, min_head_height_ratio=10.0)
+    per_rollout = evaluate_xml(*pushed, preset("smoke", **config), seed=0)
+    per_episode = evaluate_xml(*pushed, preset("smoke", fitness_per="episode", **config), seed=0)
+    assert per_rollout.ok and per_episode.ok
+    assert set(per_rollout.rollouts.lengths) == {1} == set(per_episode.rollouts.lengths)
+    assert per_rollout.fitness > 0.005  # its first step is already a forward one
+    assert per_episode.fitness == pytest.approx(per_rollout.fitness / 50)
+
+    healthy = dict(controller="zero", episode_length=50)  # every rollout runs its 50 steps
+    a = evaluate_xml(*pushed, preset("smoke", **healthy), seed=0)
+    b = evaluate_xml(*pushed, preset("smoke", fitness_per="episode", **healthy), seed=0)
+    assert set(a.rollouts.lengths) == {50} and b.fitness == pytest.approx(a.fitness)
+    assert a.fitness > 0.05  # the push moves it forward
