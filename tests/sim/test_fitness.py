@@ -56,18 +56,24 @@ def test_mppi_walks_forward_clearly_faster_than_zero_action(walker):
     assert min(mppi.rollouts.averages) > zero.rollouts.max
 
 
-@pytest.mark.slow
-def test_robot_pushed_backward_scores_negative(walker):
-    """A constant push toward -x (gravity tilted backward, stronger than friction)."""
-    tilt = 'gravity="-6 0 -9.81"'
+def _pushed(xmls: tuple[str, str], gx: float) -> tuple[str, str]:
+    """The models with gravity tilted along x: a constant push, stronger than friction."""
+    tilt = f'gravity="{gx:g} 0 -9.81"'
 
     def push(xml: str) -> str:
         if "gravity=" in xml:
             return re.sub(r'gravity="[^"]*"', tilt, xml, count=1)
         return xml.replace("<option ", f"<option {tilt} ", 1)
 
-    pushed = tuple(push(x) for x in walker)
+    pushed = (push(xmls[0]), push(xmls[1]))
     assert tilt in pushed[0] and tilt in pushed[1]
+    return pushed
+
+
+@pytest.mark.slow
+def test_robot_pushed_backward_scores_negative(walker):
+    """A constant push toward -x (gravity tilted backward, stronger than friction)."""
+    pushed = _pushed(walker, -6)
     r = evaluate_xml(*pushed, preset("smoke", controller="zero"), seed=0)
     assert r.ok and r.fitness < -0.1
     assert max(r.rollouts.averages) < 0
@@ -78,14 +84,7 @@ def test_a_fall_scores_its_speed_per_rollout_and_its_distance_per_episode(walker
     """A robot pushed forward (gravity tilted toward +x) that counts as fallen at once
     (`min_head_height_ratio` above its head): per rollout (eq. 2, the paper) it scores the
     speed of its one step; per episode that step's distance over the whole episode."""
-    tilt = 'gravity="6 0 -9.81"'
-
-    def push(xml: str) -> str:
-        if "gravity=" in xml:
-            return re.sub(r'gravity="[^"]*"', tilt, xml, count=1)
-        return xml.replace("<option ", f"<option {tilt} ", 1)
-
-    pushed = tuple(push(x) for x in walker)
+    pushed = _pushed(walker, 6)
     config = dict(controller="zero", episode_length=50, min_head_height_ratio=10.0)
     per_rollout = evaluate_xml(*pushed, preset("smoke", **config), seed=0)
     per_episode = evaluate_xml(*pushed, preset("smoke", fitness_per="episode", **config), seed=0)
