@@ -21,8 +21,9 @@ A batch longer than one device call can be spread over several: `--resume EARLIE
 keeps that file's finished jobs (same presets, variants, device and slot count) and runs
 the rest.
 A job is (design, variant, preset, seed); `--variant` is a JSON object of simulation
-overrides (any `SimConfig` field, or `section.field`). Reported: every job's timings and
-fitness, the wall time, designs per hour and GPU-seconds per design (wall × GPUs / jobs).
+overrides (any `SimConfig` field, or `section.field`). Reported: every job's timings,
+fitness and rollout lengths (`lengths`: how many rollouts ran to the end; eq. 2 scores a
+fall at its speed, `benchmarks/rollouts.py`), the wall time, designs per hour and GPU-seconds per design (wall × GPUs / jobs).
 Designs come from the saved panel (`benchmarks/panel.json`, see `benchmarks/panel.py`),
 or from another file in its format (`--designs-file benchmarks/evolved.json`: our own
 runs' best designs).
