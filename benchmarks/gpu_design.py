@@ -23,7 +23,9 @@ the rest.
 A job is (design, variant, preset, seed); `--variant` is a JSON object of simulation
 overrides (any `SimConfig` field, or `section.field`). Reported: every job's timings,
 fitness and rollout lengths (`lengths`: how many rollouts ran to the end; eq. 2 scores a
-fall at its speed, `benchmarks/rollouts.py`), the wall time, designs per hour and GPU-seconds per design (wall × GPUs / jobs).
+fall at its speed, `benchmarks/rollouts.py`), the wall time, designs per hour and
+GPU-seconds per design (wall × GPUs / jobs). A call killed at its limit keeps its call
+record, marked `cut`, so a `--resume` call still counts its time.
 Designs come from the saved panel (`benchmarks/panel.json`, see `benchmarks/panel.py`),
 or from another file in its format (`--designs-file benchmarks/evolved.json`: our own
 runs' best designs).
