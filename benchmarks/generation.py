@@ -69,20 +69,8 @@ def worker_load(database_url: str, run_id: str, per_design: dict[int, float] | N
     """Per worker: evaluations finished and busy seconds (dispatch to finish: a worker
     is sent an evaluation only when it has a free slot, so that is time in a slot).
     `per_design`, if given, is filled with each design row's seconds in a slot."""
-    from sqlalchemy import select
-
-    from shared.db.engine import make_engine, make_session_factory
-    from shared.db.models import Evaluation
-
-    engine = make_engine(database_url)
     out: dict[str, dict] = {}
-    with make_session_factory(engine)() as s:
-        rows = s.execute(
-            select(Evaluation.worker, Evaluation.status, Evaluation.dispatched_at, Evaluation.finished_at,
-                   Evaluation.design_row)
-            .where(Evaluation.run_id == run_id)
-        ).all()  # fmt: skip
-    engine.dispose()
+    rows = _evaluations(database_url, run_id, "worker", "status", "dispatched_at", "finished_at", "design_row")
     for worker, status, dispatched, finished, design_row in rows:
         w = out.setdefault(worker or "-", {"evaluations": 0, "ok": 0, "busy_s": 0.0})
         w["evaluations"] += 1
@@ -98,6 +86,12 @@ def worker_load(database_url: str, run_id: str, per_design: dict[int, float] | N
 def design_lengths(database_url: str, run_id: str) -> dict[int, dict]:
     """Per design row: how long its fitness rollouts lasted (`benchmarks.rollouts`), from
     its finished evaluation's stored result."""
+    rows = _evaluations(database_url, run_id, "design_row", "result", "status")
+    return {row: n for row, result, status in rows if status == "done" and (n := rollout_lengths(result or {}))}
+
+
+def _evaluations(database_url: str, run_id: str, *columns: str) -> list[tuple]:
+    """These columns of every evaluation of the run, read in one short session."""
     from sqlalchemy import select
 
     from shared.db.engine import make_engine, make_session_factory
@@ -106,11 +100,10 @@ def design_lengths(database_url: str, run_id: str) -> dict[int, dict]:
     engine = make_engine(database_url)
     with make_session_factory(engine)() as s:
         rows = s.execute(
-            select(Evaluation.design_row, Evaluation.result)
-            .where(Evaluation.run_id == run_id, Evaluation.status == "done")
-        ).all()  # fmt: skip
+            select(*(getattr(Evaluation, c) for c in columns)).where(Evaluation.run_id == run_id)
+        ).all()
     engine.dispose()
-    return {row: lengths for row, result in rows if (lengths := rollout_lengths(result or {}))}
+    return [tuple(r) for r in rows]
 
 
 def _generation(g: dict) -> dict:

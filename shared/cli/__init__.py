@@ -33,8 +33,11 @@ FITNESS_HELP = (
 
 def fitness_per(value: str) -> str:
     """The `--fitness` option's value, checked: `SimConfig.fitness_per`."""
-    if value not in ("rollout", "episode"):
-        raise RoboMorphError(f"--fitness must be 'rollout' or 'episode', not {value!r}", code="bad_arguments")
+    from shared.sim.config import FITNESS_PER
+
+    if value not in FITNESS_PER:
+        choices = " or ".join(repr(c) for c in FITNESS_PER)
+        raise RoboMorphError(f"--fitness must be {choices}, not {value!r}", code="bad_arguments")
     return value
 
 

@@ -9,7 +9,7 @@ is stored with each result (`EvaluationResult.config`). No JAX is imported here.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -72,6 +72,10 @@ class MPPIConfig(_Frozen):
         return self
 
 
+FitnessPer = Literal["rollout", "episode"]  # SimConfig.fitness_per; the CLI's --fitness
+FITNESS_PER: tuple[str, ...] = get_args(FitnessPer)
+
+
 class SimConfig(_Frozen):
     """Everything that decides a fitness value. Defaults are the `paper` preset."""
 
@@ -109,7 +113,7 @@ class SimConfig(_Frozen):
     # dives forward can outscore one that walks the whole episode. "episode": over
     # `episode_length` for every rollout, so a fall stops the robot's progress but not the
     # clock: the fitness is the distance covered per second of the whole episode.
-    fitness_per: Literal["rollout", "episode"] = "rollout"
+    fitness_per: FitnessPer = "rollout"
     max_nonfinite_fraction: float = Field(0.0, ge=0, le=1)  # diverged rollouts tolerated
     time_limit_s: float = Field(3600.0, gt=0)  # whole evaluation; over it -> failed "timeout"
 
