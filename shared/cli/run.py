@@ -87,6 +87,7 @@ def run(
             "--generator llm needs OPENAI_API_KEY (and OPENAI_BASE_URL for a local server)",
             code="no_api_key",
         )
+    fitness = fitness_per(fitness)  # checked once, before anything starts
     gpu = _has_gpu()
     if controller is None:
         controller = "sac" if gpu else "mppi"
@@ -105,7 +106,7 @@ def run(
             preset=preset,
             experiment=experiment,
             name=f"{terrain} {generator} seed {seed + i}",
-            sim_overrides={} if fitness_per(fitness) == "rollout" else {"fitness_per": fitness},
+            sim_overrides={} if fitness == "rollout" else {"fitness_per": fitness},
             evolution=EvolutionConfig(
                 generator=generator,
                 generations=generations,
