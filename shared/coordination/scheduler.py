@@ -169,7 +169,7 @@ def _open_generation(
     )
     run.current_generation = number
     tasks: list[Task] = []
-    parents = [f.get("row") for f in fewshots if f.get("row") is not None]
+    parents = _fewshot_rows(s, run.id, number, fewshots)
     for slot in range(config.evolution.population):
         row = DesignRow(
             run_id=run.id, generation=number, slot=slot, status=DesignStatus.PENDING,
@@ -179,6 +179,29 @@ def _open_generation(
         s.flush()
         tasks.append(GenerateTask(row.id, 1))
     return tasks
+
+
+def _fewshot_rows(s: Session, run_id: str, number: int, fewshots: list[dict]) -> list[int]:
+    """The design rows behind a generation's few-shots, in few-shot order: for each elite
+    (a design id told at an earlier barrier) the first row of the run that evaluated it.
+    The initial random few-shots were never evaluated and have no row."""
+    wanted = [f["design_id"] for f in fewshots if f.get("design_id")]
+    if not wanted:
+        return []
+    first: dict[str, int] = {}
+    rows = s.execute(
+        select(DesignRow.design_id, DesignRow.id)
+        .where(
+            DesignRow.run_id == run_id,
+            DesignRow.generation < number,
+            DesignRow.design_id.in_(wanted),
+            DesignRow.status == DesignStatus.EVALUATED,
+        )
+        .order_by(DesignRow.generation, DesignRow.slot)
+    )
+    for design_id, row_id in rows:
+        first.setdefault(design_id, row_id)
+    return [first[d] for d in dict.fromkeys(wanted) if d in first]
 
 
 def cancel_run(s: Session, run_id: str, *, now: datetime) -> Run:

@@ -357,3 +357,22 @@ def test_a_malformed_topology_key_is_dropped_not_stored(sessions, clock):
     with sessions() as s:
         (row,) = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id)).all()
         assert row.status == "evaluating" and row.topology is None
+
+
+def test_a_generation_stores_the_rows_of_its_fewshot_parents(sessions, clock):
+    add_worker(sessions, clock)
+    run_id, tasks = start(sessions, clock, config(population=4, generations=3, k=2))
+    drive(sessions, clock, tasks)
+    with sessions() as s:
+        rows = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id)).all()
+        gens = {g.number: g for g in s.scalars(select(Generation).where(Generation.run_id == run_id))}
+        by_id = {r.id: r for r in rows}
+        # generation 1's few-shots are random designs that no row evaluated
+        assert all(r.parents == [] for r in rows if r.generation == 1)
+        for number in (2, 3):
+            elites = [f["design_id"] for f in gens[number].fewshots if f.get("design_id")]
+            assert elites, number
+            for row in (r for r in rows if r.generation == number):
+                parents = [by_id[p] for p in row.parents]
+                assert [p.design_id for p in parents] == elites
+                assert all(p.status == "evaluated" and p.generation < number for p in parents)
