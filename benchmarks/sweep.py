@@ -1,0 +1,219 @@
+"""The slot sweep's report: one GPU worker with 1, 2, 4 and 8 slots over the panel.
+
+Each pass of the sweep is one `gpu_design.py --panel --slots S` file under
+`benchmarks/sweep/` (one card, one preset, one slot count), grown call by call with
+`--resume`. This script reads every pass and writes what the GPU-cost issue asks for:
+
+    python benchmarks/sweep.py                       # the table, on stdout
+    python benchmarks/sweep.py --write docs/benchmarks.md --json docs/slot-sweep.json
+
+`--write` puts the table in FILE between the lines `<!-- slot-sweep:begin -->` and
+`<!-- slot-sweep:end -->` (appended at the end the first time, replaced after), so
+running it again after each session's calls keeps one current table; `--json` writes the
+same figures beside it. Per pass: designs finished of those planned, calls, card time
+(the calls' wall time × GPUs, each call's idle start included), designs per hour,
+GPU-seconds per design, the range of per-job XLA compile times and how many jobs loaded
+their programs from the persistent cache (compile under `CACHED_S`). Per RoboGrammar
+design: its fitness in the pass, how many rollouts ran to the end, and whether it lies
+inside the range of its trainings done one per process (`--reference`,
+`benchmarks/reference-sac-paper.json`), which is the target's second condition.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SWEEP_DIR = ROOT / "benchmarks" / "sweep"
+REFERENCE_FILE = ROOT / "benchmarks" / "reference-sac-paper.json"
+BEGIN, END = "<!-- slot-sweep:begin -->", "<!-- slot-sweep:end -->"
+CACHED_S = 20.0  # a compile this short loaded its programs from the persistent cache
+
+
+class SweepError(ValueError):
+    """A pass file or the reference file is not what this report reads."""
+
+
+def _load(path: Path, what: str) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except OSError as e:
+        raise SweepError(f"{what} {path}: cannot be read ({e.strerror or e})") from e
+    except json.JSONDecodeError as e:
+        raise SweepError(f"{what} {path}: not JSON ({e})") from e
+    if not isinstance(data, dict):
+        raise SweepError(f"{what} {path}: not a JSON object")
+    return data
+
+
+def load_reference(path: Path) -> dict:
+    """`{"card": ..., "trainings": {design: [fitness, ...]}}` from the reference file."""
+    data = _load(path, "reference file")
+    trainings = data.get("trainings")
+    if not isinstance(trainings, dict) or not all(
+        isinstance(v, list) and v and all(isinstance(x, (int, float)) for x in v)
+        for v in trainings.values()
+    ):
+        raise SweepError(f"reference file {path}: 'trainings' must map design names to lists of fitness values")
+    return {"card": data.get("card"), "trainings": trainings}
+
+
+def summarize(path: Path, reference: dict | None = None) -> dict:
+    """One pass file's figures (see the module docstring)."""
+    data = _load(path, "pass file")
+    if data.get("mode") != "batch":
+        raise SweepError(f"pass file {path}: not a gpu_design.py --panel batch (mode {data.get('mode')!r})")
+    try:
+        calls = list(data.get("calls") or [])
+        slots = sorted({int(c["slots"]) for c in calls})
+        results = list(data["results"])
+        planned = len(data["designs"]) * len(data["presets"]) * len(data["variants"]) * len(data["seeds"])
+        jobs = sum(int(c["jobs"]) for c in calls)
+        wall = sum(float(c["wall_s"]) for c in calls)
+        card_s = sum(float(c["wall_s"]) * int(c.get("gpus", 1)) for c in calls)
+    except (KeyError, TypeError, ValueError) as e:
+        raise SweepError(f"pass file {path}: missing or malformed field ({type(e).__name__}: {e})") from e
+    if len(slots) > 1:
+        raise SweepError(f"pass file {path}: calls with different slot counts {slots}; one pass per file")
+    ok = [r for r in results if r.get("status") == "ok"]
+    compiles = [r["compile_s"] for r in ok if r.get("compile_s") is not None]
+    card = str(data.get("device", "")).removeprefix("gpu:")
+    refs = []
+    for r in ok:
+        if not str(r.get("design", "")).startswith("robogrammar-"):
+            continue
+        entry = {"design": r["design"], "seed": r.get("seed"), "fitness": r["fitness"],
+                 "lengths": r.get("lengths")}  # fmt: skip
+        others = (reference or {}).get("trainings", {}).get(r["design"])
+        if others:
+            entry["reference_range"] = [min(others), max(others)]
+            entry["inside"] = min(others) <= r["fitness"] <= max(others)
+            entry["same_card"] = reference.get("card") in (None, card)
+        refs.append(entry)
+    return {
+        "file": _shown(path),
+        "card": card,
+        "presets": data["presets"],
+        "slots": slots[0] if slots else None,
+        "planned": planned,
+        "finished": len(ok),
+        "complete": len(ok) >= planned,
+        "calls": len(calls),
+        "cut_calls": sum(1 for c in calls if c.get("cut")),
+        "wall_s": round(wall, 1),
+        "card_s": round(card_s, 1),
+        "designs_per_hour": round(3600 * jobs / wall, 1) if wall and jobs else None,
+        "gpu_s_per_design": round(card_s / jobs, 1) if jobs else None,
+        "compile_s": [round(min(compiles), 1), round(max(compiles), 1)] if compiles else None,
+        "cached_jobs": sum(1 for c in compiles if c < CACHED_S),
+        "reference_designs": refs,
+    }
+
+
+def _shown(path: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(ROOT))
+    except ValueError:
+        return str(path)
+
+
+def _num(x, nd=1) -> str:
+    return "—" if x is None else f"{x:,.{nd}f}"
+
+
+def markdown(passes: list[dict], reference_file: str | None) -> str:
+    passes = sorted(passes, key=lambda p: (p["card"], ",".join(p["presets"]), p["slots"] or 0))
+    out = [
+        "One GPU worker, S slots, over the 32-design panel (`benchmarks/sweep.py` wrote this "
+        "table from `benchmarks/sweep/`; each pass is spread over device calls of one wave or "
+        "more, each call's idle start counted).",
+        "",
+        "| card | preset | slots | designs finished | calls | card time | designs/h | GPU-s/design "
+        "| compile per job | jobs from the cache |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for p in passes:
+        done = f"{p['finished']} of {p['planned']}" + ("" if p["complete"] else " (pass not finished)")
+        calls = f"{p['calls']}" + (f" ({p['cut_calls']} cut)" if p["cut_calls"] else "")
+        compile_s = "—" if not p["compile_s"] else f"{p['compile_s'][0]:.0f}–{p['compile_s'][1]:.0f} s"
+        out.append(
+            f"| {p['card']} | {','.join(p['presets'])} | {p['slots']} | {done} | {calls} "
+            f"| {_num(p['wall_s'])} s | {_num(p['designs_per_hour'])} | **{_num(p['gpu_s_per_design'])}** "
+            f"| {compile_s} | {p['cached_jobs']} |"
+        )
+    out += ["", "RoboGrammar's designs in each pass (fitness in m/s; to the end: how many of the 128 "
+            "rollouts ran the whole episode)"
+            + (f", against the range of their trainings one per process (`{reference_file}`; "
+               "a range from another card is marked):" if reference_file else ":"), "",
+            "| card | slots | design | seed | fitness | to the end | reference range | inside |",
+            "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for p in passes:
+        for r in p["reference_designs"]:
+            n = r.get("lengths") or {}
+            rng = r.get("reference_range")
+            out.append(
+                f"| {p['card']} | {p['slots']} | {r['design'].removeprefix('robogrammar-')} | {r['seed']} "
+                f"| {r['fitness']:.4f} | {n.get('full_length', '—')} "
+                f"| {'—' if not rng else f'{rng[0]:.4f} to {rng[1]:.4f}'} "
+                f"| {_inside(r)} |"
+            )
+    return "\n".join(out) + "\n"
+
+
+def _inside(r: dict) -> str:
+    if "inside" not in r:
+        return "—"
+    word = "yes" if r["inside"] else "**no**"
+    return word if r.get("same_card", True) else f"{word} (range from another card)"
+
+
+def write_block(path: Path, table: str) -> None:
+    """Put `table` between the markers in `path`: replaced where they are, else appended."""
+    text = path.read_text() if path.exists() else ""
+    block = f"{BEGIN}\n{table}{END}\n"
+    if BEGIN in text and END in text:
+        head, _, rest = text.partition(BEGIN)
+        _, _, tail = rest.partition(END)
+        text = head + block + tail.removeprefix("\n")
+    elif BEGIN in text or END in text:
+        raise SweepError(f"{path}: holds only one of the markers {BEGIN} / {END}")
+    else:
+        text = text + ("" if not text or text.endswith("\n\n") else "\n" if text.endswith("\n") else "\n\n") + block
+    part = path.with_name(path.name + ".part")
+    part.write_text(text)
+    part.replace(path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("passes", nargs="*", type=Path, help=f"pass files (default {_shown(SWEEP_DIR)}/*.json)")
+    ap.add_argument("--reference", type=Path, default=REFERENCE_FILE, metavar="JSON",
+                    help="the reference designs' trainings, one per process; 'none' to skip")  # fmt: skip
+    ap.add_argument("--write", type=Path, metavar="MD", help="put the table in this markdown file")
+    ap.add_argument("--json", type=Path, metavar="JSON", help="write the figures to this file")
+    args = ap.parse_args(argv)
+    files = args.passes or sorted(SWEEP_DIR.glob("*.json"))
+    try:
+        if not files:
+            raise SweepError(f"no pass files (looked in {_shown(SWEEP_DIR)})")
+        use_ref = str(args.reference) != "none"
+        reference = load_reference(args.reference) if use_ref else None
+        passes = [summarize(f, reference) for f in files]
+        table = markdown(passes, _shown(args.reference) if use_ref else None)
+        if args.write:
+            write_block(args.write, table)
+    except SweepError as e:
+        print(f"sweep: {e}", file=sys.stderr)
+        return 2
+    if args.json:
+        args.json.write_text(json.dumps({"reference": _shown(args.reference) if use_ref else None,
+                                         "cached_below_s": CACHED_S, "passes": passes}, indent=2) + "\n")  # fmt: skip
+    print(table, end="")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
