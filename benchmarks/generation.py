@@ -51,8 +51,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.host import host_info  # noqa: E402
-from benchmarks.rollouts import rollout_lengths  # noqa: E402
 from benchmarks.stack import TERMINAL, Stack  # noqa: E402
+from shared.sim.result import rollout_lengths  # noqa: E402
 
 
 def _gpu_names() -> list[str]:
@@ -84,7 +84,7 @@ def worker_load(database_url: str, run_id: str, per_design: dict[int, float] | N
 
 
 def design_lengths(database_url: str, run_id: str) -> dict[int, dict]:
-    """Per design row: how long its fitness rollouts lasted (`benchmarks.rollouts`), from
+    """Per design row: how long its fitness rollouts lasted (`rollout_lengths`), from
     its finished evaluation's stored result."""
     rows = _evaluations(database_url, run_id, "design_row", "result", "status")
     return {row: n for row, result, status in rows if status == "done" and (n := rollout_lengths(result or {}))}

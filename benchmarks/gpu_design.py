@@ -23,7 +23,7 @@ the rest.
 A job is (design, variant, preset, seed); `--variant` is a JSON object of simulation
 overrides (any `SimConfig` field, or `section.field`). Reported: every job's timings,
 fitness and rollout lengths (`lengths`: how many rollouts ran to the end; eq. 2 scores a
-fall at its speed, `benchmarks/rollouts.py`), the wall time, designs per hour and
+fall at its speed, `shared.sim.result.rollout_lengths`), the wall time, designs per hour and
 GPU-seconds per design (wall × GPUs / jobs). A call killed at its limit keeps its call
 record, marked `cut`, so a `--resume` call still counts its time.
 Designs come from the saved panel (`benchmarks/panel.json`, see `benchmarks/panel.py`),
@@ -48,7 +48,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.host import host_info  # noqa: E402
 from benchmarks.panel import PANEL_FILE, PanelDesign, load_panel  # noqa: E402
-from benchmarks.rollouts import rollout_lengths  # noqa: E402
+from shared.sim.result import rollout_lengths  # noqa: E402
 
 
 def xmls(design: PanelDesign, terrain: str | None = None) -> tuple[str, str]:

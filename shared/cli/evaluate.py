@@ -78,3 +78,9 @@ def evaluate(
         f"fitness {result.fitness:.4f} ± {r.std:.4f} (min {r.min:.4f}, max {r.max:.4f}, {len(r.averages)} rollouts); "
         f"compile {t.xla_compile_s:.1f}s, train {t.train_s:.1f}s, evaluate {t.eval_s:.1f}s, total {t.total_s:.1f}s on {result.device}"
     )
+    from shared.sim.result import describe_lengths
+
+    line, warning = describe_lengths(result.model_dump(mode="json"))
+    typer.echo(line)
+    if warning:
+        typer.echo(f"note: {warning}")

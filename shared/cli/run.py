@@ -142,7 +142,8 @@ def _summary(url: str, ids: list[str]) -> None:
     from sqlalchemy import select
 
     from shared.db.engine import make_engine, make_session_factory
-    from shared.db.models import DesignRow, Generation, Run
+    from shared.db.models import DesignRow, Evaluation, Generation, Run
+    from shared.sim.result import describe_lengths
 
     engine = make_engine(url)
     with make_session_factory(engine)() as s:
@@ -166,4 +167,12 @@ def _summary(url: str, ids: list[str]) -> None:
                 typer.echo(
                     f"  best design: row {best.id}, id {best.design_id}, generation {best.generation}"
                 )
+                evaluation = s.scalars(
+                    select(Evaluation).where(Evaluation.design_row == best.id)
+                ).first()
+                line, warning = describe_lengths((evaluation.result or {}) if evaluation else {})
+                if line:
+                    typer.echo(f"  its evaluation: {line}")
+                if warning:
+                    typer.echo(f"  note: {warning}")
     engine.dispose()

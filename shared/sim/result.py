@@ -97,3 +97,52 @@ class EvaluationResult(_Frozen):
     @property
     def ok(self) -> bool:
         return self.status == "ok"
+
+
+# ---------------------------------------------------------------- rollout lengths
+#
+# Eq. 2 averages each rollout's reward over its own length T_i, and a rollout ends early
+# once the robot is unhealthy (the head below `min_head_height_ratio` of its start
+# height). A policy that pitches its head forward and falls in a few steps can therefore
+# score a high mean forward speed over those steps: the fitness alone does not tell a
+# design that moves for the whole episode from one that dives. Reports carry how long
+# the rollouts lasted beside the fitness so the two can be told apart.
+
+
+def rollout_lengths(result: dict) -> dict | None:
+    """`{"rollouts", "full_length", "median_length", "episode_length"}` from an
+    EvaluationResult dict; None where it has no rollouts (a failed evaluation)."""
+    from statistics import median
+
+    lengths = (result.get("rollouts") or {}).get("lengths") or []
+    episode = (result.get("config") or {}).get("episode_length")
+    if not lengths:
+        return None
+    return {
+        "rollouts": len(lengths),
+        "full_length": sum(1 for n in lengths if episode is not None and n >= episode),
+        "median_length": median(lengths),
+        "episode_length": episode,
+    }
+
+
+def describe_lengths(result: dict) -> tuple[str | None, str | None]:
+    """For a person reading one evaluation: how many rollouts ran the whole episode, and a
+    warning where most ended early under the per-rollout score (eq. 2), since then the
+    fitness may be the speed of a fall. (None, None) without rollouts."""
+    n = rollout_lengths(result)
+    if n is None:
+        return None, None
+    episode = n["episode_length"]
+    line = (
+        f"{n['full_length']} of {n['rollouts']} rollouts ran the whole episode "
+        f"(median length {n['median_length']:g} of {episode} steps)"
+    )
+    per = (result.get("config") or {}).get("fitness_per", "rollout")
+    if per == "rollout" and 2 * n["full_length"] < n["rollouts"]:
+        return line, (
+            "most of its rollouts ended early (a fall ends one) and eq. 2 scores each over "
+            "its own length, so this fitness may be the speed of a fall; `--fitness episode` "
+            "scores the distance over the whole episode"
+        )
+    return line, None

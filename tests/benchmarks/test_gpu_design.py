@@ -98,19 +98,6 @@ def test_a_call_killed_at_its_limit_still_counts_its_time(tmp_path):
     assert total["wall_s"] == round(first_wall + report["calls"][1]["wall_s"], 1)
 
 
-def test_rollout_lengths_tell_a_dive_from_a_walk():
-    """Eq. 2 averages over each rollout's own length: a robot that falls forward in a few
-    steps scores like a fast walker. The lengths beside the fitness show which it was."""
-    from benchmarks.rollouts import rollout_lengths
-
-    config = {"episode_length": 1000}
-    dive = {"rollouts": {"lengths": [13, 14, 14, 1000]}, "config": config}
-    walk = {"rollouts": {"lengths": [1000, 1000, 1000, 1000]}, "config": config}
-    assert rollout_lengths(dive) == {"rollouts": 4, "full_length": 1, "median_length": 14.0, "episode_length": 1000}
-    assert rollout_lengths(walk)["full_length"] == 4
-    assert rollout_lengths({"status": "failed", "rollouts": None}) is None
-
-
 def test_resume_refuses_a_file_made_with_other_settings(tmp_path):
     out = tmp_path / "bench.json"
     out.write_text(json.dumps({"presets": ["paper"], "variants": [{}], "results": []}))

@@ -87,6 +87,10 @@ def test_evaluate_prints_fitness_with_spread(tmp_path):
     data = json.loads(result.read_text())
     assert data["status"] == "ok" and data["timings"]["total_s"] > 0
     assert data["config"]["fitness_per"] == "rollout"  # eq. 2 as the paper has it, unless asked
+    lengths = data["rollouts"]["lengths"]  # and how long the rollouts lasted, from the result
+    full = sum(n >= data["config"]["episode_length"] for n in lengths)
+    assert f"{full} of {len(lengths)} rollouts ran the whole episode".encode() in out.stdout
+    assert (b"note: most of its rollouts ended early" in out.stdout) is (2 * full < len(lengths))
 
 
 def test_evaluate_and_run_take_the_fitness_per_episode(tmp_path):
@@ -122,7 +126,16 @@ def test_embedded_run_without_a_key_uses_the_offline_generator(tmp_path):
     engine = create_engine(f"sqlite:///{db}")
     with engine.connect() as conn:
         rows = conn.execute(text("SELECT id, picture, video FROM designs WHERE design_id IS NOT NULL")).all()
+        best = conn.execute(text(
+            "SELECT e.result FROM runs r JOIN evaluations e ON e.design_row = r.best_design"
+        )).scalar_one()  # fmt: skip
     engine.dispose()
+    # the summary says how long the best design's rollouts lasted (a fall can win eq. 2)
+    best = json.loads(best)
+    lengths, episode = best["rollouts"]["lengths"], best["config"]["episode_length"]
+    full = sum(n >= episode for n in lengths)
+    assert f"its evaluation: {full} of {len(lengths)} rollouts ran the whole episode".encode() in out.stdout
+    assert (b"note: most of its rollouts ended early" in out.stdout) is (2 * full < len(lengths))
     assert rows and all(r.picture.startswith(b"\x89PNG") for r in rows)  # a picture of every valid design
     assert any(r.video is not None for r in rows)  # the best designs' trained policies on video
     video = tmp_path / "best.mp4"
