@@ -902,6 +902,19 @@
     poll(refresh, seconds, status, `Live: polling every ${seconds} s until the design is evaluated.`);
   }
 
+  // How many rollouts ran the whole episode: eq. 2 scores each over its own length and a
+  // fall ends one, so a fitness whose rollouts mostly ended early may be a fall's speed.
+  function rolloutLengths(ro, config) {
+    const episode = config.episode_length;
+    if (!isNum(episode) || !ro.lengths || !ro.lengths.length) return null;
+    const full = ro.lengths.filter((n) => n >= episode).length;
+    const out = [el("p", { id: "rollout-lengths", class: "muted", text: `${full} of ${ro.lengths.length} rollouts ran the whole episode (${episode} steps).` })];
+    if (2 * full < ro.lengths.length && (config.fitness_per || "rollout") === "rollout") {
+      out.push(el("p", { id: "fall-note", class: "warn", text: "Most rollouts ended early (a fall ends one), and eq. 2 scores each over its own length, so this fitness may be the speed of a fall. A run scored per episode (sim_overrides.fitness_per = \"episode\") counts the distance over the whole episode." }));
+    }
+    return out;
+  }
+
   function renderDesign(s, d, run, lineage) {
     s.head.update({ d: [d.id, d.status, d.fitness, d.generation, d.slot, d.design_id, d.reused_from], run: run && [run.id, run.name, run.terrain] }, () =>
       el(
@@ -971,6 +984,7 @@
               barChart(ro.averages, { id: "rollouts-svg", xLabel: "Rollout", yLabel: "average reward per step" }),
               table(["rollout", "length (steps)", "average reward / step"], ro.averages.map((a, i) => [String(i + 1), fmt.int(ro.lengths && ro.lengths[i]), fmt.num(a, 4)]), "grid rollouts"),
               el("p", { class: "muted", text: `Fitness is the mean over finite rollouts; std ${fmt.num(ro.std, 4)}, min ${fmt.num(ro.min, 4)}, max ${fmt.num(ro.max, 4)}, diverged ${ro.nonfinite ?? 0}.` }),
+              rolloutLengths(ro, result.config || {}),
             ]
           : el("p", { class: "muted empty", text: "No rollouts recorded." }),
       );

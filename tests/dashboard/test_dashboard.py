@@ -11,7 +11,7 @@ import httpx
 from sqlalchemy import select
 
 from shared.coordination import scheduler
-from shared.db.models import DesignRow, Run
+from shared.db.models import DesignRow, Evaluation, Run
 from tests.dashboard.conftest import picture_b64, png, run_config
 
 XSS = '<img src=x onerror="window.__xss=1"><script>window.__xss=2</script>'
@@ -25,6 +25,10 @@ PROMPT = {
 }
 TRAINING = [[0, -1.0], [2000, 0.4], [4000, 1.1], [6000, 1.6], [8000, 1.8]]
 ROLLOUTS = {"lengths": [500, 500, 480, 500], "averages": [0.8, 1.1, 0.9, 1.0], "std": 0.11, "min": 0.8, "max": 1.1, "nonfinite": 0}  # fmt: skip
+# the evaluation's settings, as a real result carries them (how long a whole episode is)
+EVAL_CONFIG = {"episode_length": 500, "fitness_per": "rollout"}
+# a policy that falls forward in a few steps: eq. 2 scores the speed of its fall
+DIVE = {"lengths": [12, 14, 500, 9], "averages": [0.6, 0.5, 0.01, 0.7], "std": 0.27, "min": 0.01, "max": 0.7, "nonfinite": 0}  # fmt: skip
 
 
 def tamper(slot: int, proposal: dict) -> dict:
@@ -154,9 +158,11 @@ def test_design_page_shows_picture_text_prompt_curves_and_lineage(
         evals += bench.generate(t, tamper)
     rest = []
     for i, t in enumerate(evals):
-        extra = {"training_curve": TRAINING, "rollouts": ROLLOUTS} if i == 0 else None
+        extra = {"training_curve": TRAINING, "rollouts": ROLLOUTS, "config": EVAL_CONFIG} if i == 0 else None
         if i == 0:
             extra["picture_b64"] = picture_b64()
+        if i == 1:
+            extra = {"rollouts": DIVE, "config": EVAL_CONFIG}
         rest += bench.evaluate(t, extra)
     bench.drive(rest)
     with coordinator.sessions() as s:
@@ -168,6 +174,7 @@ def test_design_page_shows_picture_text_prompt_curves_and_lineage(
         row.video = b"\x00\x00\x00\x18ftypmp42"  # not playable, but present
         s.commit()
         child = next(r for r in rows if r.generation == 2)
+        dive_row = s.get(Evaluation, evals[1].evaluation).design_row
         evaluated_ids = {
             r.design_id: r.id for r in rows if r.generation == 1 and r.status == "evaluated"
         }
@@ -188,10 +195,19 @@ def test_design_page_shows_picture_text_prompt_curves_and_lineage(
     assert page.locator("#training-svg circle").count() == len(TRAINING)
     assert page.locator("#rollouts-svg rect").count() == len(ROLLOUTS["averages"])
     assert page.locator("table.rollouts tbody tr").count() == len(ROLLOUTS["averages"])
+    # how many rollouts ran the whole episode; no fall warning for this one
+    assert page.locator("#rollout-lengths").inner_text() == "3 of 4 rollouts ran the whole episode (500 steps)."
+    assert page.locator("#fall-note").count() == 0
     prompt = page.locator("#prompt")
     assert "Improve <these> designs & explain </pre> why." in prompt.inner_text()
     assert "not polling" in page.locator("#poll-status").inner_text()
     page.screenshot(path=str(artifacts / "design_page.png"), full_page=True)
+
+    # a design whose rollouts mostly ended in a fall is called out
+    page.goto(f"{coordinator.url}/designs/{dive_row}")
+    page.wait_for_selector("#rollout-lengths")
+    assert page.locator("#rollout-lengths").inner_text() == "1 of 4 rollouts ran the whole episode (500 steps)."
+    assert "speed of a fall" in page.locator("#fall-note").inner_text()
 
     # a generation-2 design links its few-shot parents (generation-1 designs)
     page.goto(f"{coordinator.url}/designs/{child.id}")
