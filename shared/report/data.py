@@ -141,6 +141,11 @@ class DesignRecord:
     text: str | None = None
     summary: str | None = None
     has_picture: bool = False
+    # how long its fitness rollouts lasted (`shared.sim.result.rollout_lengths`): a fitness
+    # whose rollouts mostly ended early may be the speed of a fall (eq. 2)
+    rollouts: int | None = None
+    full_rollouts: int | None = None
+    median_length: float | None = None
 
     @property
     def title(self) -> str | None:
@@ -428,7 +433,8 @@ class TopDesign:
 
 
 TOP_COLUMNS = (
-    "terrain", "rank", "fitness", "design_id", "run", "seed", "generation", "slot",
+    "terrain", "rank", "fitness", "rollouts", "full_rollouts", "median_length",
+    "design_id", "run", "seed", "generation", "slot",
     "design_row", "controller", "occurrences", "title", "summary", "has_picture",
     "picture_row", "text",
 )  # fmt: skip
@@ -467,7 +473,8 @@ def top_designs_table(tops: Sequence[TopDesign]) -> Table:
     for t in tops:
         d = t.design
         table.add(
-            terrain=t.terrain, rank=t.rank, fitness=d.fitness, design_id=d.design_id,
+            terrain=t.terrain, rank=t.rank, fitness=d.fitness, rollouts=d.rollouts,
+            full_rollouts=d.full_rollouts, median_length=d.median_length, design_id=d.design_id,
             run=d.run_id, seed=t.run.seed, generation=d.generation, slot=d.slot,
             design_row=d.row_id, controller=t.run.controller, occurrences=t.occurrences,
             title=d.title, summary=d.summary, has_picture=t.picture_row is not None,

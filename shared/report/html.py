@@ -26,6 +26,7 @@ body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;margin:0;c
 main{max-width:1180px;margin:0 auto;padding:24px}
 h1{font-size:1.6em;margin:0 0 4px}h2{margin-top:36px;border-bottom:1px solid #d8dce3;padding-bottom:4px}
 .muted{color:#667085;font-size:.9em}
+.warn{color:#b35c00;font-size:.9em}
 figure{margin:12px 0;background:#fff;border:1px solid #e1e4ea;border-radius:6px;padding:8px}
 figure img{max-width:100%;height:auto;display:block;margin:0 auto}
 figcaption{font-size:.9em;color:#475467;margin-top:6px}
@@ -125,6 +126,7 @@ SUMMARY_COLUMNS = {
         "terrain",
         "rank",
         "fitness",
+        "full_rollouts",
         "design_id",
         "run",
         "seed",
@@ -183,6 +185,18 @@ def _section_html(section: Section, extra: str = "") -> str:
     return "".join(parts)
 
 
+def _lengths_line(d) -> str:
+    """How many of the design's fitness rollouts ran the whole episode (eq. 2 scores a
+    fall at its speed, so a design whose rollouts mostly ended early is marked)."""
+    if d.rollouts is None:
+        return ""
+    fell = 2 * d.full_rollouts < d.rollouts
+    return (
+        f"<div class='{'warn' if fell else 'muted'} lengths'>{d.full_rollouts} of {d.rollouts} "
+        f"rollouts ran the whole episode{' (most ended early: may be a fall)' if fell else ''}</div>"
+    )
+
+
 def _design_cards(page: ReportPage) -> str:
     if not page.tops:
         return ""
@@ -201,6 +215,7 @@ def _design_cards(page: ReportPage) -> str:
             out.append(
                 "<div class='card'>"
                 f"<div><b>#{t.rank}</b> fitness <b>{escape(_fmt(d.fitness))}</b></div>{img}"
+                f"{_lengths_line(d)}"
                 f"<div><b>{escape(title)}</b></div>"
                 f"<div class='muted'>{escape(d.summary or '')}</div>"
                 f"<div class='muted'>design {escape(d.design_id or '')} &middot; run "

@@ -26,6 +26,7 @@ from shared.report.data import (
     RunRecord,
     evaluation_controller,
 )
+from shared.sim.result import rollout_lengths
 
 _CREDENTIALS = re.compile(r"(\w+://)[^/@\s]*@")
 
@@ -146,6 +147,15 @@ def load_records(s: Session, run_ids: Sequence[str]) -> Records:
             )  # fmt: skip
         )
     ids = list(run_ids)
+    evs = s.execute(
+        select(
+            Evaluation.id, Evaluation.run_id, Evaluation.design_row, Evaluation.status,
+            Evaluation.fitness, Evaluation.result,
+        )
+        .where(Evaluation.run_id.in_(ids))
+        .order_by(Evaluation.id)
+    ).all()  # fmt: skip
+    lengths = {e[2]: n for e in evs if e[3] == "done" and (n := rollout_lengths(e[5] or {}))}
     rows = s.execute(
         select(
             DesignRow.id, DesignRow.run_id, DesignRow.generation, DesignRow.slot, DesignRow.status,
@@ -167,19 +177,14 @@ def load_records(s: Session, run_ids: Sequence[str]) -> Records:
             text=r[7],
             summary=(r[8] or {}).get("summary") if isinstance(r[8], dict) else None,
             has_picture=bool(r[9]),
+            rollouts=lengths.get(r[0], {}).get("rollouts"),
+            full_rollouts=lengths.get(r[0], {}).get("full_length"),
+            median_length=lengths.get(r[0], {}).get("median_length"),
         )  # fmt: skip
         for r in rows
     ]
     design_id_of = {d.row_id: d.design_id for d in designs}
     config_of = {r.id: r.config for r in runs}
-    evs = s.execute(
-        select(
-            Evaluation.id, Evaluation.run_id, Evaluation.design_row, Evaluation.status,
-            Evaluation.fitness, Evaluation.result,
-        )
-        .where(Evaluation.run_id.in_(ids))
-        .order_by(Evaluation.id)
-    ).all()  # fmt: skip
     evaluations = [
         EvaluationRecord(
             id=e[0],

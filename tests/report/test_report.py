@@ -256,3 +256,49 @@ def test_a_run_without_finished_generations_still_reports(tmp_path, capsys):
     assert (out / "main.png").read_bytes().startswith(b"\x89PNG")
     assert main(["report", run_id, "-o", str(out), "--database-url", url, "--top", "0"]) == 2
     assert "bad_arguments: --top must be at least 1" in one_error_line(capsys)
+
+
+def test_top_designs_say_how_long_their_rollouts_lasted(tmp_path):
+    """A run with the real simulator (MPPI on native MuJoCo): each top design's row and
+    card carry how many of its fitness rollouts ran the whole episode, read from the
+    stored evaluation (eq. 2 scores a fall at its speed)."""
+    import json
+
+    from sqlalchemy import select
+
+    from shared.coordination.embedded import EmbeddedRunner
+    from shared.db.engine import make_engine, make_session_factory
+    from shared.db.models import Evaluation
+    from shared.evolution.config import EvolutionConfig
+    from shared.runconfig import RunConfig
+
+    db = tmp_path / "sim.db"
+    url = f"sqlite:///{db}"
+    runner = EmbeddedRunner(url)
+    try:
+        [run_id] = runner.create([RunConfig(
+            terrain="flat", controller="mppi", preset="smoke", pictures=False, videos=False,
+            evolution=EvolutionConfig(generator="mutation", generations=1, population=3, k=2, seed=1),
+        )])  # fmt: skip
+        runner.run([run_id])
+    finally:
+        runner.close()
+    engine = make_engine(url)
+    with make_session_factory(engine)() as s:
+        results = {row: json.loads(r) if isinstance(r, str) else r for row, r in s.execute(
+            select(Evaluation.design_row, Evaluation.result).where(Evaluation.status == "done")
+        )}  # fmt: skip
+    engine.dispose()
+    assert results
+    out = tmp_path / "report"
+    assert main(["report", run_id, "-o", str(out), "--db", str(db)]) == 0
+    rows = read_csv(out / "top_designs.csv")
+    assert rows and all(int(r["design_row"]) in results for r in rows)
+    for r in rows:
+        result = results[int(r["design_row"])]
+        lengths, episode = result["rollouts"]["lengths"], result["config"]["episode_length"]
+        assert int(r["rollouts"]) == len(lengths)
+        assert int(r["full_rollouts"]) == sum(n >= episode for n in lengths)
+        assert float(r["median_length"]) == statistics.median(lengths)
+    page = (out / "report.html").read_text()
+    assert page.count("rollouts ran the whole episode") == len(rows)
