@@ -187,10 +187,11 @@ def _section_html(section: Section, extra: str = "") -> str:
 
 def _lengths_line(d) -> str:
     """How many of the design's fitness rollouts ran the whole episode (eq. 2 scores a
-    fall at its speed, so a design whose rollouts mostly ended early is marked)."""
-    if d.rollouts is None:
+    fall at its speed, so under that score a design whose rollouts mostly ended early is
+    marked)."""
+    if d.rollouts is None or d.full_rollouts is None:
         return ""
-    fell = 2 * d.full_rollouts < d.rollouts
+    fell = d.fitness_per != "episode" and 2 * d.full_rollouts < d.rollouts
     return (
         f"<div class='{'warn' if fell else 'muted'} lengths'>{d.full_rollouts} of {d.rollouts} "
         f"rollouts ran the whole episode{' (most ended early: may be a fall)' if fell else ''}</div>"

@@ -156,6 +156,7 @@ def load_records(s: Session, run_ids: Sequence[str]) -> Records:
         .order_by(Evaluation.id)
     ).all()  # fmt: skip
     lengths = {e[2]: n for e in evs if e[3] == "done" and (n := rollout_lengths(e[5] or {}))}
+    scored = {e[2]: ((e[5] or {}).get("config") or {}).get("fitness_per") for e in evs if e[3] == "done"}
     rows = s.execute(
         select(
             DesignRow.id, DesignRow.run_id, DesignRow.generation, DesignRow.slot, DesignRow.status,
@@ -180,6 +181,7 @@ def load_records(s: Session, run_ids: Sequence[str]) -> Records:
             rollouts=lengths.get(r[0], {}).get("rollouts"),
             full_rollouts=lengths.get(r[0], {}).get("full_length"),
             median_length=lengths.get(r[0], {}).get("median_length"),
+            fitness_per=scored.get(r[0]),
         )  # fmt: skip
         for r in rows
     ]

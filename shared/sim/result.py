@@ -111,7 +111,9 @@ class EvaluationResult(_Frozen):
 
 def rollout_lengths(result: dict) -> dict | None:
     """`{"rollouts", "full_length", "median_length", "episode_length"}` from an
-    EvaluationResult dict; None where it has no rollouts (a failed evaluation)."""
+    EvaluationResult dict; None where it has no rollouts (a failed evaluation).
+    `full_length` (how many ran the whole episode) is None where the result does not say
+    how long an episode is."""
     from statistics import median
 
     lengths = (result.get("rollouts") or {}).get("lengths") or []
@@ -120,7 +122,7 @@ def rollout_lengths(result: dict) -> dict | None:
         return None
     return {
         "rollouts": len(lengths),
-        "full_length": sum(1 for n in lengths if episode is not None and n >= episode),
+        "full_length": None if episode is None else sum(1 for n in lengths if n >= episode),
         "median_length": median(lengths),
         "episode_length": episode,
     }
@@ -134,6 +136,8 @@ def describe_lengths(result: dict) -> tuple[str | None, str | None]:
     if n is None:
         return None, None
     episode = n["episode_length"]
+    if n["full_length"] is None:
+        return f"{n['rollouts']} rollouts (median length {n['median_length']:g} steps)", None
     line = (
         f"{n['full_length']} of {n['rollouts']} rollouts ran the whole episode "
         f"(median length {n['median_length']:g} of {episode} steps)"

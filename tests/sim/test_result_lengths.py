@@ -31,3 +31,9 @@ def test_no_warning_where_the_score_already_counts_the_whole_episode():
     line, warning = describe_lengths(episode)
     assert line.startswith("1 of 4 rollouts") and warning is None
     assert describe_lengths({"status": "failed"}) == (None, None)
+
+
+def test_without_the_episode_length_nothing_is_said_about_falls():
+    unknown = {"rollouts": {"lengths": [12, 14, 9]}, "config": {}}
+    assert rollout_lengths(unknown)["full_length"] is None
+    assert describe_lengths(unknown) == ("3 rollouts (median length 12 steps)", None)
