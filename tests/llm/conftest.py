@@ -6,17 +6,9 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
-from fake_openai import FakeOpenAI, use_fake_key
+from fake_openai import FAST, FakeOpenAI, use_fake_key
 
 from shared.llm import ChatClient, LLMConfig
-
-# Small enough that the whole module runs in seconds, large enough for a loaded CI box.
-FAST = {
-    "timeout_s": 0.5,
-    "max_retries": 2,
-    "backoff_base_s": 0.01,
-    "backoff_cap_s": 0.05,
-}
 
 
 @pytest.fixture

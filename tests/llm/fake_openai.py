@@ -21,6 +21,19 @@ from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
+# Client settings for tests against this server.
+# Retries and back-off small enough that the whole module runs in seconds. The per-attempt
+# timeout is generous, so a reply from the loopback server is never taken for a timeout on
+# a loaded 2-core box (0.5 s was, once, in a full-suite run); the tests of the timeout
+# itself set `timeout_s=ATTEMPT_S`.
+ATTEMPT_S = 0.5
+FAST = {
+    "timeout_s": 5.0,
+    "max_retries": 2,
+    "backoff_base_s": 0.01,
+    "backoff_cap_s": 0.05,
+}
+
 GOOD_DESIGN = """title: Wide quadruped
 reason: Two leg pairs spread far apart for stability.
 1. make_robot robot => head, body1, tail -- start from the robot symbol

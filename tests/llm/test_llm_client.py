@@ -7,7 +7,7 @@ import threading
 import time
 
 import pytest
-from fake_openai import GOOD_DESIGN, Drip, Drop, Echo, FakeOpenAI, RawBody, Reply, Status
+from fake_openai import ATTEMPT_S, GOOD_DESIGN, Drip, Drop, Echo, FakeOpenAI, RawBody, Reply, Status
 
 from shared.errors import GenerationError
 from shared.llm import (
@@ -41,7 +41,7 @@ def test_good_reply_is_recorded_and_request_is_well_formed(make_client, fake_ope
     assert result.cost_usd == pytest.approx(GPT4O_COST_100_50)
     assert result.attempts == 1 and result.status == 200
     assert result.response_id == "chatcmpl-fake-1"
-    assert 0.0 < result.latency_s < 0.5
+    assert 0.0 < result.latency_s < client.config.timeout_s
     assert result.model == "gpt-4o"
 
     (request,) = fake_openai.requests
@@ -160,29 +160,29 @@ def test_client_errors_are_not_retried(make_client, fake_openai, status, code):
 
 def test_a_slow_reply_times_out_and_the_call_is_bounded(make_client, fake_openai):
     fake_openai.default = Reply(delay_s=3.0)
-    client = make_client(max_retries=1)
+    client = make_client(max_retries=1, timeout_s=ATTEMPT_S)
     started = time.monotonic()
     result = client.complete(ASK)
     elapsed = time.monotonic() - started
     assert result.error_code == LLM_TIMEOUT and result.status is None
     assert result.attempts == 2 and len(fake_openai.requests) == 2
-    assert 1.0 <= elapsed <= max_call_seconds(client.config) + 0.3
+    assert 2 * ATTEMPT_S <= elapsed <= max_call_seconds(client.config) + 0.3
 
 
 def test_a_trickling_reply_is_cut_off_at_the_attempt_deadline(make_client, fake_openai):
     # Each byte arrives well within any per-read timeout; only a wall-clock limit stops it.
     fake_openai.default = Drip(interval_s=0.1)
     started = time.monotonic()
-    result = make_client(max_retries=0).complete(ASK)
+    result = make_client(max_retries=0, timeout_s=ATTEMPT_S).complete(ASK)
     assert result.error_code == LLM_TIMEOUT and result.attempts == 1
-    assert time.monotonic() - started < 0.5 + 0.3
+    assert time.monotonic() - started < ATTEMPT_S + 0.3
 
 
 def test_a_slow_reply_then_a_fast_one_succeeds(make_client, fake_openai):
     fake_openai.script(Reply(delay_s=1.5))
-    result = make_client().complete(ASK)
+    result = make_client(timeout_s=ATTEMPT_S).complete(ASK)
     assert result.ok and result.attempts == 2
-    assert result.latency_s < 0.5 + 0.05 + 0.4
+    assert result.latency_s < ATTEMPT_S + 0.05 + 0.4
 
 
 def test_a_dropped_connection_is_retried(make_client, fake_openai):

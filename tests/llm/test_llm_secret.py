@@ -6,7 +6,7 @@ import logging
 import pickle
 
 import pytest
-from fake_openai import SECRET_KEY, Drop, RawBody, Reply, Status
+from fake_openai import ATTEMPT_S, SECRET_KEY, Drop, RawBody, Reply, Status
 
 from shared.errors import GenerationError
 from shared.llm import LLM_BUDGET_EXCEEDED, ChatClient, LLMConfig, extract_design
@@ -31,7 +31,7 @@ def test_the_key_is_used_but_never_shown(make_client, fake_openai, caplog):
         RawBody(f"garbage {SECRET_KEY}".encode()),
         Reply(prompt_tokens=1_000_000, completion_tokens=0),
     )
-    client = make_client(max_retries=0, budget_usd=1.0)
+    client = make_client(max_retries=0, budget_usd=1.0, timeout_s=ATTEMPT_S)  # the 1 s reply times out
     results = [client.complete(ASK) for _ in range(10)]
 
     assert [r.error_code for r in results] == [
