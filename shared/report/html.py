@@ -20,6 +20,7 @@ from shared.report.data import (
     controller_table_has_data,
     csv_text,
 )
+from shared.sim.result import mostly_fell
 
 STYLE = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;margin:0;color:#1d2330;background:#f6f7f9}
@@ -191,7 +192,7 @@ def _lengths_line(d) -> str:
     marked)."""
     if d.rollouts is None or d.full_rollouts is None:
         return ""
-    fell = d.fitness_per != "episode" and 2 * d.full_rollouts < d.rollouts
+    fell = mostly_fell(d.full_rollouts, d.rollouts, d.fitness_per)
     return (
         f"<div class='{'warn' if fell else 'muted'} lengths'>{d.full_rollouts} of {d.rollouts} "
         f"rollouts ran the whole episode{' (most ended early: may be a fall)' if fell else ''}</div>"

@@ -155,8 +155,8 @@ def load_records(s: Session, run_ids: Sequence[str]) -> Records:
         .where(Evaluation.run_id.in_(ids))
         .order_by(Evaluation.id)
     ).all()  # fmt: skip
-    lengths = {e[2]: n for e in evs if e[3] == "done" and (n := rollout_lengths(e[5] or {}))}
-    scored = {e[2]: ((e[5] or {}).get("config") or {}).get("fitness_per") for e in evs if e[3] == "done"}
+    done = {e[2]: e[5] or {} for e in evs if e[3] == "done"}  # design row -> its result
+    lengths = {row: n for row, result in done.items() if (n := rollout_lengths(result))}
     rows = s.execute(
         select(
             DesignRow.id, DesignRow.run_id, DesignRow.generation, DesignRow.slot, DesignRow.status,
@@ -181,7 +181,7 @@ def load_records(s: Session, run_ids: Sequence[str]) -> Records:
             rollouts=lengths.get(r[0], {}).get("rollouts"),
             full_rollouts=lengths.get(r[0], {}).get("full_length"),
             median_length=lengths.get(r[0], {}).get("median_length"),
-            fitness_per=scored.get(r[0]),
+            fitness_per=(done.get(r[0], {}).get("config") or {}).get("fitness_per"),
         )  # fmt: skip
         for r in rows
     ]

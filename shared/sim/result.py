@@ -128,6 +128,13 @@ def rollout_lengths(result: dict) -> dict | None:
     }
 
 
+def mostly_fell(full_length: int | None, rollouts: int, fitness_per: str | None) -> bool:
+    """Whether most rollouts ended early under the per-rollout score (eq. 2), so that the
+    fitness may be the speed of a fall; never where the score counts the whole episode
+    or how long an episode is was not recorded."""
+    return full_length is not None and fitness_per != "episode" and 2 * full_length < rollouts
+
+
 def describe_lengths(result: dict) -> tuple[str | None, str | None]:
     """For a person reading one evaluation: how many rollouts ran the whole episode, and a
     warning where most ended early under the per-rollout score (eq. 2), since then the
@@ -142,8 +149,7 @@ def describe_lengths(result: dict) -> tuple[str | None, str | None]:
         f"{n['full_length']} of {n['rollouts']} rollouts ran the whole episode "
         f"(median length {n['median_length']:g} of {episode} steps)"
     )
-    per = (result.get("config") or {}).get("fitness_per", "rollout")
-    if per == "rollout" and 2 * n["full_length"] < n["rollouts"]:
+    if mostly_fell(n["full_length"], n["rollouts"], (result.get("config") or {}).get("fitness_per")):
         return line, (
             "most of its rollouts ended early (a fall ends one) and eq. 2 scores each over "
             "its own length, so this fitness may be the speed of a fall; `--fitness episode` "
