@@ -158,6 +158,13 @@ def test_client_errors_are_not_retried(make_client, fake_openai, status, code):
     assert caught.value.code == code and "nope" in caught.value.message
 
 
+# Scheduling slack on a loaded 2-core box (a full-suite run once took 1.37 s for a call
+# bounded at 1.05 s). Without the bounds under test these calls would take ≥ 6 s (two 3 s
+# replies) and ≈ 4.7 s (a 47-byte body dripped at 0.1 s a byte), so the slack still fails
+# a client that waits for them.
+SLACK_S = 1.0
+
+
 def test_a_slow_reply_times_out_and_the_call_is_bounded(make_client, fake_openai):
     fake_openai.default = Reply(delay_s=3.0)
     client = make_client(max_retries=1, timeout_s=ATTEMPT_S)
@@ -166,7 +173,7 @@ def test_a_slow_reply_times_out_and_the_call_is_bounded(make_client, fake_openai
     elapsed = time.monotonic() - started
     assert result.error_code == LLM_TIMEOUT and result.status is None
     assert result.attempts == 2 and len(fake_openai.requests) == 2
-    assert 2 * ATTEMPT_S <= elapsed <= max_call_seconds(client.config) + 0.3
+    assert 2 * ATTEMPT_S <= elapsed <= max_call_seconds(client.config) + SLACK_S
 
 
 def test_a_trickling_reply_is_cut_off_at_the_attempt_deadline(make_client, fake_openai):
@@ -175,7 +182,7 @@ def test_a_trickling_reply_is_cut_off_at_the_attempt_deadline(make_client, fake_
     started = time.monotonic()
     result = make_client(max_retries=0, timeout_s=ATTEMPT_S).complete(ASK)
     assert result.error_code == LLM_TIMEOUT and result.attempts == 1
-    assert time.monotonic() - started < ATTEMPT_S + 0.3
+    assert time.monotonic() - started < ATTEMPT_S + SLACK_S
 
 
 def test_a_slow_reply_then_a_fast_one_succeeds(make_client, fake_openai):
