@@ -113,7 +113,12 @@ def _print_row(r: dict) -> None:
         return "-" if x is None else f"{x:.{nd}f}"
 
     n = r.get("lengths")
-    ran = "" if not n else f" ({n['full_length']}/{n['rollouts']} rollouts to the end, median {n['median_length']} steps)"
+    if not n:
+        ran = ""
+    elif n["full_length"] is None:  # no episode length recorded: nothing to say about falls
+        ran = f" ({n['rollouts']} rollouts, median {n['median_length']} steps)"
+    else:
+        ran = f" ({n['full_length']}/{n['rollouts']} rollouts to the end, median {n['median_length']} steps)"
     print(f"  {r['design']:20} {r['preset']:6} v{r['variant']} s{r['seed']} slot{r.get('slot', '-')}: "
           f"{r['status']} fitness {f(r['fitness'], 4)} ± {f(r['spread'], 4)}{ran}; compile {f(r['compile_s'])}s "
           f"train {f(r['train_s'])}s eval {f(r['eval_s'])}s total {f(r['total_s'])}s", flush=True)  # fmt: skip
@@ -240,12 +245,25 @@ def batch(args, designs: list[PanelDesign], report: dict) -> None:
           f"in {this['wall_s']}s: {this['designs_per_hour']} designs/h, {this['gpu_s_per_design']} GPU-s/design",
           flush=True)  # fmt: skip
     if len(report["calls"]) > 1:  # a batch spread over several calls (--resume)
-        jobs_all = sum(c["jobs"] for c in report["calls"])
-        wall_all = round(sum(c["wall_s"] for c in report["calls"]), 1)
-        report["batch_total"] = {"jobs": jobs_all, "calls": len(report["calls"]), "wall_s": wall_all,
-                                 "cut_calls": sum(1 for c in report["calls"] if c.get("cut")),
-                                 "gpu_s_per_design": round(wall_all * args.gpus / jobs_all, 1)}  # fmt: skip
+        report["batch_total"] = calls_total(report["calls"])
         print(f"all calls: {report['batch_total']}", flush=True)
+
+
+def calls_total(calls: list[dict]) -> dict:
+    """A batch's figures summed over its calls (`report["calls"]`): jobs, wall time, card
+    time (each call's wall × its GPUs), designs per hour and GPU-seconds per design."""
+    jobs = sum(int(c["jobs"]) for c in calls)
+    wall = sum(float(c["wall_s"]) for c in calls)
+    card_s = sum(float(c["wall_s"]) * int(c.get("gpus", 1)) for c in calls)
+    return {
+        "jobs": jobs,
+        "calls": len(calls),
+        "cut_calls": sum(1 for c in calls if c.get("cut")),
+        "wall_s": round(wall, 1),
+        "card_s": round(card_s, 1),
+        "designs_per_hour": round(3600 * jobs / wall, 1) if wall and jobs else None,
+        "gpu_s_per_design": round(card_s / jobs, 1) if jobs else None,
+    }
 
 
 def _save(args, report: dict) -> None:

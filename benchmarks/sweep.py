@@ -27,6 +27,10 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.gpu_design import calls_total  # noqa: E402
+
 SWEEP_DIR = ROOT / "benchmarks" / "sweep"
 REFERENCE_FILE = ROOT / "benchmarks" / "reference-sac-paper.json"
 BEGIN, END = "<!-- slot-sweep:begin -->", "<!-- slot-sweep:end -->"
@@ -71,9 +75,7 @@ def summarize(path: Path, reference: dict | None = None) -> dict:
         slots = sorted({int(c["slots"]) for c in calls})
         results = list(data["results"])
         planned = len(data["designs"]) * len(data["presets"]) * len(data["variants"]) * len(data["seeds"])
-        jobs = sum(int(c["jobs"]) for c in calls)
-        wall = sum(float(c["wall_s"]) for c in calls)
-        card_s = sum(float(c["wall_s"]) * int(c.get("gpus", 1)) for c in calls)
+        total = calls_total(calls)
     except (KeyError, TypeError, ValueError) as e:
         raise SweepError(f"pass file {path}: missing or malformed field ({type(e).__name__}: {e})") from e
     if len(slots) > 1:
@@ -101,12 +103,7 @@ def summarize(path: Path, reference: dict | None = None) -> dict:
         "planned": planned,
         "finished": len(ok),
         "complete": len(ok) >= planned,
-        "calls": len(calls),
-        "cut_calls": sum(1 for c in calls if c.get("cut")),
-        "wall_s": round(wall, 1),
-        "card_s": round(card_s, 1),
-        "designs_per_hour": round(3600 * jobs / wall, 1) if wall and jobs else None,
-        "gpu_s_per_design": round(card_s / jobs, 1) if jobs else None,
+        **{k: total[k] for k in ("calls", "cut_calls", "wall_s", "card_s", "designs_per_hour", "gpu_s_per_design")},
         "compile_s": [round(min(compiles), 1), round(max(compiles), 1)] if compiles else None,
         "cached_jobs": sum(1 for c in compiles if c < CACHED_S),
         "reference_designs": refs,

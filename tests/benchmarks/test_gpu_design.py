@@ -270,3 +270,20 @@ def test_designs_file_runs_our_own_best_designs(tmp_path):
         assert r.returncode != 0 and f"--designs-file {bad}:" in r.stderr and "Traceback" not in r.stderr
     r = _bench("--designs-file", str(tmp_path / "missing.json"))
     assert r.returncode != 0 and "FileNotFoundError" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_calls_total_counts_each_calls_gpus_and_the_row_says_nothing_of_falls_without_an_episode(capsys):
+    sys.path.insert(0, str(ROOT))
+    from benchmarks.gpu_design import _print_row, calls_total
+
+    total = calls_total([{"jobs": 4, "wall_s": 100.0, "gpus": 1}, {"jobs": 4, "wall_s": 50.0, "gpus": 2, "cut": True}])
+    assert total["card_s"] == 200.0 and total["gpu_s_per_design"] == 25.0 and total["cut_calls"] == 1
+    assert total["designs_per_hour"] == round(3600 * 8 / 150, 1)
+
+    row = {"design": "d", "preset": "paper", "variant": 0, "seed": 0, "status": "ok", "fitness": 0.1,
+           "spread": 0.0, "compile_s": 1.0, "train_s": 2.0, "eval_s": 1.0, "total_s": 3.0}  # fmt: skip
+    _print_row({**row, "lengths": {"rollouts": 8, "full_length": None, "median_length": 40}})
+    _print_row({**row, "lengths": {"rollouts": 8, "full_length": 3, "median_length": 40}})
+    first, second = capsys.readouterr().out.splitlines()
+    assert "(8 rollouts, median 40 steps)" in first and "None" not in first
+    assert "(3/8 rollouts to the end, median 40 steps)" in second
