@@ -35,6 +35,7 @@ class Service:
     with its children."""
 
     def __init__(self, db_url: str, tmp: Path) -> None:
+        self.db_url = db_url
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.tmp = tmp
@@ -102,11 +103,46 @@ class Service:
         for name in list(self.procs):
             self.stop(name, timeout=10)
 
-    def logs(self, tail: int | None = None) -> str:
+    def logs(self, tail: int | None = None, quiet: bool = False) -> str:
+        """Every process's log; `quiet` drops the lines that only say a process is alive
+        (heartbeats, the tests' own polling), which are most of a long run's log."""
         out = []
         for p in sorted(self.tmp.glob("*.log")):
-            text = p.read_text(errors="replace")
-            out.append(f"==== {p.name}\n{text[-tail:] if tail else text}")
+            lines = p.read_text(errors="replace").splitlines()
+            kept = [ln for ln in lines if not (quiet and any(n in ln for n in NOISE))]
+            text = "\n".join(kept)
+            dropped = f" ({len(lines) - len(kept)} heartbeat and polling lines left out)" if quiet else ""
+            out.append(f"==== {p.name}{dropped}\n{text[-tail:] if tail else text}")
+        return "\n".join(out)
+
+    def state(self) -> str:
+        """The database's view of every run, for a failed test's report: where a run that
+        did not finish stands (which designs, evaluations, attempts, workers, leases)."""
+        from sqlalchemy import select
+
+        from shared.db.engine import make_engine, make_session_factory
+        from shared.db.models import DesignRow, Evaluation, Generation, Run, Worker
+
+        engine = make_engine(self.db_url)
+        out = []
+        try:
+            with make_session_factory(engine)() as s:
+                for w in s.scalars(select(Worker)).all():
+                    out.append(f"worker {w.name} {w.kind} {w.status} slots={w.slots} last_heartbeat={w.last_heartbeat}")
+                for run in s.scalars(select(Run)).all():
+                    out.append(f"run {run.id} {run.status} generation={run.current_generation}")
+                    for g in s.scalars(select(Generation).where(Generation.run_id == run.id).order_by(Generation.number)).all():
+                        out.append(f"  generation {g.number} {g.status} started_at={g.started_at}")
+                    for d in s.scalars(select(DesignRow).where(DesignRow.run_id == run.id).order_by(DesignRow.id)).all():
+                        out.append(f"  design {d.id} gen={d.generation} {d.status} attempt={d.attempt} updated_at={d.updated_at}")
+                    for e in s.scalars(select(Evaluation).where(Evaluation.run_id == run.id).order_by(Evaluation.id)).all():
+                        out.append(f"  evaluation {e.id} row={e.design_row} {e.status} attempt={e.attempt}/{e.max_attempts} "
+                                   f"worker={e.worker} dispatched_at={e.dispatched_at} lease_expires_at={e.lease_expires_at} "
+                                   f"history={e.history}")  # fmt: skip
+        except Exception as e:  # the report must not hide the test's own failure
+            out.append(f"(database state not read: {type(e).__name__}: {e})")
+        finally:
+            engine.dispose()
         return "\n".join(out)
 
     # API helpers
@@ -138,25 +174,35 @@ class Service:
         return self.wait(done, timeout, f"run {run_id} to reach {statuses}")
 
 
+# log lines that only say a process is alive: left out of a failed test's report
+NOISE = ("/heartbeat ", "GET /v1/workers ", "GET /v1/runs/", "GET /healthz ")
+
+
+def _failed(request) -> bool:
+    rep = getattr(request.node, "rep_call", None)
+    return rep is not None and rep.failed
+
+
 @pytest.fixture
-def service(postgres_db_url, tmp_path):  # noqa: F811
+def service(request, postgres_db_url, tmp_path):  # noqa: F811
     r = redis.Redis.from_url(REDIS_URL)
     r.flushdb()
     svc = Service(postgres_db_url, tmp_path)
     try:
         yield svc
-    except BaseException:
-        raise
     finally:
+        if _failed(request):  # before the database goes: what every piece saw and what it stored
+            print(f"==== database\n{svc.state()}")
         svc.close()
+        if _failed(request):
+            print(svc.logs(quiet=True))
         r.flushdb()
 
 
 @pytest.fixture(autouse=True)
 def _print_logs_on_failure(request, tmp_path):
     yield
-    rep = getattr(request.node, "rep_call", None)
-    if rep is not None and rep.failed:
+    if _failed(request) and "service" not in request.fixturenames:  # the service fixture reports its own
         for p in sorted(tmp_path.glob("*.log")):
             print(f"==== {p.name}\n{p.read_text(errors='replace')[-3000:]}")
 
