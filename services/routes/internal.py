@@ -62,7 +62,7 @@ def worker_heartbeat(name: WorkerName, body: WorkerBeat, s: SessionDep, request:
 
 @router.post("/workers/{name}/deregister")
 def deregister(name: WorkerName, s: SessionDep, request: Request) -> dict:
-    commit_and_send(request, s, scheduler.deregister_worker(s, name, now=now()))
+    commit_and_send(request, s, scheduler.deregister_worker(s, name, now=now(), timers=_timers(request)))
     return {"name": name, "status": "offline"}
 
 
@@ -74,7 +74,9 @@ def generate_task(row_id: RowId, attempt: Attempt, s: SessionDep) -> dict:
 
 @router.post("/designs/{row_id}/proposal")
 def proposal(row_id: RowId, body: ProposalIn, s: SessionDep, request: Request) -> dict:
-    tasks = scheduler.record_proposal(s, row_id, body.attempt, body.proposal, now=now())
+    tasks = scheduler.record_proposal(
+        s, row_id, body.attempt, body.proposal, now=now(), timers=_timers(request)
+    )
     commit_and_send(request, s, tasks)
     return {"ok": True}
 
@@ -113,6 +115,8 @@ def heartbeat(eval_id: RowId, body: HeartbeatIn, s: SessionDep, request: Request
 
 @router.post("/evaluations/{eval_id}/complete")
 def complete(eval_id: RowId, body: CompleteIn, s: SessionDep, request: Request) -> dict:
-    tasks = scheduler.complete_evaluation(s, eval_id, body.attempt, body.result, now=now())
+    tasks = scheduler.complete_evaluation(
+        s, eval_id, body.attempt, body.result, now=now(), timers=_timers(request)
+    )
     commit_and_send(request, s, tasks)
     return {"ok": True}

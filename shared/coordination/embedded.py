@@ -118,7 +118,7 @@ class EmbeddedRunner:
                 tasks.extend(self._tx(lambda s: scheduler.resend_undelivered(s, now=_now())))
                 if not tasks:
                     break
-        self._tx(lambda s: scheduler.deregister_worker(s, self.worker, now=_now()))
+        self._tx(lambda s: scheduler.deregister_worker(s, self.worker, now=_now(), timers=self._timers))
 
     def _start_or_resume(self, s: Session, run_id: str) -> list[scheduler.Task]:
         run = scheduler.get_run(s, run_id)
@@ -145,7 +145,7 @@ class EmbeddedRunner:
                                      "slot": payload["slot"], "valid": proposal.get("error_code") is None}))  # fmt: skip
         return self._tx(
             lambda s: scheduler.record_proposal(
-                s, task.design_row, task.attempt, proposal, now=_now()
+                s, task.design_row, task.attempt, proposal, now=_now(), timers=self._timers
             )
         )
 
@@ -190,7 +190,7 @@ class EmbeddedRunner:
         before = self._tx(lambda s: scheduler.get_run(s, run_id).current_generation)
         tasks = self._tx(
             lambda s: scheduler.complete_evaluation(
-                s, task.evaluation, task.attempt, result, now=_now()
+                s, task.evaluation, task.attempt, result, now=_now(), timers=self._timers
             )
         )
         after = self._tx(

@@ -297,7 +297,7 @@ def generate_payload(s: Session, design_row: int, attempt: int, *, now: datetime
 
 
 def record_proposal(
-    s: Session, design_row: int, attempt: int, proposal: dict, *, now: datetime
+    s: Session, design_row: int, attempt: int, proposal: dict, *, now: datetime, timers: Timers
 ) -> list[Task]:
     """Store a generated proposal: invalid ones are recorded with their error and skipped;
     valid ones are evaluated (or reuse an earlier evaluation of the same design)."""
@@ -356,7 +356,7 @@ def record_proposal(
         )  # fmt: skip
     )
     s.flush()
-    return dispatch_evaluations(s, now=now)
+    return dispatch_evaluations(s, now=now, timers=timers)
 
 
 def _record_llm_call(s: Session, run: Run, row: DesignRow, usage: dict, *, now: datetime) -> None:
@@ -391,9 +391,17 @@ def _clip(text: str | None, limit: int) -> str | None:
 # ----------------------------------------------------------------- evaluation
 
 
-def live_workers(s: Session, *, now: datetime, timers: Timers = Timers()) -> list[Worker]:
+def live_workers(
+    s: Session, *, now: datetime, timers: Timers = Timers(), lock: bool = False
+) -> list[Worker]:
+    """GPU workers that take work: online, with a heartbeat within `worker_offline_s`.
+    `lock`: only those whose rows this transaction can lock now (FOR UPDATE SKIP LOCKED,
+    read afresh), held until it commits; see `dispatch_evaluations`."""
     cutoff = now - timedelta(seconds=timers.worker_offline_s)
-    workers = s.scalars(select(Worker).where(Worker.kind == "gpu", Worker.status == "online")).all()
+    query = select(Worker).where(Worker.kind == "gpu", Worker.status == "online").order_by(Worker.name)
+    if lock:
+        query = query.with_for_update(skip_locked=True).execution_options(populate_existing=True)
+    workers = s.scalars(query).all()
     return [w for w in workers if _aware(w.last_heartbeat) >= cutoff]
 
 
@@ -425,10 +433,18 @@ def topology_order(queued: list[tuple[Any, str, str | None]], in_flight: Counter
     return [item for _, _, item in sorted(ranked, key=lambda r: r[:2])]
 
 
-def dispatch_evaluations(s: Session, *, now: datetime, timers: Timers = Timers()) -> list[Task]:
+def dispatch_evaluations(s: Session, *, now: datetime, timers: Timers) -> list[Task]:
     """Send queued evaluations to workers with free slots (least loaded first), one
-    design per topology ahead of the rest (`topology_order`)."""
-    workers = live_workers(s, now=now, timers=timers)
+    design per topology ahead of the rest (`topology_order`).
+
+    Every path that changes the backlog or a worker's load calls this, often several at
+    once (proposals from a generate worker's processes, results, heartbeats, the
+    sweeper). Each locks the rows of the workers it fills, skipping those another
+    transaction holds, so two can never both count the same free slot: the second finds
+    the first's dispatches committed, or leaves that worker to the next dispatch (a
+    heartbeat or the sweeper's tick, seconds later). Without it a worker was sent more
+    than its slots, and the extra message sat in its queue, lost with it if it died."""
+    workers = live_workers(s, now=now, timers=timers, lock=True)
     if not workers:
         return []
     active = (EvalStatus.DISPATCHED, EvalStatus.RUNNING)
@@ -538,7 +554,7 @@ def heartbeat_evaluation(
 
 
 def complete_evaluation(
-    s: Session, evaluation: int, attempt: int, result: dict, *, now: datetime
+    s: Session, evaluation: int, attempt: int, result: dict, *, now: datetime, timers: Timers
 ) -> list[Task]:
     """Record an attempt's result once; a stale or duplicate delivery changes nothing."""
     ev = s.get(Evaluation, evaluation)
@@ -579,7 +595,9 @@ def complete_evaluation(
     _settle_repeats(s, row, ev, now=now)
     if run.status == RunStatus.CANCELLING:
         return _finish_cancelling(s, run, now=now)
-    return _maybe_advance(s, run, ev.generation, now=now) + dispatch_evaluations(s, now=now)
+    return _maybe_advance(s, run, ev.generation, now=now) + dispatch_evaluations(
+        s, now=now, timers=timers
+    )
 
 
 def _settle_repeats(s: Session, row: DesignRow, ev: Evaluation, *, now: datetime) -> None:
@@ -778,6 +796,19 @@ def sweep(s: Session, *, now: datetime, timers: Timers = Timers()) -> list[Task]
     for w in s.scalars(select(Worker).where(Worker.status != "offline")).all():
         if _aware(w.last_heartbeat) < cutoff:
             w.status = "offline"
+    # Sent to a worker now offline and never claimed: its message waits in a queue no one
+    # reads. Back to the backlog now, not at the dispatch timeout (600 s by default); if
+    # the worker was only slow and claims it later, the claim is refused (not dispatched).
+    offline = select(Worker.name).where(Worker.status == "offline")
+    for ev in s.scalars(
+        select(Evaluation)
+        .where(Evaluation.status == EvalStatus.DISPATCHED, Evaluation.worker.in_(offline))
+        .with_for_update(skip_locked=True)
+    ).all():
+        ev.history = [*ev.history, {"attempt": ev.attempt, "worker": ev.worker, "outcome": "worker_offline"}]
+        ev.status = EvalStatus.QUEUED
+        ev.worker = None
+        ev.lease_expires_at = None
     expired = s.scalars(
         select(Evaluation)
         .where(
@@ -799,7 +830,7 @@ def sweep(s: Session, *, now: datetime, timers: Timers = Timers()) -> list[Task]
                 s, ev.id, ev.attempt,
                 {"status": "failed", "failure": {"code": "attempts_exhausted",
                  "message": f"no result after {ev.attempt} attempts (last worker {ev.worker}: lease expired)"}},
-                now=now,
+                now=now, timers=timers,
             )  # fmt: skip
         elif run is not None and run.status == RunStatus.CANCELLING:
             ev.status = EvalStatus.CANCELLED
@@ -898,7 +929,7 @@ def worker_heartbeat(s: Session, name: str, *, now: datetime, draining: bool = F
     return w
 
 
-def deregister_worker(s: Session, name: str, *, now: datetime) -> list[Task]:
+def deregister_worker(s: Session, name: str, *, now: datetime, timers: Timers) -> list[Task]:
     """A worker leaving on purpose: its dispatched (unclaimed) work goes back to the backlog."""
     w = s.get(Worker, name, with_for_update=True)
     if w is None:
@@ -913,4 +944,4 @@ def deregister_worker(s: Session, name: str, *, now: datetime) -> list[Task]:
         ev.status = EvalStatus.QUEUED
         ev.worker = None
         ev.lease_expires_at = None
-    return dispatch_evaluations(s, now=now)
+    return dispatch_evaluations(s, now=now, timers=timers)

@@ -1,11 +1,15 @@
 """The scheduler's guarantees, driven transaction by transaction with a synthetic
 evaluator: one effect per task, fenced attempts, leases, the barrier, no backlog."""
 
+from datetime import timedelta
+
+import pytest
 from sqlalchemy import func, select
 
 from shared.coordination import scheduler
 from shared.coordination.engine import generate_proposal
 from shared.coordination.evaluation import evaluate_payload
+from shared.db.engine import make_engine, make_session_factory, migrate
 from shared.db.models import DesignRow, Evaluation, Generation, Run
 from shared.evolution.config import EvolutionConfig
 from shared.runconfig import RunConfig
@@ -45,7 +49,7 @@ def generate(sessions, clock, task):
     if payload is None:
         return []
     proposal = generate_proposal(payload)
-    return tx(sessions, lambda s: scheduler.record_proposal(s, task.design_row, task.attempt, proposal, now=clock()))
+    return tx(sessions, lambda s: scheduler.record_proposal(s, task.design_row, task.attempt, proposal, now=clock(), timers=TIMERS))
 
 
 def evaluate(sessions, clock, task, worker="w1"):
@@ -53,7 +57,7 @@ def evaluate(sessions, clock, task, worker="w1"):
     if payload is None:
         return []
     result = evaluate_payload(payload)
-    return tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, result, now=clock()))
+    return tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, result, now=clock(), timers=TIMERS))
 
 
 def drive(sessions, clock, tasks, worker="w1"):
@@ -114,10 +118,10 @@ def test_duplicate_and_stale_deliveries_have_one_effect(sessions, clock):
     # a duplicate message (another execution) cannot claim the running attempt
     assert tx(sessions, lambda s: scheduler.claim_evaluation(s, task.evaluation, task.attempt, "w1", claim_id="b", now=clock(), timers=TIMERS)) is None
     result = evaluate_payload(payload)
-    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, result, now=clock()))
+    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, result, now=clock(), timers=TIMERS))
     bogus = dict(result, fitness=-99.0)
-    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, bogus, now=clock()))
-    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt + 1, bogus, now=clock()))
+    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, bogus, now=clock(), timers=TIMERS))
+    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt + 1, bogus, now=clock(), timers=TIMERS))
     with sessions() as s:
         ev = s.get(Evaluation, task.evaluation)
         assert ev.status == "done" and ev.fitness == result["fitness"]
@@ -131,7 +135,7 @@ def _propose_same_design(sessions, clock, tasks):
     out = []
     for t in tasks:
         tx(sessions, lambda s, t=t: scheduler.generate_payload(s, t.design_row, 1, now=clock()))
-        out += tx(sessions, lambda s, t=t: scheduler.record_proposal(s, t.design_row, 1, dict(proposal), now=clock()))
+        out += tx(sessions, lambda s, t=t: scheduler.record_proposal(s, t.design_row, 1, dict(proposal), now=clock(), timers=TIMERS))
     return out
 
 
@@ -177,7 +181,7 @@ def test_expired_lease_goes_to_another_worker_then_fails_after_max_attempts(sess
     again = [t for t in resent if isinstance(t, scheduler.EvaluateTask)]
     assert again and again[0].attempt == 2 and again[0].worker in ("w1", "w2")
     # the stale attempt 1 reports late: ignored
-    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, 1, {"status": "ok", "fitness": 1.0}, now=clock()))
+    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, 1, {"status": "ok", "fitness": 1.0}, now=clock(), timers=TIMERS))
     with sessions() as s:
         assert s.get(Evaluation, task.evaluation).status == "dispatched"
     # attempts 2 and 3 also die
@@ -203,7 +207,7 @@ def test_generation_barrier_advances_exactly_once(sessions, clock):
         nxt += evaluate(sessions, clock, t)
     # replaying every completion again must not open generation 3 or duplicate generation 2
     for t in evals:
-        tx(sessions, lambda s, t=t: scheduler.complete_evaluation(s, t.evaluation, t.attempt, {"status": "ok", "fitness": 5.0}, now=clock()))
+        tx(sessions, lambda s, t=t: scheduler.complete_evaluation(s, t.evaluation, t.attempt, {"status": "ok", "fitness": 5.0}, now=clock(), timers=TIMERS))
     tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))
     with sessions() as s:
         numbers = s.scalars(select(Generation.number).where(Generation.run_id == run_id)).all()
@@ -296,7 +300,7 @@ def test_concurrent_proposals_lose_no_llm_usage(sessions, clock):
     def record(t, proposal):
         try:
             with sessions() as s:
-                scheduler.record_proposal(s, t.design_row, 1, proposal, now=clock())
+                scheduler.record_proposal(s, t.design_row, 1, proposal, now=clock(), timers=TIMERS)
                 time.sleep(0.2)  # hold the transaction open while the others run
                 s.commit()
         except Exception as exc:  # pragma: no cover - the failure message
@@ -334,7 +338,7 @@ def test_dispatch_starts_one_design_per_topology_first(sessions, clock):
         proposal = generate_proposal(payload)
         assert len(proposal["topology"]) == 16  # the real key, from the loaded MuJoCo model
         recorded += tx(sessions, lambda s, t=task, p=dict(proposal, topology=topology):
-                       scheduler.record_proposal(s, t.design_row, t.attempt, p, now=clock()))  # fmt: skip
+                       scheduler.record_proposal(s, t.design_row, t.attempt, p, now=clock(), timers=TIMERS))  # fmt: skip
     assert recorded == []  # no worker yet: all four wait in the database
     add_worker(sessions, clock, slots=2)
     sent = tx(sessions, lambda s: scheduler.dispatch_evaluations(s, now=clock(), timers=TIMERS))
@@ -353,7 +357,7 @@ def test_a_malformed_topology_key_is_dropped_not_stored(sessions, clock):
     (task,) = tasks
     payload = tx(sessions, lambda s: scheduler.generate_payload(s, task.design_row, task.attempt, now=clock()))
     proposal = dict(generate_proposal(payload), topology="'; DROP TABLE designs; --")
-    tx(sessions, lambda s: scheduler.record_proposal(s, task.design_row, task.attempt, proposal, now=clock()))
+    tx(sessions, lambda s: scheduler.record_proposal(s, task.design_row, task.attempt, proposal, now=clock(), timers=TIMERS))
     with sessions() as s:
         (row,) = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id)).all()
         assert row.status == "evaluating" and row.topology is None
@@ -376,3 +380,89 @@ def test_a_generation_stores_the_rows_of_its_fewshot_parents(sessions, clock):
                 parents = [by_id[p] for p in row.parents]
                 assert [p.design_id for p in parents] == elites
                 assert all(p.status == "evaluated" and p.generation < number for p in parents)
+
+
+def _dispatched(sessions, worker):
+    with sessions() as s:
+        return s.scalars(select(Evaluation).where(Evaluation.worker == worker, Evaluation.status == "dispatched")).all()
+
+
+def test_every_path_that_dispatches_uses_the_configured_timers(sessions, clock):
+    # A proposal, a result and a worker leaving each dispatch the backlog; each must give the
+    # dispatched evaluation the configured dispatch timeout (60 s here), not the default 600 s.
+    add_worker(sessions, clock, "w1", slots=1)
+    _, tasks = start(sessions, clock, config(population=3, generations=1))
+    sent = [e for t in tasks for e in generate(sessions, clock, t)]
+    assert len(sent) == 1  # one slot
+    [ev] = _dispatched(sessions, "w1")
+    assert scheduler._aware(ev.lease_expires_at) == clock() + timedelta(seconds=TIMERS.dispatch_timeout_s)
+
+    clock.advance(5)
+    (after_result,) = [t for t in evaluate(sessions, clock, sent[0]) if isinstance(t, scheduler.EvaluateTask)]
+    [ev] = _dispatched(sessions, "w1")
+    assert ev.id == after_result.evaluation
+    assert scheduler._aware(ev.lease_expires_at) == clock() + timedelta(seconds=TIMERS.dispatch_timeout_s)
+
+    clock.advance(5)
+    add_worker(sessions, clock, "w2", slots=1)
+    moved = tx(sessions, lambda s: scheduler.deregister_worker(s, "w1", now=clock(), timers=TIMERS))
+    assert [t.worker for t in moved] == ["w2"]
+    [ev] = _dispatched(sessions, "w2")
+    assert scheduler._aware(ev.lease_expires_at) == clock() + timedelta(seconds=TIMERS.dispatch_timeout_s)
+
+
+def test_an_offline_workers_unclaimed_evaluation_goes_back_at_once(sessions, clock):
+    add_worker(sessions, clock, "w1", slots=1)
+    _, tasks = start(sessions, clock, config(population=1, generations=1))
+    (task,) = generate(sessions, clock, tasks[0])  # sent to w1, which dies before claiming it
+    add_worker(sessions, clock, "w2", slots=1)
+    clock.advance(TIMERS.worker_offline_s - 1)
+    tx(sessions, lambda s: scheduler.worker_heartbeat(s, "w2", now=clock()))
+    assert not [t for t in tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))
+                if isinstance(t, scheduler.EvaluateTask)]  # w1 still counts as alive  # fmt: skip
+    clock.advance(2)  # w1 offline; the dispatch timeout (60 s from dispatch) has not passed
+    tx(sessions, lambda s: scheduler.worker_heartbeat(s, "w2", now=clock()))
+    resent = [t for t in tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))
+              if isinstance(t, scheduler.EvaluateTask)]  # fmt: skip
+    assert [(t.evaluation, t.attempt, t.worker) for t in resent] == [(task.evaluation, 2, "w2")]
+    with sessions() as s:
+        ev = s.get(Evaluation, task.evaluation)
+        assert ev.history == [{"attempt": 1, "worker": "w1", "outcome": "worker_offline"}]
+    # w1 was only slow: its late claim of attempt 1 is refused, attempt 2 runs on w2
+    assert tx(sessions, lambda s: scheduler.claim_evaluation(s, task.evaluation, 1, "w1", claim_id="late", now=clock(), timers=TIMERS)) is None
+    evaluate(sessions, clock, resent[0], worker="w2")
+    with sessions() as s:
+        assert s.get(Evaluation, task.evaluation).status == "done"
+
+
+@pytest.fixture
+def pg_sessions(postgres_db_url):
+    """Postgres only: SQLite has one writer at a time, and the race needs two at once."""
+    migrate(postgres_db_url)
+    engine = make_engine(postgres_db_url)
+    yield make_session_factory(engine)
+    engine.dispose()
+
+
+def test_concurrent_dispatches_never_count_one_free_slot_twice(pg_sessions, clock):
+    """Two proposals recorded at once (a generate worker's two processes): each
+    transaction adds its own evaluation, which the other cannot see, and dispatches. The
+    second must not send the slot that the first, not yet committed, has filled."""
+    sessions = pg_sessions
+    add_worker(sessions, clock, "w1", slots=1)
+    _, tasks = start(sessions, clock, config(population=2, generations=1))
+    payloads = [tx(sessions, lambda s, t=t: scheduler.generate_payload(s, t.design_row, t.attempt, now=clock())) for t in tasks]
+    proposals = [generate_proposal(p) for p in payloads]
+    assert all(p.get("error_code") is None for p in proposals) and proposals[0]["text"] != proposals[1]["text"]
+    with sessions() as first, sessions() as second:
+        a = scheduler.record_proposal(first, tasks[0].design_row, tasks[0].attempt, proposals[0], now=clock(), timers=TIMERS)
+        b = scheduler.record_proposal(second, tasks[1].design_row, tasks[1].attempt, proposals[1], now=clock(), timers=TIMERS)
+        first.commit()
+        second.commit()
+    assert len(a) == 1 and b == []  # w1's row was held by `first`: the second left it alone
+    assert len(_dispatched(sessions, "w1")) == 1
+    with sessions() as s:
+        assert s.scalar(select(func.count()).select_from(Evaluation).where(Evaluation.status == "queued")) == 1
+    # the next dispatch (a heartbeat, the sweeper) sends the other once the slot is free
+    evaluate(sessions, clock, a[0])
+    assert len(_dispatched(sessions, "w1")) == 1

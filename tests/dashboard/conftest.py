@@ -118,7 +118,7 @@ class Bench:
         proposal = generate_proposal(payload)
         if tamper is not None:
             proposal = tamper(payload["slot"], proposal) or proposal
-        return self.tx(lambda s: scheduler.record_proposal(s, task.design_row, task.attempt, proposal, now=self.now()))  # fmt: skip
+        return self.tx(lambda s: scheduler.record_proposal(s, task.design_row, task.attempt, proposal, now=self.now(), timers=TIMERS))  # fmt: skip
 
     def claim(self, task) -> dict | None:
         return self.tx(lambda s: scheduler.claim_evaluation(
@@ -132,7 +132,7 @@ class Bench:
 
     def complete(self, task, payload: dict, extra: dict | None = None) -> list:
         result = evaluate_payload(payload) | (extra or {})
-        return self.tx(lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, result, now=self.now()))  # fmt: skip
+        return self.tx(lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, result, now=self.now(), timers=TIMERS))  # fmt: skip
 
     def evaluate(self, task, extra: dict | None = None) -> list:
         payload = self.claim(task)
