@@ -391,18 +391,35 @@ def _clip(text: str | None, limit: int) -> str | None:
 # ----------------------------------------------------------------- evaluation
 
 
-def live_workers(
-    s: Session, *, now: datetime, timers: Timers = Timers(), lock: bool = False
-) -> list[Worker]:
-    """GPU workers that take work: online, with a heartbeat within `worker_offline_s`.
-    `lock`: only those whose rows this transaction can lock now (FOR UPDATE SKIP LOCKED,
-    read afresh), held until it commits; see `dispatch_evaluations`."""
+def _lock_live_workers(s: Session, *, now: datetime, timers: Timers) -> list[Worker]:
+    """GPU workers that take work (online, a heartbeat within `worker_offline_s`) whose
+    rows this transaction can lock now (FOR UPDATE SKIP LOCKED, read afresh), held until
+    it commits; see `dispatch_evaluations`."""
     cutoff = now - timedelta(seconds=timers.worker_offline_s)
-    query = select(Worker).where(Worker.kind == "gpu", Worker.status == "online").order_by(Worker.name)
-    if lock:
-        query = query.with_for_update(skip_locked=True).execution_options(populate_existing=True)
-    workers = s.scalars(query).all()
+    workers = s.scalars(
+        select(Worker)
+        .where(Worker.kind == "gpu", Worker.status == "online")
+        .order_by(Worker.name)
+        .with_for_update(skip_locked=True)
+        .execution_options(populate_existing=True)
+    ).all()
     return [w for w in workers if _aware(w.last_heartbeat) >= cutoff]
+
+
+def _unclaimed_back_to_backlog(s: Session, workers, *, outcome: str | None = None) -> None:
+    """Evaluations sent to `workers` (names, or a subquery of them) and not claimed go
+    back to the queue, to be dispatched afresh with the next attempt number, so a late
+    claim of the old one is refused. Rows a claim holds right now are left to it."""
+    for ev in s.scalars(
+        select(Evaluation)
+        .where(Evaluation.status == EvalStatus.DISPATCHED, Evaluation.worker.in_(workers))
+        .with_for_update(skip_locked=True)
+    ).all():
+        if outcome is not None:
+            ev.history = [*ev.history, {"attempt": ev.attempt, "worker": ev.worker, "outcome": outcome}]
+        ev.status = EvalStatus.QUEUED
+        ev.worker = None
+        ev.lease_expires_at = None
 
 
 DISPATCH_WINDOW = 512  # queued evaluations (oldest first) one dispatch orders and picks from
@@ -444,7 +461,7 @@ def dispatch_evaluations(s: Session, *, now: datetime, timers: Timers) -> list[T
     the first's dispatches committed, or leaves that worker to the next dispatch (a
     heartbeat or the sweeper's tick, seconds later). Without it a worker was sent more
     than its slots, and the extra message sat in its queue, lost with it if it died."""
-    workers = live_workers(s, now=now, timers=timers, lock=True)
+    workers = _lock_live_workers(s, now=now, timers=timers)
     if not workers:
         return []
     active = (EvalStatus.DISPATCHED, EvalStatus.RUNNING)
@@ -797,18 +814,9 @@ def sweep(s: Session, *, now: datetime, timers: Timers = Timers()) -> list[Task]
         if _aware(w.last_heartbeat) < cutoff:
             w.status = "offline"
     # Sent to a worker now offline and never claimed: its message waits in a queue no one
-    # reads. Back to the backlog now, not at the dispatch timeout (600 s by default); if
-    # the worker was only slow and claims it later, the claim is refused (not dispatched).
+    # reads. Back to the backlog now, not at the dispatch timeout (600 s by default).
     offline = select(Worker.name).where(Worker.status == "offline")
-    for ev in s.scalars(
-        select(Evaluation)
-        .where(Evaluation.status == EvalStatus.DISPATCHED, Evaluation.worker.in_(offline))
-        .with_for_update(skip_locked=True)
-    ).all():
-        ev.history = [*ev.history, {"attempt": ev.attempt, "worker": ev.worker, "outcome": "worker_offline"}]
-        ev.status = EvalStatus.QUEUED
-        ev.worker = None
-        ev.lease_expires_at = None
+    _unclaimed_back_to_backlog(s, offline, outcome="worker_offline")
     expired = s.scalars(
         select(Evaluation)
         .where(
@@ -936,12 +944,5 @@ def deregister_worker(s: Session, name: str, *, now: datetime, timers: Timers) -
         return []
     w.status = "offline"
     w.last_heartbeat = now
-    for ev in s.scalars(
-        select(Evaluation).where(
-            Evaluation.worker == name, Evaluation.status == EvalStatus.DISPATCHED
-        )
-    ).all():
-        ev.status = EvalStatus.QUEUED
-        ev.worker = None
-        ev.lease_expires_at = None
+    _unclaimed_back_to_backlog(s, [name])
     return dispatch_evaluations(s, now=now, timers=timers)
