@@ -513,7 +513,7 @@ def dispatch_evaluations(s: Session, *, now: datetime, timers: Timers) -> list[T
 
 def claim_evaluation(
     s: Session, evaluation: int, attempt: int, worker: str, *, claim_id: str = "",
-    now: datetime, timers: Timers = Timers(),
+    now: datetime, timers: Timers,
 ) -> dict | None:  # fmt: skip
     """A worker starts an attempt: returns what it needs, or None if the attempt is stale
     (superseded, cancelled, finished, or already claimed by another execution: a
@@ -550,7 +550,7 @@ def claim_evaluation(
 
 def heartbeat_evaluation(
     s: Session, evaluation: int, attempt: int, worker: str, progress: dict | None,
-    *, now: datetime, timers: Timers = Timers(),
+    *, now: datetime, timers: Timers,
 ) -> dict:  # fmt: skip
     """Renew a lease. The reply says whether the worker should stop (`cancel`)."""
     ev = s.get(Evaluation, evaluation, with_for_update=True)
@@ -806,7 +806,7 @@ def record_video(s: Session, design_row: int, video_b64: str, *, now: datetime) 
 # --------------------------------------------------------------------- the sweeper
 
 
-def sweep(s: Session, *, now: datetime, timers: Timers = Timers()) -> list[Task]:
+def sweep(s: Session, *, now: datetime, timers: Timers) -> list[Task]:
     """Recover from lost messages and dead workers; safe to run any number of times."""
     tasks: list[Task] = []
     cutoff = now - timedelta(seconds=timers.worker_offline_s)
