@@ -117,7 +117,8 @@ class Service:
 
     def state(self) -> str:
         """The database's view of every run, for a failed test's report: where a run that
-        did not finish stands (which designs, evaluations, attempts, workers, leases)."""
+        did not finish stands (which designs, evaluations, attempts, workers, leases), and
+        what waits in the broker."""
         from sqlalchemy import select
 
         from shared.db.engine import make_engine, make_session_factory
@@ -143,6 +144,12 @@ class Service:
             out.append(f"(database state not read: {type(e).__name__}: {e})")
         finally:
             engine.dispose()
+        try:  # the broker's side: messages waiting in each queue, and delivered but unacknowledged
+            r = redis.Redis.from_url(REDIS_URL)
+            lists = {k.decode(): r.llen(k) for k in r.scan_iter() if r.type(k) == b"list"}
+            out.append(f"redis queues {lists}, unacked {r.hlen('unacked') if r.exists('unacked') else 0}")
+        except Exception as e:
+            out.append(f"(broker state not read: {type(e).__name__}: {e})")
         return "\n".join(out)
 
     # API helpers
