@@ -51,10 +51,12 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from shared.sim._mjx import mjx  # before brax: keeps mjx's warp notice quiet
+
+# isort: split
 import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State
-from mujoco import mjx
 
 from shared.errors import SimulationError
 from shared.sim.model import LoadedModel, load_model

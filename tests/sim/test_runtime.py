@@ -64,3 +64,38 @@ def test_cache_can_be_switched_off(tmp_path):
         env={**os.environ, "PYTHONPATH": str(REPO)},
         timeout=60,
     )
+
+
+@pytest.mark.parametrize(
+    "module",
+    ["shared.sim.env", "shared.sim.controllers.sac", "shared.sim.controllers.ppo",
+     "shared.sim.controllers._mppi_mjx"],
+)  # fmt: skip
+def test_importing_the_simulation_prints_nothing(module):
+    """mujoco.mjx's "Failed to import warp" notice (its optional backend) stays off
+    stdout, where it read like an error at the top of every command's output; whatever
+    else the import prints still gets through (shared/sim/_mjx.py)."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    out = subprocess.run(
+        [sys.executable, "-c", f"import {module}"],
+        check=True, env=env, cwd=REPO, timeout=120, capture_output=True, text=True,
+    )  # fmt: skip
+    assert out.stdout == ""
+
+
+def test_the_quiet_mjx_import_passes_other_output_through(monkeypatch, capsys):
+    import builtins
+
+    import shared.sim._mjx as quiet
+
+    real_import = builtins.__import__
+
+    def noisy_import(name, *args, **kwargs):
+        if name == "mujoco":
+            print("Failed to import warp: No module named 'warp'")
+            print("something else mujoco said")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", noisy_import)
+    assert quiet._import_quietly() is quiet.mjx
+    assert capsys.readouterr().out == "something else mujoco said\n"

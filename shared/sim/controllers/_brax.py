@@ -10,6 +10,9 @@ import math
 import time
 from collections.abc import Callable, Iterator
 
+from shared.sim import _mjx  # noqa: F401  before brax: keeps mjx's warp notice quiet
+
+# isort: split
 import jax
 import numpy as np
 from brax.envs.base import State, Wrapper

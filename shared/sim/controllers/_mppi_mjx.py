@@ -3,10 +3,12 @@ Private module of `mppi` (not a controller)."""
 
 from __future__ import annotations
 
+from shared.sim._mjx import mjx  # before brax: keeps mjx's warp notice quiet
+
+# isort: split
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
 from shared.sim import compat
 from shared.sim.controllers._mppi_planner import run_episode

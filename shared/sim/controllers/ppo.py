@@ -9,6 +9,9 @@ from __future__ import annotations
 import functools
 import time
 
+from shared.sim import _mjx  # noqa: F401  before brax: keeps mjx's warp notice quiet
+
+# isort: split
 from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import train as ppo_train
 from flax import linen

@@ -13,6 +13,9 @@ from __future__ import annotations
 import functools
 import time
 
+from shared.sim import _mjx  # noqa: F401  before brax: keeps mjx's warp notice quiet
+
+# isort: split
 from brax.training.agents.sac import networks as sac_networks
 from brax.training.agents.sac import train as sac_train
 
