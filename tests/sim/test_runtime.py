@@ -99,3 +99,23 @@ def test_the_quiet_mjx_import_passes_other_output_through(monkeypatch, capsys):
     monkeypatch.setattr(builtins, "__import__", noisy_import)
     assert quiet._import_quietly() is quiet.mjx
     assert capsys.readouterr().out == "something else mujoco said\n"
+
+
+def test_a_failed_mjx_import_still_passes_its_output_through(monkeypatch, capsys):
+    import builtins
+
+    import shared.sim._mjx as quiet
+
+    real_import = builtins.__import__
+
+    def failing_import(name, *args, **kwargs):
+        if name == "mujoco":
+            print("Failed to import warp: No module named 'warp'")
+            print("why it broke")
+            raise ImportError("mujoco is broken")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", failing_import)
+    with pytest.raises(ImportError, match="mujoco is broken"):
+        quiet._import_quietly()
+    assert capsys.readouterr().out == "why it broke\n"
