@@ -83,39 +83,41 @@ def test_importing_the_simulation_prints_nothing(module):
     assert out.stdout == ""
 
 
-def test_the_quiet_mjx_import_passes_other_output_through(monkeypatch, capsys):
-    import builtins
 
-    import shared.sim._mjx as quiet
+def _mujoco_import_that_prints(monkeypatch, *lines, fails=False):
+    """Make `import mujoco` print `lines` first (and then fail, with `fails`)."""
+    import builtins
 
     real_import = builtins.__import__
 
     def noisy_import(name, *args, **kwargs):
         if name == "mujoco":
-            print("Failed to import warp: No module named 'warp'")
-            print("something else mujoco said")
+            for line in lines:
+                print(line)
+            if fails:
+                raise ImportError("mujoco is broken")
         return real_import(name, *args, **kwargs)
 
     monkeypatch.setattr(builtins, "__import__", noisy_import)
+
+
+def test_the_quiet_mjx_import_passes_other_output_through(monkeypatch, capsys):
+    import shared.sim._mjx as quiet
+
+    _mujoco_import_that_prints(
+        monkeypatch, "Failed to import warp: No module named 'warp'", "something else mujoco said"
+    )
     assert quiet._import_quietly() is quiet.mjx
     assert capsys.readouterr().out == "something else mujoco said\n"
 
 
 def test_a_failed_mjx_import_still_passes_its_output_through(monkeypatch, capsys):
-    import builtins
-
     import shared.sim._mjx as quiet
 
-    real_import = builtins.__import__
-
-    def failing_import(name, *args, **kwargs):
-        if name == "mujoco":
-            print("Failed to import warp: No module named 'warp'")
-            print("why it broke")
-            raise ImportError("mujoco is broken")
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", failing_import)
+    _mujoco_import_that_prints(
+        monkeypatch, "Failed to import mujoco_warp: No module named 'warp'", "why it broke",
+        fails=True,
+    )  # fmt: skip
     with pytest.raises(ImportError, match="mujoco is broken"):
         quiet._import_quietly()
     assert capsys.readouterr().out == "why it broke\n"
