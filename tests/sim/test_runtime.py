@@ -83,7 +83,6 @@ def test_importing_the_simulation_prints_nothing(module):
     assert out.stdout == ""
 
 
-
 def _mujoco_import_that_prints(monkeypatch, *lines, fails=False):
     """Make `import mujoco` print `lines` first (and then fail, with `fails`)."""
     import builtins
