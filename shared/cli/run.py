@@ -19,6 +19,11 @@ from shared.errors import RoboMorphError
 
 
 def _has_gpu() -> bool:
+    # shared.sim first: it sets XLA's CPU flags, which XLA reads once, when jax.devices()
+    # starts its backend; without them this whole run's MJX would compile and train slower
+    # on a CPU and differently (docs/results.md, "Reproducing a CPU run").
+    import shared.sim  # noqa: F401
+
     try:
         import jax
 

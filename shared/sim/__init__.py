@@ -14,7 +14,9 @@ import `shared.sim` before running any JAX computation.
 
 from __future__ import annotations
 
+import logging
 import os
+import sys
 from importlib import metadata
 
 from shared.sim.config import PRESETS, SimConfig, preset, preset_names
@@ -41,6 +43,25 @@ def _xla_cpu_flags() -> None:
     flags = os.environ.get("XLA_FLAGS", "")
     if (0, 7) <= (major, minor) < (0, 11) and "xla_cpu_use_fusion_emitters" not in flags:
         os.environ["XLA_FLAGS"] = f"{flags} {_FUSION_EMITTERS_FLAG}".strip()
+        if _jax_backend_started():
+            logging.getLogger(__name__).warning(
+                "JAX's backend started before shared.sim was imported, so %s has no effect in "
+                "this process: MJX on a CPU compiles and runs slower, and its trainings differ "
+                "from those of a process that imports shared.sim first",
+                _FUSION_EMITTERS_FLAG,
+            )
+
+
+def _jax_backend_started() -> bool:
+    """Whether this process already started a JAX backend (and so read XLA_FLAGS)."""
+    if "jax" not in sys.modules:
+        return False
+    try:
+        from jax._src import xla_bridge
+
+        return bool(xla_bridge.backends_are_initialized())
+    except (ImportError, AttributeError):  # a private API: say nothing where it moved
+        return False
 
 
 _xla_cpu_flags()

@@ -22,6 +22,53 @@ def test_importing_shared_sim_sets_the_xla_cpu_flag_where_jaxlib_knows_it():
     assert flag_set == ((0, 7) <= version < (0, 11))
 
 
+def _flag_window() -> bool:
+    from importlib import metadata
+
+    version = tuple(int(p) for p in metadata.version("jaxlib").split(".")[:2])
+    return (0, 7) <= version < (0, 11)
+
+
+def _fresh_python(code: str) -> subprocess.CompletedProcess:
+    """`code` in a new interpreter whose XLA_FLAGS is not this test process's (which
+    imported shared.sim and so holds the flag already)."""
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env.update(PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu")
+    return subprocess.run(
+        [sys.executable, "-c", code],
+        check=True, env=env, cwd=REPO, timeout=120, capture_output=True, text=True,
+    )  # fmt: skip
+
+
+def test_the_run_command_sets_the_flag_before_it_starts_jax():
+    """`robomorph run` asks JAX for a GPU before anything imports shared.sim; XLA reads
+    XLA_FLAGS then, once. Without the flag in place by that moment a whole embedded run
+    compiled and trained with the fusion emitters on: slower, and different trainings
+    (docs/results.md, "Reproducing a CPU run")."""
+    spy = (
+        "import os\n"
+        "from jax._src import xla_bridge\n"
+        "seen, real = [], xla_bridge.backends\n"
+        "def spy():\n"
+        "    seen.append(os.environ.get('XLA_FLAGS', ''))\n"
+        "    return real()\n"
+        "xla_bridge.backends = spy\n"
+        "from shared.cli.run import _has_gpu\n"
+        "assert _has_gpu() is False\n"
+        "assert seen, 'no JAX backend started'\n"
+        "print(seen[0])\n"
+    )
+    flags_at_start = _fresh_python(spy).stdout.strip()
+    assert ("--xla_cpu_use_fusion_emitters=false" in flags_at_start) == _flag_window()
+
+
+def test_importing_shared_sim_after_jax_started_says_the_flag_is_lost():
+    late = _fresh_python("import jax\njax.devices()\nimport shared.sim\n")
+    assert ("has no effect in this process" in late.stderr) == _flag_window()
+    in_time = _fresh_python("import shared.sim\nimport jax\njax.devices()\n")
+    assert "has no effect" not in in_time.stderr
+
+
 @pytest.mark.slow
 def test_compilation_cache_is_written_to_the_configured_directory(tmp_path):
     """In a fresh process (the first call decides the directory)."""
