@@ -20,6 +20,7 @@ from shared.sim import runtime
 from shared.sim.config import SimConfig
 from shared.sim.controllers import get_controller
 from shared.sim.fitness import summarize_rollouts
+from shared.sim.host import host_summary
 from shared.sim.model import check_stability, load_model
 from shared.sim.result import EvaluationResult, Failure, Rollouts, Timings, Versions
 from shared.sim.task import Task
@@ -84,6 +85,7 @@ def _evaluate(
                 total_s=time.monotonic() - started,
             ),
             device=(run.device if run and run.device else runtime.device_name()),
+            host=host_summary(),
             seeds={
                 "train": seed,
                 **({"eval": run.eval_seed} if run and run.eval_seed is not None else {}),

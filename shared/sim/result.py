@@ -77,6 +77,10 @@ class Versions(_Frozen):
     brax: str
     jax: str
     jaxlib: str
+    # None in results stored before these were recorded
+    flax: str | None = None  # brax's networks
+    optax: str | None = None  # its optimiser
+    xla_flags: str | None = None  # $XLA_FLAGS as the evaluation ran ("" when unset)
 
 
 class EvaluationResult(_Frozen):
@@ -87,6 +91,8 @@ class EvaluationResult(_Frozen):
     training_curve: tuple[tuple[int, float], ...] = ()  # (env steps, eval episode return)
     timings: Timings
     device: str
+    # the CPU that compiled it: "model (widest vector extension, CPUs)"; None in older results
+    host: str | None = None
     seeds: dict[str, int]
     versions: Versions
     config: dict[str, Any]  # SimConfig.model_dump(): every value used

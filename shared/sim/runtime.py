@@ -142,4 +142,7 @@ def versions() -> dict[str, str]:
         "brax": v("brax"),
         "jax": v("jax"),
         "jaxlib": v("jaxlib"),
+        "flax": v("flax"),
+        "optax": v("optax"),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
     }

@@ -56,6 +56,10 @@ def test_learners_record_curve_timings_and_provenance(results, name):
     assert r.device.startswith("cpu")
     assert r.seeds["train"] == 0 and "eval" in r.seeds
     assert r.versions.brax == "0.14.2" and r.versions.jax
+    assert r.versions.flax and r.versions.optax  # brax's networks and optimiser
+    assert "xla_cpu_use_fusion_emitters" in r.versions.xla_flags  # what XLA compiled with
+    # the CPU that compiled it (XLA targets its instruction set)
+    assert r.host and r.host.endswith("CPUs)") and "unknown" not in r.host
     assert r.config == config.model_dump(mode="json")
 
 

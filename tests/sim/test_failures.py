@@ -121,3 +121,16 @@ def test_non_finite_training_reward_stops_training():
     with pytest.raises(SimulationError) as e:
         progress(200, {"eval/episode_reward": float("nan")})
     assert e.value.code == "nan_reward" and len(curve) == 2
+
+
+def test_results_stored_before_the_host_and_extra_versions_still_load():
+    """Results in a database from before `host`, flax, optax and xla_flags were recorded."""
+    from shared.sim.result import EvaluationResult
+
+    r = evaluate_xml("<mujoco><bad", "<mujoco><bad", preset("smoke"), seed=0)
+    old = r.model_dump(mode="json")
+    old.pop("host")
+    for key in ("flax", "optax", "xla_flags"):
+        old["versions"].pop(key)
+    back = EvaluationResult.model_validate(old)
+    assert back.host is None and back.versions.flax is None and back.versions.mujoco
