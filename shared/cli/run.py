@@ -18,20 +18,6 @@ from shared.cli import FITNESS_HELP, app, fitness_per
 from shared.errors import RoboMorphError
 
 
-def _has_gpu() -> bool:
-    # shared.sim first: it sets XLA's CPU flags, which XLA reads once, when jax.devices()
-    # starts its backend; without them this whole run's MJX would compile and train slower
-    # on a CPU and differently (docs/results.md, "Reproducing a CPU run").
-    import shared.sim  # noqa: F401
-
-    try:
-        import jax
-
-        return any(d.platform == "gpu" for d in jax.devices())
-    except Exception:
-        return False
-
-
 @app.command("run")
 def run(
     terrain: Annotated[
@@ -93,7 +79,9 @@ def run(
             code="no_api_key",
         )
     fitness = fitness_per(fitness)  # checked once, before anything starts
-    gpu = _has_gpu()
+    from shared.sim import has_gpu
+
+    gpu = has_gpu()
     if controller is None:
         controller = "sac" if gpu else "mppi"
     if preset is None:

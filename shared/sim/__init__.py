@@ -5,6 +5,7 @@ Public API:
   SimConfig, preset(name, **overrides), preset_names()
   EvaluationResult (and its parts in shared.sim.result; `Trajectory`: rollout 0's qpos)
   controller_names()  -- sac, ppo, mppi, zero, ... (one module each in controllers/)
+  has_gpu()           -- whether JAX sees a GPU (starts JAX with this package's flags)
   LocomotionEnv       -- the MJX environment (shared.sim.env; imports JAX)
 
 Importing this package does not import JAX; `evaluate_xml` and `LocomotionEnv` load it
@@ -65,6 +66,20 @@ def _jax_backend_started() -> bool:
 
 
 _xla_cpu_flags()
+
+
+def has_gpu() -> bool:
+    """Whether JAX sees a GPU. Ask here rather than calling `jax.devices()` first thing:
+    that starts JAX's backend, and XLA reads XLA_FLAGS only then, once; from this module
+    the flag above is already in place (a `robomorph run` that asked JAX before importing
+    shared.sim compiled and trained with the fusion emitters on: docs/results.md,
+    "Reproducing a CPU run")."""
+    try:
+        import jax
+
+        return any(d.platform == "gpu" for d in jax.devices())
+    except Exception:  # no usable backend: no GPU
+        return False
 
 
 def __getattr__(name: str):

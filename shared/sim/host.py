@@ -7,6 +7,7 @@ code version can train to a different fitness on another machine (docs/results.m
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 
@@ -14,14 +15,16 @@ from pathlib import Path
 _ISA_FLAGS = ("avx512f", "avx2", "avx", "sse4_2")
 
 
-def _cpuinfo() -> list[str]:
+@functools.cache
+def _cpuinfo() -> tuple[str, ...]:
+    """/proc/cpuinfo's lines, read once a process (every evaluation records the host)."""
     try:
-        return Path("/proc/cpuinfo").read_text().splitlines()
+        return tuple(Path("/proc/cpuinfo").read_text().splitlines())
     except OSError:
-        return []
+        return ()
 
 
-def _field(lines: list[str], name: str) -> str:
+def _field(lines: tuple[str, ...], name: str) -> str:
     for line in lines:
         if line.startswith(name):
             return line.split(":", 1)[1].strip()

@@ -12,21 +12,18 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 
 
-def test_importing_shared_sim_sets_the_xla_cpu_flag_where_jaxlib_knows_it():
-    from importlib import metadata
-
-    import shared.sim  # noqa: F401
-
-    version = tuple(int(p) for p in metadata.version("jaxlib").split(".")[:2])
-    flag_set = "--xla_cpu_use_fusion_emitters=false" in os.environ.get("XLA_FLAGS", "")
-    assert flag_set == ((0, 7) <= version < (0, 11))
-
-
 def _flag_window() -> bool:
     from importlib import metadata
 
     version = tuple(int(p) for p in metadata.version("jaxlib").split(".")[:2])
     return (0, 7) <= version < (0, 11)
+
+
+def test_importing_shared_sim_sets_the_xla_cpu_flag_where_jaxlib_knows_it():
+    import shared.sim  # noqa: F401
+
+    flag_set = "--xla_cpu_use_fusion_emitters=false" in os.environ.get("XLA_FLAGS", "")
+    assert flag_set == _flag_window()
 
 
 def _fresh_python(code: str) -> subprocess.CompletedProcess:
@@ -40,11 +37,11 @@ def _fresh_python(code: str) -> subprocess.CompletedProcess:
     )  # fmt: skip
 
 
-def test_the_run_command_sets_the_flag_before_it_starts_jax():
-    """`robomorph run` asks JAX for a GPU before anything imports shared.sim; XLA reads
-    XLA_FLAGS then, once. Without the flag in place by that moment a whole embedded run
-    compiled and trained with the fusion emitters on: slower, and different trainings
-    (docs/results.md, "Reproducing a CPU run")."""
+def test_asking_for_a_gpu_sets_the_flag_before_it_starts_jax():
+    """`robomorph run` asks JAX for a GPU before anything else imports shared.sim; XLA
+    reads XLA_FLAGS then, once. When it asked JAX directly, a whole embedded run compiled
+    and trained with the fusion emitters on: slower, and different trainings
+    (docs/results.md, "Reproducing a CPU run"). It asks `shared.sim.has_gpu()` now."""
     spy = (
         "import os\n"
         "from jax._src import xla_bridge\n"
@@ -53,8 +50,8 @@ def test_the_run_command_sets_the_flag_before_it_starts_jax():
         "    seen.append(os.environ.get('XLA_FLAGS', ''))\n"
         "    return real()\n"
         "xla_bridge.backends = spy\n"
-        "from shared.cli.run import _has_gpu\n"
-        "assert _has_gpu() is False\n"
+        "from shared.sim import has_gpu\n"
+        "assert has_gpu() is False\n"
         "assert seen, 'no JAX backend started'\n"
         "print(seen[0])\n"
     )
