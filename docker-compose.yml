@@ -112,10 +112,12 @@ services:
       redis:
         condition: service_healthy
 
-  # One GPU worker per GPU. Inside each container its GPU is device 0.
+  # One GPU worker per GPU. Inside each container its GPU is device 0. No --slots: the
+  # worker takes 4 where its JAX sees the GPU (41 GPU-s per design against 169 with one
+  # slot, docs/operations.md), 1 where it does not.
   gpu0:
     <<: *gpu-worker
-    command: ["robomorph", "worker", "gpu", "--device", "0", "--slots", "1", "--name", "gpu0"]
+    command: ["robomorph", "worker", "gpu", "--device", "0", "--name", "gpu0"]
     deploy:
       resources:
         reservations:
@@ -126,7 +128,7 @@ services:
 
   gpu1:
     <<: *gpu-worker
-    command: ["robomorph", "worker", "gpu", "--device", "0", "--slots", "1", "--name", "gpu1"]
+    command: ["robomorph", "worker", "gpu", "--device", "0", "--name", "gpu1"]
     deploy:
       resources:
         reservations:

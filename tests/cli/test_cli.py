@@ -142,3 +142,10 @@ def test_embedded_run_without_a_key_uses_the_offline_generator(tmp_path):
     made = robomorph("video", str(rows[0].id), "--db", str(db), "-o", str(video))
     assert made.returncode == 0, made.stderr
     assert video.read_bytes()[4:8] == b"ftyp"
+
+
+def test_the_gpu_probe_says_no_gpu_when_jax_does_not_answer_in_time(caplog):
+    from workers.cli import evaluators_see_a_gpu
+
+    assert evaluators_see_a_gpu(timeout_s=0.01) is False
+    assert "could not ask JAX for a GPU" in caplog.text

@@ -73,8 +73,10 @@ class Service:
         self.start("coordinator", "serve", "--host", "127.0.0.1", "--port", str(self.port))
         self.wait(lambda: httpx.get(f"{self.url}/healthz", timeout=2).status_code == 200, 60, "coordinator up")
 
-    def gpu_worker(self, name: str, slots: int = 1) -> None:
-        self.start(name, "worker", "gpu", "--device", "0", "--slots", str(slots), "--name", name)
+    def gpu_worker(self, name: str, slots: int | None = 1) -> None:
+        """`slots` None: the worker's own default."""
+        given = () if slots is None else ("--slots", str(slots))
+        self.start(name, "worker", "gpu", "--device", "0", *given, "--name", name)
 
     def generate_worker(self) -> None:
         self.start("generate", "worker", "generate", "--concurrency", "2", "--name", "gen")

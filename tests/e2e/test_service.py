@@ -57,3 +57,13 @@ def test_a_run_completes_across_processes_and_matches_embedded(service, postgres
         embedded_run = [(r.generation, r.slot, r.design_id, r.fitness) for r in rows]
     runner.close()
     assert embedded_run == service_run
+
+
+def test_a_gpu_worker_told_no_slot_count_takes_one_where_jax_sees_no_gpu(service):
+    service.coordinator()
+    service.gpu_worker("cpu0", slots=None)
+    service.wait(lambda: [w for w in service.api("GET", "/v1/workers").json() if w["status"] == "online"],
+                 90, "the worker registered")  # fmt: skip
+    (worker,) = service.api("GET", "/v1/workers").json()
+    assert worker["name"] == "cpu0" and worker["slots"] == 1
+    assert "1 slot(s): the evaluators' JAX sees no GPU" in service.logs()
