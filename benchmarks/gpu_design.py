@@ -8,7 +8,7 @@ then raw MJX stepping throughput as the hardware ceiling):
     python benchmarks/gpu_design.py --design robogrammar-flat --presets fast,paper --out r.json
 
 A batch of jobs through S warm evaluator processes, the way one GPU worker with S slots runs
-them (`workers.evaluator`, the same code the Celery task uses; JAX memory not preallocated):
+them (`shared.coordination.evaluator_process`, the same code the Celery task uses; JAX memory not preallocated):
 
     python benchmarks/gpu_design.py --panel --slots 4 --presets fast --out r.json
     python benchmarks/gpu_design.py --panel --designs robogrammar-flat --slots 4 \\
@@ -162,7 +162,7 @@ def single(args, design: PanelDesign, report: dict) -> None:
 
 def batch(args, designs: list[PanelDesign], report: dict) -> None:
     """Every job through `--slots` warm evaluator processes fed from one queue."""
-    from workers.evaluator import EvaluatorProcess
+    from shared.coordination.evaluator_process import EvaluatorProcess
 
     kept = len(report["results"])  # finished in earlier calls (--resume)
     done = {(r["design"], r["preset"], r["variant"], r["seed"]) for r in report["results"]}

@@ -5,8 +5,6 @@ from __future__ import annotations
 import logging
 import os
 import socket
-import subprocess
-import sys
 import threading
 from typing import Annotated
 
@@ -69,31 +67,6 @@ def _run_celery(
             pass
 
 
-# Slots a GPU worker runs when not told: on one H100 (16 CPU cores) at the paper's budget,
-# 169 GPU-s per design with 1 slot, 65 with 2, 41 with 4 and 41 with 8 over the 32-design
-# panel (docs/benchmarks.md, "The slot sweep, pass by pass"); about 2.3 GB of GPU memory
-# a slot. On the CPU every evaluator uses all the cores, so one.
-GPU_DEFAULT_SLOTS = 4
-
-
-def evaluators_see_a_gpu(timeout_s: float = 180.0) -> bool:
-    """Whether JAX, started the way the evaluator processes start it (a fresh interpreter,
-    this process's CUDA_VISIBLE_DEVICES), finds a GPU. Asked in a child so that this
-    process never starts JAX: its Celery pool forks, and a started JAX would hold GPU
-    memory for the worker's lifetime. No answer in time, or any failure: no GPU."""
-    env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
-    code = "import sys, shared.sim as s; sys.exit(0 if s.has_gpu() else 3)"
-    try:
-        done = subprocess.run(
-            [sys.executable, "-c", code], env=env, timeout=timeout_s,
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        )  # fmt: skip
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        log.warning("could not ask JAX for a GPU (%s): 1 slot", exc)
-        return False
-    return done.returncode == 0
-
-
 def register(app: typer.Typer) -> None:
     worker = typer.Typer(
         help="Start a worker process (Celery) that serves a coordinator.", no_args_is_help=True
@@ -132,8 +105,8 @@ def register(app: typer.Typer) -> None:
             typer.Option(
                 min=1,
                 max=64,
-                help=f"Designs trained at once on this GPU (default: {GPU_DEFAULT_SLOTS} where "
-                "the evaluators' JAX sees a GPU, 1 on the CPU).",
+                help="Designs trained at once on this GPU (default: 4 where the evaluators' "
+                "JAX sees a GPU, 1 on the CPU).",
             ),
         ] = None,
         name: Annotated[
@@ -148,8 +121,11 @@ def register(app: typer.Typer) -> None:
         os.environ["CUDA_VISIBLE_DEVICES"] = str(device)
         os.environ.setdefault("CUDA_DEVICE_ORDER", "PCI_BUS_ID")
         if slots is None:
-            gpu = evaluators_see_a_gpu()
-            slots = GPU_DEFAULT_SLOTS if gpu else 1
+            from shared.coordination.evaluator_process import GPU_SLOTS
+            from shared.sim import gpu_in_a_child
+
+            gpu = gpu_in_a_child()
+            slots = GPU_SLOTS if gpu else 1
             typer.echo(
                 f"{slots} slot(s): the evaluators' JAX "
                 f"{'sees a GPU' if gpu else 'sees no GPU (training on the CPU)'}; --slots sets it",

@@ -38,7 +38,7 @@ _evaluators: dict[int, object] = {}
 
 
 def evaluator():
-    from workers.evaluator import EvaluatorProcess
+    from shared.coordination.evaluator_process import EvaluatorProcess
 
     pid = os.getpid()
     if pid not in _evaluators:

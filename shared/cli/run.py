@@ -55,6 +55,15 @@ def run(
         str | None, typer.Option(help="Experiment label grouping the seeds.")
     ] = None,
     fitness: Annotated[str, typer.Option(help=FITNESS_HELP)] = "rollout",
+    slots: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            max=64,
+            help="Designs evaluated at once, each in its own process (default: 4 on a GPU, "
+            "1 on a CPU).",
+        ),
+    ] = None,
 ) -> None:
     """Run an evolution (the paper's Algorithm 1) on this machine."""
     from shared.coordination.embedded import EmbeddedRunner
@@ -79,9 +88,15 @@ def run(
             code="no_api_key",
         )
     fitness = fitness_per(fitness)  # checked once, before anything starts
-    from shared.sim import has_gpu
+    from shared.coordination.evaluator_process import GPU_SLOTS
+    from shared.sim import gpu_in_a_child
 
-    gpu = has_gpu()
+    # asked in a child: with slots, this process must not start JAX (it would hold most
+    # of the GPU's memory); with one slot it starts it at the first evaluation
+    gpu = gpu_in_a_child()
+    slots = slots or (GPU_SLOTS if gpu else 1)
+    if slots > 1:  # the evaluator processes share the card
+        os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
     if controller is None:
         controller = "sac" if gpu else "mppi"
     if preset is None:
@@ -115,13 +130,13 @@ def run(
         typer.echo(f"note: {note}", err=True)
     typer.echo(
         f"{seeds} run(s): {terrain}, {generator}, {generations} generations x {population} designs, "
-        f"K={k}, {controller}/{preset}; results in {db}",
+        f"K={k}, {controller}/{preset}, {slots} at once; results in {db}",
         err=True,
     )
     from shared.cli.progress import RunProgress
 
     progress = RunProgress(generations=generations, population=population, runs=seeds)
-    runner = EmbeddedRunner(sqlite_url(db), on_event=progress.event)
+    runner = EmbeddedRunner(sqlite_url(db), on_event=progress.event, slots=slots)
     try:
         ids = runner.create(configs)
         with progress:

@@ -2,17 +2,20 @@
 
 Same schema, same scheduler transactions and same domain functions as the service; only
 the transport differs: tasks go to in-process executors instead of Celery queues. Design
-generation runs in a thread pool (LLM calls overlap); evaluations run one at a time in
-this process (JAX is never forked here). The database can be served afterwards with
+generation runs in a thread pool (LLM calls overlap). Evaluations run one at a time in
+this process with `slots=1`; with `slots=S` up to S at once, each in its own warm
+evaluator process (the GPU worker's: on a GPU, slots keep the card busy while other
+slots compile). JAX is never forked here. The database can be served afterwards with
 `robomorph serve --db FILE`.
 """
 
 from __future__ import annotations
 
 import socket
+import threading
 from collections import deque
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
@@ -48,14 +51,25 @@ class EmbeddedRunner:
         generate_threads: int = 4,
         on_event: Callable[[EmbeddedEvent], None] | None = None,
         worker_name: str | None = None,
+        slots: int = 1,
     ) -> None:
+        if slots < 1:
+            raise ValueError(f"slots must be at least 1, got {slots}")
         migrate(database_url)
         self._engine = make_engine(database_url)
         self._sessions: sessionmaker[Session] = make_session_factory(self._engine)
         self._pool = ThreadPoolExecutor(max_workers=generate_threads, thread_name_prefix="generate")
         self._on_event = on_event or (lambda e: None)
         self.worker = worker_name or f"embedded@{socket.gethostname()}"
-        # the in-process evaluator is a worker with one slot: the same dispatch rules apply
+        self.slots = slots
+        # S > 1: S threads, each feeding its own evaluator process
+        self._eval_pool = (
+            ThreadPoolExecutor(max_workers=slots, thread_name_prefix="evaluate") if slots > 1 else None
+        )
+        self._local = threading.local()
+        self._evaluators: list = []
+        self._evaluators_lock = threading.Lock()
+        # the evaluator is a worker with `slots` slots: the same dispatch rules apply
         self._timers = scheduler.Timers(
             lease_s=10 * 24 * 3600,
             dispatch_timeout_s=10 * 24 * 3600,
@@ -64,6 +78,12 @@ class EmbeddedRunner:
 
     def close(self) -> None:
         self._pool.shutdown(wait=True)
+        if self._eval_pool is not None:
+            self._eval_pool.shutdown(wait=True)
+        with self._evaluators_lock:
+            evaluators, self._evaluators = self._evaluators, []
+        for evaluator in evaluators:
+            evaluator.close()
         self._engine.dispose()
 
     def _tx(self, fn):
@@ -82,7 +102,7 @@ class EmbeddedRunner:
                 name=self.worker,
                 kind="gpu",
                 queue=gpu_queue(self.worker),
-                slots=1,
+                slots=self.slots,
                 host=socket.gethostname(),
                 device="local",
                 now=_now(),
@@ -100,6 +120,8 @@ class EmbeddedRunner:
                     pending.append(self._pool.submit(self._generate, task))
                 elif isinstance(task, scheduler.VideoTask):
                     pending.append(self._pool.submit(self._video, task))
+                elif self._eval_pool is not None:
+                    pending.append(self._eval_pool.submit(self._evaluate, task))
                 else:
                     tasks.extend(self._evaluate(task))
             done = [f for f in pending if f.done()]
@@ -109,7 +131,7 @@ class EmbeddedRunner:
             if tasks:
                 continue
             if pending:
-                pending[0].result()  # wait for at least one
+                wait(pending, return_when=FIRST_COMPLETED)  # whichever ends first frees a slot
                 continue
             tasks.extend(self._tx(lambda s: scheduler.sweep(s, now=_now(), timers=self._timers)))
             if not tasks and self._all_finished(run_ids):
@@ -119,6 +141,17 @@ class EmbeddedRunner:
                 if not tasks:
                     break
         self._tx(lambda s: scheduler.deregister_worker(s, self.worker, now=_now(), timers=self._timers))
+
+    def _evaluator(self):
+        """This evaluation thread's warm evaluator process (started on first use)."""
+        evaluator = getattr(self._local, "evaluator", None)
+        if evaluator is None:
+            from shared.coordination.evaluator_process import EvaluatorProcess
+
+            evaluator = self._local.evaluator = EvaluatorProcess()
+            with self._evaluators_lock:
+                self._evaluators.append(evaluator)
+        return evaluator
 
     def _start_or_resume(self, s: Session, run_id: str) -> list[scheduler.Task]:
         run = scheduler.get_run(s, run_id)
@@ -179,7 +212,10 @@ class EmbeddedRunner:
         def progress(p: dict) -> None:
             self._on_event(EmbeddedEvent("progress", run_id, p))
 
-        result = evaluate_payload(payload, progress_fn=progress)
+        if self._eval_pool is None:
+            result = evaluate_payload(payload, progress_fn=progress)
+        else:
+            result = self._evaluator().run(payload, on_progress=progress)
         self._on_event(
             EmbeddedEvent(
                 "evaluation",

@@ -82,6 +82,27 @@ def has_gpu() -> bool:
         return False
 
 
+def gpu_in_a_child(timeout_s: float = 180.0) -> bool:
+    """Whether JAX, started the way evaluator processes start it (a fresh interpreter
+    with this process's environment, so its CUDA_VISIBLE_DEVICES), finds a GPU. Asked in
+    a child so that this process never starts JAX: a started JAX preallocates most of
+    the GPU's memory for the life of the process (and a Celery worker forks). No answer
+    in time, or any failure: no GPU."""
+    import subprocess
+
+    env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
+    code = "import sys, shared.sim as s; sys.exit(0 if s.has_gpu() else 3)"
+    try:
+        done = subprocess.run(
+            [sys.executable, "-c", code], env=env, timeout=timeout_s,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        logging.getLogger(__name__).warning("could not ask JAX for a GPU (%s): taken as none", exc)
+        return False
+    return done.returncode == 0
+
+
 def __getattr__(name: str):
     if name == "evaluate_xml":
         from shared.sim.evaluate import evaluate_xml

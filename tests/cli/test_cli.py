@@ -144,8 +144,33 @@ def test_embedded_run_without_a_key_uses_the_offline_generator(tmp_path):
     assert video.read_bytes()[4:8] == b"ftyp"
 
 
-def test_the_gpu_probe_says_no_gpu_when_jax_does_not_answer_in_time(caplog):
-    from workers.cli import evaluators_see_a_gpu
 
-    assert evaluators_see_a_gpu(timeout_s=0.01) is False
-    assert "could not ask JAX for a GPU" in caplog.text
+def _evaluations(db):
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(f"sqlite:///{db}")
+    with engine.connect() as conn:
+        rows = conn.execute(text(
+            "SELECT d.generation, d.slot, d.design_id, d.fitness, e.dispatched_at, e.finished_at "
+            "FROM designs d JOIN evaluations e ON e.design_row = d.id ORDER BY d.generation, d.slot"
+        )).all()  # fmt: skip
+    engine.dispose()
+    return rows
+
+
+def _overlaps(rows) -> int:
+    spans = sorted((r.dispatched_at, r.finished_at) for r in rows)
+    return sum(b[0] < a[1] for a, b in zip(spans, spans[1:], strict=False))
+
+
+def test_run_with_slots_evaluates_designs_at_once_and_gets_the_same_results(tmp_path):
+    """`--slots 2`: two evaluator processes at once (on a GPU, what keeps the card busy
+    while a design compiles); the same designs and fitness as one at a time."""
+    args = ["run", "--terrain", "flat", "--generations", "1", "--population", "4"]
+    one = robomorph(*args, "--db", str(tmp_path / "one.db"))
+    two = robomorph(*args, "--slots", "2", "--db", str(tmp_path / "two.db"))
+    assert one.returncode == 0 and two.returncode == 0, (one.stderr, two.stderr)
+    assert b"1 at once" in one.stderr and b"2 at once" in two.stderr
+    a, b = _evaluations(tmp_path / "one.db"), _evaluations(tmp_path / "two.db")
+    assert len(a) == 4 and [r[:4] for r in a] == [r[:4] for r in b]
+    assert _overlaps(a) == 0 and _overlaps(b) >= 1

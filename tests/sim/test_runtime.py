@@ -164,3 +164,11 @@ def test_a_failed_mjx_import_still_passes_its_output_through(monkeypatch, capsys
     with pytest.raises(ImportError, match="mujoco is broken"):
         quiet._import_quietly()
     assert capsys.readouterr().out == "why it broke\n"
+
+
+def test_the_gpu_probe_says_no_gpu_when_jax_does_not_answer_in_time(caplog):
+    from shared.sim import gpu_in_a_child
+
+    assert gpu_in_a_child(timeout_s=0.01) is False
+    assert "could not ask JAX for a GPU" in caplog.text
+

@@ -1,6 +1,7 @@
 """The warm evaluator: a spawned process that runs evaluations one after another.
 
-JAX never meets fork (CELERY_OPS.md §1.5): the Celery pool child starts this program
+A GPU worker's slot (its Celery pool child) and `robomorph run --slots S` with S > 1
+each own one. JAX never meets fork (CELERY_OPS.md §1.5): the owner starts this program
 with `subprocess` (a fresh interpreter, not a fork of one that imported JAX), keeps it
 alive between designs so JAX stays initialised and its compilation cache warm, and
 talks to it with JSON lines over pipes. Cancelling kills it (its process group, so its
@@ -21,6 +22,12 @@ from collections.abc import Callable
 
 PROTOCOL = 1
 
+# Slots (evaluator processes) for one GPU when not told: on one H100 with 16 CPU cores, at
+# the paper's budget, 169 GPU-s per design with 1 slot, 65 with 2, 41 with 4 and 41 with 8
+# over the 32-design panel (docs/benchmarks.md, "The slot sweep, pass by pass"); about
+# 2.3 GB of GPU memory a slot. On the CPU every evaluator uses all the cores: one.
+GPU_SLOTS = 4
+
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
     try:
@@ -37,7 +44,7 @@ class EvaluatorProcess:
     def _ensure(self) -> subprocess.Popen:
         if self._proc is None or self._proc.poll() is not None:
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "workers.evaluator"],
+                [sys.executable, "-m", "shared.coordination.evaluator_process"],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None,
                 text=True, bufsize=1, start_new_session=True, preexec_fn=_die_with_parent,
             )  # fmt: skip
