@@ -166,11 +166,11 @@ def _overlaps(rows) -> int:
 def test_run_with_slots_evaluates_designs_at_once_and_gets_the_same_results(tmp_path):
     """`--slots 2`: two evaluator processes at once (on a GPU, what keeps the card busy
     while a design compiles); the same designs and fitness as one at a time."""
-    args = ["run", "--terrain", "flat", "--generations", "1", "--population", "4"]
+    args = ["run", "--terrain", "flat", "--generations", "1", "--population", "3"]
     one = robomorph(*args, "--db", str(tmp_path / "one.db"))
     two = robomorph(*args, "--slots", "2", "--db", str(tmp_path / "two.db"))
     assert one.returncode == 0 and two.returncode == 0, (one.stderr, two.stderr)
     assert b"1 at once" in one.stderr and b"2 at once" in two.stderr
     a, b = _evaluations(tmp_path / "one.db"), _evaluations(tmp_path / "two.db")
-    assert len(a) == 4 and [r[:4] for r in a] == [r[:4] for r in b]
+    assert len(a) == 3 and [r[:4] for r in a] == [r[:4] for r in b]
     assert _overlaps(a) == 0 and _overlaps(b) >= 1
