@@ -145,17 +145,19 @@ def test_embedded_run_without_a_key_uses_the_offline_generator(tmp_path):
 
 
 
-def _evaluations(db):
+
+def _evaluations(url: str):
     from sqlalchemy import create_engine, text
 
-    engine = create_engine(f"sqlite:///{db}")
+    engine = create_engine(url)
     with engine.connect() as conn:
         rows = conn.execute(text(
             "SELECT d.generation, d.slot, d.design_id, d.fitness, e.dispatched_at, e.finished_at "
             "FROM designs d JOIN evaluations e ON e.design_row = d.id ORDER BY d.generation, d.slot"
         )).all()  # fmt: skip
+        config = conn.execute(text("SELECT config FROM runs")).scalar_one()
     engine.dispose()
-    return rows
+    return rows, json.loads(config) if isinstance(config, str) else config
 
 
 def _overlaps(rows) -> int:
@@ -165,12 +167,21 @@ def _overlaps(rows) -> int:
 
 def test_run_with_slots_evaluates_designs_at_once_and_gets_the_same_results(tmp_path):
     """`--slots 2`: two evaluator processes at once (on a GPU, what keeps the card busy
-    while a design compiles); the same designs and fitness as one at a time."""
-    args = ["run", "--terrain", "flat", "--generations", "1", "--population", "3"]
-    one = robomorph(*args, "--db", str(tmp_path / "one.db"))
-    two = robomorph(*args, "--slots", "2", "--db", str(tmp_path / "two.db"))
-    assert one.returncode == 0 and two.returncode == 0, (one.stderr, two.stderr)
-    assert b"1 at once" in one.stderr and b"2 at once" in two.stderr
-    a, b = _evaluations(tmp_path / "one.db"), _evaluations(tmp_path / "two.db")
-    assert len(a) == 3 and [r[:4] for r in a] == [r[:4] for r in b]
-    assert _overlaps(a) == 0 and _overlaps(b) >= 1
+    while a design compiles); the same designs and fitness as the same run's config
+    evaluated one at a time in the process (the embedded runner, videos off)."""
+    from shared.coordination.embedded import EmbeddedRunner
+    from shared.runconfig import RunConfig
+
+    db = tmp_path / "two.db"
+    two = robomorph("run", "--terrain", "flat", "--generations", "1", "--population", "2",
+                    "--slots", "2", "--db", str(db))  # fmt: skip
+    assert two.returncode == 0, two.stderr
+    assert b"2 at once" in two.stderr
+    b, config = _evaluations(f"sqlite:///{db}")
+    url = f"sqlite:///{tmp_path / 'one.db'}"
+    runner = EmbeddedRunner(url)  # one slot: evaluations in this process, one at a time
+    runner.run(runner.create([RunConfig.model_validate({**config, "videos": False})]))
+    runner.close()
+    a, _ = _evaluations(url)
+    assert len(a) == 2 and [r[:4] for r in a] == [r[:4] for r in b]
+    assert _overlaps(a) == 0 and _overlaps(b) == 1
