@@ -12,18 +12,19 @@ slots compile). JAX is never forked here. The database can be served afterwards 
 from __future__ import annotations
 
 import socket
-import threading
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
+from queue import SimpleQueue
 
 from sqlalchemy.orm import Session, sessionmaker
 
 from shared.coordination import scheduler
 from shared.coordination.engine import generate_proposal
 from shared.coordination.evaluation import evaluate_payload
+from shared.coordination.evaluator_process import EvaluatorProcess
 from shared.db.engine import make_engine, make_session_factory, migrate
 from shared.db.models import Run, RunStatus
 from shared.queues import gpu_queue
@@ -62,13 +63,16 @@ class EmbeddedRunner:
         self._on_event = on_event or (lambda e: None)
         self.worker = worker_name or f"embedded@{socket.gethostname()}"
         self.slots = slots
-        # S > 1: S threads, each feeding its own evaluator process
-        self._eval_pool = (
-            ThreadPoolExecutor(max_workers=slots, thread_name_prefix="evaluate") if slots > 1 else None
-        )
-        self._local = threading.local()
-        self._evaluators: list = []
-        self._evaluators_lock = threading.Lock()
+        # S > 1: S threads; each evaluation takes a free evaluator process (started on
+        # first use, warm after) and gives it back
+        self._eval_pool = None
+        self._evaluators: list[EvaluatorProcess] = []
+        self._free: SimpleQueue[EvaluatorProcess] = SimpleQueue()
+        if slots > 1:
+            self._eval_pool = ThreadPoolExecutor(max_workers=slots, thread_name_prefix="evaluate")
+            self._evaluators = [EvaluatorProcess() for _ in range(slots)]
+            for evaluator in self._evaluators:
+                self._free.put(evaluator)
         # the evaluator is a worker with `slots` slots: the same dispatch rules apply
         self._timers = scheduler.Timers(
             lease_s=10 * 24 * 3600,
@@ -80,9 +84,7 @@ class EmbeddedRunner:
         self._pool.shutdown(wait=True)
         if self._eval_pool is not None:
             self._eval_pool.shutdown(wait=True)
-        with self._evaluators_lock:
-            evaluators, self._evaluators = self._evaluators, []
-        for evaluator in evaluators:
+        for evaluator in self._evaluators:
             evaluator.close()
         self._engine.dispose()
 
@@ -141,17 +143,6 @@ class EmbeddedRunner:
                 if not tasks:
                     break
         self._tx(lambda s: scheduler.deregister_worker(s, self.worker, now=_now(), timers=self._timers))
-
-    def _evaluator(self):
-        """This evaluation thread's warm evaluator process (started on first use)."""
-        evaluator = getattr(self._local, "evaluator", None)
-        if evaluator is None:
-            from shared.coordination.evaluator_process import EvaluatorProcess
-
-            evaluator = self._local.evaluator = EvaluatorProcess()
-            with self._evaluators_lock:
-                self._evaluators.append(evaluator)
-        return evaluator
 
     def _start_or_resume(self, s: Session, run_id: str) -> list[scheduler.Task]:
         run = scheduler.get_run(s, run_id)
@@ -215,7 +206,11 @@ class EmbeddedRunner:
         if self._eval_pool is None:
             result = evaluate_payload(payload, progress_fn=progress)
         else:
-            result = self._evaluator().run(payload, on_progress=progress)
+            evaluator = self._free.get()  # one of S, for one of S threads: never waits
+            try:
+                result = evaluator.run(payload, on_progress=progress)
+            finally:
+                self._free.put(evaluator)
         self._on_event(
             EmbeddedEvent(
                 "evaluation",

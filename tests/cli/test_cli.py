@@ -144,8 +144,6 @@ def test_embedded_run_without_a_key_uses_the_offline_generator(tmp_path):
     assert video.read_bytes()[4:8] == b"ftyp"
 
 
-
-
 def _evaluations(url: str):
     from sqlalchemy import create_engine, text
 

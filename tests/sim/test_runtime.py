@@ -171,4 +171,3 @@ def test_the_gpu_probe_says_no_gpu_when_jax_does_not_answer_in_time(caplog):
 
     assert gpu_in_a_child(timeout_s=0.01) is False
     assert "could not ask JAX for a GPU" in caplog.text
-
