@@ -6,6 +6,7 @@ Public API:
   EvaluationResult (and its parts in shared.sim.result; `Trajectory`: rollout 0's qpos)
   controller_names()  -- sac, ppo, mppi, zero, ... (one module each in controllers/)
   has_gpu()           -- whether JAX sees a GPU (starts JAX with this package's flags)
+  gpu_in_a_child()    -- the same, asked in a fresh interpreter (this process's JAX stays unstarted)
   LocomotionEnv       -- the MJX environment (shared.sim.env; imports JAX)
 
 Importing this package does not import JAX; `evaluate_xml` and `LocomotionEnv` load it
