@@ -62,15 +62,23 @@ def _gpu_names() -> list[str]:
                              capture_output=True, text=True, timeout=30)  # fmt: skip
     except (OSError, subprocess.SubprocessError):
         return []
-    return [line.strip() for line in out.stdout.splitlines() if line.strip()] if out.returncode == 0 else []
+    return (
+        [line.strip() for line in out.stdout.splitlines() if line.strip()]
+        if out.returncode == 0
+        else []
+    )
 
 
-def worker_load(database_url: str, run_id: str, per_design: dict[int, float] | None = None) -> dict[str, dict]:
+def worker_load(
+    database_url: str, run_id: str, per_design: dict[int, float] | None = None
+) -> dict[str, dict]:
     """Per worker: evaluations finished and busy seconds (dispatch to finish: a worker
     is sent an evaluation only when it has a free slot, so that is time in a slot).
     `per_design`, if given, is filled with each design row's seconds in a slot."""
     out: dict[str, dict] = {}
-    rows = _evaluations(database_url, run_id, "worker", "status", "dispatched_at", "finished_at", "design_row")
+    rows = _evaluations(
+        database_url, run_id, "worker", "status", "dispatched_at", "finished_at", "design_row"
+    )
     for worker, status, dispatched, finished, design_row in rows:
         w = out.setdefault(worker or "-", {"evaluations": 0, "ok": 0, "busy_s": 0.0})
         w["evaluations"] += 1
@@ -87,7 +95,11 @@ def design_lengths(database_url: str, run_id: str) -> dict[int, dict]:
     """Per design row: how long its fitness rollouts lasted (`rollout_lengths`), from
     its finished evaluation's stored result."""
     rows = _evaluations(database_url, run_id, "design_row", "result", "status")
-    return {row: n for row, result, status in rows if status == "done" and (n := rollout_lengths(result or {}))}
+    return {
+        row: n
+        for row, result, status in rows
+        if status == "done" and (n := rollout_lengths(result or {}))
+    }
 
 
 def _evaluations(database_url: str, run_id: str, *columns: str) -> list[tuple]:
@@ -115,7 +127,15 @@ def _generation(g: dict) -> dict:
     if g.get("finished_at"):
         t0, t1 = (datetime.fromisoformat(g[k]) for k in ("started_at", "finished_at"))
         wall = round((t1 - t0).total_seconds(), 1)
-    keep = ("max_fitness", "mean_fitness", "median_fitness", "best_fitness", "evaluated", "invalid", "failed")
+    keep = (
+        "max_fitness",
+        "mean_fitness",
+        "median_fitness",
+        "best_fitness",
+        "evaluated",
+        "invalid",
+        "failed",
+    )
     return {"number": g["number"], "status": g["status"], "wall_s": wall,
             **{k: stats[k] for k in keep if k in stats}}  # fmt: skip
 
@@ -147,7 +167,11 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
         body["sim_overrides"] = overrides
     ledger_file = home / "run.json"
     ledger = json.loads(ledger_file.read_text()) if ledger_file.exists() else None
-    if ledger is not None and (ledger["body"], ledger["gpus"], ledger["slots"]) != (body, gpus, slots):
+    if ledger is not None and (ledger["body"], ledger["gpus"], ledger["slots"]) != (
+        body,
+        gpus,
+        slots,
+    ):
         sys.exit(f"--state: {home} holds a run made with other arguments: {ledger['body']}, "
                  f"{ledger['gpus']} GPU(s) × {ledger['slots']} slot(s)")  # fmt: skip
     with Stack(db, args.redis_url, work, redis_server=args.redis_server,
@@ -159,7 +183,13 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
         stack.wait_workers(gpus + 1)
         t0 = time.monotonic()
         if ledger is None:
-            ledger = {"run_id": stack.submit(body), "body": body, "gpus": gpus, "slots": slots, "calls": []}
+            ledger = {
+                "run_id": stack.submit(body),
+                "body": body,
+                "gpus": gpus,
+                "slots": slots,
+                "calls": [],
+            }
         run_id = ledger["run_id"]  # a continued run: the coordinator resumed it at start-up
         status = stack.wait_run(run_id, args.drain_at or args.time_limit)
         drained = None
@@ -169,7 +199,9 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
         wall = time.monotonic() - t0
         run = stack.http.get(f"/v1/runs/{run_id}").json()
         status = run["status"]  # after a drain: still running, in the database
-        generations = [_generation(g) for g in stack.http.get(f"/v1/runs/{run_id}/generations").json()]
+        generations = [
+            _generation(g) for g in stack.http.get(f"/v1/runs/{run_id}/generations").json()
+        ]
         listed = stack.http.get(f"/v1/runs/{run_id}/designs").json()["items"]
     slot_seconds: dict[int, float] = {}
     workers = worker_load(db, run_id, slot_seconds)
@@ -208,7 +240,9 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--gpus", default="1", help="GPU counts, e.g. 1,2,4,8 (capped at the cards present)")
+    ap.add_argument(
+        "--gpus", default="1", help="GPU counts, e.g. 1,2,4,8 (capped at the cards present)"
+    )
     ap.add_argument("--slots", default="1", help="slot counts per GPU worker, e.g. 1,2,4,8")
     ap.add_argument("--population", type=int, default=32)
     ap.add_argument("--generations", type=int, default=1)
@@ -217,19 +251,42 @@ def main() -> None:
     ap.add_argument("--preset", default="fast")
     ap.add_argument("--generator", default="mutation")
     ap.add_argument("--evaluator", default="simulation", choices=["simulation", "synthetic"])
-    ap.add_argument("--synthetic-seconds", type=float, default=0.0, help="synthetic: seconds per design")
+    ap.add_argument(
+        "--synthetic-seconds", type=float, default=0.0, help="synthetic: seconds per design"
+    )
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--sim-overrides", type=json.loads, default={}, help="JSON: the run's sim_overrides")
+    ap.add_argument(
+        "--sim-overrides", type=json.loads, default={}, help="JSON: the run's sim_overrides"
+    )
     ap.add_argument("--redis-url", default=None, help="default: start --redis-server")
-    ap.add_argument("--redis-server", default="redis-server", help="binary started when no --redis-url")
+    ap.add_argument(
+        "--redis-server", default="redis-server", help="binary started when no --redis-url"
+    )
     ap.add_argument("--time-limit", type=float, default=540)
-    ap.add_argument("--state", type=Path, default=None, metavar="DIR",
-                    help="keep the run's database and ledger in DIR; continue the run DIR holds")
-    ap.add_argument("--drain-at", type=float, default=0.0, metavar="S",
-                    help="at S seconds drain the GPU workers (running evaluations finish) and stop")
-    ap.add_argument("--jax-cache", type=Path, default=None, metavar="DIR",
-                    help="JAX compilation cache (default: a fresh one per measurement)")
-    ap.add_argument("--logs", type=Path, default=None, help="a .tar.gz to keep every stack's logs in")
+    ap.add_argument(
+        "--state",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="keep the run's database and ledger in DIR; continue the run DIR holds",
+    )
+    ap.add_argument(
+        "--drain-at",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="at S seconds drain the GPU workers (running evaluations finish) and stop",
+    )
+    ap.add_argument(
+        "--jax-cache",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="JAX compilation cache (default: a fresh one per measurement)",
+    )
+    ap.add_argument(
+        "--logs", type=Path, default=None, help="a .tar.gz to keep every stack's logs in"
+    )
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
 
@@ -242,7 +299,13 @@ def main() -> None:
             sys.exit("--state keeps one run: give one GPU count and one slot count")
         args.state.mkdir(parents=True, exist_ok=True)
     given = {k: str(v) for k, v in vars(args).items() if k != "card_names"}
-    report = {"cards": cards, "card_names": args.card_names, "host": host_info(), "args": given, "rows": []}
+    report = {
+        "cards": cards,
+        "card_names": args.card_names,
+        "host": host_info(),
+        "args": given,
+        "rows": [],
+    }
     print(f"{cards} card(s); measuring GPU counts {counts}", flush=True)
     logs = tarfile.open(args.logs, "w:gz") if args.logs else None  # one file: $OUT takes few
     try:
@@ -260,13 +323,23 @@ def main() -> None:
         if logs:
             logs.close()
     for slots in {r["slots"] for r in report["rows"]}:
-        rows = {r["gpus"]: r for r in report["rows"] if r["slots"] == slots and r["status"] == "completed"}
+        rows = {
+            r["gpus"]: r
+            for r in report["rows"]
+            if r["slots"] == slots and r["status"] == "completed"
+        }
         if 1 in rows:
             for n, r in rows.items():
-                r["scaling_efficiency"] = round(r["designs_per_hour"] / (n * rows[1]["designs_per_hour"]), 3)
+                r["scaling_efficiency"] = round(
+                    r["designs_per_hour"] / (n * rows[1]["designs_per_hour"]), 3
+                )
     if args.out:
         args.out.write_text(json.dumps(report, indent=2))
-    print(json.dumps([{k: v for k, v in r.items() if k != "workers"} for r in report["rows"]], indent=1))
+    print(
+        json.dumps(
+            [{k: v for k, v in r.items() if k != "workers"} for r in report["rows"]], indent=1
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -90,8 +90,13 @@ def throughput(xml: str, batches: list[int], steps: int = 100) -> list[dict]:
         t = time.perf_counter()
         jax.block_until_ready(run(state))
         dt = time.perf_counter() - t
-        out.append({"envs": n, "compile_s": round(compile_s, 2), "env_steps_per_s": round(n * steps / dt)})
-        print(f"  throughput {n:6d} envs: {n * steps / dt:12,.0f} env steps/s (compile {compile_s:.1f}s)", flush=True)
+        out.append(
+            {"envs": n, "compile_s": round(compile_s, 2), "env_steps_per_s": round(n * steps / dt)}
+        )
+        print(
+            f"  throughput {n:6d} envs: {n * steps / dt:12,.0f} env steps/s (compile {compile_s:.1f}s)",
+            flush=True,
+        )
     return out
 
 
@@ -148,7 +153,13 @@ def single(args, design: PanelDesign, report: dict) -> None:
             config = preset(name, controller=args.controller, **variant)
             before = compile_by_program()
             res = evaluate_xml(train_xml, eval_xml, config, seed=args.seeds[0])
-            row = _row(res.model_dump(mode="json"), design=design.name, preset=name, variant=v, seed=args.seeds[0])
+            row = _row(
+                res.model_dump(mode="json"),
+                design=design.name,
+                preset=name,
+                variant=v,
+                seed=args.seeds[0],
+            )
             row["config"] = res.config
             row["compile_programs"] = _compiles_since(before)
             print(f"  compile by program: {row['compile_programs']}", flush=True)
@@ -176,7 +187,9 @@ def batch(args, designs: list[PanelDesign], report: dict) -> None:
                 done.add((d.name, name, v, seed))  # an --also job the panel already holds runs once
                 config = {"terrain": args.terrain or d.terrain, "controller": args.controller,
                           "preset": name, "sim_overrides": variant, "pictures": False}  # fmt: skip
-                jobs.put((d, name, v, seed, {"design_text": d.text, "config": config, "seed": seed}))
+                jobs.put(
+                    (d, name, v, seed, {"design_text": d.text, "config": config, "seed": seed})
+                )
     total = jobs.qsize()
     lock = threading.Lock()
     # This call's entry is in the file from the start and kept current, so a call killed at
@@ -277,7 +290,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--design", default="robogrammar-flat", help="a panel design (single mode)")
     ap.add_argument("--panel", action="store_true", help="batch mode over the panel")
-    ap.add_argument("--designs", default="", help="comma-separated panel names (batch; default all)")
+    ap.add_argument(
+        "--designs", default="", help="comma-separated panel names (batch; default all)"
+    )
     ap.add_argument("--designs-file", type=Path, default=PANEL_FILE, metavar="JSON",
                     help="designs in the panel's format (e.g. benchmarks/evolved.json); default the panel")  # fmt: skip
     ap.add_argument("--slots", type=int, default=1, help="warm evaluator processes (batch)")
@@ -289,10 +304,17 @@ def main() -> None:
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--also", action="append", default=[], metavar="NAME:SEED",
                     help="batch: one more job, that design with that seed; repeatable")  # fmt: skip
-    ap.add_argument("--throughput", default="1024,4096,16384", help="batch sizes (single); empty to skip")
+    ap.add_argument(
+        "--throughput", default="1024,4096,16384", help="batch sizes (single); empty to skip"
+    )
     ap.add_argument("--out", type=Path, default=None)
-    ap.add_argument("--deadline", type=float, default=0.0, metavar="S",
-                    help="batch: start no job after S seconds (so a call ends inside its limit)")
+    ap.add_argument(
+        "--deadline",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="batch: start no job after S seconds (so a call ends inside its limit)",
+    )
     ap.add_argument("--resume", type=Path, default=None, metavar="JSON",
                     help="batch: an earlier call's output; keep its finished jobs, run the rest")  # fmt: skip
     args = ap.parse_args()
@@ -302,7 +324,12 @@ def main() -> None:
 
     try:
         panel = {d.name: d for d in load_panel(args.designs_file)}
-    except (OSError, ValueError, KeyError, TypeError) as e:  # missing, not JSON, not the format, stale ids
+    except (
+        OSError,
+        ValueError,
+        KeyError,
+        TypeError,
+    ) as e:  # missing, not JSON, not the format, stale ids
         sys.exit(f"--designs-file {args.designs_file}: {type(e).__name__}: {e}")
     names = [n for n in args.designs.split(",") if n] if args.panel else [args.design]
     unknown = [n for n in names if n not in panel]
@@ -310,7 +337,9 @@ def main() -> None:
         sys.exit(f"unknown panel design(s) {', '.join(unknown)}; valid: {', '.join(panel)}")
     designs = [panel[n] for n in names] if names else list(panel.values())
     also = [a.rpartition(":") for a in args.also]
-    bad = [a for a, (n, _, s) in zip(args.also, also, strict=True) if n not in panel or not s.isdigit()]
+    bad = [
+        a for a, (n, _, s) in zip(args.also, also, strict=True) if n not in panel or not s.isdigit()
+    ]
     if bad:
         sys.exit(f"--also wants NAME:SEED with a panel design and a seed; got {', '.join(bad)}")
     args.also = [(panel[n], int(s)) for n, _, s in also]
@@ -326,7 +355,9 @@ def main() -> None:
             sys.exit(f"--resume: {args.resume} was made with other presets or variants")
         other = {c["slots"] for c in previous.get("calls", [])} - {args.slots}
         if other:  # a slot sweep's passes must not mix in one file
-            sys.exit(f"--resume: {args.resume} ran with --slots {sorted(other)}, this is --slots {args.slots}")
+            sys.exit(
+                f"--resume: {args.resume} ran with --slots {sorted(other)}, this is --slots {args.slots}"
+            )
     report = {"mode": "batch" if args.panel else "single", "controller": args.controller,
               "presets": args.presets, "variants": args.variants, "seeds": args.seeds,
               "designs": [d.name for d in designs], "designs_file": str(args.designs_file),
@@ -335,10 +366,14 @@ def main() -> None:
               "results": []}  # fmt: skip
     if previous is not None:  # keep what finished; failed jobs run again
         if previous.get("device") != report["device"]:
-            sys.exit(f"--resume: {args.resume} ran on {previous.get('device')}, this is {report['device']}")
+            sys.exit(
+                f"--resume: {args.resume} ran on {previous.get('device')}, this is {report['device']}"
+            )
         report["results"] = [r for r in previous["results"] if r["status"] == "ok"]
         report["calls"] = previous.get("calls", [])
-    print(f"device {report['device']}; {len(designs)} design(s), variants {args.variants}", flush=True)
+    print(
+        f"device {report['device']}; {len(designs)} design(s), variants {args.variants}", flush=True
+    )
     (batch if args.panel else single)(args, designs if args.panel else designs[0], report)
     _save(args, report)
     print(json.dumps({k: v for k, v in report.items() if k != "results"}, default=str))

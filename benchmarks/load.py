@@ -72,7 +72,10 @@ def run_load(
                         r.raise_for_status()
                         latencies.append(time.perf_counter() - t0)
                         if n % 5 == 0:  # a dashboard also lists the generation's designs
-                            c.get(f"/v1/runs/{run_id}/designs", params={"generation": r.json()["current_generation"]})
+                            c.get(
+                                f"/v1/runs/{run_id}/designs",
+                                params={"generation": r.json()["current_generation"]},
+                            )
                     except httpx.HTTPError:
                         errors[0] += 1
                     n += 1

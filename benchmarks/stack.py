@@ -63,7 +63,10 @@ class Stack:
             import redis
 
             redis.Redis.from_url(self.redis_url).flushdb()
-            self._spawn("coordinator", [sys.executable, "-m", "shared.cli", "serve", "--port", str(self.port)])
+            self._spawn(
+                "coordinator",
+                [sys.executable, "-m", "shared.cli", "serve", "--port", str(self.port)],
+            )
             self._wait(lambda: self.http.get("/healthz").status_code == 200, 90, "coordinator up")
         except BaseException:
             self.__exit__(None, None, None)
@@ -131,7 +134,9 @@ class Stack:
         self._spawn("generate", [sys.executable, "-m", "shared.cli", "worker", "generate",
                                  "--concurrency", str(concurrency), "--name", "gen"])  # fmt: skip
 
-    def start_gpu(self, name: str, *, device: int = 0, slots: int = 1, env: dict | None = None) -> None:
+    def start_gpu(
+        self, name: str, *, device: int = 0, slots: int = 1, env: dict | None = None
+    ) -> None:
         self._spawn(name, [sys.executable, "-m", "shared.cli", "worker", "gpu", "--device", str(device),
                            "--slots", str(slots), "--name", name], env={**self.env, **(env or {})})  # fmt: skip
 
@@ -152,7 +157,9 @@ class Stack:
         return left
 
     def wait_workers(self, count: int, timeout: float = 120) -> None:
-        self._wait(lambda: len(self.http.get("/v1/workers").json()) >= count, timeout, f"{count} workers")
+        self._wait(
+            lambda: len(self.http.get("/v1/workers").json()) >= count, timeout, f"{count} workers"
+        )
 
     def submit(self, body: dict) -> str:
         r = self.http.post("/v1/runs", json=body, headers={"Authorization": f"Bearer {API_TOKEN}"})

@@ -61,7 +61,9 @@ def load_reference(path: Path) -> dict:
         isinstance(v, list) and v and all(isinstance(x, (int, float)) for x in v)
         for v in trainings.values()
     ):
-        raise SweepError(f"reference file {path}: 'trainings' must map design names to lists of fitness values")
+        raise SweepError(
+            f"reference file {path}: 'trainings' must map design names to lists of fitness values"
+        )
     return {"card": data.get("card"), "trainings": trainings}
 
 
@@ -69,17 +71,25 @@ def summarize(path: Path, reference: dict | None = None) -> dict:
     """One pass file's figures (see the module docstring)."""
     data = _load(path, "pass file")
     if data.get("mode") != "batch":
-        raise SweepError(f"pass file {path}: not a gpu_design.py --panel batch (mode {data.get('mode')!r})")
+        raise SweepError(
+            f"pass file {path}: not a gpu_design.py --panel batch (mode {data.get('mode')!r})"
+        )
     try:
         calls = list(data.get("calls") or [])
         slots = sorted({int(c["slots"]) for c in calls})
         results = list(data["results"])
-        planned = len(data["designs"]) * len(data["presets"]) * len(data["variants"]) * len(data["seeds"])
+        planned = (
+            len(data["designs"]) * len(data["presets"]) * len(data["variants"]) * len(data["seeds"])
+        )
         total = calls_total(calls)
     except (KeyError, TypeError, ValueError) as e:
-        raise SweepError(f"pass file {path}: missing or malformed field ({type(e).__name__}: {e})") from e
+        raise SweepError(
+            f"pass file {path}: missing or malformed field ({type(e).__name__}: {e})"
+        ) from e
     if len(slots) > 1:
-        raise SweepError(f"pass file {path}: calls with different slot counts {slots}; one pass per file")
+        raise SweepError(
+            f"pass file {path}: calls with different slot counts {slots}; one pass per file"
+        )
     ok = [r for r in results if r.get("status") == "ok"]
     compiles = [r["compile_s"] for r in ok if r.get("compile_s") is not None]
     card = str(data.get("device", "")).removeprefix("gpu:")
@@ -103,7 +113,17 @@ def summarize(path: Path, reference: dict | None = None) -> dict:
         "planned": planned,
         "finished": len(ok),
         "complete": len(ok) >= planned,
-        **{k: total[k] for k in ("calls", "cut_calls", "wall_s", "card_s", "designs_per_hour", "gpu_s_per_design")},
+        **{
+            k: total[k]
+            for k in (
+                "calls",
+                "cut_calls",
+                "wall_s",
+                "card_s",
+                "designs_per_hour",
+                "gpu_s_per_design",
+            )
+        },
         "compile_s": [round(min(compiles), 1), round(max(compiles), 1)] if compiles else None,
         "cached_jobs": sum(1 for c in compiles if c < CACHED_S),
         "reference_designs": refs,
@@ -133,9 +153,13 @@ def markdown(passes: list[dict], reference_file: str | None) -> str:
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for p in passes:
-        done = f"{p['finished']} of {p['planned']}" + ("" if p["complete"] else " (pass not finished)")
+        done = f"{p['finished']} of {p['planned']}" + (
+            "" if p["complete"] else " (pass not finished)"
+        )
         calls = f"{p['calls']}" + (f" ({p['cut_calls']} cut)" if p["cut_calls"] else "")
-        compile_s = "—" if not p["compile_s"] else f"{p['compile_s'][0]:.0f}–{p['compile_s'][1]:.0f} s"
+        compile_s = (
+            "—" if not p["compile_s"] else f"{p['compile_s'][0]:.0f}–{p['compile_s'][1]:.0f} s"
+        )
         out.append(
             f"| {p['card']} | {','.join(p['presets'])} | {p['slots']} | {done} | {calls} "
             f"| {_num(p['wall_s'])} s | {_num(p['designs_per_hour'])} | **{_num(p['gpu_s_per_design'])}** "
@@ -178,7 +202,11 @@ def write_block(path: Path, table: str) -> None:
     elif BEGIN in text or END in text:
         raise SweepError(f"{path}: holds only one of the markers {BEGIN} / {END}")
     else:
-        text = text + ("" if not text or text.endswith("\n\n") else "\n" if text.endswith("\n") else "\n\n") + block
+        text = (
+            text
+            + ("" if not text or text.endswith("\n\n") else "\n" if text.endswith("\n") else "\n\n")
+            + block
+        )
     part = path.with_name(path.name + ".part")
     part.write_text(text)
     part.replace(path)
@@ -186,7 +214,9 @@ def write_block(path: Path, table: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("passes", nargs="*", type=Path, help=f"pass files (default {_shown(SWEEP_DIR)}/*.json)")
+    ap.add_argument(
+        "passes", nargs="*", type=Path, help=f"pass files (default {_shown(SWEEP_DIR)}/*.json)"
+    )
     ap.add_argument("--reference", type=Path, default=REFERENCE_FILE, metavar="JSON",
                     help="the reference designs' trainings, one per process; 'none' to skip")  # fmt: skip
     ap.add_argument("--write", type=Path, metavar="MD", help="put the table in this markdown file")

@@ -43,7 +43,9 @@ def main() -> None:
     from shared.evolution.generators import MutationGenerator
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--parents", default="", help="panel designs to breed from (default: count the panel)")
+    ap.add_argument(
+        "--parents", default="", help="panel designs to breed from (default: count the panel)"
+    )
     ap.add_argument("--children", type=int, default=96)
     ap.add_argument("--generation", type=int, default=32, help="children per counted group")
     ap.add_argument("--crossover", type=float, default=0.2, help="as MutationGenerator's default")
@@ -54,7 +56,9 @@ def main() -> None:
     panel = {d.name: d for d in load_panel()}
     report: dict = {"args": vars(args) | {"out": str(args.out)}}
     if not args.parents:
-        report["panel"] = summary([topology(parse_design(d.text), d.terrain) for d in panel.values()])
+        report["panel"] = summary(
+            [topology(parse_design(d.text), d.terrain) for d in panel.values()]
+        )
         print(f"panel: {report['panel']}")
     else:
         names = [n for n in args.parents.split(",") if n]

@@ -58,7 +58,9 @@ class RunConfig(BaseModel):
     max_attempts: int = Field(
         default=3, ge=1, le=10, description="Evaluation attempts before a design is failed."
     )
-    pictures: bool = Field(default=True, description="Render a picture of every valid design on its terrain.")
+    pictures: bool = Field(
+        default=True, description="Render a picture of every valid design on its terrain."
+    )
     videos: bool = Field(
         default=True,
         description="Render a video of the trained policy for each generation's best design and the final top-K.",

@@ -101,7 +101,11 @@ class CoordinatorClient:
         return None if out.get("stale") else out["task"]
 
     def video(self, row: int, video_b64: str, fmt: str) -> None:
-        self._call("POST", f"/v1/internal/designs/{row}/video", json={"video_b64": video_b64, "format": fmt})
+        self._call(
+            "POST",
+            f"/v1/internal/designs/{row}/video",
+            json={"video_b64": video_b64, "format": fmt},
+        )
 
     # evaluation
     def claim(self, evaluation: int, attempt: int, worker: str, claim_id: str) -> dict | None:

@@ -17,7 +17,9 @@ depends_on = None
 def upgrade() -> None:
     with op.batch_alter_table("designs") as batch:
         batch.add_column(sa.Column("video_requested_at", sa.DateTime(timezone=True), nullable=True))
-        batch.add_column(sa.Column("video_attempts", sa.Integer(), server_default="0", nullable=False))
+        batch.add_column(
+            sa.Column("video_attempts", sa.Integer(), server_default="0", nullable=False)
+        )
 
 
 def downgrade() -> None:

@@ -50,7 +50,9 @@ def design_xml(
     if not row.design_id or not row.text:
         raise NotFoundError(f"design {row_id} is not a valid design, so it has no XML")
     run_terrain = s.get(Run, row.run_id).config["terrain"]
-    xml = compile_design(parse_design(row.text), run_terrain, CompileOptions(self_collisions=self_collisions))
+    xml = compile_design(
+        parse_design(row.text), run_terrain, CompileOptions(self_collisions=self_collisions)
+    )
     return Response(
         xml, media_type="application/xml",
         headers={"Content-Disposition": f'attachment; filename="design-{row.id}.xml"'},

@@ -62,7 +62,9 @@ def worker_heartbeat(name: WorkerName, body: WorkerBeat, s: SessionDep, request:
 
 @router.post("/workers/{name}/deregister")
 def deregister(name: WorkerName, s: SessionDep, request: Request) -> dict:
-    commit_and_send(request, s, scheduler.deregister_worker(s, name, now=now(), timers=_timers(request)))
+    commit_and_send(
+        request, s, scheduler.deregister_worker(s, name, now=now(), timers=_timers(request))
+    )
     return {"name": name, "status": "offline"}
 
 

@@ -44,7 +44,13 @@ def fitness_per(value: str) -> str:
 def _register() -> None:
     from shared.cli import design  # noqa: F401  (registers the `design` group)
 
-    for optional in ("shared.cli.evaluate", "shared.cli.prompt", "shared.cli.run", "shared.cli.report", "shared.cli.video"):
+    for optional in (
+        "shared.cli.evaluate",
+        "shared.cli.prompt",
+        "shared.cli.run",
+        "shared.cli.report",
+        "shared.cli.video",
+    ):
         try:
             __import__(optional)
         except ModuleNotFoundError as exc:

@@ -14,13 +14,22 @@ from shared.errors import RoboMorphError
 
 @app.command("evaluate")
 def evaluate(
-    path: Annotated[str | None, typer.Argument(help="Design file, or '-' for standard input.")] = None,
-    rules: Annotated[str | None, typer.Option("--rules", help='RoboGrammar rule indices instead of a file, e.g. "0, 7, 1, ...".')] = None,
+    path: Annotated[
+        str | None, typer.Argument(help="Design file, or '-' for standard input.")
+    ] = None,
+    rules: Annotated[
+        str | None,
+        typer.Option(
+            "--rules", help='RoboGrammar rule indices instead of a file, e.g. "0, 7, 1, ...".'
+        ),
+    ] = None,
     terrain: Annotated[str, typer.Option("--terrain", "-t", help="Terrain name.")] = "flat",
     controller: Annotated[str, typer.Option(help="sac, ppo or mppi.")] = "sac",
     preset: Annotated[str, typer.Option(help="paper, fast or smoke.")] = "smoke",
     seed: Annotated[int, typer.Option(min=0, help="Training and evaluation seed.")] = 0,
-    json_out: Annotated[Path | None, typer.Option("--json", help="Write the whole result as JSON.")] = None,
+    json_out: Annotated[
+        Path | None, typer.Option("--json", help="Write the whole result as JSON.")
+    ] = None,
     fitness: Annotated[str, typer.Option(help=FITNESS_HELP)] = "rollout",
 ) -> None:
     """Train a controller for a design and print its fitness with the spread over rollouts."""

@@ -11,10 +11,16 @@ from shared.cli import app
 
 @app.command("prompt")
 def prompt(
-    terrain: Annotated[str, typer.Option(help="Terrain of the run (shown as a comment only).")] = "flat",
-    seed: Annotated[int, typer.Option(min=0, help="Run seed: decides the initial random few-shots.")] = 0,
+    terrain: Annotated[
+        str, typer.Option(help="Terrain of the run (shown as a comment only).")
+    ] = "flat",
+    seed: Annotated[
+        int, typer.Option(min=0, help="Run seed: decides the initial random few-shots.")
+    ] = 0,
     k: Annotated[int, typer.Option(min=1, max=64, help="Few-shot examples.")] = 3,
-    with_fitness: Annotated[bool, typer.Option("--with-fitness", help="The ablation that shows fitness values.")] = False,
+    with_fitness: Annotated[
+        bool, typer.Option("--with-fitness", help="The ablation that shows fitness values.")
+    ] = False,
 ) -> None:
     """Print the system prompt, user prompt and few-shots of generation 1."""
     from shared.evolution import EvolutionConfig, render_prompt

@@ -142,7 +142,9 @@ class EmbeddedRunner:
                 tasks.extend(self._tx(lambda s: scheduler.resend_undelivered(s, now=_now())))
                 if not tasks:
                     break
-        self._tx(lambda s: scheduler.deregister_worker(s, self.worker, now=_now(), timers=self._timers))
+        self._tx(
+            lambda s: scheduler.deregister_worker(s, self.worker, now=_now(), timers=self._timers)
+        )
 
     def _start_or_resume(self, s: Session, run_id: str) -> list[scheduler.Task]:
         run = scheduler.get_run(s, run_id)
@@ -181,7 +183,11 @@ class EmbeddedRunner:
         if payload is not None:
             out = in_render_thread(render_design_video, payload)
             if "video_b64" in out:
-                self._tx(lambda s: scheduler.record_video(s, task.design_row, out["video_b64"], now=_now()))
+                self._tx(
+                    lambda s: scheduler.record_video(
+                        s, task.design_row, out["video_b64"], now=_now()
+                    )
+                )
         return []
 
     def _evaluate(self, task: scheduler.EvaluateTask) -> list[scheduler.Task]:

@@ -146,7 +146,10 @@ def design_picture(text: str, config: RunConfig) -> str | None:
     try:
         from shared.compiler import CompileOptions
         from shared.compiler.design import compile_design
-        xml = compile_design(parse_design(text), config.terrain, CompileOptions(self_collisions=True))
+
+        xml = compile_design(
+            parse_design(text), config.terrain, CompileOptions(self_collisions=True)
+        )
         png = _render(xml)
     except Exception:  # no GL, or MuJoCo missing: the design has no picture
         return None

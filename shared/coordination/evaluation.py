@@ -113,7 +113,11 @@ def render_design_video(payload: dict) -> dict:
         from shared.compiler.video import render_video
 
         config = RunConfig.model_validate(payload["config"])
-        xml = compile_design(parse_design(payload["design_text"]), config.terrain, CompileOptions(self_collisions=True))
+        xml = compile_design(
+            parse_design(payload["design_text"]),
+            config.terrain,
+            CompileOptions(self_collisions=True),
+        )
         traj = payload["trajectory"]
         try:
             data = render_video(xml, traj["qpos"], traj["fps"], fmt="mp4")

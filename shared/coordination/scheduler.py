@@ -416,7 +416,10 @@ def _unclaimed_back_to_backlog(s: Session, workers, *, outcome: str | None = Non
         .with_for_update(skip_locked=True)
     ).all():
         if outcome is not None:
-            ev.history = [*ev.history, {"attempt": ev.attempt, "worker": ev.worker, "outcome": outcome}]
+            ev.history = [
+                *ev.history,
+                {"attempt": ev.attempt, "worker": ev.worker, "outcome": outcome},
+            ]
         ev.status = EvalStatus.QUEUED
         ev.worker = None
         ev.lease_expires_at = None
@@ -633,7 +636,9 @@ def _settle_repeats(s: Session, row: DesignRow, ev: Evaluation, *, now: datetime
         else:
             r.status = DesignStatus.FAILED
             r.error_code = ev.error_code
-            r.error_message = _clip(f"the same design (row {row.id}) failed: {ev.error_message}", 5000)
+            r.error_message = _clip(
+                f"the same design (row {row.id}) failed: {ev.error_message}", 5000
+            )
 
 
 def _decode_picture(data: str) -> bytes | None:
@@ -791,7 +796,12 @@ def video_payload(s: Session, design_row: int, *, even_if_stored: bool = False) 
         row.video_attempts = VIDEO_ATTEMPTS  # nothing to draw from: asking again won't help
         return None
     run = s.get(Run, row.run_id)
-    return {"design_row": row.id, "design_text": row.text, "config": run.config, "trajectory": trajectory}
+    return {
+        "design_row": row.id,
+        "design_text": row.text,
+        "config": run.config,
+        "trajectory": trajectory,
+    }
 
 
 def record_video(s: Session, design_row: int, video_b64: str, *, now: datetime) -> bool:

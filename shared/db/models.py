@@ -138,7 +138,9 @@ class DesignRow(Base):
     slot: Mapped[int] = mapped_column(Integer)
     status: Mapped[str] = mapped_column(String(16), default=DesignStatus.PENDING)
     attempt: Mapped[int] = mapped_column(Integer, default=0)  # generate-task fencing
-    taken_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))  # a generate task started
+    taken_at: Mapped[datetime | None] = mapped_column(
+        DateTime(timezone=True)
+    )  # a generate task started
     design_id: Mapped[str | None] = mapped_column(String(32))
     text: Mapped[str | None] = mapped_column(Text)
     reasoning: Mapped[str | None] = mapped_column(Text)
@@ -183,7 +185,9 @@ class Evaluation(Base):
     lease_expires_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     progress: Mapped[dict | None] = mapped_column(JSON)
     fitness: Mapped[float | None] = mapped_column(Float)
-    result: Mapped[dict | None] = mapped_column(JSON, deferred=True)  # with the recorded rollout: large
+    result: Mapped[dict | None] = mapped_column(
+        JSON, deferred=True
+    )  # with the recorded rollout: large
     error_code: Mapped[str | None] = mapped_column(String(64))
     error_message: Mapped[str | None] = mapped_column(Text)
     device: Mapped[str | None] = mapped_column(String(128))

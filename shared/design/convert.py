@@ -63,7 +63,9 @@ def from_rule_indices(indices: list[int], grammar: Grammar | None = None) -> Des
     return Design(steps=tuple(steps))
 
 
-def to_rule_indices(design: Design, grammar: Grammar | None = None, *, budget: int = 20000) -> list[int]:
+def to_rule_indices(
+    design: Design, grammar: Grammar | None = None, *, budget: int = 20000
+) -> list[int]:
     """A RoboGrammar rule-index sequence that builds the same robot as `design`."""
     grammar = grammar or load_grammar()
     d = derive(design, grammar, require_complete=False)

@@ -79,7 +79,9 @@ def _choices(items: list[str], limit: int = 12) -> str:
     return shown + (f", ... ({len(unique)} in all)" if len(unique) > limit else "") or "none"
 
 
-def apply_step(grammar: Grammar, graph: Graph, step: Step, number: int) -> tuple[Graph, AppliedStep]:
+def apply_step(
+    grammar: Grammar, graph: Graph, step: Step, number: int
+) -> tuple[Graph, AppliedStep]:
     try:
         rule = grammar.rule(step.rule)
     except GrammarError:
@@ -131,7 +133,9 @@ def apply_step(grammar: Grammar, graph: Graph, step: Step, number: int) -> tuple
     return new_graph, AppliedStep(rule, chosen, step.target, touched, created, edges, deleted)
 
 
-def derive(design: Design, grammar: Grammar | None = None, *, require_complete: bool = True) -> Derivation:
+def derive(
+    design: Design, grammar: Grammar | None = None, *, require_complete: bool = True
+) -> Derivation:
     """Apply every step of `design`; raise `DesignError` at the first step that fails and,
     when `require_complete`, if nonterminals are left at the end."""
     grammar = grammar or load_grammar()

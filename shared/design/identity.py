@@ -52,4 +52,3 @@ def design_id(graph: Graph) -> str:
     """`d` + 16 hex digits of SHA-256 over the canonical tree."""
     blob = json.dumps(canonical_tree(graph), sort_keys=True, separators=(",", ":"))
     return ID_PREFIX + hashlib.sha256(blob.encode()).hexdigest()[:16]
-

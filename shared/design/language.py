@@ -132,7 +132,13 @@ def parse_design(data: str | bytes, *, max_bytes: int = MAX_DESIGN_BYTES) -> Des
         if not stripped or stripped.startswith("#"):
             continue
         if "\x00" in line:
-            raise _error("bad_character", "NUL character in design text", lineno, line.index("\x00") + 1, line)
+            raise _error(
+                "bad_character",
+                "NUL character in design text",
+                lineno,
+                line.index("\x00") + 1,
+                line,
+            )
         header = _HEADER.match(line)
         if header:
             if steps:

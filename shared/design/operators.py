@@ -86,7 +86,9 @@ def sample_design(
     raise GenerationError(f"no valid design in {MAX_TRIES} random rollouts", code="sampling_failed")
 
 
-def sample_designs(seed: int, count: int, grammar: Grammar | None = None, limits: Limits = DEFAULT_LIMITS) -> list[Design]:
+def sample_designs(
+    seed: int, count: int, grammar: Grammar | None = None, limits: Limits = DEFAULT_LIMITS
+) -> list[Design]:
     rng = random.Random(seed)
     return [sample_design(rng, grammar, limits) for _ in range(count)]
 
@@ -121,7 +123,9 @@ def _mutations(plan: BodyPlan, rng: random.Random) -> list[tuple[str, BodyPlan]]
         assert leg is not None
         j = rng.randrange(len(leg.links))
         links = list(leg.links)
-        links[j] = replace(links[j], joint=rng.choice([x for x in LIMB_JOINTS if x != links[j].joint]))
+        links[j] = replace(
+            links[j], joint=rng.choice([x for x in LIMB_JOINTS if x != links[j].joint])
+        )
         out.append(("change limb joint", _set_leg(plan, i, replace(leg, links=tuple(links)))))
         links = list(leg.links)
         links[j] = replace(links[j], length="long" if links[j].length == "normal" else "normal")
@@ -155,7 +159,9 @@ def _mutations(plan: BodyPlan, rng: random.Random) -> list[tuple[str, BodyPlan]]
     return out
 
 
-def _finish(plan: BodyPlan, grammar: Grammar, limits: Limits, title: str, reason: str) -> Design | None:
+def _finish(
+    plan: BodyPlan, grammar: Grammar, limits: Limits, title: str, reason: str
+) -> Design | None:
     try:
         design = plan_to_design(plan, grammar, title=title, reason=reason)
         validate_design(design, grammar, limits)
@@ -165,7 +171,10 @@ def _finish(plan: BodyPlan, grammar: Grammar, limits: Limits, title: str, reason
 
 
 def mutate_design(
-    design: Design, seed: int | random.Random, grammar: Grammar | None = None, limits: Limits = DEFAULT_LIMITS
+    design: Design,
+    seed: int | random.Random,
+    grammar: Grammar | None = None,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> Design:
     """One random structural edit of a valid design: change a joint type or a link
     length, add or remove a limb link, a leg pair, a wheel or a body segment."""
@@ -175,14 +184,24 @@ def mutate_design(
     for _ in range(MAX_TRIES):
         options = _mutations(plan, rng)
         what, new = rng.choice(options)
-        out = _finish(new, grammar, limits, "Mutated design", f"Mutation ({what}) of a parent: {new.describe()}.")
+        out = _finish(
+            new,
+            grammar,
+            limits,
+            "Mutated design",
+            f"Mutation ({what}) of a parent: {new.describe()}.",
+        )
         if out is not None:
             return out
     raise GenerationError("no valid mutation found", code="mutation_failed")
 
 
 def crossover_designs(
-    a: Design, b: Design, seed: int | random.Random, grammar: Grammar | None = None, limits: Limits = DEFAULT_LIMITS
+    a: Design,
+    b: Design,
+    seed: int | random.Random,
+    grammar: Grammar | None = None,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> Design:
     """A child of two valid designs: one-point exchange of body segments (with their
     legs and joints), or one parent's leg pair grafted onto the other's segment."""
@@ -203,7 +222,13 @@ def crossover_designs(
                 continue
             i = rng.randrange(len(pa.segments))
             child, what = _set_leg(pa, i, rng.choice(donors)), "exchange limbs"
-        out = _finish(child, grammar, limits, "Crossed design", f"Crossover ({what}) of two parents: {child.describe()}.")
+        out = _finish(
+            child,
+            grammar,
+            limits,
+            "Crossed design",
+            f"Crossover ({what}) of two parents: {child.describe()}.",
+        )
         if out is not None:
             return out
     raise GenerationError("no valid crossover found", code="crossover_failed")

@@ -109,7 +109,9 @@ def body_plan(graph: Graph, grammar: Grammar | None = None) -> BodyPlan:
     def joint_name(e) -> str:
         key = (e.attrs.type, e.attrs.axis_angle, e.attrs.joint_axis)
         if key not in kinds:
-            raise DesignError(f"edge {graph.edge_name(e)} is no joint of this grammar", code="not_a_plan")
+            raise DesignError(
+                f"edge {graph.edge_name(e)} is no joint of this grammar", code="not_a_plan"
+            )
         return kinds[key][1]
 
     segments: list[Segment] = []
@@ -135,7 +137,9 @@ def body_plan(graph: Graph, grammar: Grammar | None = None) -> BodyPlan:
                     if kind_of(child) == "wheel":
                         wheel = True
                         break
-                    size = "long" if abs(graph.nodes[child].attrs.length - 0.15) < 1e-9 else "normal"
+                    size = (
+                        "long" if abs(graph.nodes[child].attrs.length - 0.15) < 1e-9 else "normal"
+                    )
                     links.append(LegLink(joint_name(edge), size))
                     cur = child
                 legs = Leg(tuple(links), wheel)
@@ -160,7 +164,9 @@ def plan_to_design(
     if not plan.segments:
         raise DesignError("a body plan needs at least one segment", code="not_a_plan")
     if len(plan.joints) != len(plan.segments) - 1:
-        raise DesignError("a body plan needs one joint between each two segments", code="not_a_plan")
+        raise DesignError(
+            "a body plan needs one joint between each two segments", code="not_a_plan"
+        )
     graph = initial_graph(grammar)
     steps: list[Step] = []
 

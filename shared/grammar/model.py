@@ -204,7 +204,9 @@ def _build_rule(index: int, raw: dict[str, Any]) -> Rule:
         try:
             target.append(RuleEdge(index_of[e["from"]], index_of[e["to"]], attrs))
         except KeyError as exc:
-            raise GrammarError(f"rule {name}: edge endpoint {exc} is not on side {e['side']}") from None
+            raise GrammarError(
+                f"rule {name}: edge endpoint {exc} is not on side {e['side']}"
+            ) from None
     common = [n.name for n in nodes if n.in_lhs and n.in_rhs]
     lhs_ids = {e.attrs.id: i for i, e in enumerate(lhs_edges) if e.attrs.id}
     rhs_ids = {e.attrs.id: i for i, e in enumerate(rhs_edges) if e.attrs.id}

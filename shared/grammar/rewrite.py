@@ -155,7 +155,9 @@ def focus_of(rule: Rule, graph: Graph, match: Match) -> str:
     if kind == "node":
         return graph.nodes[match.node_map[i]].name
     pe = rule.lhs_edges[i]
-    return f"{graph.nodes[match.node_map[pe.tail]].name}->{graph.nodes[match.node_map[pe.head]].name}"
+    return (
+        f"{graph.nodes[match.node_map[pe.tail]].name}->{graph.nodes[match.node_map[pe.head]].name}"
+    )
 
 
 def apply_rule(grammar: Grammar, rule: Rule, graph: Graph, match: Match) -> Graph:

@@ -103,9 +103,17 @@ def build_links(graph: Graph) -> list[Link]:
         n = node.attrs
         links.append(
             Link(
-                index=index, parent=parent, node=node.name, label=n.label,
-                shape=n.shape or "none", length=n.length, radius=n.radius,
-                density=n.density, friction=n.friction, mirror=mirror, **joint,
+                index=index,
+                parent=parent,
+                node=node.name,
+                label=n.label,
+                shape=n.shape or "none",
+                length=n.length,
+                radius=n.radius,
+                density=n.density,
+                friction=n.friction,
+                mirror=mirror,
+                **joint,
             )  # fmt: skip
         )
         for e in graph.edges:

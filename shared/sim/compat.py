@@ -85,7 +85,9 @@ def _patch_evaluator() -> None:
                 with design_from(donated.info["env"]):
                     return unroll(donated, policy_params, key)
 
-            self._generate_eval_unroll = jax.jit(generate_eval_unroll, donate_argnums=(0,), keep_unused=True)
+            self._generate_eval_unroll = jax.jit(
+                generate_eval_unroll, donate_argnums=(0,), keep_unused=True
+            )
 
     __init__.__robomorph_shim__ = True  # type: ignore[attr-defined]
     acting.Evaluator.__init__ = __init__

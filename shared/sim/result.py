@@ -155,7 +155,9 @@ def describe_lengths(result: dict) -> tuple[str | None, str | None]:
         f"{n['full_length']} of {n['rollouts']} rollouts ran the whole episode "
         f"(median length {n['median_length']:g} of {episode} steps)"
     )
-    if mostly_fell(n["full_length"], n["rollouts"], (result.get("config") or {}).get("fitness_per")):
+    if mostly_fell(
+        n["full_length"], n["rollouts"], (result.get("config") or {}).get("fitness_per")
+    ):
         return line, (
             "most of its rollouts ended early (a fall ends one) and eq. 2 scores each over "
             "its own length, so this fitness may be the speed of a fall; `--fitness episode` "

@@ -28,7 +28,10 @@ def test_batch_through_evaluator_slots_then_resume(tmp_path):
     assert row["status"] == "ok" and row["fitness"] is not None and row["slot"] in (0, 1)
     lengths = row["lengths"]  # how long the fitness rollouts lasted, beside the fitness
     assert lengths["rollouts"] == 1 and lengths["episode_length"] > 0
-    assert 0 < lengths["median_length"] <= lengths["episode_length"] and lengths["full_length"] in (0, 1)
+    assert 0 < lengths["median_length"] <= lengths["episode_length"] and lengths["full_length"] in (
+        0,
+        1,
+    )
     assert report["batch"]["jobs"] == 1 and report["batch"]["gpu_s_per_design"] > 0
     assert report["host"]["cpus"] >= 1 and report["batch"]["host"] == report["host"]
 
@@ -67,7 +70,9 @@ def test_a_call_killed_at_its_limit_still_counts_its_time(tmp_path):
     cmd = [sys.executable, "benchmarks/gpu_design.py", "--panel", "--controller", "mppi",
            "--presets", "smoke", "--slots", "1", "--designs", "sampled-1,sampled-5,sampled-7",
            "--out", str(out)]  # fmt: skip
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     try:
         deadline = time.monotonic() + 300
         while time.monotonic() < deadline and proc.poll() is None:
@@ -106,7 +111,9 @@ def test_resume_refuses_a_file_made_with_other_settings(tmp_path):
 
     # a slot sweep keeps one file per slot count: a pass of 2 slots cannot continue one of 4
     calls = [{"slots": 4, "jobs": 1, "wall_s": 1.0}]
-    out.write_text(json.dumps({"presets": ["smoke"], "variants": [{}], "results": [], "calls": calls}))
+    out.write_text(
+        json.dumps({"presets": ["smoke"], "variants": [{}], "results": [], "calls": calls})
+    )
     r = _bench("--designs", "sampled-1", "--resume", str(out))
     assert r.returncode != 0 and "--slots [4]" in r.stderr
 
@@ -118,7 +125,10 @@ def test_also_adds_repeat_trainings_after_the_panel_jobs(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     report = json.loads(out.read_text())
     # sampled-1 seed 0 is a panel job already: it runs once, the extra one after it
-    assert [(x["design"], x["seed"]) for x in report["results"]] == [("sampled-1", 0), ("sampled-5", 3)]
+    assert [(x["design"], x["seed"]) for x in report["results"]] == [
+        ("sampled-1", 0),
+        ("sampled-5", 3),
+    ]
     assert report["batch"]["jobs"] == 2
 
 
@@ -208,7 +218,12 @@ def test_design_lengths_read_from_a_stored_run(tmp_path):
         ranked = [row for (row,) in c.execute(
             "SELECT design_row FROM evaluations WHERE status = 'done' ORDER BY fitness DESC")]  # fmt: skip
     best, second = lengths[ranked[0]], lengths[ranked[1]]
-    assert best == {"rollouts": 128, "full_length": 7, "median_length": 14.0, "episode_length": 1000}
+    assert best == {
+        "rollouts": 128,
+        "full_length": 7,
+        "median_length": 14.0,
+        "episode_length": 1000,
+    }
     assert second["full_length"] == 128  # 0.254 m/s for the whole 20 s
 
 
@@ -230,8 +245,12 @@ def test_generation_benchmark_continues_a_drained_run_in_a_later_call(tmp_path):
     [call] = one["calls"]
     assert call["drained"]["not_exited"] == []  # the worker finished what it ran and left
     assert 0 < call["finished"] < 12
-    assert call["cards"] == [] and call["host"]["cpus"] > 0  # which machine each call ran on (no cards here)
-    assert (state / "run.db").exists() and json.loads((state / "run.json").read_text())["run_id"] == one["run_id"]
+    assert (
+        call["cards"] == [] and call["host"]["cpus"] > 0
+    )  # which machine each call ran on (no cards here)
+    assert (state / "run.db").exists() and json.loads((state / "run.json").read_text())[
+        "run_id"
+    ] == one["run_id"]
 
     other = subprocess.run([*cmd[:-2], "--state", str(state), "--population", "5"], cwd=ROOT,
                            capture_output=True, text=True, timeout=600)  # fmt: skip
@@ -244,7 +263,9 @@ def test_generation_benchmark_continues_a_drained_run_in_a_later_call(tmp_path):
     assert two["status"] == "completed" and two["run_id"] == one["run_id"]
     assert [g["number"] for g in two["generations"]] == [1, 2, 3]
     assert len(two["calls"]) == 2 and two["calls"][0] == call
-    evaluated = [d for d in two["design_list"] if d["status"] == "evaluated" and d["reused_from"] is None]
+    evaluated = [
+        d for d in two["design_list"] if d["status"] == "evaluated" and d["reused_from"] is None
+    ]
     assert len(two["design_list"]) == 12
     assert sum(c["finished"] for c in two["calls"]) == len(evaluated) == two["evaluations"]
     assert two["gpu_s_per_design"] > 0
@@ -261,23 +282,38 @@ def test_designs_file_runs_our_own_best_designs(tmp_path):
     assert report["designs_file"] == "benchmarks/evolved.json"
 
     r = _bench("--designs-file", "benchmarks/evolved.json", "--designs", "sampled-1")
-    assert r.returncode != 0 and "unknown panel design" in r.stderr and "evolved-mpc-flat" in r.stderr
+    assert (
+        r.returncode != 0 and "unknown panel design" in r.stderr and "evolved-mpc-flat" in r.stderr
+    )
 
     bad = tmp_path / "designs.json"
     for text in ("not json", '{"designs": [{"name": "x"}]}'):
         bad.write_text(text)
         r = _bench("--designs-file", str(bad))
-        assert r.returncode != 0 and f"--designs-file {bad}:" in r.stderr and "Traceback" not in r.stderr
+        assert (
+            r.returncode != 0
+            and f"--designs-file {bad}:" in r.stderr
+            and "Traceback" not in r.stderr
+        )
     r = _bench("--designs-file", str(tmp_path / "missing.json"))
     assert r.returncode != 0 and "FileNotFoundError" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_calls_total_counts_each_calls_gpus_and_the_row_says_nothing_of_falls_without_an_episode(capsys):
+def test_calls_total_counts_each_calls_gpus_and_the_row_says_nothing_of_falls_without_an_episode(
+    capsys,
+):
     sys.path.insert(0, str(ROOT))
     from benchmarks.gpu_design import _print_row, calls_total
 
-    total = calls_total([{"jobs": 4, "wall_s": 100.0, "gpus": 1}, {"jobs": 4, "wall_s": 50.0, "gpus": 2, "cut": True}])
-    assert total["card_s"] == 200.0 and total["gpu_s_per_design"] == 25.0 and total["cut_calls"] == 1
+    total = calls_total(
+        [
+            {"jobs": 4, "wall_s": 100.0, "gpus": 1},
+            {"jobs": 4, "wall_s": 50.0, "gpus": 2, "cut": True},
+        ]
+    )
+    assert (
+        total["card_s"] == 200.0 and total["gpu_s_per_design"] == 25.0 and total["cut_calls"] == 1
+    )
     assert total["designs_per_hour"] == round(3600 * 8 / 150, 1)
 
     row = {"design": "d", "preset": "paper", "variant": 0, "seed": 0, "status": "ok", "fitness": 0.1,

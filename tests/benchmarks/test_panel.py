@@ -29,5 +29,7 @@ def test_a_changed_design_is_refused(tmp_path):
 
 @pytest.mark.parametrize("design", load_panel(), ids=lambda d: d.name)
 def test_every_panel_design_compiles(design):
-    xml = compile_design(parse_design(design.text), design.terrain, CompileOptions(self_collisions=True))
+    xml = compile_design(
+        parse_design(design.text), design.terrain, CompileOptions(self_collisions=True)
+    )
     assert "<mujoco" in xml and 'name="head"' in xml

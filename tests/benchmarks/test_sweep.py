@@ -22,14 +22,22 @@ def test_the_committed_h100_pass_and_its_reference_designs(tmp_path):
     [p] = json.loads(out.read_text())["passes"]
     raw = json.loads(H100_S8.read_text())
     assert p["card"] == "NVIDIA H100 80GB HBM3" and p["slots"] == 8 and p["presets"] == ["paper"]
-    assert p["planned"] == 32 and p["finished"] == len(raw["results"]) and p["calls"] == len(raw["calls"])
+    assert (
+        p["planned"] == 32
+        and p["finished"] == len(raw["results"])
+        and p["calls"] == len(raw["calls"])
+    )
     wall = sum(c["wall_s"] for c in raw["calls"])
     assert p["wall_s"] == round(wall, 1)
     assert p["gpu_s_per_design"] == round(wall / sum(c["jobs"] for c in raw["calls"]), 1)
     assert p["complete"] is (p["finished"] == 32)
     fast = sum(1 for row in raw["results"] if row["compile_s"] < 20)
-    assert p["cached_jobs"] == fast and fast >= 1  # sampled-16 is sampled-3: its programs were cached
-    reference = json.loads((ROOT / "benchmarks" / "reference-sac-paper.json").read_text())["trainings"]
+    assert (
+        p["cached_jobs"] == fast and fast >= 1
+    )  # sampled-16 is sampled-3: its programs were cached
+    reference = json.loads((ROOT / "benchmarks" / "reference-sac-paper.json").read_text())[
+        "trainings"
+    ]
     refs = {e["design"]: e for e in p["reference_designs"]}
     assert set(refs) == set(reference)
     for name, e in refs.items():
@@ -54,7 +62,9 @@ def test_a_pass_made_by_the_batch_benchmark_here(tmp_path):
     assert p["card"] == "cpu" and p["slots"] == 2 and p["planned"] == 2 and p["finished"] == 2
     assert p["complete"] and p["calls"] == 1 and p["cut_calls"] == 0 and p["gpu_s_per_design"] > 0
     [flat] = p["reference_designs"]
-    assert flat["design"] == "robogrammar-flat" and flat["same_card"] is False  # the range is an H100's
+    assert (
+        flat["design"] == "robogrammar-flat" and flat["same_card"] is False
+    )  # the range is an H100's
     assert "range from another card" in r.stdout
 
 
@@ -66,7 +76,9 @@ def test_the_markdown_block_is_appended_once_then_replaced(tmp_path):
         assert r.returncode == 0, r.stderr
     text = md.read_text()
     assert text.startswith("# Benchmarks\n\nearlier text\n")
-    assert text.count("<!-- slot-sweep:begin -->") == 1 and text.count("<!-- slot-sweep:end -->") == 1
+    assert (
+        text.count("<!-- slot-sweep:begin -->") == 1 and text.count("<!-- slot-sweep:end -->") == 1
+    )
     assert text.count("| NVIDIA H100 80GB HBM3 | paper | 8 |") == 1
     md.write_text(text + "\nlater text\n")
     assert _sweep(str(H100_S8), "--write", str(md)).returncode == 0

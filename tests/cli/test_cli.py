@@ -11,7 +11,9 @@ ROOT = Path(__file__).resolve().parents[2]
 FROZEN = "0, 1, 1, 1, 6, 7, 10, 11, 13, 2, 4, 3, 4, 16, 8, 14, 4, 8, 3, 15, 15, 5, 3, 9, 8"
 
 
-def robomorph(*args: str, stdin: bytes | None = None, env: dict | None = None, timeout: float = 300):
+def robomorph(
+    *args: str, stdin: bytes | None = None, env: dict | None = None, timeout: float = 300
+):
     import os
 
     full_env = {k: v for k, v in os.environ.items() if k != "OPENAI_API_KEY"}
@@ -32,7 +34,9 @@ def test_design_tools_round_trip(tmp_path):
     back = robomorph("design", "convert", "-", stdin=out.stdout)
     assert back.stdout.decode().strip() == FROZEN
     xml = tmp_path / "robot.xml"
-    comp = robomorph("design", "compile", str(design), "--terrain", "ridged", "--self-collisions", "-o", str(xml))
+    comp = robomorph(
+        "design", "compile", str(design), "--terrain", "ridged", "--self-collisions", "-o", str(xml)
+    )
     assert comp.returncode == 0 and xml.read_text().startswith("<mujoco")
     png = tmp_path / "robot.png"
     show = robomorph("design", "show", str(design), "--terrain", "frozen", "-o", str(png))
@@ -101,14 +105,20 @@ def test_evaluate_and_run_take_the_fitness_per_episode(tmp_path):
     assert json.loads(result.read_text())["config"]["fitness_per"] == "episode"
 
     db = tmp_path / "run.db"
-    out = robomorph("run", "--generations", "1", "--population", "2", "--fitness", "episode", "--db", str(db))
+    out = robomorph(
+        "run", "--generations", "1", "--population", "2", "--fitness", "episode", "--db", str(db)
+    )
     assert out.returncode == 0, out.stderr
     from sqlalchemy import create_engine, text
 
     engine = create_engine(f"sqlite:///{db}")
     with engine.connect() as conn:
         [config] = conn.execute(text("SELECT config FROM runs")).scalars().all()
-        results = conn.execute(text("SELECT result FROM evaluations WHERE status = 'done'")).scalars().all()
+        results = (
+            conn.execute(text("SELECT result FROM evaluations WHERE status = 'done'"))
+            .scalars()
+            .all()
+        )
     engine.dispose()
     assert json.loads(config)["sim_overrides"] == {"fitness_per": "episode"}
     assert results and all(json.loads(r)["config"]["fitness_per"] == "episode" for r in results)
@@ -116,7 +126,9 @@ def test_evaluate_and_run_take_the_fitness_per_episode(tmp_path):
 
 def test_embedded_run_without_a_key_uses_the_offline_generator(tmp_path):
     db = tmp_path / "run.db"
-    out = robomorph("run", "--terrain", "flat", "--generations", "2", "--population", "3", "--db", str(db))
+    out = robomorph(
+        "run", "--terrain", "flat", "--generations", "2", "--population", "3", "--db", str(db)
+    )
     assert out.returncode == 0, out.stderr
     assert b"offline mutation generator" in out.stderr and b"CPU-sized budget" in out.stderr
     assert b"completed: best fitness" in out.stdout
@@ -125,7 +137,9 @@ def test_embedded_run_without_a_key_uses_the_offline_generator(tmp_path):
 
     engine = create_engine(f"sqlite:///{db}")
     with engine.connect() as conn:
-        rows = conn.execute(text("SELECT id, picture, video FROM designs WHERE design_id IS NOT NULL")).all()
+        rows = conn.execute(
+            text("SELECT id, picture, video FROM designs WHERE design_id IS NOT NULL")
+        ).all()
         best = conn.execute(text(
             "SELECT e.result FROM runs r JOIN evaluations e ON e.design_row = r.best_design"
         )).scalar_one()  # fmt: skip
@@ -134,9 +148,14 @@ def test_embedded_run_without_a_key_uses_the_offline_generator(tmp_path):
     best = json.loads(best)
     lengths, episode = best["rollouts"]["lengths"], best["config"]["episode_length"]
     full = sum(n >= episode for n in lengths)
-    assert f"its evaluation: {full} of {len(lengths)} rollouts ran the whole episode".encode() in out.stdout
+    assert (
+        f"its evaluation: {full} of {len(lengths)} rollouts ran the whole episode".encode()
+        in out.stdout
+    )
     assert (b"note: most of its rollouts ended early" in out.stdout) is (2 * full < len(lengths))
-    assert rows and all(r.picture.startswith(b"\x89PNG") for r in rows)  # a picture of every valid design
+    assert rows and all(
+        r.picture.startswith(b"\x89PNG") for r in rows
+    )  # a picture of every valid design
     assert any(r.video is not None for r in rows)  # the best designs' trained policies on video
     video = tmp_path / "best.mp4"
     made = robomorph("video", str(rows[0].id), "--db", str(db), "-o", str(video))

@@ -12,7 +12,9 @@ from tests.design.test_language import QUADRUPED
 
 @pytest.mark.parametrize("name", sorted(ROBOGRAMMAR_DESIGNS))
 def test_published_designs_compile_and_load(name):
-    xml = compile_design(from_rule_indices(ROBOGRAMMAR_DESIGNS[name]), name if name != "gap" else "gap")
+    xml = compile_design(
+        from_rule_indices(ROBOGRAMMAR_DESIGNS[name]), name if name != "gap" else "gap"
+    )
     model = mujoco.MjModel.from_xml_string(xml)
     assert model.nu > 0
 
@@ -20,7 +22,9 @@ def test_published_designs_compile_and_load(name):
 def test_same_robot_same_xml():
     d = parse_design(QUADRUPED)
     steps = list(d.steps)
-    reordered = Design(tuple(steps[:10] + [steps[12], steps[10], steps[11]]), title="other", reason="words")
+    reordered = Design(
+        tuple(steps[:10] + [steps[12], steps[10], steps[11]]), title="other", reason="words"
+    )
     for collisions in (False, True):
         opts = CompileOptions(self_collisions=collisions)
         assert compile_design(d, "ridged", opts) == compile_design(reordered, "ridged", opts)
@@ -28,7 +32,9 @@ def test_same_robot_same_xml():
 
 def test_no_design_text_reaches_the_xml():
     evil = '"><include file="/etc/passwd"/></mujoco><!--'
-    text = QUADRUPED.replace("title: Two-pair walker", f"title: {evil}").replace("-- front legs", f"-- {evil}")
+    text = QUADRUPED.replace("title: Two-pair walker", f"title: {evil}").replace(
+        "-- front legs", f"-- {evil}"
+    )
     xml = compile_design(parse_design(text), "flat")
     assert "passwd" not in xml and "<include" not in xml and "Two-pair" not in xml
     mujoco.MjModel.from_xml_string(xml)

@@ -35,4 +35,8 @@ def test_operator_outputs_compile_load_and_step_everywhere(seed):
                 for _ in range(200):
                     data.ctrl[:] = rng.uniform(-1, 1, model.nu)
                     mujoco.mj_step(model, data)
-                assert np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all(), (kind, terrain, collisions)
+                assert np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all(), (
+                    kind,
+                    terrain,
+                    collisions,
+                )

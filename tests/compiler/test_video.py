@@ -95,6 +95,7 @@ def test_mp4_pads_odd_sizes(walker):
 
 def test_gif_loops_in_real_time(walker):
     from PIL import Image  # a declared dependency (the mujoco extra)
+
     xml, rows = walker
     data = render_video(xml, rows, 50.0, width=W, height=H, fmt="gif")
     assert data[:6] == b"GIF89a"

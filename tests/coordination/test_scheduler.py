@@ -14,13 +14,21 @@ from shared.db.models import DesignRow, Evaluation, Generation, Run
 from shared.evolution.config import EvolutionConfig
 from shared.runconfig import RunConfig
 
-TIMERS = scheduler.Timers(lease_s=30, dispatch_timeout_s=60, generate_timeout_s=120, worker_offline_s=60)
+TIMERS = scheduler.Timers(
+    lease_s=30, dispatch_timeout_s=60, generate_timeout_s=120, worker_offline_s=60
+)
 
 
 def config(**evo) -> RunConfig:
     base = dict(generator="mutation", generations=2, population=4, k=2, seed=5)
     base.update(evo)
-    return RunConfig(evaluator="synthetic", controller="mppi", preset="smoke", pictures=False, evolution=EvolutionConfig(**base))
+    return RunConfig(
+        evaluator="synthetic",
+        controller="mppi",
+        preset="smoke",
+        pictures=False,
+        evolution=EvolutionConfig(**base),
+    )
 
 
 def tx(sessions, fn):
@@ -45,19 +53,37 @@ def start(sessions, clock, cfg=None):
 
 
 def generate(sessions, clock, task):
-    payload = tx(sessions, lambda s: scheduler.generate_payload(s, task.design_row, task.attempt, now=clock()))
+    payload = tx(
+        sessions,
+        lambda s: scheduler.generate_payload(s, task.design_row, task.attempt, now=clock()),
+    )
     if payload is None:
         return []
     proposal = generate_proposal(payload)
-    return tx(sessions, lambda s: scheduler.record_proposal(s, task.design_row, task.attempt, proposal, now=clock(), timers=TIMERS))
+    return tx(
+        sessions,
+        lambda s: scheduler.record_proposal(
+            s, task.design_row, task.attempt, proposal, now=clock(), timers=TIMERS
+        ),
+    )
 
 
 def evaluate(sessions, clock, task, worker="w1"):
-    payload = tx(sessions, lambda s: scheduler.claim_evaluation(s, task.evaluation, task.attempt, worker, claim_id="c", now=clock(), timers=TIMERS))
+    payload = tx(
+        sessions,
+        lambda s: scheduler.claim_evaluation(
+            s, task.evaluation, task.attempt, worker, claim_id="c", now=clock(), timers=TIMERS
+        ),
+    )
     if payload is None:
         return []
     result = evaluate_payload(payload)
-    return tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, result, now=clock(), timers=TIMERS))
+    return tx(
+        sessions,
+        lambda s: scheduler.complete_evaluation(
+            s, task.evaluation, task.attempt, result, now=clock(), timers=TIMERS
+        ),
+    )
 
 
 def drive(sessions, clock, tasks, worker="w1"):
@@ -101,7 +127,9 @@ def test_no_backlog_on_a_gpu_queue(sessions, clock):
         sent += generate(sessions, clock, t)
     assert len(sent) == 2  # two slots: the rest wait in the database
     with sessions() as s:
-        queued = s.scalar(select(func.count()).select_from(Evaluation).where(Evaluation.status == "queued"))
+        queued = s.scalar(
+            select(func.count()).select_from(Evaluation).where(Evaluation.status == "queued")
+        )
         assert queued >= 3
     more = evaluate(sessions, clock, sent[0])
     assert len([t for t in more if isinstance(t, scheduler.EvaluateTask)]) == 1
@@ -113,15 +141,43 @@ def test_duplicate_and_stale_deliveries_have_one_effect(sessions, clock):
     evals = generate(sessions, clock, tasks[0])
     assert generate(sessions, clock, tasks[0]) == []  # the same generate task again
     (task,) = evals
-    payload = tx(sessions, lambda s: scheduler.claim_evaluation(s, task.evaluation, task.attempt, "w1", claim_id="a", now=clock(), timers=TIMERS))
+    payload = tx(
+        sessions,
+        lambda s: scheduler.claim_evaluation(
+            s, task.evaluation, task.attempt, "w1", claim_id="a", now=clock(), timers=TIMERS
+        ),
+    )
     assert payload is not None
     # a duplicate message (another execution) cannot claim the running attempt
-    assert tx(sessions, lambda s: scheduler.claim_evaluation(s, task.evaluation, task.attempt, "w1", claim_id="b", now=clock(), timers=TIMERS)) is None
+    assert (
+        tx(
+            sessions,
+            lambda s: scheduler.claim_evaluation(
+                s, task.evaluation, task.attempt, "w1", claim_id="b", now=clock(), timers=TIMERS
+            ),
+        )
+        is None
+    )
     result = evaluate_payload(payload)
-    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, result, now=clock(), timers=TIMERS))
+    tx(
+        sessions,
+        lambda s: scheduler.complete_evaluation(
+            s, task.evaluation, task.attempt, result, now=clock(), timers=TIMERS
+        ),
+    )
     bogus = dict(result, fitness=-99.0)
-    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, bogus, now=clock(), timers=TIMERS))
-    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt + 1, bogus, now=clock(), timers=TIMERS))
+    tx(
+        sessions,
+        lambda s: scheduler.complete_evaluation(
+            s, task.evaluation, task.attempt, bogus, now=clock(), timers=TIMERS
+        ),
+    )
+    tx(
+        sessions,
+        lambda s: scheduler.complete_evaluation(
+            s, task.evaluation, task.attempt + 1, bogus, now=clock(), timers=TIMERS
+        ),
+    )
     with sessions() as s:
         ev = s.get(Evaluation, task.evaluation)
         assert ev.status == "done" and ev.fitness == result["fitness"]
@@ -130,12 +186,19 @@ def test_duplicate_and_stale_deliveries_have_one_effect(sessions, clock):
 
 def _propose_same_design(sessions, clock, tasks):
     """Both generate tasks of a generation propose the first one's design."""
-    payload = tx(sessions, lambda s: scheduler.generate_payload(s, tasks[0].design_row, 1, now=clock()))
+    payload = tx(
+        sessions, lambda s: scheduler.generate_payload(s, tasks[0].design_row, 1, now=clock())
+    )
     proposal = generate_proposal(payload)
     out = []
     for t in tasks:
         tx(sessions, lambda s, t=t: scheduler.generate_payload(s, t.design_row, 1, now=clock()))
-        out += tx(sessions, lambda s, t=t: scheduler.record_proposal(s, t.design_row, 1, dict(proposal), now=clock(), timers=TIMERS))
+        out += tx(
+            sessions,
+            lambda s, t=t: scheduler.record_proposal(
+                s, t.design_row, 1, dict(proposal), now=clock(), timers=TIMERS
+            ),
+        )
     return out
 
 
@@ -145,24 +208,41 @@ def test_a_repeat_within_a_generation_is_evaluated_once(sessions, clock):
     evals = _propose_same_design(sessions, clock, tasks)
     assert len(evals) == 1  # one evaluation for the two slots
     with sessions() as s:
-        first, repeat = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id).order_by(DesignRow.slot)).all()
-        assert (first.status, repeat.status, repeat.reused_from) == ("evaluating", "reused", first.id)
+        first, repeat = s.scalars(
+            select(DesignRow).where(DesignRow.run_id == run_id).order_by(DesignRow.slot)
+        ).all()
+        assert (first.status, repeat.status, repeat.reused_from) == (
+            "evaluating",
+            "reused",
+            first.id,
+        )
         assert s.get(Run, run_id).status == "running"  # the barrier waits for the original
     drive(sessions, clock, evals)
     with sessions() as s:
-        first, repeat = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id).order_by(DesignRow.slot)).all()
+        first, repeat = s.scalars(
+            select(DesignRow).where(DesignRow.run_id == run_id).order_by(DesignRow.slot)
+        ).all()
         assert first.fitness is not None and repeat.fitness == first.fitness
-        assert s.scalar(select(func.count()).select_from(Evaluation).where(Evaluation.run_id == run_id)) == 1
+        assert (
+            s.scalar(
+                select(func.count()).select_from(Evaluation).where(Evaluation.run_id == run_id)
+            )
+            == 1
+        )
         assert s.get(Run, run_id).status == "completed"
 
 
 def test_a_repeat_of_a_failed_evaluation_fails_with_it(sessions, clock):
     add_worker(sessions, clock)
-    cfg = config(population=2, generations=1).model_copy(update={"sim_overrides": {"synthetic_nan": True}})
+    cfg = config(population=2, generations=1).model_copy(
+        update={"sim_overrides": {"synthetic_nan": True}}
+    )
     run_id, tasks = start(sessions, clock, cfg)
     drive(sessions, clock, _propose_same_design(sessions, clock, tasks))
     with sessions() as s:
-        first, repeat = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id).order_by(DesignRow.slot)).all()
+        first, repeat = s.scalars(
+            select(DesignRow).where(DesignRow.run_id == run_id).order_by(DesignRow.slot)
+        ).all()
         ev = s.scalars(select(Evaluation).where(Evaluation.design_row == first.id)).one()
         assert first.status == repeat.status == "failed" and repeat.error_code == ev.error_code
         assert f"row {first.id}" in repeat.error_message
@@ -173,7 +253,12 @@ def test_expired_lease_goes_to_another_worker_then_fails_after_max_attempts(sess
     add_worker(sessions, clock, "w1", slots=1)
     run_id, tasks = start(sessions, clock, config(population=1, generations=1))
     (task,) = generate(sessions, clock, tasks[0])
-    assert tx(sessions, lambda s: scheduler.claim_evaluation(s, task.evaluation, 1, "w1", claim_id="x", now=clock(), timers=TIMERS))
+    assert tx(
+        sessions,
+        lambda s: scheduler.claim_evaluation(
+            s, task.evaluation, 1, "w1", claim_id="x", now=clock(), timers=TIMERS
+        ),
+    )
     # w1 dies: no heartbeats. A second worker appears; the lease expires.
     clock.advance(31)
     add_worker(sessions, clock, "w2", slots=1)
@@ -181,7 +266,12 @@ def test_expired_lease_goes_to_another_worker_then_fails_after_max_attempts(sess
     again = [t for t in resent if isinstance(t, scheduler.EvaluateTask)]
     assert again and again[0].attempt == 2 and again[0].worker in ("w1", "w2")
     # the stale attempt 1 reports late: ignored
-    tx(sessions, lambda s: scheduler.complete_evaluation(s, task.evaluation, 1, {"status": "ok", "fitness": 1.0}, now=clock(), timers=TIMERS))
+    tx(
+        sessions,
+        lambda s: scheduler.complete_evaluation(
+            s, task.evaluation, 1, {"status": "ok", "fitness": 1.0}, now=clock(), timers=TIMERS
+        ),
+    )
     with sessions() as s:
         assert s.get(Evaluation, task.evaluation).status == "dispatched"
     # attempts 2 and 3 also die
@@ -207,12 +297,25 @@ def test_generation_barrier_advances_exactly_once(sessions, clock):
         nxt += evaluate(sessions, clock, t)
     # replaying every completion again must not open generation 3 or duplicate generation 2
     for t in evals:
-        tx(sessions, lambda s, t=t: scheduler.complete_evaluation(s, t.evaluation, t.attempt, {"status": "ok", "fitness": 5.0}, now=clock(), timers=TIMERS))
+        tx(
+            sessions,
+            lambda s, t=t: scheduler.complete_evaluation(
+                s,
+                t.evaluation,
+                t.attempt,
+                {"status": "ok", "fitness": 5.0},
+                now=clock(),
+                timers=TIMERS,
+            ),
+        )
     tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))
     with sessions() as s:
         numbers = s.scalars(select(Generation.number).where(Generation.run_id == run_id)).all()
         assert sorted(numbers) == [1, 2]
-        assert s.scalar(select(func.count()).select_from(DesignRow).where(DesignRow.generation == 2)) == 3
+        assert (
+            s.scalar(select(func.count()).select_from(DesignRow).where(DesignRow.generation == 2))
+            == 3
+        )
 
 
 def test_cancel_then_resume_continues(sessions, clock):
@@ -222,17 +325,31 @@ def test_cancel_then_resume_continues(sessions, clock):
     for t in tasks:
         evals += generate(sessions, clock, t)
     (first,) = evals
-    assert tx(sessions, lambda s: scheduler.claim_evaluation(s, first.evaluation, first.attempt, "w1", claim_id="c", now=clock(), timers=TIMERS))
+    assert tx(
+        sessions,
+        lambda s: scheduler.claim_evaluation(
+            s, first.evaluation, first.attempt, "w1", claim_id="c", now=clock(), timers=TIMERS
+        ),
+    )
     run = tx(sessions, lambda s: scheduler.cancel_run(s, run_id, now=clock()).status)
     assert run == "cancelling"
-    beat = tx(sessions, lambda s: scheduler.heartbeat_evaluation(s, first.evaluation, first.attempt, "w1", None, now=clock(), timers=TIMERS))
+    beat = tx(
+        sessions,
+        lambda s: scheduler.heartbeat_evaluation(
+            s, first.evaluation, first.attempt, "w1", None, now=clock(), timers=TIMERS
+        ),
+    )
     assert beat["cancel"] is True
     clock.advance(31)
     tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))
     with sessions() as s:
         assert s.get(Run, run_id).status == "cancelled"
     resumed = tx(sessions, lambda s: scheduler.resume_run(s, run_id, now=clock()))
-    drive(sessions, clock, resumed + tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS)))
+    drive(
+        sessions,
+        clock,
+        resumed + tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS)),
+    )
     with sessions() as s:
         assert s.get(Run, run_id).status == "completed"
 
@@ -244,7 +361,11 @@ def test_same_seed_same_designs_and_fitness(sessions, clock):
         run_id, tasks = start(sessions, clock, config(seed=11))
         drive(sessions, clock, tasks)
         with sessions() as s:
-            rows = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id).order_by(DesignRow.generation, DesignRow.slot)).all()
+            rows = s.scalars(
+                select(DesignRow)
+                .where(DesignRow.run_id == run_id)
+                .order_by(DesignRow.generation, DesignRow.slot)
+            ).all()
             texts.append([(r.design_id, r.fitness) for r in rows])
     assert texts[0] == texts[1]
 
@@ -258,16 +379,27 @@ def test_lost_video_tasks_are_sent_again_a_bounded_number_of_times(sessions, clo
     run_id, tasks = start(sessions, clock, config(population=2, generations=2))
     drive(sessions, clock, tasks)  # every video task is "lost": drive() never runs one
     with sessions() as s:
-        asked = sorted(r.id for r in s.scalars(select(DesignRow).where(DesignRow.run_id == run_id)) if r.video_requested_at)
+        asked = sorted(
+            r.id
+            for r in s.scalars(select(DesignRow).where(DesignRow.run_id == run_id))
+            if r.video_requested_at
+        )
         assert asked and all(s.get(DesignRow, i).video_attempts == 1 for i in asked)
-    assert _videos_sent(tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))) == []  # not yet
+    assert (
+        _videos_sent(tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))) == []
+    )  # not yet
     for attempt in (2, 3):
         clock.advance(TIMERS.generate_timeout_s + 1)
-        assert _videos_sent(tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))) == asked
+        assert (
+            _videos_sent(tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS)))
+            == asked
+        )
         with sessions() as s:
             assert all(s.get(DesignRow, i).video_attempts == attempt for i in asked)
     clock.advance(TIMERS.generate_timeout_s + 1)
-    assert _videos_sent(tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))) == []  # bounded
+    assert (
+        _videos_sent(tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))) == []
+    )  # bounded
 
 
 def test_a_video_that_cannot_be_made_is_not_asked_for_again(sessions, clock):
@@ -275,12 +407,18 @@ def test_a_video_that_cannot_be_made_is_not_asked_for_again(sessions, clock):
     run_id, tasks = start(sessions, clock, config(population=2, generations=1))
     drive(sessions, clock, tasks)
     with sessions() as s:
-        asked = [r.id for r in s.scalars(select(DesignRow).where(DesignRow.run_id == run_id)) if r.video_requested_at]
+        asked = [
+            r.id
+            for r in s.scalars(select(DesignRow).where(DesignRow.run_id == run_id))
+            if r.video_requested_at
+        ]
     assert asked
     for row in asked:  # the video worker asks for its payload: no rollout was recorded
         assert tx(sessions, lambda s, row=row: scheduler.video_payload(s, row)) is None
     clock.advance(TIMERS.generate_timeout_s + 1)
-    assert _videos_sent(tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))) == []
+    assert (
+        _videos_sent(tx(sessions, lambda s: scheduler.sweep(s, now=clock(), timers=TIMERS))) == []
+    )
 
 
 def test_concurrent_proposals_lose_no_llm_usage(sessions, clock):
@@ -292,7 +430,9 @@ def test_concurrent_proposals_lose_no_llm_usage(sessions, clock):
     run_id, tasks = start(sessions, clock, config(population=4, generations=1))
     proposals = []
     for t in tasks:
-        payload = tx(sessions, lambda s, t=t: scheduler.generate_payload(s, t.design_row, 1, now=clock()))
+        payload = tx(
+            sessions, lambda s, t=t: scheduler.generate_payload(s, t.design_row, 1, now=clock())
+        )
         usage = {"model": "m", "prompt_tokens": 100, "completion_tokens": 10, "cost_usd": 0.01}
         proposals.append((t, dict(generate_proposal(payload), usage=usage)))
     errors = []
@@ -334,7 +474,10 @@ def test_dispatch_starts_one_design_per_topology_first(sessions, clock):
     run_id, tasks = start(sessions, clock, config(population=4, generations=1))
     recorded = []
     for task, topology in zip(tasks, ["aaaa", "aaaa", "bbbb", "bbbb"], strict=True):
-        payload = tx(sessions, lambda s, t=task: scheduler.generate_payload(s, t.design_row, t.attempt, now=clock()))
+        payload = tx(
+            sessions,
+            lambda s, t=task: scheduler.generate_payload(s, t.design_row, t.attempt, now=clock()),
+        )
         proposal = generate_proposal(payload)
         assert len(proposal["topology"]) == 16  # the real key, from the loaded MuJoCo model
         recorded += tx(sessions, lambda s, t=task, p=dict(proposal, topology=topology):
@@ -355,9 +498,17 @@ def test_dispatch_starts_one_design_per_topology_first(sessions, clock):
 def test_a_malformed_topology_key_is_dropped_not_stored(sessions, clock):
     run_id, tasks = start(sessions, clock, config(population=1, generations=1))
     (task,) = tasks
-    payload = tx(sessions, lambda s: scheduler.generate_payload(s, task.design_row, task.attempt, now=clock()))
+    payload = tx(
+        sessions,
+        lambda s: scheduler.generate_payload(s, task.design_row, task.attempt, now=clock()),
+    )
     proposal = dict(generate_proposal(payload), topology="'; DROP TABLE designs; --")
-    tx(sessions, lambda s: scheduler.record_proposal(s, task.design_row, task.attempt, proposal, now=clock(), timers=TIMERS))
+    tx(
+        sessions,
+        lambda s: scheduler.record_proposal(
+            s, task.design_row, task.attempt, proposal, now=clock(), timers=TIMERS
+        ),
+    )
     with sessions() as s:
         (row,) = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id)).all()
         assert row.status == "evaluating" and row.topology is None
@@ -369,7 +520,9 @@ def test_a_generation_stores_the_rows_of_its_fewshot_parents(sessions, clock):
     drive(sessions, clock, tasks)
     with sessions() as s:
         rows = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id)).all()
-        gens = {g.number: g for g in s.scalars(select(Generation).where(Generation.run_id == run_id))}
+        gens = {
+            g.number: g for g in s.scalars(select(Generation).where(Generation.run_id == run_id))
+        }
         by_id = {r.id: r for r in rows}
         # generation 1's few-shots are random designs that no row evaluated
         assert all(r.parents == [] for r in rows if r.generation == 1)
@@ -384,7 +537,9 @@ def test_a_generation_stores_the_rows_of_its_fewshot_parents(sessions, clock):
 
 def _dispatched(sessions, worker):
     with sessions() as s:
-        return s.scalars(select(Evaluation).where(Evaluation.worker == worker, Evaluation.status == "dispatched")).all()
+        return s.scalars(
+            select(Evaluation).where(Evaluation.worker == worker, Evaluation.status == "dispatched")
+        ).all()
 
 
 def test_every_path_that_dispatches_uses_the_configured_timers(sessions, clock):
@@ -395,20 +550,28 @@ def test_every_path_that_dispatches_uses_the_configured_timers(sessions, clock):
     sent = [e for t in tasks for e in generate(sessions, clock, t)]
     assert len(sent) == 1  # one slot
     [ev] = _dispatched(sessions, "w1")
-    assert scheduler._aware(ev.lease_expires_at) == clock() + timedelta(seconds=TIMERS.dispatch_timeout_s)
+    assert scheduler._aware(ev.lease_expires_at) == clock() + timedelta(
+        seconds=TIMERS.dispatch_timeout_s
+    )
 
     clock.advance(5)
-    (after_result,) = [t for t in evaluate(sessions, clock, sent[0]) if isinstance(t, scheduler.EvaluateTask)]
+    (after_result,) = [
+        t for t in evaluate(sessions, clock, sent[0]) if isinstance(t, scheduler.EvaluateTask)
+    ]
     [ev] = _dispatched(sessions, "w1")
     assert ev.id == after_result.evaluation
-    assert scheduler._aware(ev.lease_expires_at) == clock() + timedelta(seconds=TIMERS.dispatch_timeout_s)
+    assert scheduler._aware(ev.lease_expires_at) == clock() + timedelta(
+        seconds=TIMERS.dispatch_timeout_s
+    )
 
     clock.advance(5)
     add_worker(sessions, clock, "w2", slots=1)
     moved = tx(sessions, lambda s: scheduler.deregister_worker(s, "w1", now=clock(), timers=TIMERS))
     assert [t.worker for t in moved] == ["w2"]
     [ev] = _dispatched(sessions, "w2")
-    assert scheduler._aware(ev.lease_expires_at) == clock() + timedelta(seconds=TIMERS.dispatch_timeout_s)
+    assert scheduler._aware(ev.lease_expires_at) == clock() + timedelta(
+        seconds=TIMERS.dispatch_timeout_s
+    )
 
 
 def test_an_offline_workers_unclaimed_evaluation_goes_back_at_once(sessions, clock):
@@ -429,7 +592,15 @@ def test_an_offline_workers_unclaimed_evaluation_goes_back_at_once(sessions, clo
         ev = s.get(Evaluation, task.evaluation)
         assert ev.history == [{"attempt": 1, "worker": "w1", "outcome": "worker_offline"}]
     # w1 was only slow: its late claim of attempt 1 is refused, attempt 2 runs on w2
-    assert tx(sessions, lambda s: scheduler.claim_evaluation(s, task.evaluation, 1, "w1", claim_id="late", now=clock(), timers=TIMERS)) is None
+    assert (
+        tx(
+            sessions,
+            lambda s: scheduler.claim_evaluation(
+                s, task.evaluation, 1, "w1", claim_id="late", now=clock(), timers=TIMERS
+            ),
+        )
+        is None
+    )
     evaluate(sessions, clock, resent[0], worker="w2")
     with sessions() as s:
         assert s.get(Evaluation, task.evaluation).status == "done"
@@ -451,18 +622,36 @@ def test_concurrent_dispatches_never_count_one_free_slot_twice(pg_sessions, cloc
     sessions = pg_sessions
     add_worker(sessions, clock, "w1", slots=1)
     _, tasks = start(sessions, clock, config(population=2, generations=1))
-    payloads = [tx(sessions, lambda s, t=t: scheduler.generate_payload(s, t.design_row, t.attempt, now=clock())) for t in tasks]
+    payloads = [
+        tx(
+            sessions,
+            lambda s, t=t: scheduler.generate_payload(s, t.design_row, t.attempt, now=clock()),
+        )
+        for t in tasks
+    ]
     proposals = [generate_proposal(p) for p in payloads]
-    assert all(p.get("error_code") is None for p in proposals) and proposals[0]["text"] != proposals[1]["text"]
+    assert (
+        all(p.get("error_code") is None for p in proposals)
+        and proposals[0]["text"] != proposals[1]["text"]
+    )
     with sessions() as first, sessions() as second:
-        a = scheduler.record_proposal(first, tasks[0].design_row, tasks[0].attempt, proposals[0], now=clock(), timers=TIMERS)
-        b = scheduler.record_proposal(second, tasks[1].design_row, tasks[1].attempt, proposals[1], now=clock(), timers=TIMERS)
+        a = scheduler.record_proposal(
+            first, tasks[0].design_row, tasks[0].attempt, proposals[0], now=clock(), timers=TIMERS
+        )
+        b = scheduler.record_proposal(
+            second, tasks[1].design_row, tasks[1].attempt, proposals[1], now=clock(), timers=TIMERS
+        )
         first.commit()
         second.commit()
     assert len(a) == 1 and b == []  # w1's row was held by `first`: the second left it alone
     assert len(_dispatched(sessions, "w1")) == 1
     with sessions() as s:
-        assert s.scalar(select(func.count()).select_from(Evaluation).where(Evaluation.status == "queued")) == 1
+        assert (
+            s.scalar(
+                select(func.count()).select_from(Evaluation).where(Evaluation.status == "queued")
+            )
+            == 1
+        )
     # the next dispatch (a heartbeat, the sweeper) sends the other once the slot is free
     evaluate(sessions, clock, a[0])
     assert len(_dispatched(sessions, "w1")) == 1

@@ -158,7 +158,11 @@ def test_design_page_shows_picture_text_prompt_curves_and_lineage(
         evals += bench.generate(t, tamper)
     rest = []
     for i, t in enumerate(evals):
-        extra = {"training_curve": TRAINING, "rollouts": ROLLOUTS, "config": EVAL_CONFIG} if i == 0 else None
+        extra = (
+            {"training_curve": TRAINING, "rollouts": ROLLOUTS, "config": EVAL_CONFIG}
+            if i == 0
+            else None
+        )
         if i == 0:
             extra["picture_b64"] = picture_b64()
         if i == 1:
@@ -196,7 +200,10 @@ def test_design_page_shows_picture_text_prompt_curves_and_lineage(
     assert page.locator("#rollouts-svg rect").count() == len(ROLLOUTS["averages"])
     assert page.locator("table.rollouts tbody tr").count() == len(ROLLOUTS["averages"])
     # how many rollouts ran the whole episode; no fall warning for this one
-    assert page.locator("#rollout-lengths").inner_text() == "3 of 4 rollouts ran the whole episode (500 steps)."
+    assert (
+        page.locator("#rollout-lengths").inner_text()
+        == "3 of 4 rollouts ran the whole episode (500 steps)."
+    )
     assert page.locator("#fall-note").count() == 0
     prompt = page.locator("#prompt")
     assert "Improve <these> designs & explain </pre> why." in prompt.inner_text()
@@ -206,7 +213,10 @@ def test_design_page_shows_picture_text_prompt_curves_and_lineage(
     # a design whose rollouts mostly ended in a fall is called out
     page.goto(f"{coordinator.url}/designs/{dive_row}")
     page.wait_for_selector("#rollout-lengths")
-    assert page.locator("#rollout-lengths").inner_text() == "1 of 4 rollouts ran the whole episode (500 steps)."
+    assert (
+        page.locator("#rollout-lengths").inner_text()
+        == "1 of 4 rollouts ran the whole episode (500 steps)."
+    )
     assert "speed of a fall" in page.locator("#fall-note").inner_text()
 
     # a generation-2 design links its few-shot parents (generation-1 designs)

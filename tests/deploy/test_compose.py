@@ -11,7 +11,12 @@ import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[2]
-SECRETS = {"POSTGRES_PASSWORD": "pw", "ROBOMORPH_API_TOKEN": "a" * 20, "ROBOMORPH_WORKER_TOKEN": "b" * 20, "FLOWER_PASSWORD": "f"}
+SECRETS = {
+    "POSTGRES_PASSWORD": "pw",
+    "ROBOMORPH_API_TOKEN": "a" * 20,
+    "ROBOMORPH_WORKER_TOKEN": "b" * 20,
+    "FLOWER_PASSWORD": "f",
+}
 
 
 def compose_config(env: dict[str, str]) -> subprocess.CompletedProcess:
@@ -40,7 +45,9 @@ def test_secrets_have_no_working_defaults():
 
 def test_services_and_their_order(resolved):
     services = resolved["services"]
-    assert {"postgres", "redis", "migrate", "api", "generate", "gpu0", "gpu1", "flower"} <= set(services)
+    assert {"postgres", "redis", "migrate", "api", "generate", "gpu0", "gpu1", "flower"} <= set(
+        services
+    )
     assert services["api"]["depends_on"]["migrate"]["condition"] == "service_completed_successfully"
     assert services["migrate"]["depends_on"]["postgres"]["condition"] == "service_healthy"
     for name in ("postgres", "redis", "api"):

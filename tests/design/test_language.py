@@ -112,7 +112,9 @@ def test_unknown_rule_names_line_and_valid_rules():
 
 
 def test_inapplicable_step_names_valid_targets():
-    err = _error(QUADRUPED.replace("7. make_normal_limb_link link1", "7. make_normal_limb_link body2"))
+    err = _error(
+        QUADRUPED.replace("7. make_normal_limb_link link1", "7. make_normal_limb_link body2")
+    )
     assert err.code == "inapplicable_step"
     assert err.line == 10
     assert "link1" in err.message  # what make_normal_limb_link can expand
@@ -176,7 +178,9 @@ def test_limits_are_enforced():
 
 
 def test_a_robot_without_actuated_joints_is_rejected():
-    text = "1. make_robot robot\n2. end_head head\n3. end_tail tail\n4. make_body_without_legs body1\n"
+    text = (
+        "1. make_robot robot\n2. end_head head\n3. end_tail tail\n4. make_body_without_legs body1\n"
+    )
     err = _error(text)
     assert err.code == "no_actuated_joint"
 

@@ -71,7 +71,11 @@ class Service:
 
     def coordinator(self) -> None:
         self.start("coordinator", "serve", "--host", "127.0.0.1", "--port", str(self.port))
-        self.wait(lambda: httpx.get(f"{self.url}/healthz", timeout=2).status_code == 200, 60, "coordinator up")
+        self.wait(
+            lambda: httpx.get(f"{self.url}/healthz", timeout=2).status_code == 200,
+            60,
+            "coordinator up",
+        )
 
     def gpu_worker(self, name: str, slots: int | None = 1) -> None:
         """`slots` None: the worker's own default."""
@@ -113,7 +117,9 @@ class Service:
             lines = p.read_text(errors="replace").splitlines()
             kept = [ln for ln in lines if not (quiet and any(n in ln for n in NOISE))]
             text = "\n".join(kept)
-            dropped = f" ({len(lines) - len(kept)} heartbeat and polling lines left out)" if quiet else ""
+            dropped = (
+                f" ({len(lines) - len(kept)} heartbeat and polling lines left out)" if quiet else ""
+            )
             out.append(f"==== {p.name}{dropped}\n{text[-tail:] if tail else text}")
         return "\n".join(out)
 
@@ -131,14 +137,28 @@ class Service:
         try:
             with make_session_factory(engine)() as s:
                 for w in s.scalars(select(Worker)).all():
-                    out.append(f"worker {w.name} {w.kind} {w.status} slots={w.slots} last_heartbeat={w.last_heartbeat}")
+                    out.append(
+                        f"worker {w.name} {w.kind} {w.status} slots={w.slots} last_heartbeat={w.last_heartbeat}"
+                    )
                 for run in s.scalars(select(Run)).all():
                     out.append(f"run {run.id} {run.status} generation={run.current_generation}")
-                    for g in s.scalars(select(Generation).where(Generation.run_id == run.id).order_by(Generation.number)).all():
+                    for g in s.scalars(
+                        select(Generation)
+                        .where(Generation.run_id == run.id)
+                        .order_by(Generation.number)
+                    ).all():
                         out.append(f"  generation {g.number} {g.status} started_at={g.started_at}")
-                    for d in s.scalars(select(DesignRow).where(DesignRow.run_id == run.id).order_by(DesignRow.id)).all():
-                        out.append(f"  design {d.id} gen={d.generation} {d.status} attempt={d.attempt} updated_at={d.updated_at}")
-                    for e in s.scalars(select(Evaluation).where(Evaluation.run_id == run.id).order_by(Evaluation.id)).all():
+                    for d in s.scalars(
+                        select(DesignRow).where(DesignRow.run_id == run.id).order_by(DesignRow.id)
+                    ).all():
+                        out.append(
+                            f"  design {d.id} gen={d.generation} {d.status} attempt={d.attempt} updated_at={d.updated_at}"
+                        )
+                    for e in s.scalars(
+                        select(Evaluation)
+                        .where(Evaluation.run_id == run.id)
+                        .order_by(Evaluation.id)
+                    ).all():
                         out.append(f"  evaluation {e.id} row={e.design_row} {e.status} attempt={e.attempt}/{e.max_attempts} "
                                    f"worker={e.worker} dispatched_at={e.dispatched_at} lease_expires_at={e.lease_expires_at} "
                                    f"history={e.history}")  # fmt: skip
@@ -149,7 +169,9 @@ class Service:
         try:  # the broker's side: messages waiting in each queue, and delivered but unacknowledged
             r = redis.Redis.from_url(REDIS_URL)
             lists = {k.decode(): r.llen(k) for k in r.scan_iter() if r.type(k) == b"list"}
-            out.append(f"redis queues {lists}, unacked {r.hlen('unacked') if r.exists('unacked') else 0}")
+            out.append(
+                f"redis queues {lists}, unacked {r.hlen('unacked') if r.exists('unacked') else 0}"
+            )
         except Exception as e:
             out.append(f"(broker state not read: {type(e).__name__}: {e})")
         return "\n".join(out)
@@ -211,7 +233,9 @@ def service(request, postgres_db_url, tmp_path):  # noqa: F811
 @pytest.fixture(autouse=True)
 def _print_logs_on_failure(request, tmp_path):
     yield
-    if _failed(request) and "service" not in request.fixturenames:  # the service fixture reports its own
+    if (
+        _failed(request) and "service" not in request.fixturenames
+    ):  # the service fixture reports its own
         for p in sorted(tmp_path.glob("*.log")):
             print(f"==== {p.name}\n{p.read_text(errors='replace')[-3000:]}")
 

@@ -39,13 +39,23 @@ def check_invariants(url, run_id):
             assert len(evs) <= 1
             if evs:
                 assert evs[0].status in ("done", "failed"), (row.id, evs[0].status)
-        gens = s.scalars(select(Generation).where(Generation.run_id == run_id).order_by(Generation.number)).all()
+        gens = s.scalars(
+            select(Generation).where(Generation.run_id == run_id).order_by(Generation.number)
+        ).all()
         for g in gens[:-1]:
             assert g.status == "done"
             # the next generation was opened only after every design of this one ended
-            later = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id, DesignRow.generation == g.number)).all()
+            later = s.scalars(
+                select(DesignRow).where(
+                    DesignRow.run_id == run_id, DesignRow.generation == g.number
+                )
+            ).all()
             assert all(r.updated_at <= gens[g.number].started_at for r in later)
-        history = [h for ev in s.scalars(select(Evaluation).where(Evaluation.run_id == run_id)).all() for h in ev.history]
+        history = [
+            h
+            for ev in s.scalars(select(Evaluation).where(Evaluation.run_id == run_id)).all()
+            for h in ev.history
+        ]
     engine.dispose()
     return rows, history
 
@@ -77,14 +87,20 @@ def test_kill_9_a_gpu_worker_mid_evaluation(service, postgres_db_url):
 
 def test_sigterm_drains_a_gpu_worker(service, postgres_db_url):
     start_all(service, gpus=("cpu0",))
-    run = service.api("POST", "/v1/runs", json=run_config(population=2, generations=1, seconds=4.0)).json()
+    run = service.api(
+        "POST", "/v1/runs", json=run_config(population=2, generations=1, seconds=4.0)
+    ).json()
     service.wait(lambda: running_on(service, "cpu0"), 60, "cpu0 running")
     service.signal("cpu0", signal.SIGTERM)
     proc = service.procs["cpu0"]
     assert proc.wait(timeout=60) is not None  # it exits
     engine, sessions = db(postgres_db_url)
     with sessions() as s:
-        done = s.scalar(select(func.count()).select_from(Evaluation).where(Evaluation.run_id == run["id"], Evaluation.status == "done"))
+        done = s.scalar(
+            select(func.count())
+            .select_from(Evaluation)
+            .where(Evaluation.run_id == run["id"], Evaluation.status == "done")
+        )
     engine.dispose()
     assert done >= 1  # the running evaluation was finished before exiting
     workers = {w["name"]: w for w in service.api("GET", "/v1/workers").json()}
@@ -96,8 +112,14 @@ def test_sigterm_drains_a_gpu_worker(service, postgres_db_url):
 
 def test_coordinator_killed_and_restarted(service, postgres_db_url):
     start_all(service)
-    run = service.api("POST", "/v1/runs", json=run_config(population=4, generations=2, seconds=3.0)).json()
-    service.wait(lambda: running_on(service, "cpu0") or running_on(service, "cpu1"), 60, "an evaluation running")
+    run = service.api(
+        "POST", "/v1/runs", json=run_config(population=4, generations=2, seconds=3.0)
+    ).json()
+    service.wait(
+        lambda: running_on(service, "cpu0") or running_on(service, "cpu1"),
+        60,
+        "an evaluation running",
+    )
     service.kill("coordinator")
     time.sleep(6)  # workers finish evaluations while it is down and keep retrying delivery
     service.coordinator()
@@ -107,7 +129,9 @@ def test_coordinator_killed_and_restarted(service, postgres_db_url):
 
 def test_redis_emptied_mid_run(service, postgres_db_url):
     start_all(service, gpus=("cpu0",))
-    run = service.api("POST", "/v1/runs", json=run_config(population=6, generations=1, seconds=1.5)).json()
+    run = service.api(
+        "POST", "/v1/runs", json=run_config(population=6, generations=1, seconds=1.5)
+    ).json()
     service.wait(lambda: running_on(service, "cpu0"), 60, "an evaluation running")
     redis.Redis.from_url(REDIS_URL).flushdb()  # the queues and their messages are gone
     service.wait_run(run["id"], timeout=180)
@@ -116,7 +140,11 @@ def test_redis_emptied_mid_run(service, postgres_db_url):
 
 def test_poison_design_is_failed_and_never_blocks(service, postgres_db_url):
     start_all(service, gpus=("cpu0",))
-    run = service.api("POST", "/v1/runs", json=run_config(population=3, generations=2, seconds=0.2, sim={"synthetic_nan": True})).json()
+    run = service.api(
+        "POST",
+        "/v1/runs",
+        json=run_config(population=3, generations=2, seconds=0.2, sim={"synthetic_nan": True}),
+    ).json()
     done = service.wait_run(run["id"], timeout=120)
     rows, _ = check_invariants(postgres_db_url, run["id"])
     assert done["best_fitness"] is None
@@ -129,10 +157,15 @@ def test_poison_design_is_failed_and_never_blocks(service, postgres_db_url):
 
 def test_cancel_mid_generation_then_resume(service, postgres_db_url):
     start_all(service, gpus=("cpu0",))
-    run = service.api("POST", "/v1/runs", json=run_config(population=4, generations=1, seconds=5.0)).json()
+    run = service.api(
+        "POST", "/v1/runs", json=run_config(population=4, generations=1, seconds=5.0)
+    ).json()
     service.wait(lambda: running_on(service, "cpu0"), 60, "an evaluation running")
     t0 = time.monotonic()
-    assert service.api("POST", f"/v1/runs/{run['id']}/cancel").json()["status"] in ("cancelling", "cancelled")
+    assert service.api("POST", f"/v1/runs/{run['id']}/cancel").json()["status"] in (
+        "cancelling",
+        "cancelled",
+    )
     service.wait_run(run["id"], timeout=30, statuses=("cancelled",))
     assert time.monotonic() - t0 < 10  # within a couple of heartbeats
     service.wait(lambda: not running_on(service, "cpu0"), 20, "the evaluation to stop")
@@ -158,17 +191,25 @@ def test_the_same_task_delivered_twice_has_one_effect(service, postgres_db_url):
         engine, sessions = db(postgres_db_url)
         while not stop.is_set():
             with sessions() as s:
-                for ev in s.scalars(select(Evaluation).where(Evaluation.status.in_(("dispatched", "running")))).all():
+                for ev in s.scalars(
+                    select(Evaluation).where(Evaluation.status.in_(("dispatched", "running")))
+                ).all():
                     if (ev.id, ev.attempt) not in sent:
                         sent.append((ev.id, ev.attempt))
                         for q in ("gpu.cpu0", "gpu.cpu1"):
-                            producer.send_task(TASK_EVALUATE, args=[ev.id, ev.attempt], queue=Queue(q, routing_key=q))
+                            producer.send_task(
+                                TASK_EVALUATE,
+                                args=[ev.id, ev.attempt],
+                                queue=Queue(q, routing_key=q),
+                            )
             time.sleep(0.2)
         engine.dispose()
 
     thread = threading.Thread(target=duplicate, daemon=True)
     thread.start()
-    run = service.api("POST", "/v1/runs", json=run_config(population=4, generations=1, seconds=1.0)).json()
+    run = service.api(
+        "POST", "/v1/runs", json=run_config(population=4, generations=1, seconds=1.0)
+    ).json()
     try:
         service.wait_run(run["id"], timeout=120)
     finally:
@@ -185,15 +226,21 @@ def test_postgres_connections_dropped_under_load(service, postgres_db_url):
     from sqlalchemy import create_engine, text
 
     start_all(service, gpus=("cpu0",))
-    run = service.api("POST", "/v1/runs", json=run_config(population=4, generations=2, seconds=0.5)).json()
+    run = service.api(
+        "POST", "/v1/runs", json=run_config(population=4, generations=2, seconds=0.5)
+    ).json()
     name = postgres_db_url.rsplit("/", 1)[1]
-    admin = create_engine("postgresql+psycopg://postgres@127.0.0.1:5432/postgres", isolation_level="AUTOCOMMIT")
+    admin = create_engine(
+        "postgresql+psycopg://postgres@127.0.0.1:5432/postgres", isolation_level="AUTOCOMMIT"
+    )
     killed = 0
     deadline = time.monotonic() + 20
     with admin.connect() as conn:
         while time.monotonic() < deadline:
             killed += conn.execute(
-                text("SELECT count(pg_terminate_backend(pid)) FROM pg_stat_activity WHERE datname = :d AND pid <> pg_backend_pid()"),
+                text(
+                    "SELECT count(pg_terminate_backend(pid)) FROM pg_stat_activity WHERE datname = :d AND pid <> pg_backend_pid()"
+                ),
                 {"d": name},
             ).scalar()
             time.sleep(1.5)

@@ -22,7 +22,9 @@ def test_llm_run_records_every_outcome_and_leaks_no_secret(service, postgres_db_
         service.coordinator()
         service.generate_worker()
         service.gpu_worker("cpu0")
-        service.wait(lambda: len(service.api("GET", "/v1/workers").json()) == 2, 90, "workers registered")
+        service.wait(
+            lambda: len(service.api("GET", "/v1/workers").json()) == 2, 90, "workers registered"
+        )
         body = {
             "terrain": "flat", "controller": "mppi", "preset": "smoke", "evaluator": "synthetic", "pictures": False,
             "evolution": {"generator": "llm", "llm_base_url": llm.base_url, "llm_model": "gpt-4o",
@@ -30,7 +32,9 @@ def test_llm_run_records_every_outcome_and_leaks_no_secret(service, postgres_db_
         }  # fmt: skip
         run = service.api("POST", "/v1/runs", json=body).json()
         done = service.wait_run(run["id"], timeout=180)
-        assert llm.requests and all(r.headers.get("authorization") == f"Bearer {SECRET_KEY}" for r in llm.requests)
+        assert llm.requests and all(
+            r.headers.get("authorization") == f"Bearer {SECRET_KEY}" for r in llm.requests
+        )
 
     designs = service.api("GET", f"/v1/runs/{run['id']}/designs").json()["items"]
     statuses = [d["status"] for d in designs]

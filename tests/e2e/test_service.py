@@ -33,10 +33,16 @@ def test_a_run_completes_across_processes_and_matches_embedded(service, postgres
 
     engine = make_engine(postgres_db_url)
     with make_session_factory(engine)() as s:
-        rows = s.scalars(select(DesignRow).where(DesignRow.run_id == run["id"]).order_by(DesignRow.generation, DesignRow.slot)).all()
+        rows = s.scalars(
+            select(DesignRow)
+            .where(DesignRow.run_id == run["id"])
+            .order_by(DesignRow.generation, DesignRow.slot)
+        ).all()
         assert len(rows) == 12
         workers = set()
-        assert all(r.picture and r.picture.startswith(b"\x89PNG") for r in rows if r.design_id), "a picture of every valid design"
+        assert all(r.picture and r.picture.startswith(b"\x89PNG") for r in rows if r.design_id), (
+            "a picture of every valid design"
+        )
         for row in rows:
             evs = s.scalars(select(Evaluation).where(Evaluation.design_row == row.id)).all()
             if row.status == "evaluated":
@@ -53,7 +59,11 @@ def test_a_run_completes_across_processes_and_matches_embedded(service, postgres
     ids = runner.create([RunConfig.model_validate(RUN)])
     runner.run(ids)
     with runner._sessions() as s:
-        rows = s.scalars(select(DesignRow).where(DesignRow.run_id == ids[0]).order_by(DesignRow.generation, DesignRow.slot)).all()
+        rows = s.scalars(
+            select(DesignRow)
+            .where(DesignRow.run_id == ids[0])
+            .order_by(DesignRow.generation, DesignRow.slot)
+        ).all()
         embedded_run = [(r.generation, r.slot, r.design_id, r.fitness) for r in rows]
     runner.close()
     assert embedded_run == service_run

@@ -31,7 +31,9 @@ def test_the_key_is_used_but_never_shown(make_client, fake_openai, caplog):
         RawBody(f"garbage {SECRET_KEY}".encode()),
         Reply(prompt_tokens=1_000_000, completion_tokens=0),
     )
-    client = make_client(max_retries=0, budget_usd=1.0, timeout_s=ATTEMPT_S)  # the 1 s reply times out
+    client = make_client(
+        max_retries=0, budget_usd=1.0, timeout_s=ATTEMPT_S
+    )  # the 1 s reply times out
     results = [client.complete(ASK) for _ in range(10)]
 
     assert [r.error_code for r in results] == [

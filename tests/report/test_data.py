@@ -163,11 +163,16 @@ def test_a_top_design_whose_rollouts_mostly_fell_is_marked_only_under_eq_2():
 
     fell = D.DesignRecord(1, "a", 1, 0, "evaluated", "x", 0.5, rollouts=128, full_rollouts=7,
                           median_length=14, fitness_per="rollout")  # fmt: skip
-    assert "class='warn lengths'>7 of 128 rollouts ran the whole episode (most ended early" in _lengths_line(fell)
+    assert (
+        "class='warn lengths'>7 of 128 rollouts ran the whole episode (most ended early"
+        in _lengths_line(fell)
+    )
     walked = D.DesignRecord(2, "a", 1, 1, "evaluated", "y", 0.2, rollouts=128, full_rollouts=128,
                             median_length=1000, fitness_per="rollout")  # fmt: skip
     assert "class='muted lengths'>128 of 128" in _lengths_line(walked)
     per_episode = D.DesignRecord(3, "a", 1, 2, "evaluated", "z", 0.01, rollouts=128, full_rollouts=7,
                                  median_length=14, fitness_per="episode")  # fmt: skip
-    assert "muted" in _lengths_line(per_episode) and "most ended early" not in _lengths_line(per_episode)
+    assert "muted" in _lengths_line(per_episode) and "most ended early" not in _lengths_line(
+        per_episode
+    )
     assert _lengths_line(D.DesignRecord(4, "a", 1, 3, "evaluated", "w", 0.0)) == ""

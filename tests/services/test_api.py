@@ -33,7 +33,14 @@ def api(request):
 
 def small_run(**evolution):
     evo = {"generator": "mutation", "population": 2, "generations": 1, **evolution}
-    return {"terrain": "flat", "controller": "mppi", "preset": "smoke", "evaluator": "synthetic", "pictures": False, "evolution": evo}
+    return {
+        "terrain": "flat",
+        "controller": "mppi",
+        "preset": "smoke",
+        "evaluator": "synthetic",
+        "pictures": False,
+        "evolution": evo,
+    }
 
 
 def test_create_run_returns_201_and_dispatches_after_commit(api):
@@ -49,9 +56,17 @@ def test_create_run_returns_201_and_dispatches_after_commit(api):
 
 def test_mutating_endpoints_need_the_api_token(api):
     assert api.post("/v1/runs", json=small_run()).status_code == 401
-    assert api.post("/v1/runs", json=small_run(), headers={"Authorization": "Bearer nope"}).status_code == 401
+    assert (
+        api.post("/v1/runs", json=small_run(), headers={"Authorization": "Bearer nope"}).status_code
+        == 401
+    )
     assert api.post("/v1/runs", json=small_run(), headers=WORKER).status_code == 401
-    assert api.post("/v1/internal/workers/register", json={"name": "x", "kind": "gpu"}, headers=TOKEN).status_code == 401
+    assert (
+        api.post(
+            "/v1/internal/workers/register", json={"name": "x", "kind": "gpu"}, headers=TOKEN
+        ).status_code
+        == 401
+    )
 
 
 @pytest.mark.parametrize(
@@ -113,13 +128,19 @@ def test_list_paginates_and_unknown_ids_are_404(api):
 
 def test_worker_flow_through_the_internal_api(api):
     run = api.post("/v1/runs", json=small_run(population=1), headers=TOKEN).json()
-    reg = api.post("/v1/internal/workers/register", json={"name": "cpu0", "kind": "gpu", "slots": 1}, headers=WORKER)
+    reg = api.post(
+        "/v1/internal/workers/register",
+        json={"name": "cpu0", "kind": "gpu", "slots": 1},
+        headers=WORKER,
+    )
     assert reg.json()["queue"] == "gpu.cpu0"
     (gen_task,) = api.recorder.sent
     from shared.coordination.engine import generate_proposal
     from shared.coordination.evaluation import evaluate_payload
 
-    task = api.get(f"/v1/internal/designs/{gen_task.design_row}/task", params={"attempt": 1}, headers=WORKER).json()["task"]
+    task = api.get(
+        f"/v1/internal/designs/{gen_task.design_row}/task", params={"attempt": 1}, headers=WORKER
+    ).json()["task"]
     api.post(f"/v1/internal/designs/{gen_task.design_row}/proposal",
              json={"attempt": 1, "proposal": generate_proposal(task)}, headers=WORKER)  # fmt: skip
     ev_task = api.recorder.sent[-1]
@@ -167,7 +188,9 @@ def test_health_metrics_and_openapi(api):
 def test_production_refuses_placeholder_secrets():
     with pytest.raises(ValueError, match="ROBOMORPH_API_TOKEN"):
         Settings(ROBOMORPH_ENV="production")
-    ok = Settings(ROBOMORPH_ENV="production", ROBOMORPH_API_TOKEN="a" * 32, ROBOMORPH_WORKER_TOKEN="b" * 32)
+    ok = Settings(
+        ROBOMORPH_ENV="production", ROBOMORPH_API_TOKEN="a" * 32, ROBOMORPH_WORKER_TOKEN="b" * 32
+    )
     assert ok.environment == "production"
 
 

@@ -131,7 +131,11 @@ def two_trainings(tmp_path_factory) -> list[dict]:
     process's memory mappings after each."""
     designs = [[_xml(t), compile_design(parse_design(t), "flat", CompileOptions(self_collisions=True))]
                for t in (LONG, SHORT)]  # fmt: skip
-    env = {**os.environ, "ROBOMORPH_JAX_CACHE": str(tmp_path_factory.mktemp("cache")), "PYTHONPATH": str(REPO)}
+    env = {
+        **os.environ,
+        "ROBOMORPH_JAX_CACHE": str(tmp_path_factory.mktemp("cache")),
+        "PYTHONPATH": str(REPO),
+    }
     r = subprocess.run([sys.executable, "-c", TRAIN_PROBE], cwd=REPO, env=env, input=json.dumps(designs),
                        capture_output=True, text=True, timeout=900)  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]

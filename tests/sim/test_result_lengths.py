@@ -10,7 +10,12 @@ WALK = {"rollouts": {"lengths": [1000, 1000, 1000, 1000]}, "config": CONFIG}
 
 
 def test_rollout_lengths_tell_a_dive_from_a_walk():
-    assert rollout_lengths(DIVE) == {"rollouts": 4, "full_length": 1, "median_length": 14.0, "episode_length": 1000}
+    assert rollout_lengths(DIVE) == {
+        "rollouts": 4,
+        "full_length": 1,
+        "median_length": 14.0,
+        "episode_length": 1000,
+    }
     assert rollout_lengths(WALK)["full_length"] == 4
     assert rollout_lengths({"status": "failed", "rollouts": None}) is None
 
