@@ -3,7 +3,6 @@ the CI command fails on code that breaks them."""
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -14,11 +13,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _ruff(*args: str) -> subprocess.CompletedProcess:
-    exe = Path(sys.executable).with_name("ruff")
-    ruff = str(exe) if exe.exists() else shutil.which("ruff")
-    if ruff is None:  # a test dependency: installed by scripts/test
-        pytest.fail("ruff is not installed (it is in the `test` extra)")
-    return subprocess.run([ruff, *args], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    # the ruff of this interpreter's environment (the `test` extra's pinned one), never
+    # another one on PATH
+    cmd = [sys.executable, "-m", "ruff", *args]
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
 
 
 @pytest.mark.parametrize(
