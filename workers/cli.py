@@ -121,11 +121,11 @@ def register(app: typer.Typer) -> None:
         os.environ["CUDA_VISIBLE_DEVICES"] = str(device)
         os.environ.setdefault("CUDA_DEVICE_ORDER", "PCI_BUS_ID")
         if slots is None:
-            from shared.coordination.evaluator_process import GPU_SLOTS
+            from shared.coordination.evaluator_process import default_slots
             from shared.sim import gpu_in_a_child
 
             gpu = gpu_in_a_child()
-            slots = GPU_SLOTS if gpu else 1
+            slots = default_slots(gpu)
             typer.echo(
                 f"{slots} slot(s): the evaluators' JAX "
                 f"{'sees a GPU' if gpu else 'sees no GPU (training on the CPU)'}; --slots sets it",

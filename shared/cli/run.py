@@ -88,13 +88,13 @@ def run(
             code="no_api_key",
         )
     fitness = fitness_per(fitness)  # checked once, before anything starts
-    from shared.coordination.evaluator_process import GPU_SLOTS
+    from shared.coordination.evaluator_process import default_slots
     from shared.sim import gpu_in_a_child
 
     # asked in a child: with slots, this process must not start JAX (it would hold most
     # of the GPU's memory); with one slot it starts it at the first evaluation
     gpu = gpu_in_a_child()
-    slots = slots or (GPU_SLOTS if gpu else 1)
+    slots = slots or default_slots(gpu)
     if slots > 1:  # the evaluator processes share the card
         os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
     if controller is None:

@@ -29,6 +29,11 @@ PROTOCOL = 1
 GPU_SLOTS = 4
 
 
+def default_slots(gpu: bool) -> int:
+    """Evaluator processes for a worker or an embedded run that was not told how many."""
+    return GPU_SLOTS if gpu else 1
+
+
 def _die_with_parent() -> None:  # runs in the child between fork and exec
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG

@@ -7,6 +7,7 @@ Public API:
   controller_names()  -- sac, ppo, mppi, zero, ... (one module each in controllers/)
   has_gpu()           -- whether JAX sees a GPU (starts JAX with this package's flags)
   gpu_in_a_child()    -- the same, asked in a fresh interpreter (this process's JAX stays unstarted)
+  gpu_plugin_installed() -- whether JAX has a GPU plugin to find one with (no JAX started)
   LocomotionEnv       -- the MJX environment (shared.sim.env; imports JAX)
 
 Importing this package does not import JAX; `evaluate_xml` and `LocomotionEnv` load it
@@ -83,13 +84,38 @@ def has_gpu() -> bool:
         return False
 
 
+def gpu_plugin_installed() -> bool:
+    """Whether JAX could find a GPU at all: jaxlib itself runs on the CPU only, and JAX
+    reaches a GPU through a PJRT plugin (jax-cuda12-plugin, the ROCm one), which it finds
+    as a module of the `jax_plugins` namespace package, an entry point of the
+    `jax_plugins` group, or a path in PJRT_NAMES_AND_LIBRARY_PATHS (jax/_src/xla_bridge.py,
+    `discover_pjrt_plugins`). Looked up without importing JAX or any plugin."""
+    import importlib.util
+    import pkgutil
+
+    if os.environ.get("PJRT_NAMES_AND_LIBRARY_PATHS"):
+        return True
+    if metadata.entry_points(group="jax_plugins"):
+        return True
+    try:
+        spec = importlib.util.find_spec("jax_plugins")
+    except (ImportError, ValueError):
+        return False
+    paths = spec.submodule_search_locations if spec else None
+    return bool(paths) and any(True for _ in pkgutil.iter_modules(list(paths)))
+
+
 def gpu_in_a_child(timeout_s: float = 180.0) -> bool:
     """Whether JAX, started the way evaluator processes start it (a fresh interpreter
     with this process's environment, so its CUDA_VISIBLE_DEVICES), finds a GPU. Asked in
     a child so that this process never starts JAX: a started JAX preallocates most of
     the GPU's memory for the life of the process (and a Celery worker forks). No answer
-    in time, or any failure: no GPU."""
+    in time, or any failure: no GPU. Where no GPU plugin is installed the answer is no
+    without asking (starting JAX in a child takes 4-7 s)."""
     import subprocess
+
+    if not gpu_plugin_installed():
+        return False
 
     env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
     code = "import sys, shared.sim as s; sys.exit(0 if s.has_gpu() else 3)"

@@ -166,8 +166,41 @@ def test_a_failed_mjx_import_still_passes_its_output_through(monkeypatch, capsys
     assert capsys.readouterr().out == "why it broke\n"
 
 
-def test_the_gpu_probe_says_no_gpu_when_jax_does_not_answer_in_time(caplog):
+def test_the_gpu_probe_says_no_gpu_when_jax_does_not_answer_in_time(caplog, monkeypatch):
+    import shared.sim
     from shared.sim import gpu_in_a_child
 
+    monkeypatch.setattr(shared.sim, "gpu_plugin_installed", lambda: True)  # ask the child
     assert gpu_in_a_child(timeout_s=0.01) is False
     assert "could not ask JAX for a GPU" in caplog.text
+
+
+def test_without_a_gpu_plugin_the_probe_answers_without_starting_a_child(monkeypatch):
+    """The test machines have jaxlib alone (CPU): no plugin, so no 4-7 s child."""
+    import shared.sim
+
+    monkeypatch.delenv("PJRT_NAMES_AND_LIBRARY_PATHS", raising=False)
+    assert shared.sim.gpu_plugin_installed() is False
+
+    def no_child(*args, **kwargs):
+        raise AssertionError("started a child to ask JAX")
+
+    monkeypatch.setattr(subprocess, "run", no_child)
+    assert shared.sim.gpu_in_a_child() is False
+
+
+def test_a_gpu_plugin_is_found_where_jax_would_find_it(tmp_path, monkeypatch):
+    import shared.sim
+
+    monkeypatch.delenv("PJRT_NAMES_AND_LIBRARY_PATHS", raising=False)
+    # a module of the jax_plugins namespace package, as jax-cuda12-plugin installs one
+    plugin = tmp_path / "jax_plugins" / "xla_example"
+    plugin.mkdir(parents=True)
+    (plugin / "__init__.py").write_text("raise RuntimeError('a plugin must not be imported')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert shared.sim.gpu_plugin_installed() is True
+    # or named by path in the environment
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p != str(tmp_path)])
+    assert shared.sim.gpu_plugin_installed() is False
+    monkeypatch.setenv("PJRT_NAMES_AND_LIBRARY_PATHS", "cuda:/opt/libpjrt_cuda.so")
+    assert shared.sim.gpu_plugin_installed() is True
