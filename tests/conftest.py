@@ -8,6 +8,27 @@ choose_gl_backend()  # as the CLI does: before anything imports mujoco (EGL when
 
 import shared.sim  # noqa: E402,F401  (sets the CPU XLA flag MJX needs before JAX starts)
 
+# Redis databases of the local server (127.0.0.1:6379) the tests empty as they go: three
+# for each pytest-xdist worker (scripts/test runs two), so that workers never share one.
+REDIS_DBS_PER_WORKER = 3
+REDIS_WORKERS = 4  # databases 3-14; 0-2 stay free for whatever else uses the server
+
+
+def redis_url(which: int = 0) -> str:
+    """This test process's Redis database number `which` (0, 1 or 2)."""
+    import os
+
+    assert 0 <= which < REDIS_DBS_PER_WORKER
+    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0)
+    if worker >= REDIS_WORKERS:
+        raise pytest.UsageError(
+            f"at most {REDIS_WORKERS} pytest-xdist workers share the local Redis (asked for "
+            f"worker {worker}); run with -n {REDIS_WORKERS} or fewer"
+        )
+    db = 14 - which - REDIS_DBS_PER_WORKER * worker
+    return f"redis://127.0.0.1:6379/{db}"
+
+
 ROBOGRAMMAR_DESIGNS = {
     "ridged": [
         0,

@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+from tests.conftest import redis_url
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -147,7 +149,7 @@ def test_generation_benchmark_through_the_service(tmp_path):
     1 then 2 GPU workers (CPU, synthetic evaluator), with the work spread over both."""
     import shutil
 
-    redis_args = ["--redis-url", "redis://127.0.0.1:6379/14"]
+    redis_args = ["--redis-url", redis_url(0)]
     if shutil.which("redis-server"):  # the way it runs on the device: a server of its own
         redis_args = ["--redis-server", shutil.which("redis-server")]
     out = tmp_path / "gen.json"
@@ -180,7 +182,7 @@ def test_generation_benchmark_runs_a_short_evolution(tmp_path):
            "--population", "4", "--generations", "3", "--evaluator", "synthetic",
            "--sim-overrides", '{"synthetic_seconds": 0.3}',
            "--controller", "mppi", "--preset", "smoke", "--out", str(out),
-           "--redis-url", "redis://127.0.0.1:6379/13"]  # fmt: skip
+           "--redis-url", redis_url(1)]  # fmt: skip
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     [row] = json.loads(out.read_text())["rows"]
@@ -236,7 +238,7 @@ def test_generation_benchmark_continues_a_drained_run_in_a_later_call(tmp_path):
     cmd = [sys.executable, "benchmarks/generation.py", "--gpus", "1", "--slots", "2",
            "--population", "4", "--generations", "3", "--evaluator", "synthetic",
            "--synthetic-seconds", "3", "--controller", "mppi", "--preset", "smoke",
-           "--redis-url", "redis://127.0.0.1:6379/12", "--state", str(state)]  # fmt: skip
+           "--redis-url", redis_url(2), "--state", str(state)]  # fmt: skip
     first = subprocess.run([*cmd, "--drain-at", "6", "--out", str(tmp_path / "1.json")],
                            cwd=ROOT, capture_output=True, text=True, timeout=600)  # fmt: skip
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]

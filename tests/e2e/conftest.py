@@ -16,10 +16,11 @@ import httpx
 import pytest
 import redis
 
+from tests.conftest import redis_url
 from tests.db.conftest import postgres_db_url  # noqa: F401  (fixture; used by the tests here)
 
 ROOT = Path(__file__).resolve().parents[2]
-REDIS_URL = "redis://127.0.0.1:6379/14"
+REDIS_URL = redis_url(0)  # this xdist worker's own database (tests/conftest.py)
 API_TOKEN = "e2e-api-token-0123456789"
 WORKER_TOKEN = "e2e-worker-token-0123456789"
 

@@ -3,11 +3,12 @@ completes under concurrent pollers and every measurement is produced. The figure
 full size are recorded in docs/benchmarks.md, not asserted here."""
 
 from benchmarks.load import run_load
+from tests.conftest import redis_url
 
 
 def test_load_benchmark_small(postgres_db_url, tmp_path):
     result = run_load(
-        database_url=postgres_db_url, redis_url="redis://127.0.0.1:6379/12", population=6,
+        database_url=postgres_db_url, redis_url=redis_url(2), population=6,
         generations=3, pollers=4, gpu_workers=2, slots=2, time_limit=180, log_dir=tmp_path,
     )  # fmt: skip
     assert result["status"] == "completed"
