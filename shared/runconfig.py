@@ -86,17 +86,13 @@ class RunConfig(BaseModel):
         if "preset" not in info.data or "controller" not in info.data:
             return value  # those fields failed already; their errors say so
         # Refuse at submission what every evaluation would fail on: build the SimConfig.
-        from shared.sim.config import preset
+        from shared.sim.config import preset, settings_problems
 
         sim = {k: v for k, v in value.items() if not k.startswith("synthetic_")}
         try:
             preset(info.data["preset"], controller=info.data["controller"], **sim)
         except ValidationError as e:
-            problems = "; ".join(
-                f"{'.'.join(str(p) for p in err['loc']) or 'settings'}: {err['msg']}"
-                for err in e.errors()
-            )
-            raise ValueError(f"not valid simulation settings: {problems}") from None
+            raise ValueError(f"not valid simulation settings: {settings_problems(e)}") from None
         return value
 
     @property

@@ -41,6 +41,39 @@ def fitness_per(value: str) -> str:
     return value
 
 
+SIM_HELP = (
+    "A simulation setting on top of the preset, KEY=VALUE; repeat for more. KEY is a "
+    "setting or section.setting of shared.sim.config (mppi.episodes=3: fitness over three "
+    "MPPI episodes; num_timesteps=200000); the API's sim_overrides."
+)
+
+
+def sim_settings(pairs: list[str] | None) -> dict[str, bool | int | float | str]:
+    """The `--sim KEY=VALUE` options as sim_overrides: a value is read as JSON where it
+    is a number or true/false, else kept as the word it is. Checked against a preset by
+    `shared.sim.config.checked_preset`, not here."""
+    import json
+
+    settings: dict[str, bool | int | float | str] = {}
+    for pair in pairs or []:
+        key, sep, raw = pair.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise RoboMorphError(f"--sim takes KEY=VALUE, not {pair!r}", code="bad_arguments")
+        if key == "fitness_per":
+            raise RoboMorphError("--sim fitness_per: use --fitness", code="bad_arguments")
+        try:
+            value = json.loads(raw)
+        except ValueError:
+            value = raw
+        if not isinstance(value, bool | int | float | str):
+            raise RoboMorphError(
+                f"--sim {key}: a number, true/false or a word, not {raw!r}", code="bad_arguments"
+            )
+        settings[key] = value
+    return settings
+
+
 def _register() -> None:
     from shared.cli import design  # noqa: F401  (registers the `design` group)
 

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from shared.cli import FITNESS_HELP, app, fitness_per
+from shared.cli import FITNESS_HELP, SIM_HELP, app, fitness_per, sim_settings
 from shared.errors import RoboMorphError
 
 
@@ -31,12 +31,19 @@ def evaluate(
         Path | None, typer.Option("--json", help="Write the whole result as JSON.")
     ] = None,
     fitness: Annotated[str, typer.Option(help=FITNESS_HELP)] = "rollout",
+    sim: Annotated[
+        list[str] | None, typer.Option("--sim", metavar="KEY=VALUE", help=SIM_HELP)
+    ] = None,
 ) -> None:
     """Train a controller for a design and print its fitness with the spread over rollouts."""
     from shared.cli.design import load_design_file
     from shared.compiler import CompileOptions, compile_design
     from shared.design import from_rule_indices, parse_rule_indices, validate_design
+    from shared.sim.config import checked_preset
 
+    config = checked_preset(
+        preset, controller=controller, fitness_per=fitness_per(fitness), **sim_settings(sim)
+    )  # before the design is read: a bad setting is the first error
     if (path is None) == (rules is None):
         raise RoboMorphError("give either a design FILE or --rules", code="bad_arguments")
     if rules is not None:
@@ -55,10 +62,8 @@ def evaluate(
         TimeRemainingColumn,
     )
 
-    from shared.sim.config import preset as make_preset
     from shared.sim.evaluate import evaluate_xml
 
-    config = make_preset(preset, controller=controller, fitness_per=fitness_per(fitness))
     with Progress(
         TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:,.0f}/{task.total:,.0f} steps"),
         TextColumn("reward {task.fields[reward]}"), TimeElapsedColumn(), TimeRemainingColumn(),

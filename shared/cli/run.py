@@ -14,7 +14,7 @@ from typing import Annotated
 
 import typer
 
-from shared.cli import FITNESS_HELP, app, fitness_per
+from shared.cli import FITNESS_HELP, SIM_HELP, app, fitness_per, sim_settings
 from shared.errors import RoboMorphError
 
 
@@ -55,6 +55,9 @@ def run(
         str | None, typer.Option(help="Experiment label grouping the seeds.")
     ] = None,
     fitness: Annotated[str, typer.Option(help=FITNESS_HELP)] = "rollout",
+    sim: Annotated[
+        list[str] | None, typer.Option("--sim", metavar="KEY=VALUE", help=SIM_HELP)
+    ] = None,
     slots: Annotated[
         int | None,
         typer.Option(
@@ -88,6 +91,9 @@ def run(
             code="no_api_key",
         )
     fitness = fitness_per(fitness)  # checked once, before anything starts
+    overrides = sim_settings(sim)
+    if fitness != "rollout":
+        overrides["fitness_per"] = fitness
     from shared.coordination.evaluator_process import default_slots
     from shared.sim import gpu_in_a_child
 
@@ -103,6 +109,9 @@ def run(
         preset = "paper" if gpu else "smoke"
     if not gpu and (controller, preset) == ("mppi", "smoke"):
         notes.append("no GPU: CPU-sized budget (MPPI on native MuJoCo, smoke preset)")
+    from shared.sim.config import checked_preset
+
+    checked_preset(preset, controller=controller, **overrides)  # a typed error, before the run
     cpu_sized = not gpu and preset == "smoke"
     generations = generations or (6 if cpu_sized else 50)
     population = population or (8 if cpu_sized else 32)
@@ -114,7 +123,7 @@ def run(
             preset=preset,
             experiment=experiment,
             name=f"{terrain} {generator} seed {seed + i}",
-            sim_overrides={} if fitness == "rollout" else {"fitness_per": fitness},
+            sim_overrides=overrides,
             evolution=EvolutionConfig(
                 generator=generator,
                 generations=generations,

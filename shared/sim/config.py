@@ -11,9 +11,16 @@ from __future__ import annotations
 
 from typing import Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
-from shared.errors import NotFoundError
+from shared.errors import NotFoundError, RoboMorphError
 from shared.sim.registry import controller_names
 
 
@@ -179,6 +186,25 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 def preset_names() -> tuple[str, ...]:
     return tuple(PRESETS)
+
+
+def settings_problems(error: ValidationError) -> str:
+    """A SimConfig's validation error as one line naming each bad setting."""
+    return "; ".join(
+        f"{'.'.join(str(p) for p in err['loc']) or 'settings'}: {err['msg']}"
+        for err in error.errors()
+    )
+
+
+def checked_preset(name: str, **overrides: Any) -> SimConfig:
+    """`preset`, with settings that make no SimConfig raised as one typed error
+    (`bad_sim_settings`) naming each bad setting, instead of pydantic's."""
+    try:
+        return preset(name, **overrides)
+    except ValidationError as e:
+        raise RoboMorphError(
+            f"not valid simulation settings: {settings_problems(e)}", code="bad_sim_settings"
+        ) from None
 
 
 def preset(name: str, **overrides: Any) -> SimConfig:

@@ -58,6 +58,10 @@ def test_design_tools_round_trip(tmp_path):
         (("evaluate", "--rules", "0, 7", "--controller", "mppi"), None, b"incomplete_derivation"),
         (("evaluate", "--rules", FROZEN, "--fitness", "distance"), None, b"--fitness must be"),
         (("run", "--fitness", "distance", "--generations", "1"), None, b"--fitness must be"),
+        (("evaluate", "--rules", FROZEN, "--sim", "mppi.episods=2"), None, b"mppi.episods"),
+        (("evaluate", "--rules", FROZEN, "--sim", "mppi.episodes"), None, b"KEY=VALUE"),
+        (("run", "--sim", "mppi.episodes=0", "--generations", "1"), None, b"bad_sim_settings"),
+        (("run", "--sim", "fitness_per=episode", "--generations", "1"), None, b"--fitness"),
     ],
 )
 def test_bad_input_is_one_line_and_non_zero(args, stdin, needle):
@@ -202,3 +206,37 @@ def test_run_with_slots_evaluates_designs_at_once_and_gets_the_same_results(tmp_
     a, _ = _evaluations(url)
     assert len(a) == 2 and [r[:4] for r in a] == [r[:4] for r in b]
     assert _overlaps(a) == 0 and _overlaps(b) == 1
+
+
+def test_evaluate_and_run_take_simulation_settings(tmp_path):
+    """--sim KEY=VALUE reaches the evaluation as the API's sim_overrides do: here the
+    fitness over two MPPI episodes instead of one."""
+    result = tmp_path / "r.json"
+    out = robomorph("evaluate", "--rules", FROZEN, "--terrain", "flat", "--controller", "mppi",
+                    "--preset", "smoke", "--sim", "mppi.episodes=2", "--json", str(result))  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    data = json.loads(result.read_text())
+    assert data["config"]["mppi"]["episodes"] == 2 and len(data["rollouts"]["lengths"]) == 2
+    assert b"2 rollouts" in out.stdout
+
+    db = tmp_path / "run.db"
+    out = robomorph("run", "--generations", "1", "--population", "2", "--db", str(db),
+                    "--sim", "mppi.episodes=2", "--fitness", "episode")  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(f"sqlite:///{db}")
+    with engine.connect() as conn:
+        [config] = conn.execute(text("SELECT config FROM runs")).scalars().all()
+        results = conn.execute(text("SELECT result FROM evaluations WHERE status = 'done'"))
+        results = [json.loads(r) for r in results.scalars().all()]
+    engine.dispose()
+    assert json.loads(config)["sim_overrides"] == {"mppi.episodes": 2, "fitness_per": "episode"}
+    assert results and all(len(r["rollouts"]["lengths"]) == 2 for r in results)
+
+
+def test_a_run_with_a_bad_setting_stores_nothing(tmp_path):
+    db = tmp_path / "run.db"
+    out = robomorph("run", "--sim", "sac.reward_scaling=high", "--db", str(db))
+    assert out.returncode == 2 and b"sac.reward_scaling" in out.stderr
+    assert not db.exists()
