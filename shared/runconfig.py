@@ -9,8 +9,9 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
+from shared.errors import RoboMorphError
 from shared.evolution.config import EvolutionConfig
 from shared.grammar.model import DEFAULT_GRAMMAR
 
@@ -86,13 +87,13 @@ class RunConfig(BaseModel):
         if "preset" not in info.data or "controller" not in info.data:
             return value  # those fields failed already; their errors say so
         # Refuse at submission what every evaluation would fail on: build the SimConfig.
-        from shared.sim.config import preset, settings_problems
+        from shared.sim.config import checked_preset
 
         sim = {k: v for k, v in value.items() if not k.startswith("synthetic_")}
         try:
-            preset(info.data["preset"], controller=info.data["controller"], **sim)
-        except ValidationError as e:
-            raise ValueError(f"not valid simulation settings: {settings_problems(e)}") from None
+            checked_preset(info.data["preset"], controller=info.data["controller"], **sim)
+        except RoboMorphError as e:  # pydantic reports a ValueError as this field's error
+            raise ValueError(e.message) from None
         return value
 
     @property

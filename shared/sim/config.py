@@ -188,22 +188,18 @@ def preset_names() -> tuple[str, ...]:
     return tuple(PRESETS)
 
 
-def settings_problems(error: ValidationError) -> str:
-    """A SimConfig's validation error as one line naming each bad setting."""
-    return "; ".join(
-        f"{'.'.join(str(p) for p in err['loc']) or 'settings'}: {err['msg']}"
-        for err in error.errors()
-    )
-
-
 def checked_preset(name: str, **overrides: Any) -> SimConfig:
     """`preset`, with settings that make no SimConfig raised as one typed error
     (`bad_sim_settings`) naming each bad setting, instead of pydantic's."""
     try:
         return preset(name, **overrides)
     except ValidationError as e:
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in err['loc']) or 'settings'}: {err['msg']}"
+            for err in e.errors()
+        )
         raise RoboMorphError(
-            f"not valid simulation settings: {settings_problems(e)}", code="bad_sim_settings"
+            f"not valid simulation settings: {problems}", code="bad_sim_settings"
         ) from None
 
 
