@@ -10,6 +10,8 @@ from typing import Annotated
 
 import typer
 
+from shared.cli import DETERMINISTIC_HELP
+
 log = logging.getLogger(__name__)
 
 
@@ -113,9 +115,15 @@ def register(app: typer.Typer) -> None:
             str | None,
             typer.Option(help="Worker name (default gpuN@HOST); its queue is gpu.<name>."),
         ] = None,
+        deterministic: Annotated[bool, typer.Option(help=DETERMINISTIC_HELP)] = False,
     ) -> None:
         """Evaluation on one GPU (or the CPU where there is none): queue `gpu.<name>`."""
         from shared.queues import gpu_queue
+
+        if deterministic:  # the evaluator processes inherit XLA_FLAGS
+            from shared.sim import deterministic_gpu_ops
+
+            deterministic_gpu_ops()
 
         # pin before anything could initialise CUDA; the evaluator processes inherit it
         os.environ["CUDA_VISIBLE_DEVICES"] = str(device)

@@ -41,6 +41,11 @@ def fitness_per(value: str) -> str:
     return value
 
 
+DETERMINISTIC_HELP = (
+    "Repeatable GPU trainings (XLA's deterministic ops): one design and seed train to the "
+    "same fitness every time, at ~15 % more training time. CPU trainings repeat anyway."
+)
+
 SIM_HELP = (
     "A simulation setting on top of the preset, KEY=VALUE; repeat for more. KEY is a "
     "setting or section.setting of shared.sim.config (mppi.episodes=3: fitness over three "

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from shared.cli import FITNESS_HELP, SIM_HELP, app, fitness_per, sim_settings
+from shared.cli import DETERMINISTIC_HELP, FITNESS_HELP, SIM_HELP, app, fitness_per, sim_settings
 from shared.errors import RoboMorphError
 
 
@@ -34,8 +34,13 @@ def evaluate(
     sim: Annotated[
         list[str] | None, typer.Option("--sim", metavar="KEY=VALUE", help=SIM_HELP)
     ] = None,
+    deterministic: Annotated[bool, typer.Option(help=DETERMINISTIC_HELP)] = False,
 ) -> None:
     """Train a controller for a design and print its fitness with the spread over rollouts."""
+    if deterministic:  # before anything starts JAX
+        from shared.sim import deterministic_gpu_ops
+
+        deterministic_gpu_ops()
     from shared.cli.design import load_design_file
     from shared.compiler import CompileOptions, compile_design
     from shared.design import from_rule_indices, parse_rule_indices, validate_design

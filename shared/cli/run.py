@@ -14,7 +14,7 @@ from typing import Annotated
 
 import typer
 
-from shared.cli import FITNESS_HELP, SIM_HELP, app, fitness_per, sim_settings
+from shared.cli import DETERMINISTIC_HELP, FITNESS_HELP, SIM_HELP, app, fitness_per, sim_settings
 from shared.errors import RoboMorphError
 
 
@@ -67,6 +67,7 @@ def run(
             "1 on a CPU).",
         ),
     ] = None,
+    deterministic: Annotated[bool, typer.Option(help=DETERMINISTIC_HELP)] = False,
 ) -> None:
     """Run an evolution (the paper's Algorithm 1) on this machine."""
     from shared.coordination.embedded import EmbeddedRunner
@@ -95,7 +96,10 @@ def run(
     if fitness != "rollout":
         overrides["fitness_per"] = fitness
     from shared.coordination.evaluator_process import default_slots
-    from shared.sim import gpu_in_a_child
+    from shared.sim import deterministic_gpu_ops, gpu_in_a_child
+
+    if deterministic:  # in this process's environment: the evaluator processes inherit it
+        deterministic_gpu_ops()
 
     # asked in a child: with slots, this process must not start JAX (it would hold most
     # of the GPU's memory); with one slot it starts it at the first evaluation

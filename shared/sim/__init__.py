@@ -8,6 +8,7 @@ Public API:
   has_gpu()           -- whether JAX sees a GPU (starts JAX with this package's flags)
   gpu_in_a_child()    -- the same, asked in a fresh interpreter (this process's JAX stays unstarted)
   gpu_plugin_installed() -- whether JAX has a GPU plugin to find one with (no JAX started)
+  deterministic_gpu_ops() -- repeatable GPU trainings (XLA's deterministic ops), before JAX starts
   LocomotionEnv       -- the MJX environment (shared.sim.env; imports JAX)
 
 Importing this package does not import JAX; `evaluate_xml` and `LocomotionEnv` load it
@@ -22,6 +23,7 @@ import os
 import sys
 from importlib import metadata
 
+from shared.errors import RoboMorphError
 from shared.sim.config import PRESETS, SimConfig, preset, preset_names
 from shared.sim.controllers import controller_names
 from shared.sim.result import EvaluationResult, Trajectory
@@ -68,6 +70,32 @@ def _jax_backend_started() -> bool:
 
 
 _xla_cpu_flags()
+
+DETERMINISTIC_GPU_FLAG = "--xla_gpu_deterministic_ops=true"
+
+
+def deterministic_gpu_ops() -> None:
+    """Make GPU trainings repeatable: XLA's deterministic ops (no atomics in its
+    reductions and scatters, whose order varies from run to run) for this process's JAX
+    and every evaluator process started after this (they inherit XLA_FLAGS). Without it
+    two trainings of one design with one seed on one card differ (0.1214 and 0.1201;
+    with it 0.1276 both times, and likewise for a second design), at ~15 % more
+    training time (docs/benchmarks.md, session 20). On a CPU, trainings repeat anyway.
+    Results record XLA_FLAGS (`versions.xla_flags`), so each says whether it ran so."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_gpu_deterministic_ops" in flags:
+        if DETERMINISTIC_GPU_FLAG not in flags.split():
+            raise RoboMorphError(
+                f"deterministic GPU ops asked for, but XLA_FLAGS sets them otherwise ({flags!r})",
+                code="bad_arguments",
+            )
+        return
+    os.environ["XLA_FLAGS"] = f"{flags} {DETERMINISTIC_GPU_FLAG}".strip()
+    if _jax_backend_started():
+        logging.getLogger(__name__).warning(
+            "JAX's backend started before deterministic GPU ops were asked for: this "
+            "process keeps its flags; evaluator processes started from now on use them"
+        )
 
 
 def has_gpu() -> bool:

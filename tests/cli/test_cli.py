@@ -240,3 +240,31 @@ def test_a_run_with_a_bad_setting_stores_nothing(tmp_path):
     out = robomorph("run", "--sim", "sac.reward_scaling=high", "--db", str(db))
     assert out.returncode == 2 and b"sac.reward_scaling" in out.stderr
     assert not db.exists()
+
+
+def test_run_and_evaluate_take_deterministic_gpu_ops(tmp_path):
+    """--deterministic reaches every evaluator process (each result records its
+    XLA_FLAGS), and an XLA_FLAGS that turns the ops off is one line, nothing stored."""
+    db = tmp_path / "run.db"
+    out = robomorph("run", "--generations", "1", "--population", "2", "--slots", "2",
+                    "--deterministic", "--db", str(db))  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(f"sqlite:///{db}")
+    with engine.connect() as conn:
+        results = conn.execute(text("SELECT result FROM evaluations WHERE status = 'done'"))
+        results = [json.loads(r) for r in results.scalars().all()]
+    engine.dispose()
+    assert len(results) == 2
+    assert all(
+        "--xla_gpu_deterministic_ops=true" in r["versions"]["xla_flags"].split() for r in results
+    )
+
+    off = {"XLA_FLAGS": "--xla_gpu_deterministic_ops=false"}
+    out = robomorph("evaluate", "--rules", FROZEN, "--deterministic", env=off)
+    assert out.returncode == 2 and out.stderr.startswith(b"error: bad_arguments:"), out.stderr
+    db2 = tmp_path / "off.db"
+    out = robomorph("run", "--deterministic", "--db", str(db2), env=off)
+    assert out.returncode == 2 and b"xla_gpu_deterministic_ops" in out.stderr
+    assert not db2.exists()

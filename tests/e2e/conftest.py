@@ -78,10 +78,10 @@ class Service:
             "coordinator up",
         )
 
-    def gpu_worker(self, name: str, slots: int | None = 1) -> None:
-        """`slots` None: the worker's own default."""
+    def gpu_worker(self, name: str, slots: int | None = 1, *options: str) -> None:
+        """`slots` None: the worker's own default; `options` more `worker gpu` options."""
         given = () if slots is None else ("--slots", str(slots))
-        self.start(name, "worker", "gpu", "--device", "0", *given, "--name", name)
+        self.start(name, "worker", "gpu", "--device", "0", *given, *options, "--name", name)
 
     def generate_worker(self) -> None:
         self.start("generate", "worker", "generate", "--concurrency", "2", "--name", "gen")

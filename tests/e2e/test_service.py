@@ -77,3 +77,26 @@ def test_a_gpu_worker_told_no_slot_count_takes_one_where_jax_sees_no_gpu(service
     (worker,) = service.api("GET", "/v1/workers").json()
     assert worker["name"] == "cpu0" and worker["slots"] == 1
     assert "1 slot(s): the evaluators' JAX sees no GPU" in service.logs()
+
+
+def test_a_gpu_worker_told_deterministic_runs_every_evaluation_so(service, postgres_db_url):
+    """`worker gpu --deterministic`: its evaluator processes (two slots) inherit XLA's
+    deterministic GPU ops, and each stored result says so (`versions.xla_flags`)."""
+    service.coordinator()
+    service.generate_worker()
+    service.gpu_worker("cpu0", 2, "--deterministic")
+    service.wait(lambda: len([w for w in service.api("GET", "/v1/workers").json() if w["status"] == "online"]) == 2,
+                 90, "two workers registered")  # fmt: skip
+    run = {k: v for k, v in RUN.items() if k not in ("evaluator", "sim_overrides")}
+    run["evolution"] = {**RUN["evolution"], "generations": 1, "population": 2}
+    r = service.api("POST", "/v1/runs", json=run)
+    assert r.status_code == 201, r.text
+    assert service.wait_run(r.json()["id"])["status"] == "completed"
+
+    engine = make_engine(postgres_db_url)
+    with make_session_factory(engine)() as s:
+        results = s.scalars(select(Evaluation.result).where(Evaluation.status == "done")).all()
+    engine.dispose()
+    assert results and all(
+        "--xla_gpu_deterministic_ops=true" in r["versions"]["xla_flags"].split() for r in results
+    )

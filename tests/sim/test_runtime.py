@@ -204,3 +204,32 @@ def test_a_gpu_plugin_is_found_where_jax_would_find_it(tmp_path, monkeypatch):
     assert shared.sim.gpu_plugin_installed() is False
     monkeypatch.setenv("PJRT_NAMES_AND_LIBRARY_PATHS", "cuda:/opt/libpjrt_cuda.so")
     assert shared.sim.gpu_plugin_installed() is True
+
+
+def test_deterministic_gpu_ops_are_a_flag_xla_knows_set_before_jax_starts():
+    """The flag reaches XLA_FLAGS once, and a JAX started after it runs (XLA aborts on a
+    flag it does not know, as jaxlib 0.11 did on the fusion-emitters one)."""
+    out = _fresh_python(
+        "import os, jax.numpy as jnp\n"
+        "from shared.sim import DETERMINISTIC_GPU_FLAG, deterministic_gpu_ops\n"
+        "deterministic_gpu_ops(); deterministic_gpu_ops()\n"
+        "assert os.environ['XLA_FLAGS'].split().count(DETERMINISTIC_GPU_FLAG) == 1\n"
+        "print(float(jnp.ones(4).sum()))\n"
+    )
+    assert out.stdout.strip() == "4.0" and "warning" not in out.stderr.lower()
+    late = _fresh_python(
+        "import jax\njax.devices()\nfrom shared.sim import deterministic_gpu_ops\n"
+        "deterministic_gpu_ops()\n"
+    )
+    assert "evaluator processes started from now on use them" in late.stderr
+
+
+def test_deterministic_gpu_ops_refuse_an_xla_flags_that_turns_them_off(monkeypatch):
+    from shared.errors import RoboMorphError
+    from shared.sim import deterministic_gpu_ops
+
+    monkeypatch.setenv("XLA_FLAGS", "--xla_gpu_deterministic_ops=false")
+    with pytest.raises(RoboMorphError, match="xla_gpu_deterministic_ops=false") as err:
+        deterministic_gpu_ops()
+    assert err.value.code == "bad_arguments"
+    assert os.environ["XLA_FLAGS"] == "--xla_gpu_deterministic_ops=false"  # left as it was
