@@ -47,14 +47,20 @@ def _xla_cpu_flags() -> None:
         return
     flags = os.environ.get("XLA_FLAGS", "")
     if (0, 7) <= (major, minor) < (0, 11) and "xla_cpu_use_fusion_emitters" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {_FUSION_EMITTERS_FLAG}".strip()
-        if _jax_backend_started():
-            logging.getLogger(__name__).warning(
-                "JAX's backend started before shared.sim was imported, so %s has no effect in "
-                "this process: MJX on a CPU compiles and runs slower, and its trainings differ "
-                "from those of a process that imports shared.sim first",
-                _FUSION_EMITTERS_FLAG,
-            )
+        _append_xla_flag(
+            _FUSION_EMITTERS_FLAG,
+            f"JAX's backend started before shared.sim was imported, so {_FUSION_EMITTERS_FLAG} "
+            "has no effect in this process: MJX on a CPU compiles and runs slower, and its "
+            "trainings differ from those of a process that imports shared.sim first",
+        )
+
+
+def _append_xla_flag(flag: str, too_late: str) -> None:
+    """Add `flag` to XLA_FLAGS, for this process's JAX and every process started from it;
+    log `too_late` where this process's JAX already read its flags (it reads them once)."""
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {flag}".strip()
+    if _jax_backend_started():
+        logging.getLogger(__name__).warning(too_late)
 
 
 def _jax_backend_started() -> bool:
@@ -90,12 +96,11 @@ def deterministic_gpu_ops() -> None:
                 code="bad_arguments",
             )
         return
-    os.environ["XLA_FLAGS"] = f"{flags} {DETERMINISTIC_GPU_FLAG}".strip()
-    if _jax_backend_started():
-        logging.getLogger(__name__).warning(
-            "JAX's backend started before deterministic GPU ops were asked for: this "
-            "process keeps its flags; evaluator processes started from now on use them"
-        )
+    _append_xla_flag(
+        DETERMINISTIC_GPU_FLAG,
+        "JAX's backend started before deterministic GPU ops were asked for: this "
+        "process keeps its flags; evaluator processes started from now on use them",
+    )
 
 
 def has_gpu() -> bool:
