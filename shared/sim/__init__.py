@@ -31,6 +31,25 @@ from shared.sim.result import EvaluationResult, Trajectory
 _FUSION_EMITTERS_FLAG = "--xla_cpu_use_fusion_emitters=false"
 
 
+def _xla_bool_flag(flags: str, name: str) -> bool | str | None:
+    """What XLA_FLAGS sets the boolean XLA flag `name` (`--xla_...`) to: None where it is
+    absent, True or False as XLA reads it (a bare flag, or `=true`/`=1`/`=false`/`=0` in
+    any case; the last one wins), else the value itself, which XLA would abort on."""
+    value = None
+    for token in flags.split():
+        key, eq, text = token.partition("=")
+        if key != name:
+            continue
+        low = text.lower()
+        if not eq or low in ("true", "1"):
+            value = True
+        elif low in ("false", "0"):
+            value = False
+        else:
+            value = text
+    return value
+
+
 def _xla_cpu_flags() -> None:
     """Turn off XLA:CPU's fusion emitters on jaxlib 0.7-0.10 unless XLA_FLAGS mentions them.
 
@@ -46,7 +65,8 @@ def _xla_cpu_flags() -> None:
     except (metadata.PackageNotFoundError, ValueError):
         return
     flags = os.environ.get("XLA_FLAGS", "")
-    if (0, 7) <= (major, minor) < (0, 11) and "xla_cpu_use_fusion_emitters" not in flags:
+    unset = _xla_bool_flag(flags, _FUSION_EMITTERS_FLAG.split("=")[0]) is None
+    if (0, 7) <= (major, minor) < (0, 11) and unset:
         _append_xla_flag(
             _FUSION_EMITTERS_FLAG,
             f"JAX's backend started before shared.sim was imported, so {_FUSION_EMITTERS_FLAG} "
@@ -89,13 +109,14 @@ def deterministic_gpu_ops() -> None:
     training time (docs/benchmarks.md, session 20). On a CPU, trainings repeat anyway.
     Results record XLA_FLAGS (`versions.xla_flags`), so each says whether it ran so."""
     flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_gpu_deterministic_ops" in flags:
-        if DETERMINISTIC_GPU_FLAG not in flags.split():
-            raise RoboMorphError(
-                f"deterministic GPU ops asked for, but XLA_FLAGS sets them otherwise ({flags!r})",
-                code="bad_arguments",
-            )
+    already = _xla_bool_flag(flags, DETERMINISTIC_GPU_FLAG.split("=")[0])
+    if already is True:
         return
+    if already is not None:
+        raise RoboMorphError(
+            f"deterministic GPU ops asked for, but XLA_FLAGS sets them otherwise ({flags!r})",
+            code="bad_arguments",
+        )
     _append_xla_flag(
         DETERMINISTIC_GPU_FLAG,
         "JAX's backend started before deterministic GPU ops were asked for: this "

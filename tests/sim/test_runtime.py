@@ -233,3 +233,30 @@ def test_deterministic_gpu_ops_refuse_an_xla_flags_that_turns_them_off(monkeypat
         deterministic_gpu_ops()
     assert err.value.code == "bad_arguments"
     assert os.environ["XLA_FLAGS"] == "--xla_gpu_deterministic_ops=false"  # left as it was
+
+
+@pytest.mark.parametrize(
+    ("flags", "agrees"),
+    [
+        ("--xla_gpu_deterministic_ops", True),  # XLA reads a bare boolean flag as true
+        ("--xla_gpu_deterministic_ops=1 --xla_gpu_autotune_level=0", True),
+        ("--xla_gpu_deterministic_ops=TRUE", True),
+        ("--xla_gpu_deterministic_ops=false --xla_gpu_deterministic_ops=true", True),
+        ("--xla_gpu_deterministic_ops=true --xla_gpu_deterministic_ops=0", False),
+        ("--xla_gpu_deterministic_ops=yes", False),  # XLA aborts on it
+    ],
+)
+def test_deterministic_gpu_ops_read_xla_flags_as_xla_does(monkeypatch, flags, agrees):
+    """Every spelling XLA takes for true counts as already asked (checked against
+    jaxlib 0.11: `=1`, `=TRUE` and a bare flag start a backend, `=yes` does not); the
+    last occurrence wins, as in XLA's parser."""
+    from shared.errors import RoboMorphError
+    from shared.sim import deterministic_gpu_ops
+
+    monkeypatch.setenv("XLA_FLAGS", flags)
+    if agrees:
+        deterministic_gpu_ops()
+    else:
+        with pytest.raises(RoboMorphError, match="sets them otherwise"):
+            deterministic_gpu_ops()
+    assert os.environ["XLA_FLAGS"] == flags  # nothing appended either way
