@@ -50,7 +50,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.host import host_info  # noqa: E402
+from benchmarks.host import add_deterministic_option, apply_deterministic_option, host_info  # noqa: E402
 from benchmarks.stack import TERMINAL, Stack  # noqa: E402
 from shared.sim.result import rollout_lengths  # noqa: E402
 
@@ -288,7 +288,9 @@ def main() -> None:
         "--logs", type=Path, default=None, help="a .tar.gz to keep every stack's logs in"
     )
     ap.add_argument("--out", type=Path, default=None)
+    add_deterministic_option(ap)
     args = ap.parse_args()
+    apply_deterministic_option(args)
 
     args.card_names = _gpu_names()
     cards = len(args.card_names)

@@ -29,7 +29,9 @@ record, marked `cut`, so a `--resume` call still counts its time.
 Designs come from the saved panel (`benchmarks/panel.json`, see `benchmarks/panel.py`),
 or from another file in its format (`--designs-file benchmarks/evolved.json`: our own
 runs' best designs).
-Every result carries the device name and library versions.
+Every result carries the device name and library versions (XLA_FLAGS among them).
+`--deterministic` trains with XLA's deterministic GPU ops, as `robomorph worker gpu
+--deterministic` does; a `--resume` call must agree with the file it continues.
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.host import host_info  # noqa: E402
+from benchmarks.host import add_deterministic_option, apply_deterministic_option, host_info  # noqa: E402
 from benchmarks.panel import PANEL_FILE, PanelDesign, load_panel  # noqa: E402
 from shared.sim.result import rollout_lengths  # noqa: E402
 
@@ -317,7 +319,9 @@ def main() -> None:
     )
     ap.add_argument("--resume", type=Path, default=None, metavar="JSON",
                     help="batch: an earlier call's output; keep its finished jobs, run the rest")  # fmt: skip
+    add_deterministic_option(ap)
     args = ap.parse_args()
+    apply_deterministic_option(args)
     args.presets = [p for p in args.presets.split(",") if p]
     args.seeds = [int(s) for s in args.seeds.split(",") if s]
     args.variants = [json.loads(v) for v in args.variant] or [{}]
@@ -346,6 +350,7 @@ def main() -> None:
 
     if args.panel:
         os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")  # as `worker gpu --slots`
+    from shared.sim import gpu_ops_deterministic
     from shared.sim.runtime import device_name, versions
 
     previous = None
@@ -369,6 +374,13 @@ def main() -> None:
             sys.exit(
                 f"--resume: {args.resume} ran on {previous.get('device')}, this is {report['device']}"
             )
+        was, now = (
+            gpu_ops_deterministic(v.get("xla_flags") or "")
+            for v in (previous.get("versions", {}), report["versions"])
+        )
+        if was != now:  # repeatable and not trainings must not mix in one file
+            word = {True: "with", False: "without"}
+            sys.exit(f"--resume: {args.resume} ran {word[was]} deterministic GPU ops, this call {word[now]}")  # fmt: skip
         report["results"] = [r for r in previous["results"] if r["status"] == "ok"]
         report["calls"] = previous.get("calls", [])
     print(

@@ -100,6 +100,12 @@ _xla_cpu_flags()
 DETERMINISTIC_GPU_FLAG = "--xla_gpu_deterministic_ops=true"
 
 
+def gpu_ops_deterministic(flags: str) -> bool:
+    """Whether XLA, given these XLA_FLAGS (e.g. a result's `versions.xla_flags`), runs
+    its deterministic GPU ops."""
+    return _xla_bool_flag(flags, DETERMINISTIC_GPU_FLAG.split("=")[0]) is True
+
+
 def deterministic_gpu_ops() -> None:
     """Make GPU trainings repeatable: XLA's deterministic ops (no atomics in its
     reductions and scatters, whose order varies from run to run) for this process's JAX

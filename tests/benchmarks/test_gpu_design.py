@@ -3,6 +3,7 @@ compile): jobs go through real warm evaluator processes, results and throughput 
 written, and --resume runs only what is missing."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -325,3 +326,23 @@ def test_calls_total_counts_each_calls_gpus_and_the_row_says_nothing_of_falls_wi
     first, second = capsys.readouterr().out.splitlines()
     assert "(8 rollouts, median 40 steps)" in first and "None" not in first
     assert "(3/8 rollouts to the end, median 40 steps)" in second
+
+
+def test_deterministic_is_recorded_and_a_resume_keeps_to_it(tmp_path):
+    """`--deterministic` reaches the evaluator processes (results record it among their
+    versions) and a resume call may not mix repeatable trainings with others."""
+    out = tmp_path / "bench.json"
+    r = _bench("--designs", "sampled-1", "--deterministic", "--out", str(out))
+    assert r.returncode == 0, r.stderr[-2000:]
+    report = json.loads(out.read_text())
+    assert "--xla_gpu_deterministic_ops=true" in report["versions"]["xla_flags"].split()
+    r = _bench("--designs", "sampled-1,sampled-5", "--resume", str(out))
+    assert r.returncode != 0
+    assert "ran with deterministic GPU ops, this call without" in r.stderr
+
+
+def test_deterministic_refuses_xla_flags_that_say_otherwise():
+    env = {**os.environ, "XLA_FLAGS": "--xla_gpu_deterministic_ops=false"}
+    cmd = [sys.executable, "benchmarks/generation.py", "--deterministic"]
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode != 0 and r.stderr.startswith("--deterministic: deterministic GPU ops")
