@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
+from shared.sim.exact import dot3, ordered_dot
 from shared.sim.model import LoadedModel
 
 FREE_QPOS, FREE_QVEL = 7, 6
@@ -97,7 +98,7 @@ class NativeEnv:
         finite = bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))) and not diverged
         head = d.site_xpos[self.model.head_site]
         vx = (head[0] - x0) / self.dt if finite else 0.0
-        up_z = float((d.xmat[self.model.root_body].reshape(3, 3) @ self.model.up_local)[2])
+        up_z = dot3(d.xmat[self.model.root_body][6:9], self.model.up_local)  # row z of R
         done = (not finite) or head[2] < self.min_head_z or up_z < self.min_up_z
         obs = self.obs() if finite else np.zeros(self.m.nq + self.m.nv - 3)
         return StepResult(obs=obs, reward=float(vx), done=bool(done), nonfinite=not finite)
@@ -133,6 +134,10 @@ class NativeRollouts:
     def close(self) -> None:
         self.pool.close()
 
+    def _discounts(self, horizon: int) -> np.ndarray:
+        """γ^j, j < horizon, by Python's pow (`shared.sim.exact`)."""
+        return np.array([self.discount**j for j in range(horizon)])
+
     def returns(self, m: mujoco.MjModel, d: mujoco.MjData, plans: np.ndarray) -> np.ndarray:
         """(S,) returns of plans (S, H, nu) from the state `d` of model `m` (same dofs as
         the planning model); a diverging rollout gets -inf."""
@@ -151,7 +156,7 @@ class NativeRollouts:
         )
         x = sensor[:, :: self.k, 0]  # (S, H+1): head x after 0, K, 2K, ... physics steps
         gains = np.diff(x, axis=1) / self.timestep
-        ret = gains @ (self.discount ** np.arange(horizon))
+        ret = ordered_dot(self._discounts(horizon), gains.T)  # shared.sim.exact
         t_end = state[:, -1, 0]  # time stops advancing in a diverged rollout
         diverged = t_end < self._state[0] + (nstep - 0.5) * self.timestep
         return np.where(diverged | ~np.isfinite(ret), -np.inf, ret)

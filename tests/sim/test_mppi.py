@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from shared.sim.config import MPPIConfig
 from shared.sim.controllers._mppi_planner import FIR, mppi_update, sample_plans
+from shared.sim.exact import dot3, ordered_dot
 from shared.sim.model import load_model
 from shared.sim.native import NativeEnv, NativeRollouts
 from tests.sim.designs import design_xml
@@ -54,6 +62,52 @@ def test_update_weights_by_exp_kappa_return():
     np.testing.assert_allclose(
         mppi_update(samples, np.array([5.0, 0.0, 0.0]), 50.0), [[1.0]], atol=1e-12
     )
+
+
+def test_the_update_is_a_fixed_order_sum_in_python_floats():
+    """Bit for bit what one loop of Python floats gives, whatever numpy's kernels are:
+    `math.exp`, a correctly rounded total, then the rows added one after another."""
+    rng = np.random.default_rng(3)
+    samples = rng.standard_normal((64, 16, 5))
+    returns = rng.standard_normal(64) * 3.0
+    returns[7] = -np.inf
+    kappa = 1.7
+    top = max(r for r in returns if math.isfinite(r))
+    w = [math.exp(kappa * (r - top)) if math.isfinite(r) else 0.0 for r in returns]
+    total = math.fsum(w)
+    expected = [[0.0] * 5 for _ in range(16)]
+    for i in range(64):
+        for j in range(16):
+            for k in range(5):
+                expected[j][k] += (w[i] / total) * float(samples[i, j, k])
+    got = mppi_update(samples, returns, kappa)
+    assert got.tolist() == expected  # every bit
+    assert dot3(np.array([0.1, 0.2, 0.3]), np.array([3.0, 2.0, 1.0])) == 0.1 * 3 + 0.2 * 2 + 0.3
+    assert ordered_dot(np.array([0.5, 2.0]), np.array([[1.0], [3.0]])).tolist() == [6.5]
+
+
+def test_an_mpc_evaluation_does_not_depend_on_the_cpus_blas_kernel(tmp_path):
+    """The same MPC evaluation with OpenBLAS made to take another CPU's kernel gives the
+    same fitness to every digit (with numpy's @ and tensordot in the planner it did not:
+    0.0035649154770801745 against 0.0035649155021444255 for this one, and so two hosts
+    gave two runs; docs/results.md, "Reproducing an MPC run")."""
+    root = Path(__file__).resolve().parents[2]
+    design = tmp_path / "d.design"
+    panel = json.loads((root / "benchmarks/panel.json").read_text())["designs"]
+    design.write_text(next(d["text"] for d in panel if d["name"] == "robogrammar-frozen"))
+    fitness = []
+    for kernel in ("", "Prescott"):
+        env = {**os.environ, "PYTHONPATH": str(root)}
+        env.pop("OPENBLAS_CORETYPE", None)
+        if kernel:
+            env["OPENBLAS_CORETYPE"] = kernel  # numpy's OpenBLAS picks kernels at start-up
+        out = tmp_path / f"{kernel or 'default'}.json"
+        cmd = [sys.executable, "-m", "shared.cli", "evaluate", str(design), "--terrain", "frozen",
+               "--controller", "mppi", "--preset", "smoke", "--sim", "mppi.threads=1",
+               "--sim", "episode_length=200", "--json", str(out)]  # fmt: skip
+        subprocess.run(cmd, env=env, cwd=root, check=True, capture_output=True, timeout=300)
+        fitness.append(json.loads(out.read_text())["fitness"])
+    assert fitness[0] == fitness[1] and math.isfinite(fitness[0])
 
 
 @pytest.mark.slow

@@ -7,11 +7,13 @@ pass their own.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
 
 from shared.sim.config import MPPIConfig
+from shared.sim.exact import ordered_dot
 
 # RoboGrammar's FIR low-pass filter for the sampling noise.
 FIR = np.array(
@@ -47,12 +49,19 @@ def sample_plans(
 
 
 def mppi_update(samples: np.ndarray, returns: np.ndarray, kappa: float) -> np.ndarray:
-    """The exp(kappa (R - max R))-weighted mean of the samples (diverged ones weigh 0)."""
+    """The exp(kappa (R - max R))-weighted mean of the samples (diverged ones weigh 0).
+
+    In Python's exp and a fixed-order sum, so that every CPU gives the same bits
+    (`shared.sim.exact`)."""
     finite = np.isfinite(returns)
     if not finite.any():
         return np.zeros(samples.shape[1:])
-    w = np.where(finite, np.exp(kappa * (returns - returns[finite].max())), 0.0)
-    return np.tensordot(w / w.sum(), samples, axes=1)
+    top = float(returns[finite].max())
+    w = [
+        math.exp(kappa * (float(r) - top)) if ok else 0.0
+        for r, ok in zip(returns, finite, strict=True)
+    ]
+    return ordered_dot(np.asarray(w) / math.fsum(w), samples)
 
 
 def run_episode(
