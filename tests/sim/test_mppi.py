@@ -89,7 +89,7 @@ def test_the_update_is_a_fixed_order_sum_in_python_floats():
 def test_an_mpc_evaluation_does_not_depend_on_the_cpus_blas_kernel(tmp_path):
     """The same MPC evaluation with OpenBLAS made to take another CPU's kernel gives the
     same fitness to every digit (with numpy's @ and tensordot in the planner it did not:
-    0.0035649154770801745 against 0.0035649155021444255 for this one, and so two hosts
+    0.0015760199150210714 against 0.001576019915016238 for this one, and so two hosts
     gave two runs; docs/results.md, "Reproducing an MPC run")."""
     root = Path(__file__).resolve().parents[2]
     design = tmp_path / "d.design"
