@@ -27,7 +27,8 @@ app = typer.Typer(
 FITNESS_HELP = (
     "T_i in eq. 2: 'rollout' (the paper) divides each rollout by its own length, so a fall "
     "scores the speed it had; 'episode' divides by the episode length, so a dive forward "
-    "scores little."
+    "scores little; 'survival' also multiplies by the share of the episode the rollout "
+    "lasted, so a lunge that falls early scores almost nothing."
 )
 
 

@@ -146,7 +146,9 @@ class DesignRecord:
     rollouts: int | None = None
     full_rollouts: int | None = None
     median_length: float | None = None
-    fitness_per: str | None = None  # "rollout" (eq. 2) or "episode" (SimConfig.fitness_per)
+    fitness_per: str | None = (
+        None  # "rollout" (eq. 2), "episode", "survival" (SimConfig.fitness_per)
+    )
 
     @property
     def title(self) -> str | None:

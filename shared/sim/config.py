@@ -79,7 +79,7 @@ class MPPIConfig(_Frozen):
         return self
 
 
-FitnessPer = Literal["rollout", "episode"]  # SimConfig.fitness_per; the CLI's --fitness
+FitnessPer = Literal["rollout", "episode", "survival"]  # SimConfig.fitness_per; --fitness
 FITNESS_PER: tuple[str, ...] = get_args(FitnessPer)
 
 
@@ -120,6 +120,9 @@ class SimConfig(_Frozen):
     # dives forward can outscore one that walks the whole episode. "episode": over
     # `episode_length` for every rollout, so a fall stops the robot's progress but not the
     # clock: the fitness is the distance covered per second of the whole episode.
+    # "survival": the per-episode score times the share of the episode the rollout lasted
+    # (return × T_i / episode_length²), so a lunge that falls after 30 of 1,000 steps
+    # keeps 3 % of its distance and a slow walk that stays up all of it keeps all of its.
     fitness_per: FitnessPer = "rollout"
     max_nonfinite_fraction: float = Field(0.0, ge=0, le=1)  # diverged rollouts tolerated
     time_limit_s: float = Field(3600.0, gt=0)  # whole evaluation; over it -> failed "timeout"

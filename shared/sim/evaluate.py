@@ -129,8 +129,14 @@ def _evaluate(
         log.exception("simulation failed unexpectedly")
         return failed("internal_error", text[:2000])
 
-    per_steps = config.episode_length if config.fitness_per == "episode" else None
-    summary = summarize_rollouts(run.returns, run.lengths, run.nonfinite, per_steps=per_steps)
+    per_steps = None if config.fitness_per == "rollout" else config.episode_length
+    summary = summarize_rollouts(
+        run.returns,
+        run.lengths,
+        run.nonfinite,
+        per_steps=per_steps,
+        survival=config.fitness_per == "survival",
+    )
     rollouts = Rollouts(
         lengths=summary.lengths,
         averages=summary.averages,

@@ -39,6 +39,7 @@ def summarize_rollouts(
     nonfinite: np.ndarray | None = None,
     *,
     per_steps: int | None = None,
+    survival: bool = False,
 ) -> RolloutSummary:
     """Eq. 2 over the finite rollouts' per-step averages (diverged ones are counted, and
     left out of the mean; `evaluate_xml` decides whether too many diverged).
@@ -46,11 +47,16 @@ def summarize_rollouts(
     Each rollout's return is divided by its own length T_i, as in the paper, or, with
     `per_steps`, by that many steps for every rollout (`SimConfig.fitness_per="episode"`:
     the episode length, so a rollout that ended early is not scored as if it had gone on
-    at its last speed)."""
+    at its last speed). With `survival` as well, each rollout's score is also multiplied
+    by the share of those steps it lasted, T_i / per_steps (`fitness_per="survival"`)."""
     returns = np.asarray(returns, dtype=np.float64)
     lengths = np.asarray(lengths, dtype=np.int64)
     bad = np.zeros(len(returns), bool) if nonfinite is None else np.asarray(nonfinite, bool)
+    if survival and per_steps is None:
+        raise ValueError("survival scoring needs per_steps (the episode length)")
     averages = returns / (np.maximum(lengths, 1) if per_steps is None else per_steps)
+    if survival:
+        averages = averages * (lengths / per_steps)
     bad = bad | ~np.isfinite(averages)
     good = averages[~bad]
     if good.size == 0:

@@ -27,7 +27,8 @@ class Failure(_Frozen):
 
 class Rollouts(_Frozen):
     """Eq. 2 rollouts: each one's length T_i and average reward (return / T_i, or
-    return / episode length where `SimConfig.fitness_per` is "episode")."""
+    return / episode length where `SimConfig.fitness_per` is "episode", that times
+    T_i / episode length where it is "survival")."""
 
     lengths: tuple[int, ...]
     averages: tuple[float, ...]
@@ -138,7 +139,9 @@ def mostly_fell(full_length: int | None, rollouts: int, fitness_per: str | None)
     """Whether most rollouts ended early under the per-rollout score (eq. 2), so that the
     fitness may be the speed of a fall; never where the score counts the whole episode
     or how long an episode is was not recorded."""
-    return full_length is not None and fitness_per != "episode" and 2 * full_length < rollouts
+    return (
+        full_length is not None and fitness_per in (None, "rollout") and 2 * full_length < rollouts
+    )
 
 
 def describe_lengths(result: dict) -> tuple[str | None, str | None]:

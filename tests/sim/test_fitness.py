@@ -28,6 +28,15 @@ def test_fitness_per_episode_divides_every_rollout_by_the_episode_length():
     assert s.fitness == pytest.approx(0.4) and s.lengths == (10, 1, 5)
 
 
+def test_fitness_per_survival_also_weighs_each_rollout_by_the_share_it_lasted():
+    returns, lengths = np.array([10.0, 2.0, 0.0]), np.array([10, 1, 5])
+    s = summarize_rollouts(returns, lengths, per_steps=10, survival=True)
+    assert s.averages == pytest.approx((1.0, 0.02, 0.0))  # the one-step lunge keeps 1/10
+    assert s.fitness == pytest.approx(1.02 / 3) and s.lengths == (10, 1, 5)
+    with pytest.raises(ValueError, match="per_steps"):
+        summarize_rollouts(returns, lengths, survival=True)
+
+
 def test_diverged_rollouts_are_counted_and_left_out():
     s = summarize_rollouts(
         np.array([1.0, np.nan, 3.0]), np.array([1, 1, 1]), np.array([False, True, False])
@@ -83,7 +92,8 @@ def test_robot_pushed_backward_scores_negative(walker):
 def test_a_fall_scores_its_speed_per_rollout_and_its_distance_per_episode(walker):
     """A robot pushed forward (gravity tilted toward +x) that counts as fallen at once
     (`min_head_height_ratio` above its head): per rollout (eq. 2, the paper) it scores the
-    speed of its one step; per episode that step's distance over the whole episode."""
+    speed of its one step; per episode that step's distance over the whole episode; with
+    survival that again times the 1/50 of the episode it lasted."""
     pushed = _pushed(walker, 6)
     config = dict(controller="zero", episode_length=50, min_head_height_ratio=10.0)
     per_rollout = evaluate_xml(*pushed, preset("smoke", **config), seed=0)
@@ -92,9 +102,13 @@ def test_a_fall_scores_its_speed_per_rollout_and_its_distance_per_episode(walker
     assert set(per_rollout.rollouts.lengths) == {1} == set(per_episode.rollouts.lengths)
     assert per_rollout.fitness > 0.005  # its first step is already a forward one
     assert per_episode.fitness == pytest.approx(per_rollout.fitness / 50)
+    survival = evaluate_xml(*pushed, preset("smoke", fitness_per="survival", **config), seed=0)
+    assert survival.ok and survival.fitness == pytest.approx(per_rollout.fitness / 50**2)
 
     healthy = dict(controller="zero", episode_length=50)  # every rollout runs its 50 steps
     a = evaluate_xml(*pushed, preset("smoke", **healthy), seed=0)
     b = evaluate_xml(*pushed, preset("smoke", fitness_per="episode", **healthy), seed=0)
+    c = evaluate_xml(*pushed, preset("smoke", fitness_per="survival", **healthy), seed=0)
     assert set(a.rollouts.lengths) == {50} and b.fitness == pytest.approx(a.fitness)
+    assert c.fitness == pytest.approx(a.fitness)  # a whole episode keeps all of its score
     assert a.fitness > 0.05  # the push moves it forward

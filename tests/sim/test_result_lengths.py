@@ -32,9 +32,10 @@ def test_a_dive_under_the_per_rollout_score_is_called_out():
 
 
 def test_no_warning_where_the_score_already_counts_the_whole_episode():
-    episode = {**DIVE, "config": {**CONFIG, "fitness_per": "episode"}}
-    line, warning = describe_lengths(episode)
-    assert line.startswith("1 of 4 rollouts") and warning is None
+    for per in ("episode", "survival"):
+        episode = {**DIVE, "config": {**CONFIG, "fitness_per": per}}
+        line, warning = describe_lengths(episode)
+        assert line.startswith("1 of 4 rollouts") and warning is None
     assert describe_lengths({"status": "failed"}) == (None, None)
 
 
