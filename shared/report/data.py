@@ -146,9 +146,7 @@ class DesignRecord:
     rollouts: int | None = None
     full_rollouts: int | None = None
     median_length: float | None = None
-    fitness_per: str | None = (
-        None  # "rollout" (eq. 2), "episode", "survival" (SimConfig.fitness_per)
-    )
+    fitness_per: str | None = None  # SimConfig.fitness_per: rollout (eq. 2), episode, survival
 
     @property
     def title(self) -> str | None:
