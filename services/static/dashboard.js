@@ -910,7 +910,7 @@
     const full = ro.lengths.filter((n) => n >= episode).length;
     const out = [el("p", { id: "rollout-lengths", class: "muted", text: `${full} of ${ro.lengths.length} rollouts ran the whole episode (${episode} steps).` })];
     if (2 * full < ro.lengths.length && (config.fitness_per || "rollout") === "rollout") {
-      out.push(el("p", { id: "fall-note", class: "warn", text: "Most rollouts ended early (a fall ends one), and eq. 2 scores each over its own length, so this fitness may be the speed of a fall. A run scored per episode (sim_overrides.fitness_per = \"episode\") counts the distance over the whole episode." }));
+      out.push(el("p", { id: "fall-note", class: "warn", text: "Most rollouts ended early (a fall ends one), and eq. 2 scores each over its own length, so this fitness may be the speed of a fall. A run scored per episode (sim_overrides.fitness_per = \"episode\") counts the distance over the whole episode, and \"survival\" also weighs it by the share of the episode each rollout lasted." }));
     }
     return out;
   }
