@@ -1,4 +1,6 @@
-"""`robomorph evaluate`: one design's fitness (paper eq. 2) with a progress bar."""
+"""`robomorph evaluate`: one design's fitness (paper eq. 2) with a progress bar, over one
+seed or several (a design's fitness varies with the training seed, and a search's winner
+is often its luckiest draw: several seeds tell how sure a figure is)."""
 
 from __future__ import annotations
 
@@ -27,8 +29,21 @@ def evaluate(
     controller: Annotated[str, typer.Option(help="sac, ppo or mppi.")] = "sac",
     preset: Annotated[str, typer.Option(help="paper, fast or smoke.")] = "smoke",
     seed: Annotated[int, typer.Option(min=0, help="Training and evaluation seed.")] = 0,
+    seeds: Annotated[
+        int,
+        typer.Option(
+            min=1,
+            max=64,
+            help="Repeat over this many seeds (seed, seed+1, ...) and print their mean, "
+            "spread, median and 95 % interval.",
+        ),
+    ] = 1,
     json_out: Annotated[
-        Path | None, typer.Option("--json", help="Write the whole result as JSON.")
+        Path | None,
+        typer.Option(
+            "--json",
+            help="Write the whole result as JSON (with --seeds: every seed's and the summary).",
+        ),
     ] = None,
     fitness: Annotated[str, typer.Option(help=FITNESS_HELP)] = "rollout",
     sim: Annotated[
@@ -59,6 +74,55 @@ def evaluate(
     train_xml = compile_design(design, terrain, CompileOptions(self_collisions=False))
     eval_xml = compile_design(design, terrain, CompileOptions(self_collisions=True))
 
+    results = []
+    for each in range(seed, seed + seeds):
+        label = f"seed {each}: " if seeds > 1 else ""
+        result = _evaluate_one(train_xml, eval_xml, config, each, label=label)
+        results.append(result)
+        if seeds > 1:
+            typer.echo(label + _fitness_line(result))
+    summary = seed_summary(results, range(seed, seed + seeds)) if seeds > 1 else None
+    if json_out is not None:
+        data = (
+            results[0].model_dump(mode="json")
+            if summary is None
+            else {
+                "seeds": list(range(seed, seed + seeds)),
+                "summary": summary,
+                "results": [r.model_dump(mode="json") for r in results],
+            }
+        )
+        json_out.write_text(json.dumps(data, indent=2))
+    from shared.sim.result import describe_lengths
+
+    if summary is None:
+        result = results[0]
+        if result.status != "ok":
+            failure = result.failure
+            raise RoboMorphError(f"evaluation failed: {failure.message}", code=failure.code)
+        typer.echo(_fitness_line(result))
+        line, warning = describe_lengths(result.model_dump(mode="json"))
+    else:
+        typer.echo(_summary_line(summary))
+        merged = {
+            "config": config.model_dump(mode="json"),
+            "rollouts": {"lengths": [n for r in results if r.rollouts for n in r.rollouts.lengths]},
+        }
+        line, warning = describe_lengths(merged)
+    if line:
+        typer.echo(line)
+    if warning:
+        typer.echo(f"note: {warning}")
+    if summary is not None and summary["failed"]:
+        failed = ", ".join(f"{f['seed']} ({f['code']})" for f in summary["failed"])
+        raise RoboMorphError(
+            f"evaluation failed for seed(s) {failed}; the others are above",
+            code="evaluation_failed",
+        )
+
+
+def _evaluate_one(train_xml: str, eval_xml: str, config, seed: int, label: str):
+    """One training and evaluation, with a progress bar."""
     from rich.progress import (
         BarColumn,
         Progress,
@@ -74,32 +138,71 @@ def evaluate(
         TextColumn("reward {task.fields[reward]}"), TimeElapsedColumn(), TimeRemainingColumn(),
         transient=False,
     ) as bar:  # fmt: skip
-        task = bar.add_task("compiling", total=config.num_timesteps, reward="-")
+        task = bar.add_task(f"{label}compiling", total=config.num_timesteps, reward="-")
 
         def progress(event: dict) -> None:
             total = event.get("total_env_steps") or bar.tasks[0].total
             reward = event.get("reward")
             bar.update(
-                task, description=str(event.get("phase", "train")), total=total,
+                task, description=label + str(event.get("phase", "train")), total=total,
                 completed=event.get("env_steps", bar.tasks[0].completed),
                 reward="-" if reward is None else f"{reward:.3f}",
             )  # fmt: skip
 
-        result = evaluate_xml(train_xml, eval_xml, config, seed=seed, progress_fn=progress)
-    if json_out is not None:
-        json_out.write_text(json.dumps(result.model_dump(mode="json"), indent=2))
+        return evaluate_xml(train_xml, eval_xml, config, seed=seed, progress_fn=progress)
+
+
+def _fitness_line(result) -> str:
     if result.status != "ok":
-        failure = result.failure
-        raise RoboMorphError(f"evaluation failed: {failure.message}", code=failure.code)
+        return f"failed: {result.failure.code}: {result.failure.message}"
     r = result.rollouts
     t = result.timings
-    typer.echo(
+    return (
         f"fitness {result.fitness:.4f} ± {r.std:.4f} (min {r.min:.4f}, max {r.max:.4f}, {len(r.averages)} rollouts); "
         f"compile {t.xla_compile_s:.1f}s, train {t.train_s:.1f}s, evaluate {t.eval_s:.1f}s, total {t.total_s:.1f}s on {result.device}"
     )
-    from shared.sim.result import describe_lengths
 
-    line, warning = describe_lengths(result.model_dump(mode="json"))
-    typer.echo(line)
-    if warning:
-        typer.echo(f"note: {warning}")
+
+def seed_summary(results, seeds) -> dict:
+    """One design's fitness over several seeds: mean, standard deviation, median and a 95 %
+    t interval of the seeds that succeeded, and the seeds that failed."""
+    import statistics
+
+    from shared.evolution.metrics import mean_confidence_interval
+
+    ok = [(s, r.fitness) for s, r in zip(seeds, results, strict=True) if r.status == "ok"]
+    failed = [
+        {"seed": s, "code": r.failure.code, "message": r.failure.message}
+        for s, r in zip(seeds, results, strict=True)
+        if r.status != "ok"
+    ]
+    values = [f for _, f in ok]
+    summary: dict = {"n": len(values), "failed": failed, "confidence": 0.95}
+    if values:
+        mean, low, high = mean_confidence_interval(values, 0.95)
+        summary.update(
+            mean=mean,
+            std=statistics.stdev(values) if len(values) > 1 else None,
+            median=statistics.median(values),
+            min=min(values),
+            max=max(values),
+            ci_low=low,
+            ci_high=high,
+            best_seed=max(ok, key=lambda p: p[1])[0],
+        )
+    return summary
+
+
+def _summary_line(summary: dict) -> str:
+    n = summary["n"]
+    tried = n + len(summary["failed"])
+    if not n:
+        return f"over {tried} seeds: none succeeded"
+    text = f"over {n} seeds" + (f" ({tried - n} failed)" if n < tried else "")
+    text += f": mean {summary['mean']:.4f}"
+    if summary["std"] is not None:
+        text += f", sd {summary['std']:.4f}"
+    text += f", median {summary['median']:.4f}, min {summary['min']:.4f}, max {summary['max']:.4f}"
+    if summary["ci_low"] is not None:
+        text += f"; 95 % interval {summary['ci_low']:.4f} to {summary['ci_high']:.4f}"
+    return text + f"; best seed {summary['best_seed']}"

@@ -101,6 +101,58 @@ def test_evaluate_prints_fitness_with_spread(tmp_path):
     assert (b"note: most of its rollouts ended early" in out.stdout) is (2 * full < len(lengths))
 
 
+def test_evaluate_over_several_seeds_gives_each_and_their_summary(tmp_path):
+    """--seeds N evaluates seed, seed+1, ...: each is the result that --seed alone gives,
+    and the summary is their mean, spread and t interval."""
+    args = ("evaluate", "--rules", FROZEN, "--controller", "mppi", "--preset", "smoke",
+            "--sim", "episode_length=60")  # fmt: skip
+    many, one = tmp_path / "many.json", tmp_path / "one.json"
+    out = robomorph(*args, "--seed", "2", "--seeds", "3", "--json", str(many))
+    assert out.returncode == 0, out.stderr
+    assert robomorph(*args, "--seed", "3", "--json", str(one)).returncode == 0
+    data = json.loads(many.read_text())
+    assert data["seeds"] == [2, 3, 4] and [r["seeds"] for r in data["results"]]
+    assert data["results"][1]["fitness"] == json.loads(one.read_text())["fitness"]
+    values = [r["fitness"] for r in data["results"]]
+    assert len(set(values)) == 3  # three draws, not one repeated
+    summary = data["summary"]
+    import statistics
+
+    assert summary["n"] == 3 and summary["failed"] == []
+    assert summary["mean"] == pytest.approx(statistics.fmean(values), rel=1e-12)
+    assert summary["std"] == pytest.approx(statistics.stdev(values), rel=1e-12)
+    assert summary["median"] == statistics.median(values)
+    assert summary["ci_low"] < summary["mean"] < summary["ci_high"]
+    assert summary["best_seed"] == 2 + values.index(max(values))
+    text = out.stdout.decode()
+    assert text.count("seed ") >= 3 and "over 3 seeds: mean" in text
+    assert "3 of 3 rollouts ran the whole episode" in text  # the lengths of all seeds
+
+
+def test_the_seed_summary_counts_a_failed_seed_apart(tmp_path):
+    from shared.cli.evaluate import _summary_line, seed_summary
+    from shared.compiler import CompileOptions, compile_design
+    from shared.design import from_rule_indices, parse_rule_indices
+    from shared.sim import evaluate_xml, preset
+    from shared.sim.result import Failure
+
+    design = from_rule_indices(parse_rule_indices(FROZEN))
+    xml = compile_design(design, "flat", CompileOptions(self_collisions=True))
+    config = preset("smoke", controller="mppi", episode_length=20)
+    ok = [evaluate_xml(xml, xml, config, seed=s) for s in (0, 1)]
+    failed = ok[0].model_copy(
+        update={"status": "failed", "fitness": None, "rollouts": None,
+                "failure": Failure(code="nan_state", message="diverged", phase="evaluate")}
+    )  # fmt: skip
+    summary = seed_summary([ok[0], failed, ok[1]], [0, 1, 2])
+    assert summary["n"] == 2 and summary["failed"][0]["seed"] == 1
+    assert summary["failed"][0]["code"] == "nan_state"
+    assert summary["mean"] == pytest.approx((ok[0].fitness + ok[1].fitness) / 2, rel=1e-12)
+    assert "over 2 seeds (1 failed)" in _summary_line(summary)
+    nothing = seed_summary([failed], [5])
+    assert nothing["n"] == 0 and "none succeeded" in _summary_line(nothing)
+
+
 def test_evaluate_and_run_take_the_fitness_per_episode(tmp_path):
     result = tmp_path / "r.json"
     out = robomorph("evaluate", "--rules", FROZEN, "--terrain", "flat", "--controller", "mppi",
