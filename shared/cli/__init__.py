@@ -88,6 +88,7 @@ def _register() -> None:
         "shared.cli.prompt",
         "shared.cli.run",
         "shared.cli.report",
+        "shared.cli.recheck",
         "shared.cli.video",
     ):
         try:

@@ -74,13 +74,7 @@ def evaluate(
     train_xml = compile_design(design, terrain, CompileOptions(self_collisions=False))
     eval_xml = compile_design(design, terrain, CompileOptions(self_collisions=True))
 
-    results = []
-    for each in range(seed, seed + seeds):
-        label = f"seed {each}: " if seeds > 1 else ""
-        result = _evaluate_one(train_xml, eval_xml, config, each, label=label)
-        results.append(result)
-        if seeds > 1:
-            typer.echo(label + _fitness_line(result))
+    results = evaluate_seeds(train_xml, eval_xml, config, range(seed, seed + seeds))
     summary = seed_summary(results, range(seed, seed + seeds)) if seeds > 1 else None
     if json_out is not None:
         data = (
@@ -100,15 +94,11 @@ def evaluate(
         if result.status != "ok":
             failure = result.failure
             raise RoboMorphError(f"evaluation failed: {failure.message}", code=failure.code)
-        typer.echo(_fitness_line(result))
+        typer.echo(fitness_line(result))
         line, warning = describe_lengths(result.model_dump(mode="json"))
     else:
-        typer.echo(_summary_line(summary))
-        merged = {
-            "config": config.model_dump(mode="json"),
-            "rollouts": {"lengths": [n for r in results if r.rollouts for n in r.rollouts.lengths]},
-        }
-        line, warning = describe_lengths(merged)
+        typer.echo(summary_line(summary))
+        line, warning = describe_lengths(merged_lengths(results, config))
     if line:
         typer.echo(line)
     if warning:
@@ -119,6 +109,27 @@ def evaluate(
             f"evaluation failed for seed(s) {failed}; the others are above",
             code="evaluation_failed",
         )
+
+
+def evaluate_seeds(train_xml: str, eval_xml: str, config, seeds: range, prefix: str = "") -> list:
+    """One training and evaluation per seed, each with a progress bar; over several seeds
+    each seed's line is printed as it ends."""
+    results = []
+    for each in seeds:
+        label = f"{prefix}seed {each}: " if len(seeds) > 1 else prefix
+        result = _evaluate_one(train_xml, eval_xml, config, each, label=label)
+        results.append(result)
+        if len(seeds) > 1:
+            typer.echo(label + fitness_line(result))
+    return results
+
+
+def merged_lengths(results, config) -> dict:
+    """A result-shaped dict with every seed's rollout lengths, for `describe_lengths`."""
+    return {
+        "config": config.model_dump(mode="json"),
+        "rollouts": {"lengths": [n for r in results if r.rollouts for n in r.rollouts.lengths]},
+    }
 
 
 def _evaluate_one(train_xml: str, eval_xml: str, config, seed: int, label: str):
@@ -152,7 +163,7 @@ def _evaluate_one(train_xml: str, eval_xml: str, config, seed: int, label: str):
         return evaluate_xml(train_xml, eval_xml, config, seed=seed, progress_fn=progress)
 
 
-def _fitness_line(result) -> str:
+def fitness_line(result) -> str:
     if result.status != "ok":
         return f"failed: {result.failure.code}: {result.failure.message}"
     r = result.rollouts
@@ -193,12 +204,12 @@ def seed_summary(results, seeds) -> dict:
     return summary
 
 
-def _summary_line(summary: dict) -> str:
+def summary_line(summary: dict) -> str:
     n = summary["n"]
     tried = n + len(summary["failed"])
     if not n:
         return f"over {tried} seeds: none succeeded"
-    text = f"over {n} seeds" + (f" ({tried - n} failed)" if n < tried else "")
+    text = f"over {n} seed{'s' if n != 1 else ''}" + (f" ({tried - n} failed)" if n < tried else "")
     text += f": mean {summary['mean']:.4f}"
     if summary["std"] is not None:
         text += f", sd {summary['std']:.4f}"

@@ -130,7 +130,7 @@ def test_evaluate_over_several_seeds_gives_each_and_their_summary(tmp_path):
 
 
 def test_the_seed_summary_counts_a_failed_seed_apart(tmp_path):
-    from shared.cli.evaluate import _summary_line, seed_summary
+    from shared.cli.evaluate import seed_summary, summary_line
     from shared.compiler import CompileOptions, compile_design
     from shared.design import from_rule_indices, parse_rule_indices
     from shared.sim import evaluate_xml, preset
@@ -148,9 +148,9 @@ def test_the_seed_summary_counts_a_failed_seed_apart(tmp_path):
     assert summary["n"] == 2 and summary["failed"][0]["seed"] == 1
     assert summary["failed"][0]["code"] == "nan_state"
     assert summary["mean"] == pytest.approx((ok[0].fitness + ok[1].fitness) / 2, rel=1e-12)
-    assert "over 2 seeds (1 failed)" in _summary_line(summary)
+    assert "over 2 seeds (1 failed)" in summary_line(summary)
     nothing = seed_summary([failed], [5])
-    assert nothing["n"] == 0 and "none succeeded" in _summary_line(nothing)
+    assert nothing["n"] == 0 and "none succeeded" in summary_line(nothing)
 
 
 def test_evaluate_and_run_take_the_fitness_per_episode(tmp_path):
@@ -320,3 +320,61 @@ def test_run_and_evaluate_take_deterministic_gpu_ops(tmp_path):
     out = robomorph("run", "--deterministic", "--db", str(db2), env=off)
     assert out.returncode == 2 and b"xla_gpu_deterministic_ops" in out.stderr
     assert not db2.exists()
+
+
+def test_recheck_measures_a_runs_top_designs_again_under_its_settings(tmp_path):
+    """`recheck` trains the run's best designs again under the run's own settings: on the
+    seed the search used, the search's fitness to every digit; on the next, a new draw;
+    a design file is measured beside them, and all are ranked by the mean."""
+    from shared.coordination.engine import evaluation_seed
+
+    db = tmp_path / "run.db"
+    made = robomorph("run", "--terrain", "flat", "--generations", "1", "--population", "3",
+                     "--sim", "episode_length=60", "--db", str(db))  # fmt: skip
+    assert made.returncode == 0, made.stderr
+    rows, _ = _evaluations(f"sqlite:///{db}")
+    evaluated = sorted((r for r in rows if r.fitness is not None), key=lambda r: -r.fitness)
+    best = evaluated[0]
+    frozen = tmp_path / "frozen.design"
+    frozen.write_bytes(robomorph("design", "convert", "--rules", FROZEN).stdout)
+    seed = evaluation_seed(0, best.generation, best.slot)
+    out_json = tmp_path / "recheck.json"
+    out = robomorph("recheck", "--db", str(db), "--top", "2", "--seed", str(seed), "--seeds",
+                    "2", "--with", str(frozen), "--json", str(out_json))  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out_json.read_text())
+    assert data["seeds"] == [seed, seed + 1] and data["sim"]["episode_length"] == 60
+    top = data["designs"]
+    wanted = min(2, len({r.design_id for r in evaluated}))
+    assert [d["search_rank"] for d in top] == [*range(1, wanted + 1), None]
+    assert top[0]["design_id"] == best.design_id and top[0]["search_fitness"] == best.fitness
+    assert top[0]["results"][0]["fitness"] == best.fitness  # the search's draw, repeated
+    assert top[-1]["label"] == "frozen.design" and top[-1]["summary"]["n"] == 2
+    by_mean = sorted(top, key=lambda d: d["rank_by_mean"])
+    means = [d["summary"]["mean"] for d in by_mean]
+    assert means == sorted(means, reverse=True)
+    text = out.stdout.decode()
+    assert "by the mean over 2 seeds:" in text and "the search's best is" in text
+
+
+def test_recheck_ranking_puts_failed_designs_last_and_names_the_winners_place():
+    from shared.cli.recheck import Entry, rank_by_mean, ranking_text
+
+    def summary(mean):
+        if mean is None:
+            return {"n": 0, "failed": [{"seed": 0, "code": "x", "message": "x"}]}
+        return {"n": 2, "failed": [], "mean": mean, "std": 0.01, "ci_low": mean - 0.1,
+                "ci_high": mean + 0.1}  # fmt: skip
+
+    winner = Entry("a", "da", "", search_fitness=0.4, search_rank=1)
+    second = Entry("b", "db", "", search_fitness=0.3, search_rank=2)
+    broken = Entry("c", "dc", "", search_fitness=0.2, search_rank=3)
+    reference = Entry("ref.design", "dr", "")
+    ranked = rank_by_mean(
+        [(winner, summary(0.1)), (broken, summary(None)), (second, summary(0.2)),
+         (reference, summary(0.15))]
+    )  # fmt: skip
+    assert [e.label for e, _ in ranked] == ["b", "ref.design", "a", "c"]
+    text = ranking_text(ranked, 2)
+    assert "the search's best is rank 3 by the mean: 0.4000 in the search, 0.1000" in text
+    assert "failed" in text.splitlines()[-2] and "ref.design" in text

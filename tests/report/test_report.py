@@ -9,6 +9,7 @@ import statistics
 import pytest
 from fastapi.testclient import TestClient
 
+import shared.cli.recheck  # noqa: F401  (registers `recheck`)
 import shared.cli.report  # noqa: F401  (registers `report`)
 from services.main import create_app
 from shared.cli import main
@@ -302,3 +303,17 @@ def test_top_designs_say_how_long_their_rollouts_lasted(tmp_path):
         assert float(r["median_length"]) == statistics.median(lengths)
     page = (out / "report.html").read_text()
     assert page.count("rollouts ran the whole episode") == len(rows)
+
+
+def test_recheck_errors_are_one_line_and_name_what_is_wrong(experiment, tmp_path, capsys):
+    db = str(experiment["path"])
+    assert main(["recheck", "--db", str(tmp_path / "missing.db")]) == 2
+    assert "not_found: no database file" in one_error_line(capsys)
+    assert main(["recheck", "--db", db]) == 2  # several runs and none named
+    line = one_error_line(capsys)
+    assert f"bad_arguments: the database holds {len(all_ids(experiment))} runs; name one" in line
+    assert main(["recheck", "nope1234", "--db", db]) == 2
+    assert one_error_line(capsys) == "error: not_found: no run 'nope1234'"
+    run = experiment["ids"]["main"][0]
+    assert main(["recheck", run[:8], "--db", db]) == 2  # its fitness came from no simulation
+    assert "used the synthetic evaluator" in one_error_line(capsys)

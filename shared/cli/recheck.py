@@ -1,0 +1,276 @@
+"""`robomorph recheck`: a finished run's top designs measured again over fresh seeds.
+
+A search keeps each design's fitness from one training (or one set of MPPI episodes),
+so its best design is often its luckiest draw (the winner's curse, measured in
+docs/results.md). This command takes a run's top designs by that search fitness, trains
+and scores each over several other seeds under the run's own settings (terrain,
+controller, preset, simulation settings, fitness), optionally beside designs from files
+(RoboGrammar's, say), and ranks them again by the mean over those seeds. Nothing is
+written to the database.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from shared.cli import DETERMINISTIC_HELP, app, sim_settings
+from shared.cli.report import database_url
+from shared.errors import NotFoundError, RoboMorphError
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One design to measure: from the run (with its search fitness and rank) or a file."""
+
+    label: str
+    design_id: str
+    text: str
+    search_fitness: float | None = None
+    search_rank: int | None = None
+    generation: int | None = None
+    slot: int | None = None
+
+
+@app.command("recheck")
+def recheck(
+    run_id: Annotated[
+        str | None,
+        typer.Argument(
+            help="Run id or a unique prefix (optional when the database holds one run).",
+            show_default=False,
+        ),
+    ] = None,
+    db: Annotated[
+        Path | None, typer.Option(help="SQLite file (default: $DATABASE_URL, else robomorph.db).")
+    ] = None,
+    db_url: Annotated[
+        str | None, typer.Option("--database-url", help="SQLAlchemy URL (SQLite or Postgres).")
+    ] = None,
+    top: Annotated[
+        int, typer.Option(min=1, max=50, help="How many of the run's best designs.")
+    ] = 3,
+    seed: Annotated[int, typer.Option(min=0, help="First seed.")] = 0,
+    seeds: Annotated[
+        int, typer.Option(min=1, max=64, help="Seeds per design (seed, seed+1, ...).")
+    ] = 8,
+    also: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--with",
+            help="A design file to measure beside them under the same settings "
+            "(e.g. RoboGrammar's design: `robomorph design convert --rules ...`); repeatable.",
+        ),
+    ] = None,
+    sim: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--sim",
+            metavar="KEY=VALUE",
+            help="Change a simulation setting of the run's (e.g. mppi.threads=1); repeatable. "
+            "Figures then answer a different question than the search's.",
+        ),
+    ] = None,
+    json_out: Annotated[
+        Path | None,
+        typer.Option("--json", help="Write every design's seeds, results and summary as JSON."),
+    ] = None,
+    deterministic: Annotated[bool, typer.Option(help=DETERMINISTIC_HELP)] = False,
+) -> None:
+    """Measure a run's top designs again over fresh seeds and rank them by the mean."""
+    if deterministic:  # before anything starts JAX
+        from shared.sim import deterministic_gpu_ops
+
+        deterministic_gpu_ops()
+    from shared.compiler import CompileOptions, compile_design
+    from shared.design import parse_design, validate_design
+    from shared.grammar import load_grammar
+    from shared.runconfig import RunConfig
+    from shared.sim.config import checked_preset
+
+    extra = sim_settings(sim)
+    run, entries = _run_and_top(database_url(db, db_url), run_id, top)
+    config = RunConfig.model_validate(run.config)
+    if config.evaluator != "simulation":
+        raise RoboMorphError(
+            f"run {run.id} used the {config.evaluator} evaluator; only simulated runs can be "
+            "measured again",
+            code="bad_arguments",
+        )
+    overrides = {k: v for k, v in config.sim_overrides.items() if not k.startswith("synthetic_")}
+    sim_config = checked_preset(
+        config.preset, controller=config.controller, **{**overrides, **extra}
+    )
+    grammar = load_grammar(config.grammar)
+    entries += [_file_entry(path) for path in also or []]
+    seed_range = range(seed, seed + seeds)
+    typer.echo(
+        f"run {run.id}: {config.terrain}, {config.controller}/{config.preset}, fitness per "
+        f"{sim_config.fitness_per}; {len(entries)} design(s) over seeds "
+        f"{seed_range[0]}..{seed_range[-1]}"
+        + (
+            f"; settings changed: {', '.join(f'{k}={v}' for k, v in extra.items())}"
+            if extra
+            else ""
+        )
+    )
+    from shared.cli.evaluate import evaluate_seeds, seed_summary, summary_line
+
+    measured = []
+    for i, entry in enumerate(entries, start=1):
+        design = parse_design(entry.text)
+        validate_design(design, grammar)
+        typer.echo(f"[{i}/{len(entries)}] {_describe(entry)}")
+        train_xml = compile_design(design, config.terrain, CompileOptions(self_collisions=False))
+        eval_xml = compile_design(design, config.terrain, CompileOptions(self_collisions=True))
+        results = evaluate_seeds(train_xml, eval_xml, sim_config, seed_range, prefix="  ")
+        summary = seed_summary(results, seed_range)
+        typer.echo("  " + summary_line(summary))
+        measured.append((entry, summary, results))
+    ranked = rank_by_mean([(e, s) for e, s, _ in measured])
+    typer.echo("")
+    typer.echo(ranking_text(ranked, len(seed_range)))
+    if json_out is not None:
+        data = {
+            "run_id": run.id,
+            "terrain": config.terrain,
+            "controller": config.controller,
+            "preset": config.preset,
+            "sim": sim_config.model_dump(mode="json"),
+            "sim_changed": extra,
+            "seeds": list(seed_range),
+            "designs": [
+                {
+                    "label": e.label,
+                    "design_id": e.design_id,
+                    "search_fitness": e.search_fitness,
+                    "search_rank": e.search_rank,
+                    "generation": e.generation,
+                    "slot": e.slot,
+                    "rank_by_mean": rank,
+                    "summary": s,
+                    "results": [r.model_dump(mode="json") for r in rs],
+                }
+                for (e, s, rs), rank in zip(measured, _ranks(measured, ranked), strict=True)
+            ],
+        }
+        json_out.write_text(json.dumps(data, indent=2))
+    failed = [e.label for e, s, _ in measured if s["failed"]]
+    if failed:
+        raise RoboMorphError(
+            f"some seeds failed for {', '.join(failed)}; the others are above",
+            code="evaluation_failed",
+        )
+
+
+def _run_and_top(url: str, run_id: str | None, top: int):
+    """The run (its record) and its `top` distinct designs by search fitness."""
+    from sqlalchemy import func, select
+
+    from shared.db.engine import make_engine, make_session_factory
+    from shared.db.models import Run
+    from shared.report.data import top_designs
+    from shared.report.load import check_database, guarded, load_records, resolve_runs
+
+    check_database(url)
+    engine = make_engine(url)
+    try:
+        with make_session_factory(engine)() as s:
+
+            def read():
+                if run_id is None:
+                    ids = s.scalars(select(Run.id).limit(2)).all()
+                    if len(ids) != 1:
+                        count = s.scalar(select(func.count()).select_from(Run))
+                        raise RoboMorphError(
+                            f"the database holds {count} runs; name one (`robomorph runs`)",
+                            code="bad_arguments",
+                        )
+                else:
+                    ids = resolve_runs(s, [run_id])
+                return load_records(s, ids)
+
+            records = guarded(read)
+    finally:
+        engine.dispose()
+    [run] = records.runs
+    tops = top_designs(records.runs, records.designs, top)
+    if not tops:
+        raise NotFoundError(f"run {run.id} has no evaluated design yet")
+    entries = [
+        Entry(
+            label=t.design.design_id or "",
+            design_id=t.design.design_id or "",
+            text=t.design.text or "",
+            search_fitness=t.design.fitness,
+            search_rank=t.rank,
+            generation=t.design.generation,
+            slot=t.design.slot,
+        )
+        for t in tops
+    ]
+    return run, entries
+
+
+def _file_entry(path: Path) -> Entry:
+    from shared.cli.design import load_design_file
+    from shared.design import canonical_text, design_id
+
+    design, derivation = load_design_file(str(path))
+    return Entry(
+        label=path.name, design_id=design_id(derivation.graph), text=canonical_text(design)
+    )
+
+
+def _describe(entry: Entry) -> str:
+    if entry.search_rank is None:
+        return f"{entry.label} ({entry.design_id}, from a file)"
+    return (
+        f"{entry.design_id}: the run's #{entry.search_rank} (generation {entry.generation}, "
+        f"slot {entry.slot}), search fitness {entry.search_fitness:.4f}"
+    )
+
+
+def rank_by_mean(measured: list[tuple[Entry, dict]]) -> list[tuple[Entry, dict]]:
+    """Designs by their mean over seeds, best first; those with no successful seed last,
+    in the order given."""
+    scored = [m for m in measured if m[1]["n"]]
+    unscored = [m for m in measured if not m[1]["n"]]
+    return sorted(scored, key=lambda m: -m[1]["mean"]) + unscored
+
+
+def _ranks(measured, ranked) -> list[int | None]:
+    place = {id(e): i for i, (e, s) in enumerate(ranked, start=1) if s["n"]}
+    return [place.get(id(e)) for e, _, _ in measured]
+
+
+def ranking_text(ranked: list[tuple[Entry, dict]], n_seeds: int) -> str:
+    """The table of designs by their mean over seeds, and what it says of the search's best."""
+    lines = [
+        f"by the mean over {n_seeds} seed{'s' if n_seeds != 1 else ''}:",
+        f"{'rank':>4}  {'design':<22} {'search':>8} {'mean':>8} {'sd':>8} {'95 % interval':>19}  seeds",
+    ]
+    for i, (e, s) in enumerate(ranked, start=1):
+        search = "-" if e.search_fitness is None else f"{e.search_fitness:.4f}"
+        name = e.label if e.search_rank is None else f"#{e.search_rank} {e.design_id}"
+        if not s["n"]:
+            lines.append(f"{'-':>4}  {name:<22} {search:>8} {'failed':>8}")
+            continue
+        sd = "-" if s["std"] is None else f"{s['std']:.4f}"
+        interval = "-" if s["ci_low"] is None else f"{s['ci_low']:.4f} to {s['ci_high']:.4f}"
+        seeds_ok = f"{s['n']}" + (f" ({len(s['failed'])} failed)" if s["failed"] else "")
+        lines.append(
+            f"{i:>4}  {name:<22} {search:>8} {s['mean']:>8.4f} {sd:>8} {interval:>19}  {seeds_ok}"
+        )
+    best = next((i for i, (e, s) in enumerate(ranked, 1) if e.search_rank == 1 and s["n"]), None)
+    if best is not None and len(ranked) > 1:
+        e, s = ranked[best - 1]
+        lines.append(
+            f"the search's best is {'still first' if best == 1 else f'rank {best}'} by the mean: "
+            f"{e.search_fitness:.4f} in the search, {s['mean']:.4f} over these seeds"
+        )
+    return "\n".join(lines)
