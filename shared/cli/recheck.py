@@ -19,7 +19,7 @@ from typing import Annotated
 import typer
 
 from shared.cli import DETERMINISTIC_HELP, app, sim_settings
-from shared.cli.report import database_url
+from shared.cli.report import DbOption, DbUrlOption, database_url
 from shared.errors import NotFoundError, RoboMorphError
 
 
@@ -45,12 +45,8 @@ def recheck(
             show_default=False,
         ),
     ] = None,
-    db: Annotated[
-        Path | None, typer.Option(help="SQLite file (default: $DATABASE_URL, else robomorph.db).")
-    ] = None,
-    db_url: Annotated[
-        str | None, typer.Option("--database-url", help="SQLAlchemy URL (SQLite or Postgres).")
-    ] = None,
+    db: DbOption = None,
+    db_url: DbUrlOption = None,
     top: Annotated[
         int, typer.Option(min=1, max=50, help="How many of the run's best designs.")
     ] = 3,

@@ -26,6 +26,14 @@ def database_url(db: Path | None, url: str | None) -> str:
     return os.environ.get("DATABASE_URL") or sqlite_url("robomorph.db")
 
 
+DbOption = Annotated[
+    Path | None, typer.Option(help="SQLite file (default: $DATABASE_URL, else robomorph.db).")
+]
+DbUrlOption = Annotated[
+    str | None, typer.Option("--database-url", help="SQLAlchemy URL (SQLite or Postgres).")
+]
+
+
 @app.command("report")
 def report(
     run_ids: Annotated[
@@ -43,12 +51,8 @@ def report(
             show_default=False,
         ),
     ] = None,
-    db: Annotated[
-        Path | None, typer.Option(help="SQLite file (default: $DATABASE_URL, else robomorph.db).")
-    ] = None,
-    db_url: Annotated[
-        str | None, typer.Option("--database-url", help="SQLAlchemy URL (SQLite or Postgres).")
-    ] = None,
+    db: DbOption = None,
+    db_url: DbUrlOption = None,
     experiment: Annotated[
         list[str] | None,
         typer.Option("--experiment", "-e", help="Add every run of this experiment (repeatable)."),
