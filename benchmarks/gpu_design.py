@@ -54,14 +54,10 @@ from shared.sim.result import rollout_lengths  # noqa: E402
 
 
 def xmls(design: PanelDesign, terrain: str | None = None) -> tuple[str, str]:
-    from shared.compiler import CompileOptions, compile_design
+    from shared.compiler import compile_for_evaluation
     from shared.design import parse_design
 
-    parsed, terrain = parse_design(design.text), terrain or design.terrain
-    return (
-        compile_design(parsed, terrain, CompileOptions(self_collisions=False)),
-        compile_design(parsed, terrain, CompileOptions(self_collisions=True)),
-    )
+    return compile_for_evaluation(parse_design(design.text), terrain or design.terrain)
 
 
 def throughput(xml: str, batches: list[int], steps: int = 100) -> list[dict]:

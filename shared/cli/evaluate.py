@@ -57,7 +57,7 @@ def evaluate(
 
         deterministic_gpu_ops()
     from shared.cli.design import load_design_file
-    from shared.compiler import CompileOptions, compile_design
+    from shared.compiler import compile_for_evaluation
     from shared.design import from_rule_indices, parse_rule_indices, validate_design
     from shared.sim.config import checked_preset
 
@@ -71,8 +71,7 @@ def evaluate(
         validate_design(design)
     else:
         design, _ = load_design_file(path)  # type: ignore[arg-type]
-    train_xml = compile_design(design, terrain, CompileOptions(self_collisions=False))
-    eval_xml = compile_design(design, terrain, CompileOptions(self_collisions=True))
+    train_xml, eval_xml = compile_for_evaluation(design, terrain)
 
     results = evaluate_seeds(train_xml, eval_xml, config, range(seed, seed + seeds))
     summary = seed_summary(results, range(seed, seed + seeds)) if seeds > 1 else None

@@ -82,7 +82,7 @@ def recheck(
         from shared.sim import deterministic_gpu_ops
 
         deterministic_gpu_ops()
-    from shared.compiler import CompileOptions, compile_design
+    from shared.compiler import compile_for_evaluation
     from shared.design import parse_design, validate_design
     from shared.grammar import load_grammar
     from shared.runconfig import RunConfig
@@ -121,8 +121,7 @@ def recheck(
         design = parse_design(entry.text)
         validate_design(design, grammar)
         typer.echo(f"[{i}/{len(entries)}] {_describe(entry)}")
-        train_xml = compile_design(design, config.terrain, CompileOptions(self_collisions=False))
-        eval_xml = compile_design(design, config.terrain, CompileOptions(self_collisions=True))
+        train_xml, eval_xml = compile_for_evaluation(design, config.terrain)
         results = evaluate_seeds(train_xml, eval_xml, sim_config, seed_range, prefix="  ")
         summary = seed_summary(results, seed_range)
         typer.echo("  " + summary_line(summary))

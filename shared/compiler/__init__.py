@@ -6,7 +6,11 @@ parameters in `shared.compiler.terrains`. `shared.compiler.render.render_png` (M
 offscreen OpenGL) is imported on demand.
 """
 
-from shared.compiler.design import compile_design, design_links  # noqa: E402  (needs mjcf)
+from shared.compiler.design import (  # noqa: E402  (needs mjcf)
+    compile_design,
+    compile_for_evaluation,
+    design_links,
+)  # noqa: E402  (needs mjcf)
 from shared.compiler.mjcf import (
     RG_TO_MJ,
     ROOT_QUAT,
@@ -36,6 +40,7 @@ __all__ = [
     "TerrainGeom",
     "UnknownTerrainError",
     "compile_design",
+    "compile_for_evaluation",
     "compile_links",
     "design_links",
     "get_terrain",

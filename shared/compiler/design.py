@@ -1,4 +1,5 @@
-"""`compile_design(design, terrain, options) -> str`: a design to MuJoCo MJCF XML.
+"""`compile_design(design, terrain, options) -> str`: a design to MuJoCo MJCF XML
+(`compile_for_evaluation`: the training and evaluation pair).
 
 The design is checked (a `DesignError` names what is wrong), its graph is unfolded into
 links in a canonical order, so two texts that build the same robot (same design id)
@@ -44,3 +45,13 @@ def compile_design(
     design: Design, terrain: str | Terrain = "flat", options: CompileOptions | None = None
 ) -> str:
     return compile_links(design_links(design), terrain, options)
+
+
+def compile_for_evaluation(design: Design, terrain: str | Terrain = "flat") -> tuple[str, str]:
+    """The two models one evaluation needs, as the paper has them: (training XML with
+    self-collisions off, evaluation XML with them on). The design is derived once."""
+    links = design_links(design)
+    return (
+        compile_links(links, terrain, CompileOptions(self_collisions=False)),
+        compile_links(links, terrain, CompileOptions(self_collisions=True)),
+    )

@@ -63,11 +63,9 @@ def evaluate_payload(
     if config.evaluator == "synthetic":
         return _synthetic(config, body_plan(derivation.graph, grammar), seed, progress_fn, started)
     try:
-        from shared.compiler import CompileOptions
-        from shared.compiler.design import compile_design
+        from shared.compiler.design import compile_for_evaluation
 
-        train_xml = compile_design(design, config.terrain, CompileOptions(self_collisions=False))
-        eval_xml = compile_design(design, config.terrain, CompileOptions(self_collisions=True))
+        train_xml, eval_xml = compile_for_evaluation(design, config.terrain)
         from shared.sim.evaluate import evaluate_xml
 
         result = evaluate_xml(

@@ -3,7 +3,7 @@
 import mujoco
 import pytest
 
-from shared.compiler import CompileOptions, compile_design
+from shared.compiler import CompileOptions, compile_design, compile_for_evaluation
 from shared.design import Design, from_rule_indices, parse_design
 from shared.errors import DesignError
 from tests.conftest import ROBOGRAMMAR_DESIGNS
@@ -43,3 +43,11 @@ def test_no_design_text_reaches_the_xml():
 def test_invalid_design_is_a_design_error():
     with pytest.raises(DesignError):
         compile_design(parse_design("1. make_robot robot\n"), "flat")
+
+
+def test_the_evaluation_pair_is_training_without_and_evaluation_with_self_collisions():
+    design = parse_design(QUADRUPED)
+    train, evaluation = compile_for_evaluation(design, "frozen")
+    assert train == compile_design(design, "frozen", CompileOptions(self_collisions=False))
+    assert evaluation == compile_design(design, "frozen", CompileOptions(self_collisions=True))
+    assert train != evaluation
