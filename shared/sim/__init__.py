@@ -31,10 +31,12 @@ from shared.sim.result import EvaluationResult, Trajectory
 _FUSION_EMITTERS_FLAG = "--xla_cpu_use_fusion_emitters=false"
 
 
-def _xla_bool_flag(flags: str, name: str) -> bool | str | None:
-    """What XLA_FLAGS sets the boolean XLA flag `name` (`--xla_...`) to: None where it is
-    absent, True or False as XLA reads it (a bare flag, or `=true`/`=1`/`=false`/`=0` in
-    any case; the last one wins), else the value itself, which XLA would abort on."""
+def _xla_bool_flag(flags: str, flag: str) -> bool | str | None:
+    """What XLA_FLAGS sets the boolean XLA flag of `flag` (`--xla_...`, any `=value` of it
+    ignored) to: None where it is absent, True or False as XLA reads it (a bare flag, or
+    `=true`/`=1`/`=false`/`=0` in any case; the last one wins), else the value itself,
+    which XLA would abort on."""
+    name = flag.partition("=")[0]
     value = None
     for token in flags.split():
         key, eq, text = token.partition("=")
@@ -65,7 +67,7 @@ def _xla_cpu_flags() -> None:
     except (metadata.PackageNotFoundError, ValueError):
         return
     flags = os.environ.get("XLA_FLAGS", "")
-    unset = _xla_bool_flag(flags, _FUSION_EMITTERS_FLAG.split("=")[0]) is None
+    unset = _xla_bool_flag(flags, _FUSION_EMITTERS_FLAG) is None
     if (0, 7) <= (major, minor) < (0, 11) and unset:
         _append_xla_flag(
             _FUSION_EMITTERS_FLAG,
@@ -103,7 +105,7 @@ DETERMINISTIC_GPU_FLAG = "--xla_gpu_deterministic_ops=true"
 def gpu_ops_deterministic(flags: str) -> bool:
     """Whether XLA, given these XLA_FLAGS (e.g. a result's `versions.xla_flags`), runs
     its deterministic GPU ops."""
-    return _xla_bool_flag(flags, DETERMINISTIC_GPU_FLAG.split("=")[0]) is True
+    return _xla_bool_flag(flags, DETERMINISTIC_GPU_FLAG) is True
 
 
 def deterministic_gpu_ops() -> None:
@@ -111,11 +113,11 @@ def deterministic_gpu_ops() -> None:
     reductions and scatters, whose order varies from run to run) for this process's JAX
     and every evaluator process started after this (they inherit XLA_FLAGS). Without it
     two trainings of one design with one seed on one card differ (0.1214 and 0.1201;
-    with it 0.1276 both times, and likewise for a second design), at ~15 % more
-    training time (docs/benchmarks.md, session 20). On a CPU, trainings repeat anyway.
+    with it 0.1276 both times, and likewise for a second design), at 15-25 % more
+    training time (docs/benchmarks.md, sessions 20 and 25). On a CPU, trainings repeat anyway.
     Results record XLA_FLAGS (`versions.xla_flags`), so each says whether it ran so."""
     flags = os.environ.get("XLA_FLAGS", "")
-    already = _xla_bool_flag(flags, DETERMINISTIC_GPU_FLAG.split("=")[0])
+    already = _xla_bool_flag(flags, DETERMINISTIC_GPU_FLAG)
     if already is True:
         return
     if already is not None:
