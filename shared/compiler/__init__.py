@@ -10,7 +10,7 @@ from shared.compiler.design import (  # noqa: E402  (needs mjcf)
     compile_design,
     compile_for_evaluation,
     design_links,
-)  # noqa: E402  (needs mjcf)
+)
 from shared.compiler.mjcf import (
     RG_TO_MJ,
     ROOT_QUAT,
