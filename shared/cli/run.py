@@ -17,6 +17,12 @@ import typer
 from shared.cli import DETERMINISTIC_HELP, FITNESS_HELP, SIM_HELP, app, fitness_per, sim_settings
 from shared.errors import RoboMorphError
 
+ELITE_DRAWS_HELP = (
+    "Evaluations each of the K best designs is scored by (paper: 1). Above 1, every "
+    "generation spends its first slots evaluating again the best designs with fewer, and "
+    "ranks them by their mean, so one lucky evaluation does not keep a design on top."
+)
+
 
 @app.command("run")
 def run(
@@ -68,6 +74,7 @@ def run(
         ),
     ] = None,
     deterministic: Annotated[bool, typer.Option(help=DETERMINISTIC_HELP)] = False,
+    elite_draws: Annotated[int, typer.Option(min=1, max=64, help=ELITE_DRAWS_HELP)] = 1,
 ) -> None:
     """Run an evolution (the paper's Algorithm 1) on this machine."""
     from shared.coordination.embedded import EmbeddedRunner
@@ -133,6 +140,7 @@ def run(
                 generations=generations,
                 population=population,
                 k=k,
+                elite_draws=elite_draws,
                 seed=seed + i,
                 llm_model=model,
             ),
@@ -188,6 +196,17 @@ def _summary(url: str, ids: list[str]) -> None:
                 typer.echo(
                     f"  best design: row {best.id}, id {best.design_id}, generation {best.generation}"
                 )
+                draws = s.scalars(
+                    select(DesignRow.fitness)
+                    .where(DesignRow.run_id == run_id, DesignRow.design_id == best.design_id,
+                           DesignRow.status == "evaluated")
+                    .order_by(DesignRow.generation, DesignRow.slot)
+                ).all()  # fmt: skip
+                if len(draws) > 1:
+                    typer.echo(
+                        f"  its fitness is the mean of {len(draws)} evaluations: "
+                        + ", ".join(f"{d:.4f}" for d in draws)
+                    )
                 evaluation = s.scalars(
                     select(Evaluation).where(Evaluation.design_row == best.id)
                 ).first()

@@ -18,6 +18,7 @@ from typing import Any
 from shared.design import parse_design, validate_design
 from shared.errors import RoboMorphError
 from shared.evolution import (
+    Elite,
     Evolution,
     EvolutionState,
     FewShot,
@@ -55,6 +56,13 @@ def fewshots(state: dict, config: RunConfig) -> list[dict]:
     return [f for f in EvolutionState.model_validate(state).model_dump(mode="json")["fewshots"]]
 
 
+def remeasure(state: dict, config: RunConfig, slot: int) -> dict | None:
+    """The member of Q that slot `slot` of the coming generation evaluates again
+    (`elite_draws`), as JSON; None for a slot that the generator fills."""
+    elite = _engine(config).remeasure_plan(EvolutionState.model_validate(state)).get(slot)
+    return None if elite is None else elite.model_dump(mode="json")
+
+
 def evaluation_seed(run_seed: int, generation: int, slot: int) -> int:
     return derive_seed(run_seed, "evaluate", generation, slot) % (2**31)
 
@@ -64,7 +72,8 @@ def evaluation_seed(run_seed: int, generation: int, slot: int) -> int:
 
 def generate_proposal(payload: dict, *, generator=None) -> dict:
     """Run the run's generator for one slot; returns a JSON proposal. Never raises for a
-    bad design: that is a proposal with an error."""
+    bad design: that is a proposal with an error. A slot that re-evaluates a member of Q
+    (the payload's `remeasure`) proposes that design, without the generator."""
     config = RunConfig.model_validate(payload["config"])
     grammar = load_grammar(config.grammar)
     shots = tuple(FewShot.model_validate(f) for f in payload["fewshots"])
@@ -77,16 +86,20 @@ def generate_proposal(payload: dict, *, generator=None) -> dict:
         with_fitness=with_fitness,
         prompt=build_prompt(grammar, shots, with_fitness=with_fitness),
     )
-    if generator is None:
-        from shared.evolution import make_generator
+    elite = payload.get("remeasure")
+    if elite is not None:
+        proposal = Elite.model_validate(elite).as_remeasure(request.slot)
+    else:
+        if generator is None:
+            from shared.evolution import make_generator
 
-        generator = make_generator(config.evolution, grammar=grammar)
-    try:
-        (proposal,) = generator.generate(
-            [request], seed=derive_seed(config.seed, payload["generation"])
-        )
-    except RoboMorphError as exc:
-        proposal = Proposal.failed(request.slot, exc.code, exc.one_line())
+            generator = make_generator(config.evolution, grammar=grammar)
+        try:
+            (proposal,) = generator.generate(
+                [request], seed=derive_seed(config.seed, payload["generation"])
+            )
+        except RoboMorphError as exc:
+            proposal = Proposal.failed(request.slot, exc.code, exc.one_line())
     out = {
         "text": proposal.design_text,
         "reasoning": proposal.reasoning,
@@ -96,6 +109,7 @@ def generate_proposal(payload: dict, *, generator=None) -> dict:
         "error_message": proposal.error_message,
         "repaired": proposal.repaired,
         "first_error": proposal.first_error,
+        "remeasure": elite is not None,
     }
     if proposal.prompt_tokens or proposal.completion_tokens or proposal.cost_usd:
         out["usage"] = {

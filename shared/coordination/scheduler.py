@@ -293,6 +293,7 @@ def generate_payload(s: Session, design_row: int, attempt: int, *, now: datetime
         "slot": row.slot,
         "config": run.config,
         "fewshots": gen.fewshots,
+        "remeasure": engine.remeasure(run.engine_state, run_config(run), row.slot),
     }
 
 
@@ -300,7 +301,8 @@ def record_proposal(
     s: Session, design_row: int, attempt: int, proposal: dict, *, now: datetime, timers: Timers
 ) -> list[Task]:
     """Store a generated proposal: invalid ones are recorded with their error and skipped;
-    valid ones are evaluated (or reuse an earlier evaluation of the same design)."""
+    valid ones are evaluated (or reuse an earlier evaluation of the same design, unless
+    the slot re-measures a member of Q)."""
     row = s.get(DesignRow, design_row, with_for_update=True)
     if row is None or row.attempt != attempt or row.status != DesignStatus.PENDING:
         return []  # a duplicate or stale delivery: one effect only
@@ -323,7 +325,9 @@ def record_proposal(
         return _maybe_advance(s, run, row.generation, now=now)
     row.design_id, row.plan = checked.design_id, checked.plan
     row.topology = _topology_key(proposal.get("topology"))
-    if not config.evolution.reevaluate_duplicates:
+    planned = engine.remeasure(run.engine_state, config, row.slot)
+    remeasure = planned is not None and planned["design_id"] == checked.design_id
+    if not config.evolution.reevaluate_duplicates and not remeasure:
         # The same design evaluated earlier, or being evaluated now (a repeat within the
         # generation): reuse it. A repeat of one in flight gets its fitness (or failure)
         # when that evaluation ends (`_settle_repeats`); the barrier waits for it anyway.

@@ -69,7 +69,21 @@ class EvolutionConfig(BaseModel):
     )
     reevaluate_duplicates: bool = Field(
         default=False,
-        description="Evaluate a design again when it was already evaluated (default: reuse its fitness).",
+        description=(
+            "Evaluate a design again when it was already evaluated (default: reuse its "
+            "fitness); its fitness is then the mean of its draws."
+        ),
+    )
+    elite_draws: int = Field(
+        default=1,
+        ge=1,
+        le=64,
+        description=(
+            "Evaluations a member of Q is scored by (beyond the paper, which uses one): each "
+            "generation, every member of Q with fewer draws is evaluated once more in one of "
+            "the population's slots (at most population - 1 of them), and Q ranks it by the "
+            "mean of its draws, so one lucky draw does not hold a place."
+        ),
     )
     seed: int = Field(
         default=0, ge=0, le=MAX_SEED, description="Seed of the run (initial few-shots, operators)."

@@ -25,6 +25,14 @@ Readings of what Algorithm 1 leaves open, and the choices made here:
 - A design id evaluated before is not evaluated again (its fitness is reused) unless
   `reevaluate_duplicates`; within a generation, a repeated new id is evaluated once.
   Only finite fitnesses are remembered, so a failed design is tried again.
+- A design's fitness is the mean of its finite draws (evaluations). Algorithm 1 draws
+  once; beyond the paper, `elite_draws` = N > 1 spends slots 0, 1, ... of each generation
+  on Q's members with fewer than N draws (best first, at most population - 1 slots; the
+  rest go to the generator), and `reevaluate_duplicates` draws again whenever a design is
+  proposed again. A member of Q whose mean falls is re-ranked within Q, and leaves it only
+  when a better design is offered, as Algorithm 1 replaces Q's worst.
+- Q and the remembered fitnesses are updated when a generation ends, from its draws in
+  slot order, so the result does not depend on the order in which fitnesses arrive.
 - Randomness is counter-based: every slot's seed is derived from (run seed,
   generation, slot), so a run replays exactly whatever the batching or arrival order.
 - Few-shots per `few_shot_mode`: `evolve` Q's designs (best first), `fixed` the initial
@@ -56,6 +64,7 @@ from shared.evolution.config import EvolutionConfig
 from shared.evolution.metrics import GenerationStats, generation_stats
 from shared.evolution.prompts import FewShot, build_prompt
 from shared.evolution.records import (
+    EVALUATED_SOURCES,
     Candidate,
     DesignRecord,
     Elite,
@@ -83,7 +92,8 @@ class EvolutionState(BaseModel):
 
     `generation` is the generation being run (1-based; `generations + 1` once done).
     `phase` says which call comes next. `q` is Q, best first. `evaluated` maps each
-    design id evaluated so far to its fitness. `current` is the generation in progress,
+    design id evaluated so far to its fitness, the mean of its `draws[id]` finite
+    evaluations (an id missing from `draws` has one). `current` is the generation in progress,
     `last` the one finished most recently. Totals count every LLM call of the run."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -95,6 +105,7 @@ class EvolutionState(BaseModel):
     initial_fewshots: tuple[FewShot, ...] = ()
     fewshots: tuple[FewShot, ...] = ()
     evaluated: dict[str, float] = {}
+    draws: dict[str, int] = {}
     history: tuple[GenerationStats, ...] = ()
     current: GenerationRecord | None = None
     last: GenerationRecord | None = None
@@ -162,6 +173,7 @@ class Evolution:
         self._expect(state, "ask")
         with_fitness = self.config.fitness_in_prompt
         prompt = build_prompt(self.grammar, state.fewshots, with_fitness=with_fitness)
+        remeasure = self.remeasure_plan(state)
         requests = [
             GenerationRequest(
                 generation=state.generation,
@@ -170,19 +182,28 @@ class Evolution:
                 fewshots=state.fewshots,
                 with_fitness=with_fitness,
                 prompt=prompt,
+                remeasure=remeasure.get(slot),
             )
             for slot in range(self.config.population)
         ]
         current = GenerationRecord(generation=state.generation, prompt=prompt)
         return state.model_copy(update={"phase": "proposals", "current": current}), requests
 
+    def remeasure_plan(self, state: EvolutionState) -> dict[int, Elite]:
+        """The slots of the coming generation that re-evaluate a member of Q (`elite_draws`),
+        and which: Q's members with fewer draws than asked, best first, in slots 0, 1, ..."""
+        wanted = self.config.elite_draws
+        due = [e for e in state.q if e.draws < wanted][: self.config.population - 1]
+        return dict(enumerate(due))
+
     def tell_proposals(
         self, state: EvolutionState, proposals: Sequence[Proposal]
     ) -> tuple[EvolutionState, list[Candidate]]:
         """Check every proposal (parse, validate, design id). Invalid ones are recorded
         with their error and skipped; the valid ones come back as candidates, those to
-        evaluate marked `evaluate`, reused ones carrying their stored fitness. When
-        nothing needs evaluating the generation ends here."""
+        evaluate marked `evaluate`, reused ones carrying their stored fitness. A slot that
+        `ask` gave to a member of Q and that came back with that design is a `remeasure`.
+        When nothing needs evaluating the generation ends here."""
         self._expect(state, "proposals")
         assert state.current is not None
         slots = sorted(p.slot for p in proposals)
@@ -196,18 +217,24 @@ class Evolution:
         candidates: list[Candidate] = []
         new_ids: dict[str, int] = {}
         q = state.q
+        remeasure = self.remeasure_plan(state)
         for proposal in sorted(proposals, key=lambda p: p.slot):
             record, design = self._judge(state.current, proposal)
             if record.valid:
                 assert (
                     design is not None and record.design_id is not None and record.plan is not None
                 )
-                if not self.config.reevaluate_duplicates and record.design_id in state.evaluated:
+                planned = remeasure.get(record.slot)
+                if planned is not None and planned.design_id == record.design_id:
+                    record = record.model_copy(update={"source": "remeasure"})
+                elif not self.config.reevaluate_duplicates and record.design_id in state.evaluated:
                     fitness = state.evaluated[record.design_id]
                     record = record.model_copy(
                         update={"source": "reused", "fitness": fitness, "told": True}
                     )
-                    q = _admit(q, self._elite(record), self.config.k)
+                    draws = state.draws.get(record.design_id, 1)
+                    elite = self._elite(record).model_copy(update={"draws": draws})
+                    q = _admit(q, elite, self.config.k)
                 elif not self.config.reevaluate_duplicates and record.design_id in new_ids:
                     record = record.model_copy(update={"source": "duplicate"})
                 else:
@@ -251,19 +278,18 @@ class Evolution:
     ) -> EvolutionState:
         """Take fitnesses by slot (None or NaN: the evaluation failed). May be called
         several times per generation; the generation ends when every candidate marked
-        `evaluate` has been told."""
+        `evaluate` has been told, and only then do Q and the remembered fitnesses take
+        its draws."""
         self._expect(state, "fitness")
         assert state.current is not None
         records = list(state.current.records)
-        evaluated = dict(state.evaluated)
-        q = state.q
         for slot, value in sorted(results.items()):
             if not 0 <= slot < len(records):
                 raise EvolutionError(
                     f"no slot {slot} in generation {state.generation}", code="unknown_slot"
                 )
             record = records[slot]
-            if not (record.valid and record.source == "new"):
+            if not (record.valid and record.source in EVALUATED_SOURCES):
                 raise EvolutionError(
                     f"slot {slot} of generation {state.generation} is not to be evaluated "
                     f"({'invalid' if not record.valid else record.source})",
@@ -278,12 +304,8 @@ class Evolution:
                 )
                 if same and not other.told:
                     records[i] = other.model_copy(update={"fitness": fitness, "told": True})
-            if fitness is not None:
-                assert record.design_id is not None
-                evaluated[record.design_id] = fitness
-                q = _admit(q, self._elite(records[slot]), self.config.k)
         current = state.current.model_copy(update={"records": tuple(records)})
-        state = state.model_copy(update={"current": current, "evaluated": evaluated, "q": q})
+        state = state.model_copy(update={"current": current})
         if not current.pending:
             state = self._finish(state)
         return state
@@ -381,6 +403,30 @@ class Evolution:
             slot=record.slot,
         )
 
+    def _take_draws(self, state: EvolutionState) -> EvolutionState:
+        """Q and the remembered fitnesses after the current generation's draws (its
+        evaluated records with a fitness), in slot order: each draw moves its design's
+        mean; a member of Q is re-ranked with its new mean, any other design is offered."""
+        assert state.current is not None
+        evaluated, draws, q = dict(state.evaluated), dict(state.draws), state.q
+        for record in state.current.records:
+            if record.source not in EVALUATED_SOURCES or record.fitness is None:
+                continue
+            assert record.design_id is not None
+            key = record.design_id
+            n = draws.get(key, 1) if key in evaluated else 0
+            mean = record.fitness if n == 0 else (evaluated[key] * n + record.fitness) / (n + 1)
+            evaluated[key], draws[key] = mean, n + 1
+            held = next((e for e in q if e.design_id == key), None)
+            if held is None:
+                elite = self._elite(record).model_copy(update={"fitness": mean, "draws": n + 1})
+                q = _admit(q, elite, self.config.k)
+            else:
+                moved = held.model_copy(update={"fitness": mean, "draws": n + 1})
+                rest = [e for e in q if e.design_id != key]
+                q = tuple(sorted([*rest, moved], key=Elite.rank_key, reverse=True))
+        return state.model_copy(update={"evaluated": evaluated, "draws": draws, "q": q})
+
     def _fewshots(self, state: EvolutionState) -> tuple[FewShot, ...]:
         mode = self.config.few_shot_mode
         if mode == "zero_shot":
@@ -391,6 +437,7 @@ class Evolution:
         return elites + state.initial_fewshots[: self.config.k - len(elites)]
 
     def _finish(self, state: EvolutionState) -> EvolutionState:
+        state = self._take_draws(state)
         assert state.current is not None
         stats = generation_stats(state.current, state.best_fitness)
         following = state.generation + 1

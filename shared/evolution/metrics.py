@@ -32,7 +32,7 @@ from collections.abc import Sequence
 from pydantic import BaseModel, ConfigDict
 
 from shared.design import BodyPlan, Leg
-from shared.evolution.records import GenerationRecord
+from shared.evolution.records import EVALUATED_SOURCES, GenerationRecord
 
 _FROZEN = ConfigDict(frozen=True, extra="forbid")
 
@@ -61,8 +61,9 @@ class Diversity(BaseModel):
 class GenerationStats(BaseModel):
     """One generation's summary. `max_fitness`/`mean_fitness` are over this generation's
     valid designs with a fitness (reused ones included); `best_fitness` is Q's best so
-    far, the paper's monotone curve. `evaluated` counts new evaluations told, `failed`
-    those that came back without a fitness."""
+    far, the paper's curve (monotone unless members of Q are drawn again). `evaluated`
+    counts evaluations told (of new designs, and `remeasured` of them of Q's members
+    drawn again), `failed` those that came back without a fitness."""
 
     model_config = _FROZEN
 
@@ -84,6 +85,7 @@ class GenerationStats(BaseModel):
     completion_tokens: int
     cost_usd: float
     unpriced_calls: int = 0
+    remeasured: int = 0
 
 
 # --- distance between body plans ----------------------------------------------------
@@ -197,10 +199,11 @@ def generation_stats(record: GenerationRecord, best_fitness: float | None) -> Ge
         proposals=len(record.records),
         valid=len(valid),
         invalid=len(record.records) - len(valid),
-        evaluated=sum(1 for r in valid if r.source == "new" and r.told),
+        evaluated=sum(1 for r in valid if r.source in EVALUATED_SOURCES and r.told),
         reused=sum(1 for r in valid if r.source == "reused"),
         duplicates=sum(1 for r in valid if r.source == "duplicate"),
-        failed=sum(1 for r in valid if r.source == "new" and r.failed),
+        failed=sum(1 for r in valid if r.source in EVALUATED_SOURCES and r.failed),
+        remeasured=sum(1 for r in valid if r.source == "remeasure" and r.told),
         repaired=sum(1 for r in valid if r.repaired),
         max_fitness=max(fitness) if fitness else None,
         mean_fitness=math.fsum(fitness) / len(fitness) if fitness else None,

@@ -21,7 +21,8 @@ from shared.evolution.prompts import FewShot, Prompt
 
 _FROZEN = ConfigDict(frozen=True, extra="forbid")
 
-Source = Literal["new", "reused", "duplicate"]
+Source = Literal["new", "reused", "duplicate", "remeasure"]
+EVALUATED_SOURCES = ("new", "remeasure")  # the records that get an evaluation of their own
 
 
 class EvolutionError(RoboMorphError):
@@ -32,7 +33,9 @@ class EvolutionError(RoboMorphError):
 
 class Elite(BaseModel):
     """One entry of Q, the K best designs so far: (fitness, design, reason) of Algorithm 1,
-    plus the design id and where the design was first told."""
+    plus the design id and where the design was first told. `fitness` is the mean of the
+    design's `draws` finite evaluations (one, unless `elite_draws` or
+    `reevaluate_duplicates` measured it again)."""
 
     model_config = _FROZEN
 
@@ -42,6 +45,7 @@ class Elite(BaseModel):
     design_id: str
     generation: int
     slot: int
+    draws: int = 1
 
     def rank_key(self) -> tuple[float, int, int]:
         """Larger is better: higher fitness, then the older design (Algorithm 1 replaces
@@ -56,10 +60,21 @@ class Elite(BaseModel):
             design_id=self.design_id,
         )
 
+    def as_remeasure(self, slot: int) -> Proposal:
+        """The proposal of a slot that re-evaluates this member of Q (no generator call)."""
+        return Proposal(
+            slot=slot,
+            design_text=self.design_text,
+            reasoning=f"Re-measured: evaluation {self.draws + 1} of Q's member {self.design_id} "
+            f"(so far {self.fitness:.6g}, the mean of {self.draws}). {self.reasoning}".rstrip(),
+        )
+
 
 class GenerationRequest(BaseModel):
     """Ask for one design: slot `slot` of generation `generation`. `seed` is this slot's
-    own seed, so a generator's output does not depend on how requests are batched."""
+    own seed, so a generator's output does not depend on how requests are batched.
+    `remeasure` is set on a slot that re-evaluates a member of Q instead (`elite_draws`):
+    its proposal is `remeasure.as_remeasure(slot)`, and no generator sees the request."""
 
     model_config = _FROZEN
 
@@ -69,6 +84,7 @@ class GenerationRequest(BaseModel):
     fewshots: tuple[FewShot, ...]
     with_fitness: bool
     prompt: Prompt
+    remeasure: Elite | None = None
 
 
 class Proposal(BaseModel):
@@ -102,7 +118,9 @@ class DesignRecord(BaseModel):
 
     `source`: `new` (to evaluate), `reused` (its id was evaluated in an earlier
     generation; fitness copied), `duplicate` (same id as an earlier slot of this
-    generation; fitness copied when that one is told); None when invalid. `fitness` is
+    generation; fitness copied when that one is told), `remeasure` (a member of Q
+    evaluated again, `elite_draws`; `fitness` is this draw, Q keeps the mean); None when
+    invalid. `fitness` is
     None until told, and stays None when the evaluation failed (`failed`). A valid
     record's `design_text` is the canonical text and `plan` its body plan; an invalid
     one keeps the text as proposed."""
@@ -147,13 +165,16 @@ class GenerationRecord(BaseModel):
     @property
     def pending(self) -> tuple[int, ...]:
         """Slots still waiting for a fitness."""
-        return tuple(r.slot for r in self.records if r.valid and r.source == "new" and not r.told)
+        return tuple(
+            r.slot for r in self.records if r.valid and r.source in EVALUATED_SOURCES and not r.told
+        )
 
 
 @dataclass(frozen=True)
 class Candidate:
-    """A valid design of the current generation. Evaluate it when `evaluate` is True;
-    otherwise its fitness is (or will be) copied: `reused` carries it already."""
+    """A valid design of the current generation. Evaluate it when `evaluate` is True (a
+    new design or a member of Q drawn again); otherwise its fitness is (or will be)
+    copied: `reused` carries it already."""
 
     slot: int
     design_id: str
@@ -166,7 +187,7 @@ class Candidate:
 
     @property
     def evaluate(self) -> bool:
-        return self.source == "new"
+        return self.source in EVALUATED_SOURCES
 
 
 def clean_fitness(value: object) -> float | None:

@@ -66,7 +66,11 @@ def run_evolution(
     try:
         while not state.done:
             state, requests = evolution.ask(state)
-            proposals = generator.generate(requests, seed=derive_seed(state.seed, state.generation))
+            asked = [r for r in requests if r.remeasure is None]
+            proposals = [r.remeasure.as_remeasure(r.slot) for r in requests if r.remeasure]
+            if asked:
+                seed = derive_seed(state.seed, state.generation)
+                proposals += generator.generate(asked, seed=seed)
             state, candidates = evolution.tell_proposals(state, proposals)
             todo = [c for c in candidates if c.evaluate]
             if todo:

@@ -378,3 +378,25 @@ def test_recheck_ranking_puts_failed_designs_last_and_names_the_winners_place():
     text = ranking_text(ranked, 2)
     assert "the search's best is rank 3 by the mean: 0.4000 in the search, 0.1000" in text
     assert "failed" in text.splitlines()[-2] and "ref.design" in text
+
+
+def test_run_with_elite_draws_evaluates_the_best_again_and_reports_the_mean(tmp_path):
+    db = tmp_path / "draws.db"
+    out = robomorph("run", "--terrain", "flat", "--generations", "2", "--population", "2",
+                    "--k", "1", "--elite-draws", "2", "--db", str(db))  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    rows, config = _evaluations(f"sqlite:///{db}")
+    assert config["evolution"]["elite_draws"] == 2
+    first = [r for r in rows if r.generation == 1]
+    again = [r for r in rows if r.generation == 2 and r.slot == 0]
+    best_of_first = max(first, key=lambda r: r.fitness)
+    assert len(again) == 1 and again[0].design_id == best_of_first.design_id
+    draws = [r.fitness for r in rows if r.design_id == best_of_first.design_id]
+    assert len(draws) == 2  # an evaluation of its own, on its slot's seed
+    mean = (draws[0] + draws[1]) / 2
+    new = [r.fitness for r in rows if r.generation == 2 and r.slot == 1 and r.fitness is not None]
+    if new and new[0] > mean:  # generation 2's new design beat the mean: Q holds that one
+        assert f"best fitness {new[0]} ".encode() in out.stdout
+    else:  # the best is ranked by its mean, and the summary says so
+        assert f"best fitness {mean} ".encode() in out.stdout
+        assert b"its fitness is the mean of 2 evaluations" in out.stdout

@@ -655,3 +655,33 @@ def test_concurrent_dispatches_never_count_one_free_slot_twice(pg_sessions, cloc
     # the next dispatch (a heartbeat, the sweeper) sends the other once the slot is free
     evaluate(sessions, clock, a[0])
     assert len(_dispatched(sessions, "w1")) == 1
+
+
+def test_elite_draws_evaluate_qs_members_again_and_rank_them_by_the_mean(sessions, clock):
+    add_worker(sessions, clock)
+    run_id, tasks = start(sessions, clock, config(population=4, generations=3, k=2, elite_draws=2))
+    drive(sessions, clock, tasks)
+    with sessions() as s:
+        run = s.get(Run, run_id)
+        assert run.status == "completed"
+        rows = s.scalars(
+            select(DesignRow)
+            .where(DesignRow.run_id == run_id)
+            .order_by(DesignRow.generation, DesignRow.slot)
+        ).all()
+        draws: dict[str, list[float]] = {}
+        for row in rows:
+            if row.status == "evaluated":
+                draws.setdefault(row.design_id, []).append(row.fitness)
+        remeasures = [r for r in rows if r.reasoning and r.reasoning.startswith("Re-measured")]
+        assert remeasures and all(r.generation > 1 and r.slot < 2 for r in remeasures)
+        for row in remeasures:  # a second evaluation of its own, not a reuse
+            assert row.status == "evaluated" and len(draws[row.design_id]) == 2
+            (ev,) = s.scalars(select(Evaluation).where(Evaluation.design_row == row.id)).all()
+            assert ev.status == "done"
+        assert max(len(d) for d in draws.values()) == 2
+        best = s.get(DesignRow, run.best_design)
+        mine = draws[best.design_id]
+        assert run.best_fitness == pytest.approx(sum(mine) / len(mine))
+        stats = [g.stats for g in s.scalars(select(Generation).where(Generation.run_id == run_id))]
+        assert sum(st["remeasured"] for st in stats) == len(remeasures)

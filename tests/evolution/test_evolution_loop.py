@@ -25,11 +25,14 @@ from tests.evolution.support import CountingEvaluator, PoolGenerator, plan_fitne
 
 
 def drive(evolution, generator, evaluate, state=None):
-    """Run generations by hand, yielding the state after each."""
+    """Run generations by hand, yielding the state after each. Slots that re-measure a
+    member of Q are answered here, as `run_evolution` does."""
     state = state or evolution.init()
     while not state.done:
         state, requests = evolution.ask(state)
-        proposals = generator.generate(requests, seed=state.generation)
+        proposals = [r.remeasure.as_remeasure(r.slot) for r in requests if r.remeasure]
+        asked = [r for r in requests if r.remeasure is None]
+        proposals += generator.generate(asked, seed=state.generation)
         state, candidates = evolution.tell_proposals(state, proposals)
         todo = [c for c in candidates if c.evaluate]
         if todo:
@@ -394,3 +397,139 @@ def test_q_update_is_top_k_distinct_whatever_the_arrival_order(k, told, rng):
             if e.design_id not in best or e.rank_key() > best[e.design_id].rank_key():
                 best[e.design_id] = e
         assert list(q) == sorted(best.values(), key=Elite.rank_key, reverse=True)[:k]
+
+
+# -- drawing a design more than once (elite_draws, reevaluate_duplicates) ---------------
+
+
+class NoisyEvaluator:
+    """Each evaluation of a design is another draw: plan fitness plus a jitter that
+    depends on how many times that design was drawn before, so draws of one design differ."""
+
+    def __init__(self) -> None:
+        self.draws: dict[str, list[float]] = {}
+
+    def __call__(self, candidates):
+        out = []
+        for c in candidates:
+            base = plan_fitness(c.plan)
+            seen = self.draws.setdefault(c.design_id, [])
+            value = (
+                base
+                if math.isnan(base)
+                else base + 0.3 * math.sin(7 * len(seen) + len(c.design_id))
+            )
+            if not math.isnan(value):
+                seen.append(value)
+            out.append(value)
+        return out
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [{"elite_draws": 3}, {"reevaluate_duplicates": True}],
+    ids=["elite_draws", "reevaluate"],
+)
+def test_a_design_drawn_again_is_ranked_by_the_mean_of_its_draws(grammar, pool, overrides):
+    evaluate = NoisyEvaluator()
+    generator = PoolGenerator(healthy(pool, 5))
+    result = run_evolution(config(population=6, generations=5, **overrides), generator, evaluate)
+    assert all(r.remeasure is None for r in generator.requests)  # the generator never sees them
+    state = result.state
+    for key, draws in evaluate.draws.items():
+        assert state.draws[key] == len(draws)
+        assert state.evaluated[key] == pytest.approx(sum(draws) / len(draws))
+    assert any(len(d) > 1 for d in evaluate.draws.values())
+    for elite in state.q:
+        draws = evaluate.draws[elite.design_id]
+        assert elite.draws == len(draws) and elite.fitness == pytest.approx(sum(draws) / len(draws))
+    assert [e.fitness for e in state.q] == sorted((e.fitness for e in state.q), reverse=True)
+    if "elite_draws" in overrides:
+        assert max(len(d) for d in evaluate.draws.values()) <= 3
+        assert sum(s.remeasured for s in result.history) > 0
+
+
+def test_elite_draws_spend_the_first_slots_on_qs_members(grammar, pool):
+    evolution = Evolution(config(population=6, generations=4, k=3, elite_draws=2), grammar)
+    generator = PoolGenerator(healthy(pool, 6))
+    previous = evolution.init()
+    for state in drive(evolution, generator, NoisyEvaluator(), previous):
+        due = [e for e in previous.q if e.draws < 2]
+        records = state.last.records
+        assert [r.design_id for r in records[: len(due)]] == [e.design_id for e in due]
+        assert all(r.source == "remeasure" and r.told for r in records[: len(due)])
+        assert "remeasure" not in {r.source for r in records[len(due) :]}
+        assert state.history[-1].remeasured == len(due)
+        asked = [r for r in generator.requests if r.generation == state.last.generation]
+        assert [r.slot for r in asked] == list(range(len(due), 6))  # the rest: generator's
+        previous = state
+    assert any(e.draws == 2 for e in previous.q)
+
+
+def test_one_lucky_draw_no_longer_holds_a_place_in_q(grammar, pool):
+    designs = healthy(pool, 4)
+    lucky = designs[0].id
+
+    def evaluate(candidates):
+        out = []
+        for c in candidates:
+            if c.design_id == lucky:
+                out.append(1.0 if c.source == "new" else -1.0)  # a fast first episode, then not
+            else:
+                out.append(0.5)
+        return out
+
+    def final_q(**overrides):
+        generator = PoolGenerator(designs)
+        result = run_evolution(
+            config(population=8, generations=3, k=2, **overrides), generator, evaluate
+        )
+        assert lucky in {r.design_id for r in result.generations[0].records}
+        return result.state
+
+    one_draw = final_q()
+    assert one_draw.q[0].design_id == lucky and one_draw.q[0].fitness == 1.0  # the paper's Q
+    two_draws = final_q(elite_draws=2)
+    assert lucky not in {e.design_id for e in two_draws.q}
+    assert two_draws.evaluated[lucky] == 0.0 and two_draws.draws[lucky] == 2
+    assert [e.fitness for e in two_draws.q] == [0.5, 0.5]
+
+
+def test_draws_do_not_depend_on_the_order_fitnesses_arrive(grammar, pool):
+    def run(order):
+        evolution = Evolution(config(population=6, generations=4, elite_draws=3), grammar)
+        generator, evaluate = PoolGenerator(healthy(pool, 6)), NoisyEvaluator()
+        state = evolution.init()
+        while not state.done:
+            state, requests = evolution.ask(state)
+            proposals = [r.remeasure.as_remeasure(r.slot) for r in requests if r.remeasure]
+            proposals += generator.generate([r for r in requests if not r.remeasure], seed=0)
+            state, candidates = evolution.tell_proposals(state, proposals)
+            todo = [c for c in candidates if c.evaluate]
+            values = dict(zip((c.slot for c in todo), evaluate(todo), strict=True))
+            for c in order(todo):
+                state = evolution.tell_fitness(state, {c.slot: values[c.slot]})
+        return state
+
+    forwards, backwards = run(lambda todo: todo), run(lambda todo: list(reversed(todo)))
+    assert forwards.q == backwards.q and forwards.evaluated == backwards.evaluated
+    assert forwards.history == backwards.history
+
+
+def test_a_state_stored_before_draws_were_counted_reads_as_one_draw_each(grammar, pool, evaluator):
+    evolution = Evolution(config(population=6, generations=3, elite_draws=2), grammar)
+    generator = PoolGenerator(healthy(pool, 6))
+    first = next(drive(evolution, generator, evaluator))
+    old = first.model_dump(mode="json")
+    del old["draws"]
+    for elite in old["q"]:
+        del elite["draws"]
+    restored = EvolutionState.model_validate(old)
+    assert restored.draws == {} and restored.q == first.q  # Q's members: one draw each
+    assert evolution.remeasure_plan(restored) == evolution.remeasure_plan(first)
+    ends = [
+        list(drive(evolution, PoolGenerator(healthy(pool, 6)), CountingEvaluator(), state))[-1]
+        for state in (first, restored)
+    ]
+    assert ends[0].q == ends[1].q and ends[0].evaluated == ends[1].evaluated
+    assert ends[0].history == ends[1].history
