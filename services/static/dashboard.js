@@ -815,8 +815,8 @@
     s.stats.update(statRows, (rows) =>
       rows.length
         ? table(
-            ["gen", "proposals", "valid", "invalid", "evaluated", "reused", "failed", "max", "mean", "median", "best so far"],
-            rows.map(([n, st]) => [String(n), String(st.proposals ?? "–"), String(st.valid ?? "–"), String(st.invalid ?? "–"), String(st.evaluated ?? "–"), String(st.reused ?? "–"), String(st.failed ?? "–"), fmt.num(st.max_fitness), fmt.num(st.mean_fitness), fmt.num(st.median_fitness), fmt.num(st.best_fitness)]),
+            ["gen", "proposals", "valid", "invalid", "evaluated", "of them re-measured", "reused", "failed", "max", "mean", "median", "best so far"],
+            rows.map(([n, st]) => [String(n), String(st.proposals ?? "–"), String(st.valid ?? "–"), String(st.invalid ?? "–"), String(st.evaluated ?? "–"), String(st.remeasured ?? 0), String(st.reused ?? "–"), String(st.failed ?? "–"), fmt.num(st.max_fitness), fmt.num(st.mean_fitness), fmt.num(st.median_fitness), fmt.num(st.best_fitness)]),
           )
         : el("p", { class: "muted empty", text: "Statistics appear when a generation finishes." }),
     );

@@ -131,6 +131,9 @@ def test_run_page_follows_a_run_and_stops_polling_when_it_completes(
     assert page.locator("#run-best a").get_attribute("href") == f"/designs/{best_row}"
     assert page.locator("#fitness-svg circle").count() == 6
     assert page.locator("#generation-stats tbody tr").count() == 2
+    headers = page.locator("#generation-stats thead th").all_inner_texts()
+    assert headers[4:6] == ["evaluated", "of them re-measured"]  # none here: elite_draws is 1
+    assert page.locator("#generation-stats tbody tr").first.locator("td").nth(5).inner_text() == "0"
     assert "3 / 3 designs done" in page.locator(".gen-row[data-generation='2']").inner_text()
     assert "polling stopped" in page.locator("#poll-status").inner_text()
     stopped_at = time.monotonic()
