@@ -51,9 +51,10 @@ class RunProgress:
                 self._advance()
             elif e.kind == "generation":
                 self._progress.advance(self._gens)
-                if self._quiet:
+                if self._quiet:  # the run's best (Q's, a mean where designs were drawn again)
+                    best = e.data.get("best_fitness", self._best)
                     print(
-                        f"generation {e.data['generation']} done; best so far {self._best}",
+                        f"generation {e.data['generation']} done; best so far {best}",
                         file=sys.stderr,
                         flush=True,
                     )

@@ -234,10 +234,10 @@ class EmbeddedRunner:
             lambda s: (
                 scheduler.get_run(s, run_id).current_generation,
                 scheduler.get_run(s, run_id).status,
+                scheduler.get_run(s, run_id).best_fitness,
             )
         )
         if after[0] != before or after[1] in RunStatus.TERMINAL:
-            self._on_event(
-                EmbeddedEvent("generation", run_id, {"generation": before, "status": after[1]})
-            )
+            done = {"generation": before, "status": after[1], "best_fitness": after[2]}
+            self._on_event(EmbeddedEvent("generation", run_id, done))
         return tasks

@@ -63,6 +63,13 @@ def remeasure(state: dict, config: RunConfig, slot: int) -> dict | None:
     return None if elite is None else elite.model_dump(mode="json")
 
 
+def remembered_fitness(state: dict, design_id: str) -> float | None:
+    """The fitness the engine keeps for a design evaluated at an earlier barrier: the mean
+    of its evaluations (one, unless it was drawn again); None if it has none."""
+    value = (state.get("evaluated") or {}).get(design_id)
+    return None if value is None else float(value)
+
+
 def evaluation_seed(run_seed: int, generation: int, slot: int) -> int:
     return derive_seed(run_seed, "evaluate", generation, slot) % (2**31)
 

@@ -343,7 +343,10 @@ def record_proposal(
         ).first()
         if earlier is not None:
             row.status = DesignStatus.REUSED
-            row.fitness = earlier.fitness
+            # the engine's fitness for it (a mean, where it was drawn again), as the engine
+            # will tell this record at the barrier; a repeat of one in flight has none yet
+            remembered = engine.remembered_fitness(run.engine_state, checked.design_id)
+            row.fitness = earlier.fitness if remembered is None else remembered
             row.reused_from = earlier.id
             return _maybe_advance(s, run, row.generation, now=now)
     row.status = DesignStatus.EVALUATING

@@ -685,3 +685,57 @@ def test_elite_draws_evaluate_qs_members_again_and_rank_them_by_the_mean(session
         assert run.best_fitness == pytest.approx(sum(mine) / len(mine))
         stats = [g.stats for g in s.scalars(select(Generation).where(Generation.run_id == run_id))]
         assert sum(st["remeasured"] for st in stats) == len(remeasures)
+
+
+def test_a_design_proposed_again_reuses_the_mean_of_its_draws(sessions, clock):
+    """Generation 2 draws the best design again (slot 0) while the generator proposes it
+    too (slot 1, reused); in generation 3 it has its two draws and both slots propose it:
+    reused, with the mean the engine ranks it by, not its first draw."""
+    add_worker(sessions, clock)
+    run_id, tasks = start(sessions, clock, config(population=2, generations=3, k=1, elite_draws=2))
+
+    def finish(evaluations):
+        out = []
+        for t in evaluations:
+            out += evaluate(sessions, clock, t)
+        return [t for t in out if isinstance(t, scheduler.GenerateTask)]
+
+    evals = []
+    for t in tasks:
+        evals += [x for x in generate(sessions, clock, t) if isinstance(x, scheduler.EvaluateTask)]
+    gen2 = finish(evals)
+    assert len(gen2) == 2
+    payload = tx(sessions, lambda s: scheduler.generate_payload(s, gen2[0].design_row, 1, now=clock()))  # fmt: skip
+    assert payload["remeasure"] is not None
+    again = generate_proposal(payload)
+    assert again["remeasure"] and again["reasoning"].startswith("Re-measured")
+
+    def propose(rows, proposal):
+        out = []
+        for t in rows:
+            tx(sessions, lambda s, t=t: scheduler.generate_payload(s, t.design_row, 1, now=clock()))
+            out += tx(sessions, lambda s, t=t: scheduler.record_proposal(
+                s, t.design_row, 1, dict(proposal), now=clock(), timers=TIMERS))  # fmt: skip
+        return out
+
+    evals = [t for t in propose(gen2, again) if isinstance(t, scheduler.EvaluateTask)]
+    assert len(evals) == 1  # slot 0 draws again; slot 1 reuses the stored fitness
+    gen3 = finish(evals)
+    propose(gen3, again)  # two draws already: both slots reuse, the run ends
+    with sessions() as s:
+        run = s.get(Run, run_id)
+        assert run.status == "completed"
+        rows = s.scalars(
+            select(DesignRow)
+            .where(DesignRow.run_id == run_id)
+            .order_by(DesignRow.generation, DesignRow.slot)
+        ).all()
+        key = rows[2].design_id
+        draws = [r.fitness for r in rows if r.design_id == key and r.status == "evaluated"]
+        assert len(draws) == 2 and draws[0] != draws[1]
+        assert [(r.generation, r.status) for r in rows if r.design_id == key][1:] == [
+            (2, "evaluated"), (2, "reused"), (3, "reused"), (3, "reused")
+        ]  # fmt: skip
+        assert rows[3].fitness == draws[0]  # before generation 2's draw: the one it had
+        mean = (draws[0] + draws[1]) / 2
+        assert rows[4].fitness == rows[5].fitness == mean == run.best_fitness
