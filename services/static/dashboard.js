@@ -766,14 +766,23 @@
       });
     }
 
-    // top designs
-    const seen = new Set();
-    const top = all
-      .filter((d) => isNum(d.fitness) && d.status === "evaluated")
-      .sort((a, b) => b.fitness - a.fitness || a.id - b.id)
-      .filter((d) => (d.design_id && seen.has(d.design_id) ? false : (seen.add(d.design_id), true)))
-      .slice(0, 8)
-      .map((d) => ({ id: d.id, g: d.generation, slot: d.slot, f: d.fitness, pic: d.has_picture, summary: d.plan && d.plan.summary, design_id: d.design_id }));
+    // top designs: one card per design id, at the mean of its evaluations (more than one
+    // where the run drew it again: elite_draws, reevaluate_duplicates), on its first row
+    const draws = new Map();
+    for (const d of all) {
+      if (!isNum(d.fitness) || d.status !== "evaluated") continue;
+      const key = d.design_id || `row ${d.id}`;
+      if (draws.has(key)) draws.get(key).push(d);
+      else draws.set(key, [d]);
+    }
+    const top = [...draws.values()]
+      .map((rows) => {
+        const d = rows.reduce((a, b) => (b.id < a.id ? b : a));
+        const f = rows.reduce((sum, r) => sum + r.fitness, 0) / rows.length;
+        return { id: d.id, g: d.generation, slot: d.slot, f, n: rows.length, pic: d.has_picture, summary: d.plan && d.plan.summary, design_id: d.design_id };
+      })
+      .sort((a, b) => b.f - a.f || a.id - b.id)
+      .slice(0, 8);
     s.top.update(top, (list) =>
       list.length
         ? el(
@@ -784,7 +793,7 @@
                 "a",
                 { class: "design-card", href: designHref(d.id), "data-row": d.id },
                 d.pic ? el("img", { src: `/v1/designs/${d.id}/picture.png`, alt: `design ${d.id}`, loading: "lazy", width: 240, height: 180 }) : el("div", { class: "no-picture", text: "no picture" }),
-                el("div", { class: "card-body" }, el("strong", { text: `#${i + 1} · fitness ${fmt.num(d.f)}` }), el("span", { class: "muted", text: `generation ${d.g} · slot ${d.slot}` }), el("span", { class: "summary", text: d.summary || d.design_id || "" })),
+                el("div", { class: "card-body" }, el("strong", { text: `#${i + 1} · fitness ${fmt.num(d.f)}${d.n > 1 ? ` (mean of ${d.n})` : ""}` }), el("span", { class: "muted", text: `generation ${d.g} · slot ${d.slot}` }), el("span", { class: "summary", text: d.summary || d.design_id || "" })),
               ),
             ),
           )

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from shared.errors import RoboMorphError
@@ -441,27 +441,47 @@ TOP_COLUMNS = (
 )  # fmt: skip
 
 
+def _rank(d: DesignRecord) -> tuple[float, int, int]:
+    """Best first: higher fitness, then the earlier generation and row."""
+    return (-(d.fitness or 0.0), d.generation, d.row_id)
+
+
 def top_designs(
     runs: Sequence[RunRecord], designs: Sequence[DesignRecord], top: int = 5
 ) -> list[TopDesign]:
     """Per terrain, the `top` distinct designs (by design id) by fitness; a design met
-    several times (reused, or in several runs) counts once, at its highest fitness."""
+    several times (reused, or in several runs) counts once, at its highest fitness. In a
+    run that evaluated a design more than once (`elite_draws`, `reevaluate_duplicates`)
+    its fitness there is the mean of those evaluations, shown on its first evaluated row."""
     by_id = {r.id: r for r in runs}
     out: list[TopDesign] = []
     for terrain, members in by_terrain(runs).items():
         ids = {r.id for r in members}
         rows = [d for d in designs if d.run_id in ids and d.fitness is not None and d.design_id]
-        best: dict[str, DesignRecord] = {}
+        groups: dict[tuple[str, str], list[DesignRecord]] = {}
         count: dict[str, int] = {}
+        for d in rows:
+            groups.setdefault((d.run_id, d.design_id or ""), []).append(d)
+            count[d.design_id or ""] = count.get(d.design_id or "", 0) + 1
+        per_run = []
+        for group in groups.values():
+            draws = sorted(
+                (d for d in group if d.status == "evaluated"),
+                key=lambda d: (d.generation, d.row_id),
+            )
+            if len(draws) > 1:
+                mean = math.fsum(d.fitness for d in draws) / len(draws)  # type: ignore[misc]
+                per_run.append(replace(draws[0], fitness=mean))
+            else:
+                per_run.append(min(group, key=_rank))
+        best: dict[str, DesignRecord] = {}
+        for d in sorted(per_run, key=_rank):
+            best.setdefault(d.design_id or "", d)
         picture: dict[str, int] = {}
-        for d in sorted(rows, key=lambda d: (-d.fitness, d.generation, d.row_id)):  # type: ignore[operator]
-            key = d.design_id or ""
-            best.setdefault(key, d)
-            count[key] = count.get(key, 0) + 1
         for d in designs:
             if d.run_id in ids and d.has_picture and d.design_id in best:
                 picture.setdefault(d.design_id, d.row_id)
-        ranked = sorted(best.values(), key=lambda d: (-d.fitness, d.generation, d.row_id))  # type: ignore[operator]
+        ranked = sorted(best.values(), key=_rank)
         for rank, d in enumerate(ranked[:top], start=1):
             key = d.design_id or ""
             pic = d.row_id if d.has_picture else picture.get(key)

@@ -176,3 +176,20 @@ def test_a_top_design_whose_rollouts_mostly_fell_is_marked_only_under_eq_2():
         per_episode
     )
     assert _lengths_line(D.DesignRecord(4, "a", 1, 3, "evaluated", "w", 0.0)) == ""
+
+
+def test_top_designs_rank_a_design_evaluated_again_by_the_mean_of_its_evaluations():
+    runs = [run("a")]
+    rows = [
+        D.DesignRecord(1, "a", 1, 0, "evaluated", "z", 4.0),  # a lucky first evaluation
+        D.DesignRecord(2, "a", 1, 1, "evaluated", "x", 3.0),
+        D.DesignRecord(3, "a", 2, 0, "evaluated", "z", 0.0),  # drawn again (elite_draws)
+        D.DesignRecord(4, "a", 2, 1, "reused", "z", 2.0),
+    ]
+    tops = D.top_designs(runs, rows)
+    assert [
+        (t.design.design_id, t.design.row_id, t.design.fitness, t.occurrences) for t in tops
+    ] == [
+        ("x", 2, 3.0, 1),
+        ("z", 1, 2.0, 3),
+    ]
