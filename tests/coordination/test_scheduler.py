@@ -657,6 +657,14 @@ def test_concurrent_dispatches_never_count_one_free_slot_twice(pg_sessions, cloc
     assert len(_dispatched(sessions, "w1")) == 1
 
 
+def _rows_in_order(s, run_id):
+    return s.scalars(
+        select(DesignRow)
+        .where(DesignRow.run_id == run_id)
+        .order_by(DesignRow.generation, DesignRow.slot)
+    ).all()
+
+
 def test_elite_draws_evaluate_qs_members_again_and_rank_them_by_the_mean(sessions, clock):
     add_worker(sessions, clock)
     run_id, tasks = start(sessions, clock, config(population=4, generations=3, k=2, elite_draws=2))
@@ -664,11 +672,7 @@ def test_elite_draws_evaluate_qs_members_again_and_rank_them_by_the_mean(session
     with sessions() as s:
         run = s.get(Run, run_id)
         assert run.status == "completed"
-        rows = s.scalars(
-            select(DesignRow)
-            .where(DesignRow.run_id == run_id)
-            .order_by(DesignRow.generation, DesignRow.slot)
-        ).all()
+        rows = _rows_in_order(s, run_id)
         draws: dict[str, list[float]] = {}
         for row in rows:
             if row.status == "evaluated":
@@ -725,11 +729,7 @@ def test_a_design_proposed_again_reuses_the_mean_of_its_draws(sessions, clock):
     with sessions() as s:
         run = s.get(Run, run_id)
         assert run.status == "completed"
-        rows = s.scalars(
-            select(DesignRow)
-            .where(DesignRow.run_id == run_id)
-            .order_by(DesignRow.generation, DesignRow.slot)
-        ).all()
+        rows = _rows_in_order(s, run_id)
         key = rows[2].design_id
         draws = [r.fitness for r in rows if r.design_id == key and r.status == "evaluated"]
         assert len(draws) == 2 and draws[0] != draws[1]
