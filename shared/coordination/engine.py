@@ -59,6 +59,8 @@ def fewshots(state: dict, config: RunConfig) -> list[dict]:
 def remeasure(state: dict, config: RunConfig, slot: int) -> dict | None:
     """The member of Q that slot `slot` of the coming generation evaluates again
     (`elite_draws`), as JSON; None for a slot that the generator fills."""
+    if config.evolution.elite_draws <= 1:
+        return None  # the paper's one draw: no plan, and no state to read per proposal
     elite = _engine(config).remeasure_plan(EvolutionState.model_validate(state)).get(slot)
     return None if elite is None else elite.model_dump(mode="json")
 
@@ -116,7 +118,6 @@ def generate_proposal(payload: dict, *, generator=None) -> dict:
         "error_message": proposal.error_message,
         "repaired": proposal.repaired,
         "first_error": proposal.first_error,
-        "remeasure": elite is not None,
     }
     if proposal.prompt_tokens or proposal.completion_tokens or proposal.cost_usd:
         out["usage"] = {

@@ -712,7 +712,7 @@ def test_a_design_proposed_again_reuses_the_mean_of_its_draws(sessions, clock):
     payload = tx(sessions, lambda s: scheduler.generate_payload(s, gen2[0].design_row, 1, now=clock()))  # fmt: skip
     assert payload["remeasure"] is not None
     again = generate_proposal(payload)
-    assert again["remeasure"] and again["reasoning"].startswith("Re-measured")
+    assert again["reasoning"].startswith("Re-measured")
 
     def propose(rows, proposal):
         out = []
