@@ -171,7 +171,7 @@ def _summary(url: str, ids: list[str]) -> None:
     from sqlalchemy import select
 
     from shared.db.engine import make_engine, make_session_factory
-    from shared.db.models import DesignRow, Evaluation, Generation, Run
+    from shared.db.models import DesignRow, DesignStatus, Evaluation, Generation, Run
     from shared.sim.result import describe_lengths
 
     engine = make_engine(url)
@@ -199,7 +199,7 @@ def _summary(url: str, ids: list[str]) -> None:
                 draws = s.scalars(
                     select(DesignRow.fitness)
                     .where(DesignRow.run_id == run_id, DesignRow.design_id == best.design_id,
-                           DesignRow.status == "evaluated")
+                           DesignRow.status == DesignStatus.EVALUATED)
                     .order_by(DesignRow.generation, DesignRow.slot)
                 ).all()  # fmt: skip
                 if len(draws) > 1:

@@ -7,7 +7,7 @@ Public API: `EvolutionConfig`, `Evolution`, `EvolutionState`, `run_evolution`,
 `RunResult`, the records (`GenerationRequest`, `Proposal`, `Candidate`, `DesignRecord`,
 `GenerationRecord`, `Elite`), the prompts (`FewShot`, `Prompt`, `build_system_prompt`,
 `build_user_prompt`, `build_messages`, `build_prompt`), the generators (`Generator`,
-`LLMGenerator`, `MutationGenerator`, `RandomGenerator`, `make_generator`), the metrics
+`LLMGenerator`, `MutationGenerator`, `RandomGenerator`, `make_generator`, `propose`), the metrics
 (`GenerationStats`, `Diversity`, `plan_distance`, `summarize_seeds`, `t_quantile`) and
 `render_prompt`.
 """
@@ -20,6 +20,7 @@ from shared.evolution.generators import (
     RandomGenerator,
     generator_names,
     make_generator,
+    propose,
 )
 from shared.evolution.llm_generator import LLMGenerator
 from shared.evolution.loop import Evolution, EvolutionState, derive_seed
@@ -63,5 +64,5 @@ __all__ = [
     "SeedSummary", "best_fitness_curve", "build_messages", "build_prompt",
     "build_system_prompt", "build_user_prompt", "default_evolution_config", "derive_seed",
     "diversity", "generator_names", "make_generator", "mean_confidence_interval",
-    "plan_distance", "render_prompt", "run_evolution", "summarize_seeds", "t_quantile",
+    "plan_distance", "propose", "render_prompt", "run_evolution", "summarize_seeds", "t_quantile",
 ]  # fmt: skip

@@ -43,6 +43,18 @@ class Generator(Protocol):
     def generate(self, requests: Sequence[GenerationRequest], *, seed: int) -> list[Proposal]: ...
 
 
+def propose(
+    generator: Generator, requests: Sequence[GenerationRequest], *, seed: int
+) -> list[Proposal]:
+    """A generation's proposals: a slot that re-measures a member of Q (`request.remeasure`,
+    `elite_draws`) proposes that design; the other requests go to the generator."""
+    proposals = [r.remeasure.as_remeasure(r.slot) for r in requests if r.remeasure is not None]
+    asked = [r for r in requests if r.remeasure is None]
+    if asked:
+        proposals += generator.generate(asked, seed=seed)
+    return proposals
+
+
 class RandomGenerator:
     """Fresh random designs from the grammar (RoboGrammar's random rollouts)."""
 

@@ -12,7 +12,7 @@ from collections.abc import Callable, Sequence
 from pydantic import BaseModel, ConfigDict
 
 from shared.evolution.config import EvolutionConfig
-from shared.evolution.generators import Generator, make_generator
+from shared.evolution.generators import Generator, make_generator, propose
 from shared.evolution.loop import Evolution, EvolutionState, derive_seed
 from shared.evolution.metrics import GenerationStats
 from shared.evolution.records import Candidate, Elite, EvolutionError, GenerationRecord
@@ -66,11 +66,8 @@ def run_evolution(
     try:
         while not state.done:
             state, requests = evolution.ask(state)
-            asked = [r for r in requests if r.remeasure is None]
-            proposals = [r.remeasure.as_remeasure(r.slot) for r in requests if r.remeasure]
-            if asked:
-                seed = derive_seed(state.seed, state.generation)
-                proposals += generator.generate(asked, seed=seed)
+            seed = derive_seed(state.seed, state.generation)
+            proposals = propose(generator, requests, seed=seed)
             state, candidates = evolution.tell_proposals(state, proposals)
             todo = [c for c in candidates if c.evaluate]
             if todo:

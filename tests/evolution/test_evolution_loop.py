@@ -18,6 +18,7 @@ from shared.evolution import (
     MutationGenerator,
     Proposal,
     build_user_prompt,
+    propose,
     run_evolution,
 )
 from shared.evolution.loop import _admit
@@ -30,9 +31,7 @@ def drive(evolution, generator, evaluate, state=None):
     state = state or evolution.init()
     while not state.done:
         state, requests = evolution.ask(state)
-        proposals = [r.remeasure.as_remeasure(r.slot) for r in requests if r.remeasure]
-        asked = [r for r in requests if r.remeasure is None]
-        proposals += generator.generate(asked, seed=state.generation)
+        proposals = propose(generator, requests, seed=state.generation)
         state, candidates = evolution.tell_proposals(state, proposals)
         todo = [c for c in candidates if c.evaluate]
         if todo:
@@ -502,8 +501,7 @@ def test_draws_do_not_depend_on_the_order_fitnesses_arrive(grammar, pool):
         state = evolution.init()
         while not state.done:
             state, requests = evolution.ask(state)
-            proposals = [r.remeasure.as_remeasure(r.slot) for r in requests if r.remeasure]
-            proposals += generator.generate([r for r in requests if not r.remeasure], seed=0)
+            proposals = propose(generator, requests, seed=0)
             state, candidates = evolution.tell_proposals(state, proposals)
             todo = [c for c in candidates if c.evaluate]
             values = dict(zip((c.slot for c in todo), evaluate(todo), strict=True))
