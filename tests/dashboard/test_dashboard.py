@@ -1,6 +1,6 @@
 """The dashboard in a real browser against a real coordinator: the run page follows a run
 as it advances and stops polling when it ends; the design, workers and runs pages; the
-experiment curve; nothing is fetched from outside; API strings are never parsed as HTML."""
+experiment curve; top designs at the mean of their evaluations; nothing is fetched from outside; API strings are never parsed as HTML."""
 
 from __future__ import annotations
 
@@ -307,3 +307,51 @@ def test_pages_are_plain_shells_and_static_files_are_whitelisted(coordinator):
     assert httpx.get(f"{coordinator.url}/static/..%2Fdashboard.py").status_code == 404
     assert httpx.get(f"{coordinator.url}/static/nope.js").status_code == 404
     assert png()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_top_designs_are_carded_at_the_mean_of_their_evaluations(coordinator, open_page):
+    """With elite_draws 2 each member of Q is drawn again: the lucky design whose re-measure
+    undoes its first draw falls below a design whose two draws agree, and both cards say
+    how many evaluations their fitness is the mean of."""
+    bench = coordinator.bench
+    bench.worker("gpu-a", slots=4)
+    config = run_config(name="draws", generations=2, population=3, k=2, elite_draws=2)
+    run_id, pending = bench.start(config)
+    # generation 1 by slot; generation 2's slots 0 and 1 re-measure Q (slot 0: the best)
+    planned = {(1, 0): 1.0, (1, 1): 0.5, (1, 2): 0.2, (2, 0): 0.0, (2, 1): 0.9, (2, 2): 0.6}
+
+    def slot_of(task) -> tuple[int, int]:
+        with coordinator.sessions() as s:
+            row = s.get(DesignRow, s.get(Evaluation, task.evaluation).design_row)
+            return row.generation, row.slot
+
+    while pending:
+        t = pending.pop(0)
+        if isinstance(t, scheduler.GenerateTask):
+            pending += bench.generate(t)
+        elif isinstance(t, scheduler.EvaluateTask):
+            pending += bench.evaluate(t, {"fitness": planned[slot_of(t)]})
+    with coordinator.sessions() as s:
+        rows = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id).order_by(DesignRow.id)).all()  # fmt: skip
+        got = {(r.generation, r.slot): (r.design_id, r.fitness) for r in rows}
+        assert s.get(Run, run_id).status == "completed"
+    assert {k: f for k, (_, f) in got.items()} == planned  # every slot evaluated once
+    assert got[2, 0][0] == got[1, 0][0] and got[2, 1][0] == got[1, 1][0]  # the re-measures
+    assert len({got[k][0] for k in [(1, 0), (1, 1), (1, 2), (2, 2)]}) == 4
+
+    page, watch = open_page(f"/runs/{run_id}")
+    page.wait_for_selector("#poll-status[data-state=stopped]")
+    cards = page.locator("#top-designs .design-card")
+    assert cards.locator("strong").all_inner_texts() == [
+        "#1 · fitness 0.700 (mean of 2)",
+        "#2 · fitness 0.600",
+        "#3 · fitness 0.500 (mean of 2)",
+        "#4 · fitness 0.200",
+    ]
+    # each card links its design's first row (generation 1 for the two drawn twice)
+    rows_by_key = {(r.generation, r.slot): r.id for r in rows}
+    hrefs = [cards.nth(i).get_attribute("data-row") for i in range(4)]
+    assert hrefs == [str(rows_by_key[k]) for k in [(1, 1), (2, 2), (1, 0), (1, 2)]]
+    remeasured = page.locator("#generation-stats tbody tr").nth(1).locator("td").nth(5)
+    assert remeasured.inner_text() == "2"
+    assert watch.external == [] and watch.errors == [], (watch.external, watch.errors)
