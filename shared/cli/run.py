@@ -164,10 +164,10 @@ def run(
             runner.run(ids)
     finally:
         runner.close()
-    _summary(sqlite_url(db), ids)
+    _summary(sqlite_url(db), ids, db=db)
 
 
-def _summary(url: str, ids: list[str]) -> None:
+def _summary(url: str, ids: list[str], *, db: Path) -> None:
     from sqlalchemy import select
 
     from shared.db.engine import make_engine, make_session_factory
@@ -206,6 +206,14 @@ def _summary(url: str, ids: list[str]) -> None:
                     typer.echo(
                         f"  its fitness is the mean of {len(draws)} evaluations: "
                         + ", ".join(f"{d:.4f}" for d in draws)
+                    )
+                wanted = (run.config.get("evolution") or {}).get("elite_draws", 1)
+                if len(draws) < wanted:  # it entered Q too late to be drawn again
+                    typer.echo(
+                        f"  note: it has {len(draws)} of the {wanted} evaluations --elite-draws "
+                        f"asks (it entered Q in generation {best.generation} of "
+                        f"{run.generations_total}); `robomorph recheck {run.id[:8]} --db {db}` measures "
+                        "the run's top designs on fresh seeds"
                     )
                 evaluation = s.scalars(
                     select(Evaluation).where(Evaluation.design_row == best.id)

@@ -397,6 +397,10 @@ def test_run_with_elite_draws_evaluates_the_best_again_and_reports_the_mean(tmp_
     new = [r.fitness for r in rows if r.generation == 2 and r.slot == 1 and r.fitness is not None]
     if new and new[0] > mean:  # generation 2's new design beat the mean: Q holds that one
         assert f"best fitness {new[0]} ".encode() in out.stdout
+        assert b"note: it has 1 of the 2 evaluations --elite-draws asks" in out.stdout
+        assert f"--db {db}` measures".encode() in out.stdout
+        assert b"(it entered Q in generation 2 of 2)" in out.stdout
     else:  # the best is ranked by its mean, and the summary says so
         assert f"best fitness {mean} ".encode() in out.stdout
         assert b"its fitness is the mean of 2 evaluations" in out.stdout
+        assert b"note: it has" not in out.stdout
