@@ -26,6 +26,7 @@ ELITE_DRAWS_HELP = (
 
 @app.command("run")
 def run(
+    ctx: typer.Context,
     terrain: Annotated[
         str, typer.Option(help="flat, frozen, ridged, beams, gap, stepped, wall.")
     ] = "flat",
@@ -75,6 +76,14 @@ def run(
     ] = None,
     deterministic: Annotated[bool, typer.Option(help=DETERMINISTIC_HELP)] = False,
     elite_draws: Annotated[int, typer.Option(min=1, max=64, help=ELITE_DRAWS_HELP)] = 1,
+    resume: Annotated[
+        str | None,
+        typer.Option(
+            metavar="RUN",
+            help="Continue a run of --db that stopped before its end (killed, interrupted, "
+            "cancelled, failed), with its stored settings.",
+        ),
+    ] = None,
 ) -> None:
     """Run an evolution (the paper's Algorithm 1) on this machine."""
     from shared.coordination.embedded import EmbeddedRunner
@@ -82,6 +91,10 @@ def run(
     from shared.evolution.config import EvolutionConfig
     from shared.runconfig import RunConfig
 
+    if resume is not None:
+        _refuse_settings_with_resume(ctx)
+        _resume(resume, db=db, slots=slots, deterministic=deterministic)
+        return
     notes = []
     if generator is None:
         generator = "llm" if os.environ.get("OPENAI_API_KEY") else "mutation"
@@ -102,18 +115,7 @@ def run(
     overrides = sim_settings(sim)
     if fitness != "rollout":
         overrides["fitness_per"] = fitness
-    from shared.coordination.evaluator_process import default_slots
-    from shared.sim import deterministic_gpu_ops, gpu_in_a_child
-
-    if deterministic:  # in this process's environment: the evaluator processes inherit it
-        deterministic_gpu_ops()
-
-    # asked in a child: with slots, this process must not start JAX (it would hold most
-    # of the GPU's memory); with one slot it starts it at the first evaluation
-    gpu = gpu_in_a_child()
-    slots = slots or default_slots(gpu)
-    if slots > 1:  # the evaluator processes share the card
-        os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+    gpu, slots = _local_setup(slots, deterministic)
     if controller is None:
         controller = "sac" if gpu else "mppi"
     if preset is None:
@@ -165,6 +167,79 @@ def run(
     finally:
         runner.close()
     _summary(sqlite_url(db), ids, db=db)
+
+
+# what a run's stored configuration fixes: --resume takes them from the database
+RUN_SETTINGS = ("terrain", "generator", "generations", "population", "k", "controller",
+                "preset", "seed", "seeds", "model", "experiment", "fitness", "sim",
+                "elite_draws")  # fmt: skip
+
+
+def _local_setup(slots: int | None, deterministic: bool) -> tuple[bool, int]:
+    """This machine's side of a run: whether it has a GPU, and how many designs to
+    evaluate at once."""
+    from shared.coordination.evaluator_process import default_slots
+    from shared.sim import deterministic_gpu_ops, gpu_in_a_child
+
+    if deterministic:  # in this process's environment: the evaluator processes inherit it
+        deterministic_gpu_ops()
+    # asked in a child: with slots, this process must not start JAX (it would hold most
+    # of the GPU's memory); with one slot it starts it at the first evaluation
+    gpu = gpu_in_a_child()
+    slots = slots or default_slots(gpu)
+    if slots > 1:  # the evaluator processes share the card
+        os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+    return gpu, slots
+
+
+def _refuse_settings_with_resume(ctx: typer.Context) -> None:
+    # by name: typer's context may come from its own copy of click
+    given = [
+        "--" + name.replace("_", "-")
+        for name in RUN_SETTINGS
+        if getattr(ctx.get_parameter_source(name), "name", None) == "COMMANDLINE"
+    ]
+    if given:
+        raise RoboMorphError(
+            f"--resume continues a run with the settings it was started with; drop "
+            f"{', '.join(given)}",
+            code="bad_arguments",
+        )
+
+
+def _resume(given: str, *, db: Path, slots: int | None, deterministic: bool) -> None:
+    from shared.cli.progress import RunProgress
+    from shared.coordination.embedded import EmbeddedRunner
+    from shared.db.engine import make_engine, make_session_factory, sqlite_url
+    from shared.db.models import Run, RunStatus
+    from shared.report.load import check_database, resolve_runs
+
+    url = sqlite_url(db)
+    check_database(url)
+    engine = make_engine(url)
+    try:
+        with make_session_factory(engine)() as s:
+            [run_id] = resolve_runs(s, [given])
+            run = s.get(Run, run_id)
+            population = int((run.config.get("evolution") or {}).get("population", 1))
+            left = run.generations_total - max(run.current_generation, 1) + 1
+            status = run.status
+            where = f"{status}, generation {run.current_generation} of {run.generations_total}"
+    finally:
+        engine.dispose()
+    if status == RunStatus.COMPLETED:
+        raise RoboMorphError(f"run {run_id} is completed; nothing to resume", code="conflict")
+    _, slots = _local_setup(slots, deterministic)
+    progress = RunProgress(generations=left, population=population, runs=1)
+    # refuses a file that another process is running; completed runs are refused too
+    runner = EmbeddedRunner(url, on_event=progress.event, slots=slots)
+    try:
+        typer.echo(f"resuming run {run_id} ({where}), {slots} at once; results in {db}", err=True)
+        with progress:
+            runner.resume([run_id])
+    finally:
+        runner.close()
+    _summary(url, [run_id], db=db)
 
 
 def _summary(url: str, ids: list[str], *, db: Path) -> None:

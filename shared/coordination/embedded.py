@@ -7,10 +7,16 @@ this process with `slots=1`; with `slots=S` up to S at once, each in its own war
 evaluator process (the GPU worker's: on a GPU, slots keep the card busy while other
 slots compile). JAX is never forked here. The database can be served afterwards with
 `robomorph serve --db FILE`.
+
+A runner on a SQLite file holds an exclusive lock on `FILE.lock` while it lives, so a
+second runner on the same file is refused, and `resume` knows that whatever the file
+says is in flight belongs to a process that is gone.
 """
 
 from __future__ import annotations
 
+import fcntl
+import os
 import socket
 from collections import deque
 from collections.abc import Callable
@@ -27,6 +33,7 @@ from shared.coordination.evaluation import evaluate_payload
 from shared.coordination.evaluator_process import EvaluatorProcess
 from shared.db.engine import make_engine, make_session_factory, migrate
 from shared.db.models import Run, RunStatus
+from shared.errors import RoboMorphError
 from shared.queues import gpu_queue
 from shared.runconfig import RunConfig
 
@@ -56,7 +63,13 @@ class EmbeddedRunner:
     ) -> None:
         if slots < 1:
             raise ValueError(f"slots must be at least 1, got {slots}")
-        migrate(database_url)
+        self._lock = _lock_database(database_url)
+        try:
+            migrate(database_url)
+        except BaseException:
+            if self._lock is not None:
+                os.close(self._lock)
+            raise
         self._engine = make_engine(database_url)
         self._sessions: sessionmaker[Session] = make_session_factory(self._engine)
         self._pool = ThreadPoolExecutor(max_workers=generate_threads, thread_name_prefix="generate")
@@ -87,6 +100,9 @@ class EmbeddedRunner:
         for evaluator in self._evaluators:
             evaluator.close()
         self._engine.dispose()
+        if self._lock is not None:
+            os.close(self._lock)  # closing the descriptor releases the lock
+            self._lock = None
 
     def _tx(self, fn):
         with self._sessions() as s:
@@ -145,6 +161,22 @@ class EmbeddedRunner:
         self._tx(
             lambda s: scheduler.deregister_worker(s, self.worker, now=_now(), timers=self._timers)
         )
+
+    def resume(self, run_ids: list[str]) -> None:
+        """Continue runs that a process before this one left unfinished: killed or
+        interrupted (still `running`), cancelled or failed. What it had in flight goes back
+        to the backlog (this runner holds the file's lock, so that process is gone), then
+        the runs are driven to the end as `run` does."""
+
+        def check(s: Session) -> None:
+            for run_id in run_ids:
+                run = scheduler.get_run(s, run_id)
+                if run.status == RunStatus.COMPLETED:
+                    raise scheduler.StateError(f"run {run_id} is completed; nothing to resume")
+            scheduler.release_interrupted(s, run_ids)
+
+        self._tx(check)
+        self.run(run_ids)
 
     def _start_or_resume(self, s: Session, run_id: str) -> list[scheduler.Task]:
         run = scheduler.get_run(s, run_id)
@@ -241,3 +273,23 @@ class EmbeddedRunner:
             done = {"generation": before, "status": after[1], "best_fitness": after[2]}
             self._on_event(EmbeddedEvent("generation", run_id, done))
         return tasks
+
+
+def _lock_database(url: str) -> int | None:
+    """An exclusive lock on a SQLite database file's `.lock` companion, held by the
+    returned descriptor; None for another database (a server arbitrates those)."""
+    prefix = "sqlite:///"
+    if not url.startswith(prefix) or url[len(prefix) :] in ("", ":memory:"):
+        return None
+    path = url[len(prefix) :] + ".lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise RoboMorphError(
+            f"{url[len(prefix) :]} is in use by another robomorph process on this machine "
+            "(its runs go on there); wait for it to end, or use another --db",
+            code="database_in_use",
+        ) from None
+    return fd

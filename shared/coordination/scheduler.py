@@ -22,6 +22,7 @@ import binascii
 import re
 import uuid
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any
@@ -266,6 +267,29 @@ def resume_run(s: Session, run_id: str, *, now: datetime) -> list[Task]:
                 ev.error_code = ev.error_message = None
                 ev.finished_at = None
     return tasks + _maybe_advance(s, run, run.current_generation, now=now)
+
+
+def release_interrupted(s: Session, run_ids: Sequence[str]) -> int:
+    """The process that drove these runs died (killed, the machine restarted): their
+    evaluations it had dispatched or was running go back to the backlog, each attempt
+    marked `interrupted` in its history. Only for a driver known to be gone (the embedded
+    runner holds its database file's lock); returns how many were released."""
+    evs = s.scalars(
+        select(Evaluation).where(
+            Evaluation.run_id.in_(list(run_ids)),
+            Evaluation.status.in_((EvalStatus.DISPATCHED, EvalStatus.RUNNING)),
+        )
+    ).all()
+    for ev in evs:
+        ev.history = [
+            *ev.history,
+            {"attempt": ev.attempt, "worker": ev.worker, "outcome": "interrupted"},
+        ]
+        ev.status = EvalStatus.QUEUED
+        ev.worker = ev.claim_id = None
+        ev.lease_expires_at = ev.heartbeat_at = None
+        ev.progress = None
+    return len(evs)
 
 
 # ------------------------------------------------------------------ generation

@@ -404,3 +404,66 @@ def test_run_with_elite_draws_evaluates_the_best_again_and_reports_the_mean(tmp_
         assert f"best fitness {mean} ".encode() in out.stdout
         assert b"its fitness is the mean of 2 evaluations" in out.stdout
         assert b"note: it has" not in out.stdout
+
+
+def _db_rows(db: Path, query: str) -> list:
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(f"sqlite:///{db}")
+    with engine.connect() as conn:
+        rows = conn.execute(text(query)).all()
+    engine.dispose()
+    return rows
+
+
+def test_a_killed_run_resumes_where_it_stopped_and_completes(tmp_path):
+    import os
+    import signal
+    import time
+
+    from shared.coordination.embedded import EmbeddedRunner
+    from shared.errors import RoboMorphError
+
+    db = tmp_path / "killed.db"
+    args = ["--terrain", "flat", "--generations", "2", "--population", "2", "--db", str(db)]
+    env = {k: v for k, v in os.environ.items() if k != "OPENAI_API_KEY"}
+    first = subprocess.Popen([sys.executable, "-m", "shared.cli", "run", *args], cwd=ROOT, env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:  # kill it (no chance to clean up) once an evaluation is done and one is running
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline:
+            time.sleep(0.5)
+            try:
+                states = [r[0] for r in _db_rows(db, "SELECT status FROM evaluations")]
+            except Exception:  # the file or its tables are not there yet
+                continue
+            if "done" in states and "running" in states:
+                break
+        else:
+            pytest.fail("the run never had an evaluation done and one running")
+        # while it runs, a second runner on the same file is refused
+        with pytest.raises(RoboMorphError, match="in use by another robomorph process"):
+            EmbeddedRunner(f"sqlite:///{db}")
+        first.send_signal(signal.SIGKILL)
+        first.wait(timeout=30)
+    finally:
+        if first.poll() is None:
+            first.kill()
+    [(run_id, status)] = _db_rows(db, "SELECT id, status FROM runs")
+    assert status == "running"  # as the killed process left it
+
+    refused = robomorph("run", "--resume", run_id[:8], "--db", str(db), "--seed", "3")
+    assert refused.returncode != 0 and b"drop --seed" in refused.stderr
+    out = robomorph("run", "--resume", run_id[:8], "--db", str(db))
+    assert out.returncode == 0, out.stderr
+    assert f"run {run_id} completed".encode() in out.stdout
+    rows = _db_rows(db, "SELECT d.generation, d.slot, d.status, e.status, e.history FROM designs d "
+                        "LEFT JOIN evaluations e ON e.design_row = d.id ORDER BY d.generation, d.slot")  # fmt: skip
+    assert [(g, s) for g, s, *_ in rows] == [(1, 0), (1, 1), (2, 0), (2, 1)]  # no slot twice
+    for _, _, design, evaluation, _ in rows:
+        assert design in ("evaluated", "reused", "duplicate", "invalid"), rows
+        assert evaluation in ("done", None), rows
+    outcomes = [[h["outcome"] for h in json.loads(r[4])] for r in rows if r[4]]
+    assert ["interrupted", "ok"] in outcomes  # the killed attempt, then the one that ran
+    again = robomorph("run", "--resume", run_id[:8], "--db", str(db))
+    assert again.returncode != 0 and b"is completed; nothing to resume" in again.stderr
