@@ -31,7 +31,7 @@ from shared.coordination import scheduler
 from shared.coordination.engine import generate_proposal
 from shared.coordination.evaluation import evaluate_payload
 from shared.coordination.evaluator_process import EvaluatorProcess
-from shared.db.engine import make_engine, make_session_factory, migrate
+from shared.db.engine import make_engine, make_session_factory, migrate, sqlite_path
 from shared.db.models import Run, RunStatus
 from shared.errors import RoboMorphError
 from shared.queues import gpu_queue
@@ -278,17 +278,17 @@ class EmbeddedRunner:
 def _lock_database(url: str) -> int | None:
     """An exclusive lock on a SQLite database file's `.lock` companion, held by the
     returned descriptor; None for another database (a server arbitrates those)."""
-    prefix = "sqlite:///"
-    if not url.startswith(prefix) or url[len(prefix) :] in ("", ":memory:"):
+    db = sqlite_path(url)
+    if db is None:
         return None
-    path = url[len(prefix) :] + ".lock"
+    path = f"{db}.lock"
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         os.close(fd)
         raise RoboMorphError(
-            f"{url[len(prefix) :]} is in use by another robomorph process on this machine "
+            f"{db} is in use by another robomorph process on this machine "
             "(its runs go on there); wait for it to end, or use another --db",
             code="database_in_use",
         ) from None

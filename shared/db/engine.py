@@ -20,6 +20,16 @@ def sqlite_url(path: str | Path) -> str:
     return f"sqlite:///{Path(path).expanduser().resolve()}"
 
 
+def sqlite_path(url: str) -> Path | None:
+    """The file of a `sqlite:///FILE` URL (None for memory or other databases)."""
+    if not url.startswith("sqlite"):
+        return None
+    _, sep, rest = url.partition(":///")
+    if not sep or not rest or rest.startswith(":memory:"):
+        return None
+    return Path(rest.split("?", 1)[0])
+
+
 def make_engine(url: str, *, echo: bool = False, **kwargs) -> Engine:
     if url.startswith("sqlite"):
         engine = create_engine(

@@ -11,12 +11,12 @@ from __future__ import annotations
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 from sqlalchemy import select
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
+from shared.db.engine import sqlite_path
 from shared.db.models import DesignRow, Evaluation, Generation, Run
 from shared.errors import NotFoundError, RoboMorphError
 from shared.report.data import (
@@ -49,16 +49,6 @@ def database_error(exc: BaseException) -> RoboMorphError:
     return RoboMorphError(
         f"cannot read the database: {type(orig).__name__}: {redact(first)}", code="database_error"
     )
-
-
-def sqlite_path(url: str) -> Path | None:
-    """The file of a `sqlite:///FILE` URL (None for memory or other databases)."""
-    if not url.startswith("sqlite"):
-        return None
-    _, sep, rest = url.partition(":///")
-    if not sep or not rest or rest.startswith(":memory:"):
-        return None
-    return Path(rest.split("?", 1)[0])
 
 
 def check_database(url: str) -> None:
