@@ -12,6 +12,7 @@ from shared.compiler.design import (  # noqa: E402  (needs mjcf)
     design_links,
 )
 from shared.compiler.mjcf import (
+    ACTUATIONS,
     RG_TO_MJ,
     ROOT_QUAT,
     CompileOptions,
@@ -31,6 +32,7 @@ from shared.compiler.terrains import (
 )
 
 __all__ = [
+    "ACTUATIONS",
     "PAPER_TERRAINS",
     "RG_TO_MJ",
     "ROOT_QUAT",

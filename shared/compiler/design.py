@@ -47,11 +47,15 @@ def compile_design(
     return compile_links(design_links(design), terrain, options)
 
 
-def compile_for_evaluation(design: Design, terrain: str | Terrain = "flat") -> tuple[str, str]:
+def compile_for_evaluation(
+    design: Design, terrain: str | Terrain = "flat", options: CompileOptions | None = None
+) -> tuple[str, str]:
     """The two models one evaluation needs, as the paper has them: (training XML with
-    self-collisions off, evaluation XML with them on). The design is derived once."""
+    self-collisions off, evaluation XML with them on), both with `options` otherwise
+    (`SimConfig.compile_options()`: the actuation). The design is derived once."""
     links = design_links(design)
+    base = options if options is not None else CompileOptions()
     return (
-        compile_links(links, terrain, CompileOptions(self_collisions=False)),
-        compile_links(links, terrain, CompileOptions(self_collisions=True)),
+        compile_links(links, terrain, replace(base, self_collisions=False)),
+        compile_links(links, terrain, replace(base, self_collisions=True)),
     )

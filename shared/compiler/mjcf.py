@@ -38,9 +38,16 @@ THE XML CONTRACT (the simulator is written against it)
   geom group 3 (hidden in renders); the visual-only cylinder `visual{i}` (`contype="0"
   conaffinity="0" group="1"`) shows the real wheel and carries its mass (true centre of
   mass and disc inertia).
-- Actuators in link order, one per hinge, named `act{i}`. Position-mode joints (the
-  paper's torque action space): `<motor joint="joint{i}" gear="{torque}" ctrlrange="-1 1"/>`.
-  Velocity-mode joints (wheels): a velocity servo `<general joint="joint{i}"
+- Actuators in link order, one per hinge, named `act{i}`, every one `ctrlrange="-1 1"`.
+  Position-mode joints, by `CompileOptions.actuation`:
+  `"position"` (the default; RoboGrammar's joints are position servos, ROBOGRAMMAR.md
+  §2.6): a PD servo `<general joint="joint{i}" gainprm="kp*range" biastype="affine"
+  biasprm="0 -kp -kv" forcerange="-torque torque"/>`, i.e. torque =
+  clip(kp (range u - q) - kv qdot, +-torque): the control u in (-1, 1) is a target angle
+  of u x `servo_range` rad from the rest pose (q = 0 is the rest pose), tracked with the
+  force capped at the joint's torque. `"torque"` (the paper's text): `<motor
+  joint="joint{i}" gear="{torque}"/>`, the control a share of the joint's torque.
+  Velocity-mode joints (wheels), either way: a velocity servo `<general joint="joint{i}"
   ctrlrange="-1 1" gainprm="wheel_speed*kv" biastype="affine" biasprm="0 0 -kv"
   forcerange="-torque torque"/>`, i.e. torque = clip(kv (wheel_speed u - qvel), +-torque):
   target velocity 5 u rad/s like RoboGrammar, force limited to the joint's torque.
@@ -86,6 +93,7 @@ RG_TO_MJ = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
 ROOT_QUAT = (0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5))  # the same rotation, (w, x, y, z)
 
 BODY_LINK_RADIUS = 0.045  # RoboGrammar marks body links by their radius (§2.3)
+ACTUATIONS = ("position", "torque")  # CompileOptions.actuation; SimConfig.actuation
 
 # Camera "track": offset from link0's pivot and viewing direction, in the world frame.
 _CAMERA_OFFSET = np.array([0.3, -1.5, 0.55])
@@ -109,6 +117,17 @@ class CompileOptions:
     body_mass: float = 0.45  # total mass of the body links, kg (RoboGrammar §2.3)
     terrain_seed: int = 0
     clearance: float = 1e-3  # gap between the lowest point and the ground at rest, m
+    # How position-mode (non-wheel) joints are driven: "position" servos or "torque"
+    # motors (module docstring, "Actuators"). Servo gains: kp 5 N m/rad saturates the
+    # 1 N m of a normal joint 0.2 rad from its target, so the range (+-1 rad) is reached
+    # only against no load, and kv 0.2 N m s/rad damps a limb swing within ~0.1 s. Under
+    # Euler the damping term is explicit: it stays stable while kv dt / I < 1, with I at
+    # least the armature (0.2 x 0.005 / 0.005 = 0.2 here); __post_init__ refuses gains
+    # past that bound. Measured choices: docs/results.md, "Joint actuation".
+    actuation: str = "position"
+    servo_kp: float = 5.0  # N m / rad
+    servo_kv: float = 0.2  # N m s / rad
+    servo_range: float = 1.0  # rad: the target for u = +-1, from the rest pose
 
     def __post_init__(self) -> None:
         def bad(msg: str) -> CompileError:
@@ -133,6 +152,22 @@ class CompileOptions:
             raise bad(f"solver must be Newton, CG or PGS, got {self.solver!r}")
         if self.cone not in ("pyramidal", "elliptic"):
             raise bad(f"cone must be pyramidal or elliptic, got {self.cone!r}")
+        if self.actuation not in ACTUATIONS:
+            raise bad(f"actuation must be one of {', '.join(ACTUATIONS)}, got {self.actuation!r}")
+        for name in ("servo_kp", "servo_range"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise bad(f"{name} must be a finite number > 0, got {v!r}")
+        kv = self.servo_kv
+        if not (isinstance(kv, int | float) and math.isfinite(kv) and kv >= 0):
+            raise bad(f"servo_kv must be a finite number >= 0, got {kv!r}")
+        if self.actuation == "position" and kv * self.timestep >= self.joint_armature:
+            raise bad(
+                f"servo_kv {kv:g} is unstable under the explicit Euler integrator with "
+                f"timestep {self.timestep:g} and joint_armature {self.joint_armature:g}: it "
+                f"needs servo_kv x timestep < joint_armature (kv < "
+                f"{self.joint_armature / self.timestep:g})"
+            )
         if not isinstance(self.terrain_seed, int) or isinstance(self.terrain_seed, bool):
             raise bad(f"terrain_seed must be an integer, got {self.terrain_seed!r}")
         if not 0 <= self.terrain_seed < 2**32:
@@ -401,6 +436,14 @@ def _actuator(lk: Link, opts: CompileOptions) -> ET.Element:
             "forcelimited": "true", "forcerange": fmt_vec((-lk.torque, lk.torque)),
             "gaintype": "fixed", "gainprm": fmt(opts.wheel_speed * kv),
             "biastype": "affine", "biasprm": fmt_vec((0.0, 0.0, -kv)),
+        })  # fmt: skip
+    if opts.actuation == "position":
+        kp, kv = opts.servo_kp, opts.servo_kv
+        return ET.Element("general", {
+            "name": f"act{i}", "joint": f"joint{i}", "ctrllimited": "true", "ctrlrange": "-1 1",
+            "forcelimited": "true", "forcerange": fmt_vec((-lk.torque, lk.torque)),
+            "gaintype": "fixed", "gainprm": fmt(kp * opts.servo_range),
+            "biastype": "affine", "biasprm": fmt_vec((0.0, -kp, -kv)),
         })  # fmt: skip
     return ET.Element("motor", {
         "name": f"act{i}", "joint": f"joint{i}", "gear": fmt(lk.torque),

@@ -20,6 +20,13 @@ GOLDEN = Path(__file__).parent / "golden"
 CASES = {
     # The frozen-lake README design on its terrain, self-collisions on.
     "frozen_frozen_selfcoll.xml": ("frozen", "frozen", CompileOptions(self_collisions=True)),
+    # The same with torque motors: byte for byte the compiler's output before joints
+    # became position servos by default.
+    "frozen_frozen_selfcoll_torque.xml": (
+        "frozen",
+        "frozen",
+        CompileOptions(self_collisions=True, actuation="torque"),
+    ),  # fmt: skip
     # The wheeled quadruped on ridges: wheel colliders, velocity servos, MJX numerics.
     "wheels_ridged.xml": ("wheels", "ridged", CompileOptions()),
 }

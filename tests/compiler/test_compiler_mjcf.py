@@ -102,9 +102,10 @@ def test_names_structure_and_frames(design_links):
             assert body.jntnum[0] == (1 if lk.index == 0 else 0)
 
 
-def test_actuators(design_links):
+@pytest.mark.parametrize("actuation", ["position", "torque"])
+def test_actuators(design_links, actuation):
     links = design_links
-    _, m = _model(links)
+    _, m = _model(links, actuation=actuation)
     hinges = [lk for lk in links if lk.joint_type == "hinge"]
     assert m.nu == len(hinges) > 0
     assert np.all(m.actuator_ctrllimited == 1)
@@ -119,10 +120,58 @@ def test_actuators(design_links):
             assert np.allclose(act.biasprm[:3], [0.0, 0.0, -kv])
             assert act.forcelimited[0] == 1
             assert np.allclose(act.forcerange, [-lk.torque, lk.torque])
+        elif actuation == "position":  # PD servo: kp (range u - q) - kv qdot, capped
+            o = CompileOptions()
+            assert act.gaintype[0] == mujoco.mjtGain.mjGAIN_FIXED
+            assert act.gainprm[0] == pytest.approx(o.servo_kp * o.servo_range)
+            assert act.biastype[0] == mujoco.mjtBias.mjBIAS_AFFINE
+            assert np.allclose(act.biasprm[:3], [0.0, -o.servo_kp, -o.servo_kv])
+            assert act.forcelimited[0] == 1
+            assert np.allclose(act.forcerange, [-lk.torque, lk.torque])
+            assert act.gear[0] == pytest.approx(1.0)
         else:
             assert act.gear[0] == pytest.approx(lk.torque)
             assert act.gaintype[0] == mujoco.mjtGain.mjGAIN_FIXED
             assert act.biastype[0] == mujoco.mjtBias.mjBIAS_NONE
+
+
+def _servos(m: mujoco.MjModel) -> list[int]:
+    """The position servos (bias -kp q); wheels' velocity servos have no position term."""
+    return [a for a in range(m.nu) if m.actuator_biasprm[a, 1] != 0.0]
+
+
+def test_position_servo_holds_each_joint_at_its_target(get_links):
+    """Without gravity or contacts, a constant control u brings every servo joint to
+    u × servo_range from its rest angle (0) and keeps it there; under the explicit
+    Euler integrator the gains are stable (no growth, no divergence)."""
+    xml = compile_links(list(get_links("flat")), "flat", CompileOptions(servo_range=0.5))
+    m = mujoco.MjModel.from_xml_string(xml)
+    m.opt.gravity[:] = 0.0
+    m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    acts = _servos(m)
+    assert acts
+    d = mujoco.MjData(m)
+    u = np.linspace(-0.8, 0.8, m.nu)
+    d.ctrl[:] = u
+    for _ in range(2000):  # 10 s
+        mujoco.mj_step(m, d)
+    for a in acts:
+        q = d.qpos[m.jnt_qposadr[m.actuator_trnid[a, 0]]]
+        assert q == pytest.approx(0.5 * u[a], abs=0.02)
+    assert np.all(np.isfinite(d.qvel)) and np.max(np.abs(d.qvel[6:])) < 1e-2
+
+
+def test_torque_motor_joints_are_not_pulled_back(get_links):
+    """The same constant control under torque motors spins the joints away: no target."""
+    xml = compile_links(list(get_links("flat")), "flat", CompileOptions(actuation="torque"))
+    m = mujoco.MjModel.from_xml_string(xml)
+    m.opt.gravity[:] = 0.0
+    m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    d = mujoco.MjData(m)
+    d.ctrl[:] = 0.5
+    for _ in range(400):
+        mujoco.mj_step(m, d)
+    assert np.max(np.abs(d.qpos[7:])) > 1.0
 
 
 def test_head_site_at_base_link_com(design_links):
@@ -296,6 +345,13 @@ def test_errors(get_links):
     assert code(lambda: CompileOptions(timestep=0.0)) == "invalid_option"
     assert code(lambda: CompileOptions(iterations=0)) == "invalid_option"
     assert code(lambda: CompileOptions(solver="Euler")) == "invalid_option"
+    assert code(lambda: CompileOptions(actuation="velocity")) == "invalid_option"
+    assert code(lambda: CompileOptions(servo_kp=0.0)) == "invalid_option"
+    assert code(lambda: CompileOptions(servo_range=-1.0)) == "invalid_option"
+    # kv dt / armature >= 1: the explicit damping term would grow instead of damp
+    with pytest.raises(CompileError, match="unstable under the explicit Euler"):
+        CompileOptions(servo_kv=1.0)
+    CompileOptions(servo_kv=1.0, actuation="torque")  # no servo: nothing to refuse
     assert code(lambda: load_model("<mujoco><worldbody><geom/></mujoco>")) == "mujoco_rejected"
 
 

@@ -81,15 +81,15 @@
     </body>
   </worldbody>
   <actuator>
-    <motor name="act1" joint="joint1" gear="1" ctrllimited="true" ctrlrange="-1 1" />
-    <motor name="act5" joint="joint5" gear="1" ctrllimited="true" ctrlrange="-1 1" />
-    <motor name="act6" joint="joint6" gear="1" ctrllimited="true" ctrlrange="-1 1" />
-    <motor name="act7" joint="joint7" gear="1" ctrllimited="true" ctrlrange="-1 1" />
-    <motor name="act8" joint="joint8" gear="1" ctrllimited="true" ctrlrange="-1 1" />
-    <motor name="act9" joint="joint9" gear="1" ctrllimited="true" ctrlrange="-1 1" />
-    <motor name="act10" joint="joint10" gear="1" ctrllimited="true" ctrlrange="-1 1" />
-    <motor name="act11" joint="joint11" gear="1" ctrllimited="true" ctrlrange="-1 1" />
-    <motor name="act12" joint="joint12" gear="1" ctrllimited="true" ctrlrange="-1 1" />
-    <motor name="act13" joint="joint13" gear="1" ctrllimited="true" ctrlrange="-1 1" />
+    <general name="act1" joint="joint1" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="5" biastype="affine" biasprm="0 -5 -0.2" />
+    <general name="act5" joint="joint5" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="5" biastype="affine" biasprm="0 -5 -0.2" />
+    <general name="act6" joint="joint6" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="5" biastype="affine" biasprm="0 -5 -0.2" />
+    <general name="act7" joint="joint7" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="5" biastype="affine" biasprm="0 -5 -0.2" />
+    <general name="act8" joint="joint8" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="5" biastype="affine" biasprm="0 -5 -0.2" />
+    <general name="act9" joint="joint9" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="5" biastype="affine" biasprm="0 -5 -0.2" />
+    <general name="act10" joint="joint10" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="5" biastype="affine" biasprm="0 -5 -0.2" />
+    <general name="act11" joint="joint11" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="5" biastype="affine" biasprm="0 -5 -0.2" />
+    <general name="act12" joint="joint12" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="5" biastype="affine" biasprm="0 -5 -0.2" />
+    <general name="act13" joint="joint13" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="5" biastype="affine" biasprm="0 -5 -0.2" />
   </actuator>
 </mujoco>

@@ -100,12 +100,12 @@
     </body>
   </worldbody>
   <actuator>
-    <motor name="act5" joint="joint5" gear="1" ctrllimited="true" ctrlrange="-1 1" />
-    <motor name="act6" joint="joint6" gear="1" ctrllimited="true" ctrlrange="-1 1" />
+    <general name="act5" joint="joint5" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="5" biastype="affine" biasprm="0 -5 -0.2" />
+    <general name="act6" joint="joint6" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="5" biastype="affine" biasprm="0 -5 -0.2" />
     <general name="act9" joint="joint9" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="0.5" biastype="affine" biasprm="0 0 -0.1" />
     <general name="act10" joint="joint10" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="0.5" biastype="affine" biasprm="0 0 -0.1" />
-    <motor name="act11" joint="joint11" gear="1" ctrllimited="true" ctrlrange="-1 1" />
-    <motor name="act12" joint="joint12" gear="1" ctrllimited="true" ctrlrange="-1 1" />
+    <general name="act11" joint="joint11" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="5" biastype="affine" biasprm="0 -5 -0.2" />
+    <general name="act12" joint="joint12" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="5" biastype="affine" biasprm="0 -5 -0.2" />
     <general name="act13" joint="joint13" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="0.5" biastype="affine" biasprm="0 0 -0.1" />
     <general name="act14" joint="joint14" ctrllimited="true" ctrlrange="-1 1" forcelimited="true" forcerange="-1 1" gaintype="fixed" gainprm="0.5" biastype="affine" biasprm="0 0 -0.1" />
   </actuator>
