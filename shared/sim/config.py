@@ -32,10 +32,13 @@ class SACConfig(_Frozen):
     """Brax SAC settings the paper leaves open."""
 
     tau: float = Field(0.005, gt=0, le=1)  # target-network averaging (SAC paper)
-    # 10: per-step rewards are head speeds of ~0.01-0.1 m/s, small against SAC's entropy
-    # term; with 256 envs x 16 updates it learnt at least as well as 1.0 with 128 x 32 on
-    # RoboGrammar's flat design for a quarter of the updates (docs/benchmarks.md, H100).
-    reward_scaling: float = 10.0
+    # 30, with learning_rate 6e-4 and discounting 0.997 (the settings of a later Brax-SAC
+    # project by the paper's first author): on RoboGrammar's four designs under position
+    # servos, 8 paper-budget trainings (2 seeds each) on one H200 averaged 0.286 m/s per
+    # episode against 0.183 with 10 / 3e-4 / 0.99 (flat 1.01 and 0.73 against 0.41 and
+    # 0.46); docs/results.md, "Joint actuation". 10 was chosen under torque motors, where
+    # per-step rewards were head speeds of ~0.01-0.1 m/s.
+    reward_scaling: float = 30.0
     min_replay_size: int = Field(8192, ge=0)  # random-policy prefill (Playground's value)
     max_replay_size: int = Field(1_000_000, gt=0)  # = the paper's step budget
 
@@ -79,6 +82,19 @@ class MPPIConfig(_Frozen):
         return self
 
 
+class ServoConfig(_Frozen):
+    """The PD servo of `actuation="position"` (`shared.compiler.mjcf`, "Actuators"): the
+    action u in (-1, 1) is a target angle u × `range` from the rest pose, tracked with
+    torque kp (target - q) - kv qdot, capped at the joint's torque. Defaults: the
+    compiler's (`CompileOptions.servo_*`), where the field comments say why."""
+
+    kp: float = Field(5.0, gt=0)  # N m / rad
+    kv: float = Field(0.2, ge=0)  # N m s / rad
+    range: float = Field(1.0, gt=0)  # rad
+
+
+Actuation = Literal["position", "torque"]  # SimConfig.actuation; shared.compiler ACTUATIONS
+HealthRule = Literal["lift", "height"]  # SimConfig.health_rule; shared.sim.model
 FitnessPer = Literal["rollout", "episode", "survival"]  # SimConfig.fitness_per; --fitness
 FITNESS_PER: tuple[str, ...] = get_args(FitnessPer)
 
@@ -89,11 +105,30 @@ class SimConfig(_Frozen):
     preset: str | None = None  # the preset these values started from (provenance only)
     controller: str = "sac"  # a name in shared.sim.controllers (sac, ppo, mppi, zero, ...)
 
+    # how the joints are driven (the compiled XML's actuators): "position", RoboGrammar's
+    # servos (`servo`), or "torque", the paper's text (a motor, the action a share of the
+    # joint's torque). Under torque no learner or planner here made RoboGrammar's legged
+    # designs walk (1-3 cm/s); with servos they do (docs/results.md, "Joint actuation").
+    actuation: Actuation = "position"
+    servo: ServoConfig = ServoConfig()
+
     # environment (shared.sim.env)
     episode_length: int = Field(1000, gt=0)  # control steps; see docs below
     n_frames: int = Field(4, gt=0)  # physics steps per control step (4 × 0.005 s = 0.02 s)
     reset_noise_scale: float = Field(0.05, ge=0)  # uniform noise on hinge angles, velocities
-    min_head_height_ratio: float = Field(0.25, ge=0)  # unhealthy below this × rest height
+    # unhealthy (the rollout ends) below this share of the head's rest height: "height",
+    # of its height above the floor; "lift", of its rest height above lying on its body,
+    # so that the body lying on the floor ends it (shared.sim.model.min_head_height). A
+    # flip ends a rollout either way. "height" stays the default: for RoboGrammar's legged
+    # designs it is 0.012-0.039 m, under the body's 0.045 m radius, so on a plane only
+    # flips and falls into gaps end a rollout; "lift" (with 0.1: 0.053 m on the flat
+    # design, which sags to 0.064 m standing under servos) also ends MPPI's 0.98 m/s
+    # gait there, whose head dips to 0.051 m (docs/results.md, "Joint actuation").
+    min_head_height_ratio: float = Field(0.25, ge=0)
+    health_rule: HealthRule = "height"
+    # training only: added to each step's reward while the robot stays healthy (brax's
+    # Ant has 1.0 against speeds of ~1 m/s). 0: the reward is eq. 1's head speed alone.
+    alive_bonus: float = Field(0.0, ge=0)
     # the MJX model as an argument of the compiled training and fitness programs rather
     # than constants in them: designs of one topology share programs through JAX's
     # persistent cache (shared.sim.env, "Where the model lives"). On an H100 the first
@@ -105,8 +140,8 @@ class SimConfig(_Frozen):
     num_timesteps: int = Field(1_000_000, gt=0)
     num_envs: int = Field(256, gt=0)  # SAC: 256 envs x 3907 steps (docs/benchmarks.md)
     batch_size: int = Field(256, gt=0)
-    learning_rate: float = Field(3e-4, gt=0)  # Adam, actor and critic
-    discounting: float = Field(0.99, gt=0, le=1)
+    learning_rate: float = Field(6e-4, gt=0)  # Adam, actor and critic (sac.reward_scaling)
+    discounting: float = Field(0.997, gt=0, le=1)  # 0.99 before servos (sac.reward_scaling)
     grad_updates_per_step: int = Field(16, gt=0)  # SAC: 3907 steps x 16 -> 62.5k updates
     hidden_layers: tuple[int, ...] = (256, 256)  # actor and critic, ReLU (paper)
     normalize_observations: bool = True
@@ -144,6 +179,41 @@ class SimConfig(_Frozen):
             )
         return self
 
+    def compile_options(self, **options: Any):
+        """The compiler's options for this config's models (`actuation`, `servo`); the
+        caller's `options` (e.g. self_collisions) on top. Raises CompileError
+        `invalid_option` for servo gains the integrator cannot hold."""
+        from shared.compiler.mjcf import CompileOptions
+
+        return CompileOptions(
+            actuation=self.actuation,
+            servo_kp=self.servo.kp,
+            servo_kv=self.servo.kv,
+            servo_range=self.servo.range,
+            **options,
+        )
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """The task's settings every environment (MJX or native) takes."""
+        return dict(
+            n_frames=self.n_frames,
+            reset_noise_scale=self.reset_noise_scale,
+            min_head_height_ratio=self.min_head_height_ratio,
+            health_rule=self.health_rule,
+        )
+
+    @model_validator(mode="after")
+    def _servo_compiles(self) -> SimConfig:
+        # the compiler refuses servo gains its integrator cannot hold: say so at submission
+        from shared.errors import CompileError
+
+        try:
+            self.compile_options()
+        except CompileError as e:  # named as the settings are: servo_kv -> servo.kv
+            message = e.message.removeprefix("invalid compile option: ")
+            raise ValueError(message.replace("servo_", "servo.")) from None
+        return self
+
     @field_validator("controller")
     @classmethod
     def _known_controller(cls, name: str) -> str:
@@ -161,12 +231,18 @@ PRESETS: dict[str, dict[str, Any]] = {
     # The paper's budget (SAC, 10^6 env steps, batch 256, N = 128).
     "paper": {},
     # About a tenth of the paper's budget, same task and fitness definition.
+    # Its learning settings are the ones chosen under torque motors: at this budget the
+    # paper preset's long-horizon ones (discount 0.997) had not learnt to walk yet
+    # (RoboGrammar's flat design on a CPU, seed 0, per episode: -0.071 m/s against 0.464;
+    # benchmarks/results/2026-12-23-actuation-fast-learning-settings-flat-cpu.json).
     "fast": dict(
         num_timesteps=100_000,
         num_evals=3,
         eval_rollouts=32,
         time_limit_s=1200.0,
-        sac=dict(min_replay_size=4096, max_replay_size=100_000),
+        learning_rate=3e-4,
+        discounting=0.99,
+        sac=dict(min_replay_size=4096, max_replay_size=100_000, reward_scaling=10.0),
     ),
     # Seconds of stepping on a CPU (XLA compilation dominates): tests and demos only.
     "smoke": dict(
@@ -180,7 +256,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         train_eval_envs=4,
         eval_rollouts=8,
         time_limit_s=600.0,
-        sac=dict(min_replay_size=256, max_replay_size=4096),
+        learning_rate=3e-4,  # as fast
+        discounting=0.99,
+        sac=dict(min_replay_size=256, max_replay_size=4096, reward_scaling=10.0),
         ppo=dict(unroll_length=8, num_minibatches=4, num_updates_per_batch=2),
         mppi=dict(first_samples=128, samples=32, horizon=12),
     ),
@@ -198,7 +276,8 @@ def checked_preset(name: str, **overrides: Any) -> SimConfig:
         return preset(name, **overrides)
     except ValidationError as e:
         problems = "; ".join(
-            f"{'.'.join(str(p) for p in err['loc']) or 'settings'}: {err['msg']}"
+            f"{'.'.join(str(p) for p in err['loc']) or 'settings'}: "
+            f"{err['msg'].removeprefix('Value error, ')}"
             for err in e.errors()
         )
         raise RoboMorphError(

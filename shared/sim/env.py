@@ -41,9 +41,16 @@ batch except `info["env"]` (brax's own `VmapWrapper` would copy the model into e
 `shared.sim.controllers._brax` wraps with ours). XLA cannot fold the model's values into
 the physics any more, so floats differ in the last bits from the default programs.
 
-Termination ("unhealthy", paper: "based on z-height"): head height below
-`min_head_height_ratio` × its rest height, or the root's rest-pose up axis pointing below
-the horizon (upside down), or a non-finite state. Episode length is not the env's business:
+Termination ("unhealthy", paper: "based on z-height"): the head below
+`shared.sim.model.min_head_height` (by default a quarter of its rest height; with
+`health_rule="lift"` a share of its rest height above lying on its body, so that a legged
+design that collapses onto its belly is down), or the root's rest-pose up axis pointing
+below the horizon (upside down), or a non-finite state.
+
+`alive_bonus` (training only, `SimConfig.alive_bonus`): a constant added to the reward of
+every step on which the robot is still healthy after it, so that ending an episode
+never pays more than living under SAC's entropy term. The evaluation env keeps it 0:
+the fitness is eq. 2's head speed alone. Episode length is not the env's business:
 brax's EpisodeWrapper and the fitness loop truncate at `SimConfig.episode_length`.
 """
 
@@ -59,7 +66,8 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State
 
 from shared.errors import SimulationError
-from shared.sim.model import LoadedModel, load_model
+from shared.sim.config import HealthRule
+from shared.sim.model import LoadedModel, load_model, min_head_height
 
 FREE_QPOS = 7  # free joint: 3 position + 4 quaternion
 FREE_QVEL = 6
@@ -96,13 +104,16 @@ class LocomotionEnv(Env):
         n_frames: int = 4,
         reset_noise_scale: float = 0.05,
         min_head_height_ratio: float = 0.25,
+        health_rule: HealthRule = "height",
         min_up_z: float = 0.0,
+        alive_bonus: float = 0.0,
         model_in_state: bool = False,
     ) -> None:
         self.model = xml if isinstance(xml, LoadedModel) else load_model(xml)
         self.n_frames = int(n_frames)
         self.reset_noise_scale = float(reset_noise_scale)
         self.min_up_z = float(min_up_z)
+        self.alive_bonus = float(alive_bonus)
         self.model_in_state = bool(model_in_state)
         m = self.model.mj_model
         self._head = self.model.head_site
@@ -115,7 +126,9 @@ class LocomotionEnv(Env):
             qpos0=jnp.asarray(m.qpos0, dtype=jnp.float32),
             up_local=jnp.asarray(self.model.up_local, dtype=jnp.float32),
             head_offset=jnp.asarray(m.site_pos[self._head], dtype=jnp.float32),
-            min_head_z=jnp.asarray(min_head_height_ratio * self.model.head_z0, dtype=jnp.float32),
+            min_head_z=jnp.asarray(
+                min_head_height(self.model, min_head_height_ratio, health_rule), dtype=jnp.float32
+            ),
         )
 
     @property
@@ -185,11 +198,14 @@ class LocomotionEnv(Env):
 
         obs = self._obs(p, data)
         obs = jnp.where(finite & jnp.all(jnp.isfinite(obs)), obs, jnp.zeros_like(obs))
-        reward = jnp.where(finite, vx, 0.0)
+        speed = jnp.where(finite, vx, 0.0)
+        reward = speed
+        if self.alive_bonus:  # a Python constant: without it the program is unchanged
+            reward = speed + jnp.where(unhealthy, 0.0, self.alive_bonus)
         done = unhealthy.astype(jnp.float32)
         metrics = dict(state.metrics)  # wrappers (brax's EvalWrapper) add their own keys
         metrics.update(
-            head_vx=reward,
+            head_vx=speed,
             head_z=jnp.where(finite, head[2], 0.0),
             nonfinite=(~finite).astype(jnp.float32),
         )

@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from shared.errors import SimulationError
+from shared.sim.config import HealthRule
 
 HEAD_SITE = "head"
 ROOT_JOINT = "root"
@@ -37,6 +38,7 @@ class LoadedModel:
     head_site: int
     root_body: int
     head_z0: float  # head height in the rest pose (qpos0)
+    body_radius: float  # radius of the root body's collision capsule (0: none)
     up_local: np.ndarray  # world +z in the root frame at rest: "upright" for this design
     n_hinges: int
 
@@ -112,6 +114,10 @@ def load_model(xml: str) -> LoadedModel:
     d = mujoco.MjData(m)
     mujoco.mj_kinematics(m, d)
     root_body = int(m.jnt_bodyid[root_j])
+    capsules = [
+        g for g in range(m.ngeom)
+        if m.geom_bodyid[g] == root_body and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE
+    ]  # fmt: skip
     rot0 = d.xmat[root_body].reshape(3, 3)
     up_local = rot0.T @ np.array([0.0, 0.0, 1.0])
     up_local.setflags(write=False)
@@ -121,9 +127,30 @@ def load_model(xml: str) -> LoadedModel:
         head_site=int(head),
         root_body=root_body,
         head_z0=float(d.site_xpos[head, 2]),
+        body_radius=float(m.geom_size[capsules[0], 0]) if capsules else 0.0,
         up_local=up_local,
         n_hinges=len(others),
     )
+
+
+CONTACT_ALLOWANCE = 0.003  # m: soft contacts let a capsule sink ~1 mm; never "fallen"
+
+
+def min_head_height(model: LoadedModel, ratio: float, rule: HealthRule = "height") -> float:
+    """The head height below which a rollout is over (unhealthy).
+
+    "lift": below the height it has when the body lies on the floor (the body capsule's
+    radius) plus `ratio` of its rest height above that: a legged design whose body sinks
+    onto the ground has collapsed. The allowance keeps a design that rests on its body
+    (no lift) from being "fallen" where it stands; it fails then only by flipping.
+    "height": below `ratio` × the rest height (the old rule). For RoboGrammar's legged
+    designs that is 0.012-0.039 m, under the body's 0.045 m radius, so on a plane it
+    fired only through penetration and collapses were never counted.
+    """
+    if rule == "height":
+        return ratio * model.head_z0
+    lift = max(0.0, model.head_z0 - model.body_radius)
+    return model.body_radius - CONTACT_ALLOWANCE + ratio * lift
 
 
 def check_stability(model: LoadedModel, *, steps: int = 400, seed: int = 0) -> None:

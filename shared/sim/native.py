@@ -16,8 +16,9 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
+from shared.sim.config import HealthRule
 from shared.sim.exact import dot3, ordered_dot
-from shared.sim.model import LoadedModel
+from shared.sim.model import LoadedModel, min_head_height
 
 FREE_QPOS, FREE_QVEL = 7, 6
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -41,6 +42,7 @@ class NativeEnv:
         n_frames: int = 4,
         reset_noise_scale: float = 0.05,
         min_head_height_ratio: float = 0.25,
+        health_rule: HealthRule = "height",
         min_up_z: float = 0.0,
     ) -> None:
         self.model = model
@@ -48,7 +50,7 @@ class NativeEnv:
         self.d = mujoco.MjData(self.m)
         self.n_frames = int(n_frames)
         self.reset_noise_scale = float(reset_noise_scale)
-        self.min_head_z = float(min_head_height_ratio * model.head_z0)
+        self.min_head_z = min_head_height(model, min_head_height_ratio, health_rule)
         self.min_up_z = float(min_up_z)
         self.dt = float(self.m.opt.timestep) * self.n_frames
 

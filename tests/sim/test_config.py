@@ -91,3 +91,32 @@ def test_configs_and_results_need_neither_jax_nor_mujoco():
     )
     repo = Path(__file__).resolve().parents[2]
     subprocess.run([sys.executable, "-c", code], check=True, cwd=repo, timeout=60)
+
+
+def test_joint_actuation_is_a_setting_that_reaches_the_compiler():
+    paper = preset("paper")
+    assert paper.actuation == "position" and paper.alive_bonus == 0.0
+    options = paper.compile_options(self_collisions=True)
+    assert (options.actuation, options.servo_kp, options.servo_kv, options.servo_range) == (
+        "position", paper.servo.kp, paper.servo.kv, paper.servo.range,
+    )  # fmt: skip
+    assert options.self_collisions
+    torque = preset("paper", actuation="torque", **{"servo.kp": 2.0})
+    assert torque.compile_options().actuation == "torque"
+    assert preset("smoke").actuation == preset("fast").actuation == "position"
+
+
+def test_bad_actuation_settings_name_the_setting():
+    from shared.errors import RoboMorphError
+    from shared.sim.config import checked_preset
+
+    for settings, named in (
+        ({"actuation": "hydraulic"}, "actuation"),
+        ({"servo.kp": -1.0}, "servo.kp"),
+        ({"servo.kv": 5.0}, "servo.kv 5 is unstable"),
+        ({"health_rule": "vibes"}, "health_rule"),
+        ({"alive_bonus": -0.1}, "alive_bonus"),
+    ):
+        with pytest.raises(RoboMorphError) as e:
+            checked_preset("paper", **settings)
+        assert e.value.code == "bad_sim_settings" and named in e.value.message, e.value.message

@@ -29,16 +29,15 @@ EVAL_SEED_OFFSET = 10_000  # fitness rollouts use seed + this: never the trainin
 
 
 def make_envs(task: Task) -> tuple[LocomotionEnv, LocomotionEnv]:
-    """(training env: self-collisions off, evaluation env: self-collisions on)."""
+    """(training env: self-collisions off, with the alive bonus; evaluation env:
+    self-collisions on, the reward eq. 1's alone)."""
     compat.install()
     c = task.config
-    kwargs = dict(
-        n_frames=c.n_frames,
-        reset_noise_scale=c.reset_noise_scale,
-        min_head_height_ratio=c.min_head_height_ratio,
-        model_in_state=c.model_in_state,
+    kwargs = dict(c.env_kwargs(), model_in_state=c.model_in_state)
+    return (
+        LocomotionEnv(task.train_model, alive_bonus=c.alive_bonus, **kwargs),
+        LocomotionEnv(task.eval_model, **kwargs),
     )
-    return LocomotionEnv(task.train_model, **kwargs), LocomotionEnv(task.eval_model, **kwargs)
 
 
 class _SharedDesignVmap(Wrapper):

@@ -76,12 +76,7 @@ def run_mjx_episodes(
     lengths, diverged flags, and the first episode's recorded qpos."""
     compat.install()
     c, cfg = task.config, task.config.mppi
-    env = LocomotionEnv(
-        task.eval_model,
-        n_frames=c.n_frames,
-        reset_noise_scale=c.reset_noise_scale,
-        min_head_height_ratio=c.min_head_height_ratio,
-    )
+    env = LocomotionEnv(task.eval_model, **c.env_kwargs())
     planner = MjxRollouts(
         task.train_model, n_frames=c.n_frames, hold=cfg.hold_steps, discount=cfg.discount
     )

@@ -12,8 +12,10 @@ Sampler (RoboGrammar's DefaultInputSampler): even-indexed samples continue the l
 `horizon` applied inputs periodically, with period (k/2) mod (H/2) + H/2 + 1, blended in
 linearly (t = (j+1)/H) over the current plan, plus noise of std `history_noise`; odd ones
 are the current plan plus noise of std `warm_start_noise`. The i.i.d. Gaussian noise is
-smoothed by RoboGrammar's 5-tap FIR filter (passband < 2 Hz at 15 Hz). Our inputs are
-normalised torques, so samples are clipped to [-1, 1] (RoboGrammar's joint targets were
+smoothed by RoboGrammar's 5-tap FIR filter (passband < 2 Hz at 15 Hz). The inputs are
+the actuators' controls, the learners' action space: joint-angle targets of the position
+servos by default (`SimConfig.actuation`; RoboGrammar plans targets too), normalised
+torques under `torque`; samples are clipped to [-1, 1] (RoboGrammar's joint targets were
 unbounded).
 
 Two rollout engines behind one planner: batched MJX rollouts (`vmap` over samples of a
@@ -57,15 +59,10 @@ def run(task: Task) -> ControllerRun:
         task.check_deadline("evaluate")
         task.report("evaluate", done_steps + t, total_steps)
 
-    env_kwargs = dict(
-        n_frames=c.n_frames,
-        reset_noise_scale=c.reset_noise_scale,
-        min_head_height_ratio=c.min_head_height_ratio,
-    )
     t0 = time.monotonic()
     returns, lengths, bad = [], [], []
     if backend == "native":
-        env = NativeEnv(task.eval_model, **env_kwargs)
+        env = NativeEnv(task.eval_model, **c.env_kwargs())
         planner = NativeRollouts(
             task.train_model, n_frames=c.n_frames, hold=cfg.hold_steps, discount=cfg.discount,
             threads=cfg.threads,

@@ -2,7 +2,7 @@
 
 Paper settings: actor and critic are MLPs of 2 × 256 ReLU units (`hidden_layers`), Adam,
 batch 256, 10^6 environment steps, one set of hyper-parameters for every design. The rest
-(256 parallel envs, 16 gradient updates per env step, reward scaling 10, lr 3e-4, discount 0.99, replay 10^6,
+(256 parallel envs, 16 gradient updates per env step, reward scaling 30, lr 6e-4, discount 0.997, replay 10^6,
 8192 prefill, observation normalisation) is ours and lives in `SimConfig`/`SACConfig`.
 The training curve comes from brax's evaluator (`num_evals` points, deterministic
 policy); the fitness from `shared.sim.fitness` on the evaluation model.

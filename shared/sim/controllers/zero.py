@@ -19,12 +19,7 @@ from shared.sim.trajectory import TrajectoryRecorder
 def run(task: Task) -> ControllerRun:
     c = task.config
     task.on_phase("evaluate")
-    env = NativeEnv(
-        task.eval_model,
-        n_frames=c.n_frames,
-        reset_noise_scale=c.reset_noise_scale,
-        min_head_height_ratio=c.min_head_height_ratio,
-    )
+    env = NativeEnv(task.eval_model, **c.env_kwargs())
     zero = np.zeros(env.m.nu)
     t0 = time.monotonic()
     returns, lengths, bad = [], [], []

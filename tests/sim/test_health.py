@@ -1,0 +1,120 @@
+"""The health rule that ends a rollout (`shared.sim.model.min_head_height`, the flip rule),
+on native MuJoCo and on MJX, for a robot that has really flipped or collapsed.
+
+The collapsed robot is RoboGrammar's ridged design after 3 s of zero torque (its legs
+fold and its body lies on the floor, head at 0.045 m); the flipped one is the same
+design turned upside down, held clear of the floor.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from shared.compiler import CompileOptions, compile_links
+from shared.sim.env import LocomotionEnv
+from shared.sim.model import CONTACT_ALLOWANCE, load_model, min_head_height
+from shared.sim.native import NativeEnv
+from tests.sim.designs import links_for
+
+RULES = {"lift": dict(health_rule="lift", min_head_height_ratio=0.1),
+         "height": dict(health_rule="height", min_head_height_ratio=0.25)}  # fmt: skip
+
+
+@functools.cache
+def model(actuation: str = "torque"):
+    opts = CompileOptions(self_collisions=True, actuation=actuation)
+    return load_model(compile_links(list(links_for("ridged")), "flat", opts))
+
+
+@functools.cache
+def collapsed() -> tuple[np.ndarray, np.ndarray]:
+    """(qpos, qvel) of the ridged design lying on its belly: 150 steps of zero torque."""
+    env = NativeEnv(model(), min_head_height_ratio=0.0)
+    env.reset(np.random.default_rng(0))
+    for _ in range(150):
+        assert not env.step(np.zeros(env.m.nu)).done
+    return env.d.qpos.copy(), env.d.qvel.copy()
+
+
+def flipped() -> tuple[np.ndarray, np.ndarray]:
+    """The rest pose turned 180 degrees about the forward axis, 0.5 m up, at rest."""
+    m = model().mj_model
+    qpos = m.qpos0.copy()
+    turn = np.array([0.0, 1.0, 0.0, 0.0])  # (w, x, y, z): half a turn about world x
+    mujoco.mju_mulQuat(qpos[3:7], turn, m.qpos0[3:7].copy())
+    qpos[2] = 0.5
+    return qpos, np.zeros(m.nv)
+
+
+def test_thresholds_against_the_body_radius():
+    m = model()
+    assert m.body_radius == pytest.approx(0.045)
+    lift = min_head_height(m, 0.1, "lift")
+    assert lift == pytest.approx(0.045 - CONTACT_ALLOWANCE + 0.1 * (m.head_z0 - 0.045))
+    # the old rule sits under the radius: lying on the floor never reaches it
+    height = min_head_height(m, 0.25, "height")
+    assert height == pytest.approx(0.25 * m.head_z0) and height < 0.045 - 0.01
+    head_z = collapsed_head_z()
+    assert head_z == pytest.approx(0.045, abs=0.002) and head_z < lift
+
+
+def collapsed_head_z() -> float:
+    env = NativeEnv(model())
+    qpos, qvel = collapsed()
+    env.set_state(qpos, qvel)
+    return float(env.head()[2])
+
+
+@pytest.mark.parametrize("rule", sorted(RULES))
+def test_native_env_ends_a_flipped_and_a_collapsed_robot(rule):
+    env = NativeEnv(model(), **RULES[rule])
+    zero = np.zeros(env.m.nu)
+    env.set_state(*flipped())
+    assert env.step(zero).done  # either rule: upside down
+    env.set_state(*collapsed())
+    # the collapse ends a rollout under "lift"; the old "height" rule does not see it
+    assert env.step(zero).done is (rule == "lift")
+    env.reset(np.random.default_rng(1))  # standing at rest: healthy under both
+    assert not env.step(zero).done
+
+
+def _with_pose(state, qpos, qvel):
+    data = state.pipeline_state.replace(qpos=jnp.asarray(qpos), qvel=jnp.asarray(qvel))
+    return state.replace(pipeline_state=data)
+
+
+def test_mjx_env_agrees_with_the_native_env():
+    """One jitted step from each pose under each rule, with servos (the default): the
+    design (and its threshold) is an argument of the program, so it compiles once."""
+    env = LocomotionEnv(model("position"), model_in_state=True, **RULES["lift"])
+    state = env.reset(jax.random.PRNGKey(0))
+    step = jax.jit(env.step)
+    zero = jnp.zeros(env.action_size)
+    for rule, kwargs in sorted(RULES.items()):
+        threshold = min_head_height(env.model, kwargs["min_head_height_ratio"], rule)
+        params = env.params._replace(min_head_z=jnp.float32(threshold))
+        start = state.replace(info={**state.info, "env": params})
+        done = {name: float(step(_with_pose(start, *pose), zero).done)
+                for name, pose in {"flipped": flipped(), "collapsed": collapsed()}.items()}  # fmt: skip
+        done["rest"] = float(step(start, zero).done)
+        assert done == {"flipped": 1.0, "collapsed": float(rule == "lift"), "rest": 0.0}, rule
+
+
+def test_alive_bonus_is_paid_while_healthy_and_never_reaches_the_fitness_metric():
+    bonus = 0.25
+    env = LocomotionEnv(model(), alive_bonus=bonus, **RULES["lift"])
+    state = env.reset(jax.random.PRNGKey(0))
+    step = jax.jit(env.step)
+    zero = jnp.zeros(env.action_size)
+    up = step(state, zero)
+    assert float(up.done) == 0.0
+    assert float(up.reward) == pytest.approx(float(up.metrics["head_vx"]) + bonus, abs=1e-6)
+    down = step(_with_pose(state, *collapsed()), zero)
+    assert float(down.done) == 1.0
+    assert float(down.reward) == pytest.approx(float(down.metrics["head_vx"]), abs=1e-6)
