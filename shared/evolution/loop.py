@@ -147,10 +147,12 @@ class Evolution:
         config: EvolutionConfig,
         grammar: Grammar | None = None,
         limits: Limits = DEFAULT_LIMITS,
+        actuation: str = "position",
     ) -> None:
         self.config = config
         self.grammar = grammar or load_grammar()
         self.limits = limits
+        self.actuation = actuation  # how the joints are driven: the prompt says so
         # design text -> (canonical text, design id, plan): checking a design derives it,
         # which is the costly part of a tell; texts recur (duplicates, offline operators).
         self._checked: dict[str, tuple[str, str, BodyPlan]] = {}
@@ -172,7 +174,9 @@ class Evolution:
         """The `population` requests of the current generation, all with the same prompt."""
         self._expect(state, "ask")
         with_fitness = self.config.fitness_in_prompt
-        prompt = build_prompt(self.grammar, state.fewshots, with_fitness=with_fitness)
+        prompt = build_prompt(
+            self.grammar, state.fewshots, with_fitness=with_fitness, actuation=self.actuation
+        )
         remeasure = self.remeasure_plan(state)
         requests = [
             GenerationRequest(

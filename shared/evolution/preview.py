@@ -19,17 +19,19 @@ def render_prompt(
     *,
     config: EvolutionConfig | None = None,
     grammar: Grammar | None = None,
+    actuation: str = "position",
 ) -> str:
     """The generation-1 prompt of a run with this seed (other settings from `config`)."""
     config = (config or EvolutionConfig()).model_copy(update={"seed": seed})
     config = EvolutionConfig.model_validate(config.model_dump())  # re-check the seed's bounds
-    evolution = Evolution(config, grammar)
+    evolution = Evolution(config, grammar, actuation=actuation)
     state = evolution.init()
     _, requests = evolution.ask(state)
     prompt = requests[0].prompt
     header = (
         f"# generation 1 prompt: terrain {terrain} (not part of the prompt: the paper's prompt "
         f"does not name the terrain), seed {seed}, few-shot mode {config.few_shot_mode}, "
-        f"grammar {evolution.grammar.id}, templates {prompt.version}, hash {prompt.hash}"
+        f"grammar {evolution.grammar.id}, joints {actuation}, templates {prompt.version}, "
+        f"hash {prompt.hash}"
     )
     return f"{header}\n\n{prompt.render()}"

@@ -39,7 +39,22 @@ from shared.design import (
 from shared.errors import DesignError, GenerationError
 from shared.grammar import Grammar, Rule
 
-PROMPT_VERSION = "v1"
+PROMPT_VERSION = "v2"  # v2: the system prompt says how the joints are driven
+
+# How the joints are driven (SimConfig.actuation), as the system prompt says it.
+DRIVES = {
+    "position": (
+        "Every hinge joint is driven by a position servo: the controller chooses a target "
+        "angle near the joint's rest angle, and the servo turns the joint toward it with at "
+        "most the joint's torque, so a leg holds a pose under the robot's weight and "
+        "returns to it. A wheel is driven at a chosen speed."
+    ),
+    "torque": (
+        "Every hinge joint is driven by a motor: the controller chooses its torque, up to "
+        "the joint's limit, and nothing else holds the joint in place. A wheel is driven "
+        "at a chosen speed."
+    ),
+}
 # A few-shot's reasoning is cut to this many characters so one verbose reply cannot
 # crowd the prompt.
 MAX_FEWSHOT_REASONING = 6000
@@ -233,13 +248,17 @@ def example_design_text(grammar: Grammar, limits: Limits = DEFAULT_LIMITS) -> st
     return canonical_text(design)
 
 
-def build_system_prompt(grammar: Grammar, limits: Limits = DEFAULT_LIMITS) -> str:
-    """The system prompt: the grammar's rules and building blocks, the design format and
-    the instruction to reason step by step and end with a ```design block."""
+def build_system_prompt(
+    grammar: Grammar, limits: Limits = DEFAULT_LIMITS, actuation: str = "position"
+) -> str:
+    """The system prompt: the grammar's rules and building blocks, how the joints are
+    driven (`actuation`, a key of `DRIVES`), the design format and the instruction to
+    reason step by step and end with a ```design block."""
     return load_template("system").substitute(
         grammar_id=grammar.id,
         parts="\n".join(_parts(grammar)),
         joints="\n".join(_joints(grammar)),
+        drive=DRIVES[actuation],
         nonterminals="\n".join(_nonterminals(grammar)),
         rules="\n".join(_rule_line(grammar, r) for r in grammar.rules),
         max_steps=limits.max_steps,
@@ -287,18 +306,22 @@ def build_user_message(fewshots: Sequence[FewShot], *, with_fitness: bool) -> st
 
 
 def build_messages(
-    grammar: Grammar, fewshots: Sequence[FewShot], *, with_fitness: bool
+    grammar: Grammar,
+    fewshots: Sequence[FewShot],
+    *,
+    with_fitness: bool,
+    actuation: str = "position",
 ) -> list[dict[str, str]]:
     """OpenAI-style messages: the system prompt, then the few-shots and the instruction."""
     return [
-        {"role": "system", "content": _system_prompt(grammar)},
+        {"role": "system", "content": _system_prompt(grammar, actuation)},
         {"role": "user", "content": build_user_message(fewshots, with_fitness=with_fitness)},
     ]
 
 
 @cache
-def _system_prompt(grammar: Grammar) -> str:
-    return build_system_prompt(grammar)
+def _system_prompt(grammar: Grammar, actuation: str) -> str:
+    return build_system_prompt(grammar, actuation=actuation)
 
 
 def prompt_hash(version: str, messages: Sequence[dict[str, str]]) -> str:
@@ -314,9 +337,17 @@ def make_prompt(messages: Sequence[dict[str, str]], version: str = PROMPT_VERSIO
     )
 
 
-def build_prompt(grammar: Grammar, fewshots: Sequence[FewShot], *, with_fitness: bool) -> Prompt:
+def build_prompt(
+    grammar: Grammar,
+    fewshots: Sequence[FewShot],
+    *,
+    with_fitness: bool,
+    actuation: str = "position",
+) -> Prompt:
     """`build_messages` as a `Prompt` record."""
-    return make_prompt(build_messages(grammar, fewshots, with_fitness=with_fitness))
+    return make_prompt(
+        build_messages(grammar, fewshots, with_fitness=with_fitness, actuation=actuation)
+    )
 
 
 def build_repair_prompt(prompt: Prompt, reply: str, error: str, excerpt: str | None) -> Prompt:
