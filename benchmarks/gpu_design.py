@@ -53,11 +53,14 @@ from benchmarks.panel import PANEL_FILE, PanelDesign, load_panel  # noqa: E402
 from shared.sim.result import rollout_lengths  # noqa: E402
 
 
-def xmls(design: PanelDesign, terrain: str | None = None) -> tuple[str, str]:
+def xmls(design: PanelDesign, terrain: str | None = None, config=None) -> tuple[str, str]:
+    """The design's (training, evaluation) XML, with `config`'s actuation (a SimConfig;
+    None: the default's)."""
     from shared.compiler import compile_for_evaluation
     from shared.design import parse_design
 
-    return compile_for_evaluation(parse_design(design.text), terrain or design.terrain)
+    options = config.compile_options() if config is not None else None
+    return compile_for_evaluation(parse_design(design.text), terrain or design.terrain, options)
 
 
 def throughput(xml: str, batches: list[int], steps: int = 100) -> list[dict]:
@@ -145,10 +148,10 @@ def single(args, design: PanelDesign, report: dict) -> None:
     from shared.sim.evaluate import evaluate_xml
     from shared.sim.runtime import compile_by_program
 
-    train_xml, eval_xml = xmls(design, args.terrain)
     for name in args.presets:
         for v, variant in enumerate(args.variants):
             config = preset(name, controller=args.controller, **variant)
+            train_xml, eval_xml = xmls(design, args.terrain, config)
             before = compile_by_program()
             res = evaluate_xml(train_xml, eval_xml, config, seed=args.seeds[0])
             row = _row(

@@ -135,6 +135,7 @@ def options() -> dict:
     """Choices and defaults for the dashboard's run form (from the RunConfig models)."""
     from shared.evolution.config import EvolutionConfig, FewShotMode, GeneratorName
     from shared.runconfig import CONTROLLERS, PRESETS, TERRAINS, Evaluator, RunConfig
+    from shared.sim.config import Actuation, SimConfig
 
     return {
         "terrains": list(TERRAINS),
@@ -143,7 +144,9 @@ def options() -> dict:
         "evaluators": list(get_args(Evaluator)),
         "generators": list(get_args(GeneratorName)),
         "few_shot_modes": list(get_args(FewShotMode)),
+        "actuations": list(get_args(Actuation)),
         "defaults": RunConfig().model_dump(mode="json"),
+        "sim_defaults": {"actuation": SimConfig.model_fields["actuation"].default},
         "evolution_defaults": EvolutionConfig().model_dump(mode="json"),
     }
 

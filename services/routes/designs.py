@@ -42,16 +42,19 @@ def design_xml(
     self_collisions: Annotated[bool, Query()] = True,
 ) -> Response:
     """The MuJoCo XML of a valid design on its run's terrain (compiled on request)."""
-    from shared.compiler import CompileOptions
     from shared.compiler.design import compile_design
+    from shared.coordination.evaluation import compile_options
     from shared.design import parse_design
+    from shared.runconfig import RunConfig
 
     row = _row(s, row_id)
     if not row.design_id or not row.text:
         raise NotFoundError(f"design {row_id} is not a valid design, so it has no XML")
-    run_terrain = s.get(Run, row.run_id).config["terrain"]
+    config = RunConfig.model_validate(s.get(Run, row.run_id).config)
     xml = compile_design(
-        parse_design(row.text), run_terrain, CompileOptions(self_collisions=self_collisions)
+        parse_design(row.text),
+        config.terrain,
+        compile_options(config, self_collisions=self_collisions),
     )
     return Response(
         xml, media_type="application/xml",

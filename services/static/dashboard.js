@@ -478,6 +478,7 @@
         field("Generator", select("generator", opts.generators, e.generator)),
         field("Controller", select("controller", opts.controllers, d.controller)),
         field("Preset", select("preset", opts.presets, d.preset), "paper, fast (~1/10), smoke (seconds, CPU)"),
+        field("Joints", select("actuation", opts.actuations, opts.sim_defaults.actuation), "position: servos to target angles (RoboGrammar's); torque: motors (the paper's text)"),
         field("Evaluator", select("evaluator", opts.evaluators, d.evaluator), "synthetic is for tests only"),
         field("Generations", num("generations", e.generations, 1, 1000)),
         field("Population", num("population", e.population, 1, 1024)),
@@ -502,7 +503,7 @@
       }
       const evolution = { generator: v.generator, generations: +v.generations, population: +v.population, k: +v.k, llm_model: v.llm_model };
       if (v.budget_usd) evolution.budget_usd = +v.budget_usd;
-      const base = { terrain: v.terrain, controller: v.controller, preset: v.preset, evaluator: v.evaluator, evolution };
+      const base = { terrain: v.terrain, controller: v.controller, preset: v.preset, evaluator: v.evaluator, sim_overrides: { actuation: v.actuation }, evolution };
       if (v.name) base.name = v.name;
       if (v.experiment) base.experiment = v.experiment;
       const created = [];

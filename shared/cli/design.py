@@ -110,13 +110,25 @@ def compile_(
     output: Annotated[
         str, typer.Option("-o", "--output", help="Output XML file ('-' for stdout).")
     ] = "-",
+    sim: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--sim",
+            metavar="KEY=VALUE",
+            help="Simulation settings that shape the model: actuation=torque, servo.kp=10, ...",
+        ),
+    ] = None,  # fmt: skip
 ) -> None:
     """Compile a design to MuJoCo MJCF XML."""
-    from shared.compiler import CompileOptions
+    from shared.cli import sim_settings
     from shared.compiler.design import compile_design
+    from shared.sim.config import checked_preset
 
+    options = checked_preset("paper", **sim_settings(sim)).compile_options(
+        self_collisions=self_collisions
+    )
     design, _ = load_design_file(path)
-    xml = compile_design(design, terrain, CompileOptions(self_collisions=self_collisions))
+    xml = compile_design(design, terrain, options)
     if output == "-":
         typer.echo(xml, nl=False)
     else:

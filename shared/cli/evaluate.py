@@ -71,7 +71,7 @@ def evaluate(
         validate_design(design)
     else:
         design, _ = load_design_file(path)  # type: ignore[arg-type]
-    train_xml, eval_xml = compile_for_evaluation(design, terrain)
+    train_xml, eval_xml = compile_for_evaluation(design, terrain, config.compile_options())
 
     results = evaluate_seeds(train_xml, eval_xml, config, range(seed, seed + seeds))
     summary = seed_summary(results, range(seed, seed + seeds)) if seeds > 1 else None

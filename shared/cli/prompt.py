@@ -7,6 +7,7 @@ from typing import Annotated
 import typer
 
 from shared.cli import app
+from shared.sim.config import Actuation
 
 
 @app.command("prompt")
@@ -21,9 +22,13 @@ def prompt(
     with_fitness: Annotated[
         bool, typer.Option("--with-fitness", help="The ablation that shows fitness values.")
     ] = False,
+    actuation: Annotated[
+        Actuation,
+        typer.Option(help="How the run drives its joints (the prompt says so): position, torque."),
+    ] = "position",
 ) -> None:
     """Print the system prompt, user prompt and few-shots of generation 1."""
     from shared.evolution import EvolutionConfig, render_prompt
 
     config = EvolutionConfig(seed=seed, k=k, fitness_in_prompt=with_fitness)
-    typer.echo(render_prompt(terrain, seed, config=config), nl=False)
+    typer.echo(render_prompt(terrain, seed, config=config, actuation=actuation), nl=False)

@@ -121,7 +121,9 @@ def recheck(
         design = parse_design(entry.text)
         validate_design(design, grammar)
         typer.echo(f"[{i}/{len(entries)}] {_describe(entry)}")
-        train_xml, eval_xml = compile_for_evaluation(design, config.terrain)
+        train_xml, eval_xml = compile_for_evaluation(
+            design, config.terrain, sim_config.compile_options()
+        )
         results = evaluate_seeds(train_xml, eval_xml, sim_config, seed_range, prefix="  ")
         summary = seed_summary(results, seed_range)
         typer.echo("  " + summary_line(summary))

@@ -15,6 +15,7 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
+from shared.coordination.evaluation import compile_options, sim_config
 from shared.design import parse_design, validate_design
 from shared.errors import RoboMorphError
 from shared.evolution import (
@@ -37,13 +38,16 @@ _engines_lock = threading.Lock()
 def _engine(config: RunConfig) -> Evolution:
     """One engine per configuration in this process, so its cache of checked designs
     (filled as proposals arrive) makes the barrier's tell cheap."""
-    key = config.model_dump_json(include={"evolution", "grammar"})
+    actuation = sim_config(config).actuation
+    key = config.model_dump_json(include={"evolution", "grammar"}) + actuation
     with _engines_lock:
         evo = _engines.get(key)
         if evo is None:
             if len(_engines) > 64:
                 _engines.clear()
-            evo = _engines[key] = Evolution(config.evolution, load_grammar(config.grammar))
+            evo = _engines[key] = Evolution(
+                config.evolution, load_grammar(config.grammar), actuation=actuation
+            )
     return evo
 
 
@@ -93,7 +97,9 @@ def generate_proposal(payload: dict, *, generator=None) -> dict:
         seed=derive_seed(config.seed, payload["generation"], payload["slot"]),
         fewshots=shots,
         with_fitness=with_fitness,
-        prompt=build_prompt(grammar, shots, with_fitness=with_fitness),
+        prompt=build_prompt(
+            grammar, shots, with_fitness=with_fitness, actuation=sim_config(config).actuation
+        ),
     )
     elite = payload.get("remeasure")
     if elite is not None:
@@ -185,10 +191,9 @@ def compile_check(text: str, config: RunConfig) -> tuple[tuple[str, str] | None,
     try:
         design = parse_design(text)
         validate_design(design, load_grammar(config.grammar))
-        from shared.compiler import CompileOptions
         from shared.compiler.design import compile_design
 
-        xml = compile_design(design, config.terrain, CompileOptions(self_collisions=True))
+        xml = compile_design(design, config.terrain, compile_options(config, self_collisions=True))
     except RoboMorphError as exc:
         return (exc.code, exc.one_line()), None
     try:

@@ -28,6 +28,11 @@ def sim_config(config: RunConfig):
     return preset(config.preset, controller=config.controller, **overrides)
 
 
+def compile_options(config: RunConfig, **options):
+    """The compiler's options for a run's models (its actuation), `options` on top."""
+    return sim_config(config).compile_options(**options)
+
+
 def synthetic_fitness(plan, seed: int) -> float:
     """A smooth, deterministic stand-in for fitness: rewards legs and actuated joints,
     penalises very long bodies, plus a seeded jitter in [0, 0.01)."""
@@ -65,12 +70,11 @@ def evaluate_payload(
     try:
         from shared.compiler.design import compile_for_evaluation
 
-        train_xml, eval_xml = compile_for_evaluation(design, config.terrain)
+        sim = sim_config(config)
+        train_xml, eval_xml = compile_for_evaluation(design, config.terrain, sim.compile_options())
         from shared.sim.evaluate import evaluate_xml
 
-        result = evaluate_xml(
-            train_xml, eval_xml, sim_config(config), seed=seed, progress_fn=progress_fn
-        )
+        result = evaluate_xml(train_xml, eval_xml, sim, seed=seed, progress_fn=progress_fn)
     except RoboMorphError as exc:
         return _failed(exc.code, exc.one_line())
     return result.model_dump(mode="json")

@@ -262,13 +262,15 @@ def test_run_with_slots_evaluates_designs_at_once_and_gets_the_same_results(tmp_
 
 def test_evaluate_and_run_take_simulation_settings(tmp_path):
     """--sim KEY=VALUE reaches the evaluation as the API's sim_overrides do: here the
-    fitness over two MPPI episodes instead of one."""
+    fitness over two MPPI episodes instead of one, with torque motors."""
     result = tmp_path / "r.json"
     out = robomorph("evaluate", "--rules", FROZEN, "--terrain", "flat", "--controller", "mppi",
-                    "--preset", "smoke", "--sim", "mppi.episodes=2", "--json", str(result))  # fmt: skip
+                    "--preset", "smoke", "--sim", "mppi.episodes=2", "--sim", "actuation=torque",
+                    "--json", str(result))  # fmt: skip
     assert out.returncode == 0, out.stderr
     data = json.loads(result.read_text())
     assert data["config"]["mppi"]["episodes"] == 2 and len(data["rollouts"]["lengths"]) == 2
+    assert data["config"]["actuation"] == "torque"
     assert b"2 rollouts" in out.stdout
 
     db = tmp_path / "run.db"

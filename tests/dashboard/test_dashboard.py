@@ -281,6 +281,8 @@ def test_experiment_curve_and_runs_page_with_the_start_form(coordinator, open_pa
     form.locator("[name=evaluator]").select_option("synthetic")
     form.locator("[name=preset]").select_option("smoke")
     form.locator("[name=controller]").select_option("mppi")
+    assert form.locator("[name=actuation]").input_value() == "position"  # the default
+    form.locator("[name=actuation]").select_option("torque")
     form.locator("[name=generations]").fill("2")
     form.locator("[name=population]").fill("2")
     form.locator("button[type=submit]").click()
@@ -292,6 +294,10 @@ def test_experiment_curve_and_runs_page_with_the_start_form(coordinator, open_pa
     wait_text(page, "#form-result", "Started 1 run")
     assert len(coordinator.recorder.sent) == 2  # its two generate tasks
     page.wait_for_selector("#runs-table tbody tr >> text=from-the-form", timeout=8000)
+    made = [r for r in httpx.get(f"{coordinator.url}/v1/runs").json()["items"]
+            if r["name"] == "from-the-form"]  # fmt: skip
+    config = httpx.get(f"{coordinator.url}/v1/runs/{made[0]['id']}").json()["config"]
+    assert config["sim_overrides"] == {"actuation": "torque"}  # the form's joints
     page.screenshot(path=str(artifacts / "runs_page.png"), full_page=True)
     errors = [e for e in watch.errors if "401 (Unauthorized)" not in e]  # the wrong token
     assert watch.external == [] and errors == [], (watch.external, errors)

@@ -86,6 +86,9 @@ def test_mutating_endpoints_need_the_api_token(api):
         ("sim_overrides", {"sac.no_such_setting": 1}),
         ("sim_overrides", {"num_envs": 0}),
         ("sim_overrides", {"fitness_per": "distance"}),
+        ("sim_overrides", {"actuation": "hydraulic"}),
+        ("sim_overrides", {"servo.kv": 5.0}),  # unstable under the explicit integrator
+        ("sim_overrides", {"health_rule": "vibes"}),
         ("evolution.k", 0),
         ("evolution.population", 0),
         ("evolution.population", 5000),
@@ -167,6 +170,47 @@ def test_worker_flow_through_the_internal_api(api):
     assert xml.status_code == 200 and xml.text.startswith("<mujoco")
     gens = api.get(f"/v1/runs/{run['id']}/generations").json()
     assert gens[0]["status"] == "done" and gens[0]["stats"]["best_fitness"] == result["fitness"]
+
+
+def _one_design(api, run: dict, worker: str) -> tuple[dict, dict]:
+    """Generate generation 1's only design of `run` through the internal API and claim
+    its evaluation: (the design's detail, the evaluation task)."""
+    from shared.coordination.engine import generate_proposal
+
+    api.post("/v1/internal/workers/register", json={"name": worker, "kind": "gpu", "slots": 1},
+             headers=WORKER)  # fmt: skip
+    gen_task = next(t for t in api.recorder.sent if getattr(t, "design_row", None)
+                    and api.get(f"/v1/designs/{t.design_row}").json()["run_id"] == run["id"])  # fmt: skip
+    task = api.get(f"/v1/internal/designs/{gen_task.design_row}/task", params={"attempt": 1},
+                   headers=WORKER).json()["task"]  # fmt: skip
+    api.post(f"/v1/internal/designs/{gen_task.design_row}/proposal",
+             json={"attempt": 1, "proposal": generate_proposal(task)}, headers=WORKER)  # fmt: skip
+    ev_task = api.recorder.sent[-1]
+    claim = api.post(f"/v1/internal/evaluations/{ev_task.evaluation}/claim",
+                     json={"attempt": ev_task.attempt, "worker": worker, "claim_id": worker},
+                     headers=WORKER).json()  # fmt: skip
+    return api.get(f"/v1/designs/{gen_task.design_row}").json(), claim["task"]
+
+
+def test_a_runs_joint_actuation_reaches_its_worker_its_xml_and_its_result(api):
+    """sim_overrides.actuation is the run's: the worker compiles its models with it, the
+    result records it, and the design's XML is the one that was simulated."""
+    from shared.coordination.evaluation import evaluate_payload
+
+    body = {**small_run(population=1), "evaluator": "simulation"}
+    torque = api.post("/v1/runs", json={**body, "sim_overrides": {"actuation": "torque"}},
+                      headers=TOKEN).json()  # fmt: skip
+    design, task = _one_design(api, torque, "cpu-torque")
+    assert task["config"]["sim_overrides"] == {"actuation": "torque"}
+    xml = api.get(design["xml_url"]).text
+    assert "<motor" in xml and 'biastype="affine" biasprm="0 -' not in xml
+    result = evaluate_payload(task)
+    assert result["status"] == "ok" and result["config"]["actuation"] == "torque"
+
+    servo = api.post("/v1/runs", json=body, headers=TOKEN).json()  # the default: servos
+    design, task = _one_design(api, servo, "cpu-servo")
+    xml = api.get(design["xml_url"]).text
+    assert "<motor" not in xml and 'biastype="affine" biasprm="0 -5 -0.2"' in xml
 
 
 def test_cancel_and_resume(api):
