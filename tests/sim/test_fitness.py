@@ -80,9 +80,16 @@ def _pushed(xmls: tuple[str, str], gx: float) -> tuple[str, str]:
 
 
 @pytest.mark.slow
-def test_robot_pushed_backward_scores_negative(walker):
-    """A constant push toward -x (gravity tilted backward, stronger than friction)."""
-    pushed = _pushed(walker, -6)
+def test_robot_pushed_backward_scores_negative():
+    """A constant push toward -x (gravity tilted backward, stronger than friction), on a
+    limp robot (torque motors at zero: servos would brace its legs against the push)."""
+    from shared.compiler import CompileOptions, compile_links
+    from tests.sim.designs import links_for
+
+    links = list(links_for("flat"))
+    limp = [compile_links(links, "flat", CompileOptions(self_collisions=sc, actuation="torque"))
+            for sc in (False, True)]  # fmt: skip
+    pushed = _pushed(tuple(limp), -6)
     r = evaluate_xml(*pushed, preset("smoke", controller="zero"), seed=0)
     assert r.ok and r.fitness < -0.1
     assert max(r.rollouts.averages) < 0
