@@ -1,0 +1,121 @@
+"""The joint-actuation table of docs/results.md, built from its data files.
+
+RoboGrammar's four designs, each on its own terrain, under each controller, actuation and
+set of learning settings measured: the trainings' (or MPPI episodes') mean fitness per
+episode with its 95 % interval (Student's t over the seeds), every value, and how many
+evaluation rollouts ran the whole episode.
+
+    python benchmarks/actuation_table.py                          # the table, on stdout
+    python benchmarks/actuation_table.py --write docs/results.md  # between its markers
+
+Each source is a results file under `benchmarks/results/` (`SOURCES` says what each
+measured): a `benchmarks/gpu_design.py` batch file (SAC on a GPU) or a file of the same
+shape written from `robomorph evaluate` results (MPPI on a CPU). tests/benchmarks checks
+that the table in docs/results.md is this script's output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from shared.evolution.metrics import mean_confidence_interval  # noqa: E402
+
+RESULTS = ROOT / "benchmarks" / "results"
+BEGIN, END = "<!-- actuation-table:begin -->", "<!-- actuation-table:end -->"
+DESIGNS = ("flat", "gap", "ridged", "frozen")  # robogrammar-NAME, on terrain NAME
+
+# (file, controller, actuation, settings): what each file measured, in table order.
+SOURCES = (
+    ("2026-12-23-actuation-torque-mppi-paper-cpu.json", "MPPI", "torque", "—"),
+    ("2026-12-23-actuation-position-mppi-paper-cpu.json", "MPPI", "position", "kp 5, kv 0.2, ±1 rad"),
+    ("2026-12-23-actuation-position-sac-paper-h200.json", "SAC", "position",
+     "lr 3e-4, γ 0.99, reward ×10"),
+    ("2026-12-23-actuation-position-alive-sac-paper-h200.json", "SAC", "position",
+     "as above + alive bonus 0.1"),
+    ("2026-12-23-actuation-position-lr-discount-scaling-sac-paper-h200.json", "SAC", "position",
+     "**lr 6e-4, γ 0.997, reward ×30 (default)**"),
+)  # fmt: skip
+
+
+class TableError(ValueError):
+    """A results file is not what this table reads."""
+
+
+def load(name: str) -> dict:
+    path = RESULTS / name
+    try:
+        data = json.loads(path.read_text())
+        rows = [r for r in data["results"] if r.get("status") == "ok"]
+        fitness_per = {v.get("fitness_per") for v in data["variants"]}
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
+        raise TableError(f"{path}: not a results file ({type(e).__name__}: {e})") from e
+    if fitness_per != {"episode"}:
+        raise TableError(f"{path}: fitness is not per episode ({sorted(map(str, fitness_per))})")
+    return {"rows": rows, "device": data.get("device", "")}
+
+
+def cells(rows: list[dict], design: str) -> tuple[str, str, str, str]:
+    """(n, mean ± 95 % interval, each value, rollouts to the end) of one design's rows."""
+    mine = sorted((r for r in rows if r["design"] == f"robogrammar-{design}"),
+                  key=lambda r: r["seed"])  # fmt: skip
+    if not mine:
+        return "0", "—", "—", "—"
+    values = [float(r["fitness"]) for r in mine]
+    mean, low, high = mean_confidence_interval(values)
+    spread = f"{mean:.3f} ± {mean - low:.3f}" if low is not None else f"{mean:.3f}"
+    full = sum(int(r["lengths"]["full_length"]) for r in mine)
+    total = sum(int(r["lengths"]["rollouts"]) for r in mine)
+    return str(len(values)), spread, ", ".join(f"{v:.3f}" for v in values), f"{full}/{total}"
+
+
+def table() -> str:
+    lines = [
+        "| design (terrain) | controller | joints | settings | n | mean ± 95 % interval (m/s) "
+        "| each seed | rollouts to the end | where |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    loaded = [(load(name), name, *rest) for name, *rest in SOURCES]
+    for design in DESIGNS:
+        for data, name, controller, actuation, settings in loaded:
+            n, spread, each, full = cells(data["rows"], design)
+            where = data["device"].removeprefix("gpu:") or "CPU"
+            lines.append(
+                f"| {design} | {controller} | {actuation} | {settings} | {n} | {spread} | "
+                f"{each} | {full} | [{where}](../benchmarks/results/{name}) |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def write_block(path: Path, text: str) -> None:
+    """Replace what lies between the markers in `path` (both must be there once)."""
+    doc = path.read_text()
+    if doc.count(BEGIN) != 1 or doc.count(END) != 1:
+        raise TableError(f"{path}: needs the lines {BEGIN} and {END} once each")
+    head, _, rest = doc.partition(BEGIN)
+    _, _, tail = rest.partition(END)
+    path.write_text(f"{head}{BEGIN}\n{text}{END}{tail}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--write", type=Path, default=None, metavar="FILE")
+    args = ap.parse_args()
+    try:
+        text = table()
+        if args.write:
+            write_block(args.write, text)
+    except TableError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+    if not args.write:
+        print(text, end="")
+
+
+if __name__ == "__main__":
+    main()

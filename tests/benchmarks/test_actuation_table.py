@@ -1,0 +1,61 @@
+"""The joint-actuation table in docs/results.md is its data files' table, and the
+sampled-designs benchmark measures both actuations of the same designs."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from benchmarks import actuation_table
+from benchmarks.actuation_table import BEGIN, END, TableError, table, write_block
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_the_committed_table_is_built_from_its_data_files():
+    doc = (ROOT / "docs" / "results.md").read_text()
+    committed = doc.partition(BEGIN)[2].partition(END)[0].lstrip("\n")
+    assert committed == table(), "run: python benchmarks/actuation_table.py --write docs/results.md"
+    for name, *_ in actuation_table.SOURCES:
+        assert (actuation_table.RESULTS / name).is_file()
+        assert f"../benchmarks/results/{name}" in committed
+
+
+def test_a_file_not_scored_per_episode_is_refused_by_name(tmp_path, monkeypatch):
+    bad = {"variants": [{"fitness_per": "rollout"}], "results": [], "device": "cpu"}
+    (tmp_path / "x.json").write_text(json.dumps(bad))
+    monkeypatch.setattr(actuation_table, "RESULTS", tmp_path)
+    with pytest.raises(TableError, match="x.json: fitness is not per episode"):
+        actuation_table.load("x.json")
+    (tmp_path / "y.json").write_text("[]")
+    with pytest.raises(TableError, match="y.json: not a results file"):
+        actuation_table.load("y.json")
+
+
+def test_write_block_replaces_only_what_lies_between_the_markers(tmp_path):
+    doc = tmp_path / "doc.md"
+    doc.write_text(f"head\n{BEGIN}\nold\n{END}\ntail\n")
+    write_block(doc, "new\n")
+    assert doc.read_text() == f"head\n{BEGIN}\nnew\n{END}\ntail\n"
+    doc.write_text(f"head\n{BEGIN}\n")
+    with pytest.raises(TableError, match="needs the lines"):
+        write_block(doc, "new\n")
+
+
+def test_sampled_designs_are_measured_under_both_actuations(tmp_path):
+    out = tmp_path / "a.json"
+    r = subprocess.run(
+        [sys.executable, "benchmarks/actuation.py", "--count", "2", "--seed", "7",
+         "--preset", "smoke", "--out", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    data = json.loads(out.read_text())
+    assert data["count"] == 2 and len(data["designs"]) == 2
+    assert {c["actuation"] for c in data["configs"].values()} == {"torque", "position"}
+    for row in data["designs"]:
+        assert row["torque"]["status"] == row["position"]["status"] == "ok"
+    moving = data["moving"]
+    assert f"torque {moving['torque']}/2, position {moving['position']}/2" in r.stdout
