@@ -28,14 +28,19 @@ ACTUATIONS = ("torque", "position")
 
 
 def measure(args) -> dict:
+    from shared.cli import sim_settings
     from shared.compiler import compile_for_evaluation
     from shared.design import canonical_text, derive, design_id, sample_designs
     from shared.sim.config import checked_preset
     from shared.sim.evaluate import evaluate_xml
 
+    extra = sim_settings(args.sim)
     configs = {
         a: checked_preset(
-            args.preset, controller=args.controller, fitness_per=args.fitness, actuation=a
+            args.preset,
+            controller=args.controller,
+            fitness_per=args.fitness,
+            **{**extra, "actuation": a},
         )  # fmt: skip
         for a in ACTUATIONS
     }
@@ -94,6 +99,8 @@ def main() -> None:
     ap.add_argument("--fitness", default="episode", choices=("rollout", "episode", "survival"))
     ap.add_argument("--threshold", type=float, default=0.05, help="m/s that counts as moving")
     ap.add_argument("--eval-seed", type=int, default=0, help="the evaluation seed of every design")
+    ap.add_argument("--sim", action="append", default=[], metavar="KEY=VALUE",
+                    help="any other simulation setting, as robomorph evaluate --sim")  # fmt: skip
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     report = measure(args)

@@ -34,6 +34,8 @@ DESIGNS = ("flat", "gap", "ridged", "frozen")  # robogrammar-NAME, on terrain NA
 SOURCES = (
     ("2026-12-23-actuation-torque-mppi-paper-cpu.json", "MPPI", "torque", "—"),
     ("2026-12-23-actuation-position-mppi-paper-cpu.json", "MPPI", "position", "kp 5, kv 0.2, ±1 rad"),
+    ("2026-12-23-actuation-position-avoid-falls-mppi-paper-cpu.json", "MPPI", "position",
+     "**as above + plans that fall get no weight (default)**"),
     ("2026-12-23-actuation-position-sac-paper-h200.json", "SAC", "position",
      "lr 3e-4, γ 0.99, reward ×10"),
     ("2026-12-23-actuation-position-alive-sac-paper-h200.json", "SAC", "position",

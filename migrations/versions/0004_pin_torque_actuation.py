@@ -1,7 +1,8 @@
 """runs created before joint actuation was a setting keep the joints they were run with
 
 The `paper`, `fast` and `smoke` presets now drive joints with position servos
-(`SimConfig.actuation="position"`). A run stores its preset and overrides, not the resolved settings,
+(`SimConfig.actuation="position"`), and MPPI gives no weight to plans that fall
+(`mppi.avoid_falls`). A run stores its preset and overrides, not the resolved settings,
 so a run created before would evaluate its remaining designs (on `robomorph run
 --resume`, or when the service picks it up again) under the new defaults, mixing two
 tasks in one population. Its sim_overrides are given the old values explicitly.
@@ -19,7 +20,7 @@ down_revision = "0003"
 branch_labels = None
 depends_on = None
 
-OLD_DEFAULTS = {"actuation": "torque"}
+OLD_DEFAULTS = {"actuation": "torque", "mppi.avoid_falls": False}
 
 runs = sa.table("runs", sa.column("id", sa.String), sa.column("config", sa.JSON))
 

@@ -72,6 +72,13 @@ class MPPIConfig(_Frozen):
     history_noise: float = Field(0.05, ge=0)  # even samples: periodic history + noise
     warm_start_noise: float = Field(0.25, ge=0)  # odd samples: current plan + noise
     episodes: int = Field(1, gt=0)  # closed-loop episodes in the fitness (RoboGrammar: 1)
+    # plans whose rollout ends the episode (a flip, the head under the health threshold)
+    # get no weight unless every sample does (_mppi_planner.without_falls); RoboGrammar's
+    # MPC has no such rule (its episodes do not end). On RoboGrammar's frozen design under
+    # servos it doubled the fitness (0.138 against 0.064 m/s per episode, 3 seeds) and every
+    # episode ran to the end (none did without); flat, gap, ridged within their spread
+    # (docs/results.md, "Joint actuation").
+    avoid_falls: bool = True
     backend: Literal["auto", "native", "mjx"] = "auto"  # auto: native MuJoCo on a CPU
     threads: int | None = Field(None, gt=0)  # native rollout threads (None: all cores)
 

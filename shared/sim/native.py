@@ -123,8 +123,14 @@ class NativeRollouts:
         hold: int,
         discount: float,
         threads: int | None = None,
+        health: tuple[float, np.ndarray] | None = None,
     ) -> None:
+        """`health` = (min head height, the root's rest-pose up axis): with it, `falls`
+        says which rollouts of the last `returns` call ended unhealthy (flipped, or the
+        head under that height, at the end of a plan step), as `NativeEnv` decides."""
         self.m = model.fresh_model(head_sensor=True)
+        self.health = health
+        self.falls: np.ndarray | None = None
         self.k = int(hold) * int(n_frames)  # physics steps per plan step
         self.discount = float(discount)
         self.timestep = float(self.m.opt.timestep)
@@ -157,6 +163,17 @@ class NativeRollouts:
             initial_warmstart=np.repeat(d.qacc_warmstart[None], n, 0),
         )
         x = sensor[:, :: self.k, 0]  # (S, H+1): head x after 0, K, 2K, ... physics steps
+        if self.health is not None:
+            min_z, up_local = self.health
+            z = sensor[:, self.k :: self.k, 2]  # (S, H): head z after each plan step
+            q = state[
+                :, self.k - 1 :: self.k, 4:8
+            ]  # root quaternion after each (state[t]: after step t+1)
+            w, qx, qy, qz = (q[..., i] for i in range(4))
+            row_z = np.stack([2 * (qx * qz - w * qy), 2 * (qy * qz + w * qx),
+                              1 - 2 * (qx * qx + qy * qy)], axis=-1)  # fmt: skip
+            up_z = row_z @ up_local / np.maximum(np.sum(q * q, axis=-1), 1e-12)
+            self.falls = np.any((z < min_z) | (up_z < 0.0), axis=1)
         gains = np.diff(x, axis=1) / self.timestep
         ret = ordered_dot(self._discounts(horizon), gains.T)  # shared.sim.exact
         t_end = state[:, -1, 0]  # time stops advancing in a diverged rollout

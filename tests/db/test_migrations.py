@@ -36,8 +36,8 @@ def test_models_match_migrations(db_url):
 
 def test_runs_created_before_joint_actuation_keep_torque_motors(db_url):
     """Revision 0004: a run stored with the old defaults (no `actuation` override) is
-    pinned to torque, so resuming it does not switch its designs to servos; a run that
-    named its actuation keeps it."""
+    pinned to torque and to MPPI's old planner, so resuming it does not switch its designs
+    to servos; a run that named its actuation keeps it."""
     import json
 
     from sqlalchemy import text
@@ -63,7 +63,9 @@ def test_runs_created_before_joint_actuation_keep_torque_motors(db_url):
     engine.dispose()
     configs = {k: RunConfig.model_validate(v if isinstance(v, dict) else json.loads(v))
                for k, v in rows.items()}  # fmt: skip
-    assert configs["old"].sim_overrides == {"fitness_per": "episode", "actuation": "torque"}
-    assert configs["named"].sim_overrides == {"actuation": "position"}
+    assert configs["old"].sim_overrides == {
+        "fitness_per": "episode", "actuation": "torque", "mppi.avoid_falls": False,
+    }  # fmt: skip
+    assert configs["named"].sim_overrides == {"actuation": "position", "mppi.avoid_falls": False}
     resumed = preset(configs["old"].preset, **configs["old"].sim_overrides)
-    assert resumed.actuation == "torque"
+    assert resumed.actuation == "torque" and not resumed.mppi.avoid_falls

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from shared.sim.config import MPPIConfig
-from shared.sim.controllers._mppi_planner import FIR, mppi_update, sample_plans
+from shared.sim.controllers._mppi_planner import FIR, mppi_update, sample_plans, without_falls
 from shared.sim.exact import dot3, ordered_dot
 from shared.sim.model import load_model
 from shared.sim.native import NativeEnv, NativeRollouts
@@ -122,11 +122,17 @@ def test_native_and_mjx_rollouts_agree_over_a_short_horizon():
     for _ in range(10):  # settle onto the ground: contacts exist
         env.step(np.zeros(model.nu))
     plans = sample_plans(rng, np.zeros((4, model.nu)), np.zeros((4, model.nu)), 16, cfg)
-    kw = dict(n_frames=4, hold=cfg.hold_steps, discount=cfg.discount)
+    # a health threshold inside the returns' range of head heights, so both answers occur
+    health = (float(env.head()[2]) - 0.005, model.up_local)
+    kw = dict(n_frames=4, hold=cfg.hold_steps, discount=cfg.discount, health=health)
     native = NativeRollouts(model, threads=2, **kw)
     r_native = native.returns(env.m, env.d, plans)
     native.close()
-    r_mjx = MjxRollouts(model, **kw).returns(env.d, plans)
+    mjx_engine = MjxRollouts(model, **kw)
+    r_mjx = mjx_engine.returns(env.d, plans)
+    # the two engines see the same falls (mppi.avoid_falls), in all but a borderline one
+    assert 0 < native.falls.sum() < len(plans)
+    assert (native.falls != mjx_engine.falls).sum() <= 1
     assert np.isfinite(r_native).all() and np.isfinite(r_mjx).all()
     # MuJoCo C (float64) and MJX (float32, its own colliders) are different simulators:
     # most rollouts agree to a small share of the returns' spread, a few that make or
@@ -139,6 +145,37 @@ def test_native_and_mjx_rollouts_agree_over_a_short_horizon():
     plan_native = mppi_update(plans, r_native, cfg.kappa)
     plan_mjx = mppi_update(plans, r_mjx, cfg.kappa)
     assert np.abs(plan_native - plan_mjx).max() < 0.25 * np.abs(plan_native).max() + 1e-3
+
+
+def test_plans_that_fall_get_no_weight_unless_all_do():
+    r = np.array([3.0, 1.0, 2.0])
+    kept = without_falls(r, np.array([True, False, False]))
+    assert kept[0] == -np.inf and list(kept[1:]) == [1.0, 2.0]
+    assert list(without_falls(r, np.array([True, True, True]))) == [3.0, 1.0, 2.0]
+    samples = np.arange(3.0)[:, None, None] * np.ones((3, 2, 1))
+    assert mppi_update(samples, kept, 1.0)[0, 0] == pytest.approx(
+        mppi_update(samples[1:], r[1:], 1.0)[0, 0]
+    )  # the fallen sample is out of the average
+
+
+def test_native_engine_sees_every_plan_of_an_upside_down_robot_fall():
+    model = load_model(design_xml("flat", "flat", self_collisions=False))
+    env = NativeEnv(model)
+    import mujoco
+
+    qpos = model.mj_model.qpos0.copy()
+    turn = np.array([0.0, 1.0, 0.0, 0.0])  # half a turn about world x: upside down
+    mujoco.mju_mulQuat(qpos[3:7], turn, model.mj_model.qpos0[3:7].copy())
+    qpos[2] = 0.6
+    env.set_state(qpos, np.zeros(model.mj_model.nv))
+    cfg = MPPIConfig(horizon=4, hold_steps=2)
+    plans = sample_plans(np.random.default_rng(0), np.zeros((4, model.nu)),
+                         np.zeros((4, model.nu)), 8, cfg)  # fmt: skip
+    engine = NativeRollouts(model, n_frames=4, hold=2, discount=0.99, threads=1,
+                            health=(0.0, model.up_local))  # fmt: skip
+    engine.returns(env.m, env.d, plans)
+    engine.close()
+    assert engine.falls.all()
 
 
 @pytest.mark.slow

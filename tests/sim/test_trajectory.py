@@ -117,6 +117,8 @@ def test_mppi_mjx_records_its_first_episode(reference_xmls, monkeypatch):
     from shared.sim.controllers import _mppi_mjx
 
     class FlatPlanner:
+        falls = None  # an engine's fall flags of its last returns (none checked here)
+
         def __init__(self, *args, **kwargs) -> None:
             pass
 

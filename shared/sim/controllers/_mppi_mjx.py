@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from shared.sim import compat
-from shared.sim.controllers._mppi_planner import run_episode
+from shared.sim.controllers._mppi_planner import fall_aware, planner_health, run_episode
 from shared.sim.env import LocomotionEnv, put_model, quat_to_mat
 from shared.sim.model import LoadedModel
 from shared.sim.result import Trajectory
@@ -24,8 +24,21 @@ class MjxRollouts:
     steps of a `scan` over physics steps, jitted once per sample count. Same definition
     as `NativeRollouts`: Σ_j γ^j (x_{j+1} - x_j) / timestep, x_j the head's x."""
 
-    def __init__(self, model: LoadedModel, *, n_frames: int, hold: int, discount: float) -> None:
+    def __init__(
+        self,
+        model: LoadedModel,
+        *,
+        n_frames: int,
+        hold: int,
+        discount: float,
+        health: tuple[float, np.ndarray] | None = None,
+    ) -> None:
+        """`health` as `NativeRollouts`' (then `falls` is set by each `returns`)."""
         self.mx = put_model(model)
+        self.falls: np.ndarray | None = None
+        self.health = health
+        min_z, up_local = health if health is not None else (0.0, np.zeros(3))
+        up_local = jnp.asarray(up_local, jnp.float32)
         m = model.mj_model
         self.k = int(hold) * int(n_frames)
         self.timestep = float(m.opt.timestep)
@@ -34,25 +47,31 @@ class MjxRollouts:
         offset = jnp.asarray(m.site_pos[model.head_site], jnp.float32)
         site = model.head_site
 
-        def head_x(d: mjx.Data) -> jax.Array:
-            if head_on_root:
-                return d.qpos[0] + (quat_to_mat(d.qpos[3:7]) @ offset)[0]
-            return mjx.kinematics(self.mx, d).site_xpos[site, 0]
+        def head_and_up(d: mjx.Data) -> tuple[jax.Array, jax.Array]:
+            """The head's position and the z of the root's rest-pose up axis."""
+            rot = quat_to_mat(d.qpos[3:7])
+            head = (
+                d.qpos[0:3] + rot @ offset
+                if head_on_root
+                else mjx.kinematics(self.mx, d).site_xpos[site]
+            )
+            return head, (rot @ up_local)[2]
 
         def returns(qpos, qvel, warmstart, plans):
             d0 = mjx.make_data(self.mx).replace(qpos=qpos, qvel=qvel, qacc_warmstart=warmstart)
-            x0 = head_x(d0)
+            x0 = head_and_up(d0)[0][0]
 
             def one(plan):
                 def plan_step(d, u):
                     d = d.replace(ctrl=u)
                     d, _ = jax.lax.scan(lambda d, _: (mjx.step(self.mx, d), None), d, None, self.k)
-                    return d, head_x(d)
+                    head, up_z = head_and_up(d)
+                    return d, (head[0], (head[2] < min_z) | (up_z < 0.0))
 
-                _, xs = jax.lax.scan(plan_step, d0, plan)
+                _, (xs, down) = jax.lax.scan(plan_step, d0, plan)
                 gains = jnp.diff(jnp.concatenate([x0[None], xs])) / self.timestep
                 ret = gains @ (self.discount ** jnp.arange(plan.shape[0]))
-                return jnp.where(jnp.isfinite(ret), ret, -jnp.inf)
+                return jnp.where(jnp.isfinite(ret), ret, -jnp.inf), jnp.any(down)
 
             return jax.vmap(one)(plans)
 
@@ -60,12 +79,14 @@ class MjxRollouts:
 
     def returns(self, d: mjx.Data | object, plans: np.ndarray) -> np.ndarray:
         """`d` has qpos, qvel and qacc_warmstart (an mjx.Data or a native MjData)."""
-        out = self._returns(
+        out, falls = self._returns(
             jnp.asarray(d.qpos, jnp.float32),
             jnp.asarray(d.qvel, jnp.float32),
             jnp.asarray(d.qacc_warmstart, jnp.float32),
             jnp.asarray(plans, jnp.float32),
         )
+        if self.health is not None:
+            self.falls = np.asarray(falls, bool)
         return np.asarray(out, np.float64)
 
 
@@ -78,8 +99,9 @@ def run_mjx_episodes(
     c, cfg = task.config, task.config.mppi
     env = LocomotionEnv(task.eval_model, **c.env_kwargs())
     planner = MjxRollouts(
-        task.train_model, n_frames=c.n_frames, hold=cfg.hold_steps, discount=cfg.discount
-    )
+        task.train_model, n_frames=c.n_frames, hold=cfg.hold_steps, discount=cfg.discount,
+        health=planner_health(c, task.train_model),
+    )  # fmt: skip
     reset, env_step = jax.jit(env.reset), jax.jit(env.step)
     current = {}  # the episode's env state
     recorder = TrajectoryRecorder(control_dt=env.dt, episode_length=c.episode_length)
@@ -104,7 +126,7 @@ def run_mjx_episodes(
         else:
             recorder.stop()
         ret, n, b = run_episode(
-            step, plan_returns, nu=env.action_size, cfg=cfg, episode_length=c.episode_length,
+            step, fall_aware(plan_returns, planner), nu=env.action_size, cfg=cfg, episode_length=c.episode_length,
             rng=rng, on_plan=on_plan,
         )  # fmt: skip
         returns.append(ret), lengths.append(n), bad.append(b)

@@ -48,6 +48,36 @@ def sample_plans(
     return np.clip(samples + smooth, -1.0, 1.0)
 
 
+def without_falls(returns: np.ndarray, fell: np.ndarray) -> np.ndarray:
+    """`mppi.avoid_falls`: a sampled plan whose rollout ends the episode (the robot flips
+    or its head drops under the health threshold at the end of a plan step) gets no
+    weight, unless every sample falls; then all keep their returns."""
+    if fell.all():
+        return returns
+    return np.where(fell, -np.inf, returns)
+
+
+def planner_health(task_config, model) -> tuple[float, np.ndarray] | None:
+    """What the rollout engines check for `mppi.avoid_falls`: (the health rule's head
+    height on the planning model, its rest-pose up axis); None when the rule is off."""
+    if not task_config.mppi.avoid_falls:
+        return None
+    from shared.sim.model import min_head_height
+
+    c = task_config
+    return min_head_height(model, c.min_head_height_ratio, c.health_rule), model.up_local
+
+
+def fall_aware(returns_fn: ReturnsFn, engine) -> ReturnsFn:
+    """`returns_fn` with `without_falls` applied where the engine checked falls."""
+
+    def returns(plans: np.ndarray) -> np.ndarray:
+        r = returns_fn(plans)
+        return r if engine.falls is None else without_falls(r, engine.falls)
+
+    return returns
+
+
 def mppi_update(samples: np.ndarray, returns: np.ndarray, kappa: float) -> np.ndarray:
     """The exp(kappa (R - max R))-weighted mean of the samples (diverged ones weigh 0).
 

@@ -18,6 +18,12 @@ servos by default (`SimConfig.actuation`; RoboGrammar plans targets too), normal
 torques under `torque`; samples are clipped to [-1, 1] (RoboGrammar's joint targets were
 unbounded).
 
+Beyond RoboGrammar (`mppi.avoid_falls`, on by default): a sampled plan whose rollout ends
+the episode by the task's health rule (a flip, or the head under its threshold, checked
+at the end of each plan step) gets no weight, unless every sample does; RoboGrammar's
+episodes never end, ours do, and without it the frozen design planned itself onto its
+back (docs/results.md, "Joint actuation").
+
 Two rollout engines behind one planner: batched MJX rollouts (`vmap` over samples of a
 `scan` over physics steps, jitted: the accelerator path) and, on a CPU, native MuJoCo
 (`mujoco.rollout` in a thread pool), much faster there. `backend="auto"` picks native when
@@ -34,7 +40,7 @@ import time
 import numpy as np
 
 from shared.sim.config import MPPIConfig
-from shared.sim.controllers._mppi_planner import run_episode
+from shared.sim.controllers._mppi_planner import fall_aware, planner_health, run_episode
 from shared.sim.native import NativeEnv, NativeRollouts
 from shared.sim.task import ControllerRun, Task
 from shared.sim.trajectory import TrajectoryRecorder
@@ -65,7 +71,7 @@ def run(task: Task) -> ControllerRun:
         env = NativeEnv(task.eval_model, **c.env_kwargs())
         planner = NativeRollouts(
             task.train_model, n_frames=c.n_frames, hold=cfg.hold_steps, discount=cfg.discount,
-            threads=cfg.threads,
+            threads=cfg.threads, health=planner_health(c, task.train_model),
         )  # fmt: skip
         recorder = TrajectoryRecorder(control_dt=env.dt, episode_length=c.episode_length)
         try:
@@ -84,7 +90,8 @@ def run(task: Task) -> ControllerRun:
                     return r.reward, r.done, r.nonfinite
 
                 ret, n, b = run_episode(
-                    step, lambda plans: planner.returns(env.m, env.d, plans), nu=env.m.nu,
+                    step, fall_aware(lambda plans: planner.returns(env.m, env.d, plans), planner),
+                    nu=env.m.nu,
                     cfg=cfg, episode_length=c.episode_length, rng=rng, on_plan=on_plan,
                 )  # fmt: skip
                 returns.append(ret), lengths.append(n), bad.append(b)
