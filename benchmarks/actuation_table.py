@@ -24,6 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.sweep import write_marked  # noqa: E402
 from shared.evolution.metrics import mean_confidence_interval  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
@@ -95,13 +96,8 @@ def table() -> str:
 
 
 def write_block(path: Path, text: str) -> None:
-    """Replace what lies between the markers in `path` (both must be there once)."""
-    doc = path.read_text()
-    if doc.count(BEGIN) != 1 or doc.count(END) != 1:
-        raise TableError(f"{path}: needs the lines {BEGIN} and {END} once each")
-    head, _, rest = doc.partition(BEGIN)
-    _, _, tail = rest.partition(END)
-    path.write_text(f"{head}{BEGIN}\n{text}{END}{tail}")
+    """Put the table between this table's markers in `path` (`benchmarks.sweep.write_marked`)."""
+    write_marked(path, text, BEGIN, END, TableError)
 
 
 def main() -> None:

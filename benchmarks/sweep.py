@@ -192,15 +192,24 @@ def _inside(r: dict) -> str:
 
 
 def write_block(path: Path, table: str) -> None:
-    """Put `table` between the markers in `path`: replaced where they are, else appended."""
+    """Put `table` between the slot-sweep markers in `path` (`write_marked`)."""
+    write_marked(path, table, BEGIN, END, SweepError)
+
+
+def write_marked(
+    path: Path, table: str, begin: str, end: str, error: type[ValueError] = ValueError
+) -> None:
+    """Put `table` between the lines `begin` and `end` in `path`: replaced where they
+    are, else appended; a file with only one of them raises `error` and is left as it is.
+    Every generated table in docs/ is written by this."""
     text = path.read_text() if path.exists() else ""
-    block = f"{BEGIN}\n{table}{END}\n"
-    if BEGIN in text and END in text:
-        head, _, rest = text.partition(BEGIN)
-        _, _, tail = rest.partition(END)
+    block = f"{begin}\n{table}{end}\n"
+    if begin in text and end in text:
+        head, _, rest = text.partition(begin)
+        _, _, tail = rest.partition(end)
         text = head + block + tail.removeprefix("\n")
-    elif BEGIN in text or END in text:
-        raise SweepError(f"{path}: holds only one of the markers {BEGIN} / {END}")
+    elif begin in text or end in text:
+        raise error(f"{path}: holds only one of the markers {begin} / {end}")
     else:
         text = (
             text

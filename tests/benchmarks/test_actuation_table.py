@@ -40,7 +40,7 @@ def test_write_block_replaces_only_what_lies_between_the_markers(tmp_path):
     write_block(doc, "new\n")
     assert doc.read_text() == f"head\n{BEGIN}\nnew\n{END}\ntail\n"
     doc.write_text(f"head\n{BEGIN}\n")
-    with pytest.raises(TableError, match="needs the lines"):
+    with pytest.raises(TableError, match="holds only one of the markers"):
         write_block(doc, "new\n")
 
 
