@@ -135,12 +135,12 @@ class CompileOptions:
 
         if not isinstance(self.self_collisions, bool):
             raise bad(f"self_collisions must be a bool, got {self.self_collisions!r}")
-        positive = ("timestep", "wheel_kv", "wheel_speed", "body_mass")
+        positive = ("timestep", "wheel_kv", "wheel_speed", "body_mass", "servo_kp", "servo_range")
         for name in positive:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise bad(f"{name} must be a finite number > 0, got {v!r}")
-        for name in ("joint_damping", "joint_armature", "clearance"):
+        for name in ("joint_damping", "joint_armature", "clearance", "servo_kv"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise bad(f"{name} must be a finite number >= 0, got {v!r}")
@@ -154,13 +154,7 @@ class CompileOptions:
             raise bad(f"cone must be pyramidal or elliptic, got {self.cone!r}")
         if self.actuation not in ACTUATIONS:
             raise bad(f"actuation must be one of {', '.join(ACTUATIONS)}, got {self.actuation!r}")
-        for name in ("servo_kp", "servo_range"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise bad(f"{name} must be a finite number > 0, got {v!r}")
         kv = self.servo_kv
-        if not (isinstance(kv, int | float) and math.isfinite(kv) and kv >= 0):
-            raise bad(f"servo_kv must be a finite number >= 0, got {kv!r}")
         if self.actuation == "position" and kv * self.timestep >= self.joint_armature:
             raise bad(
                 f"servo_kv {kv:g} is unstable under the explicit Euler integrator with "
@@ -427,24 +421,24 @@ def compile_links(
     return ET.tostring(root, encoding="unicode") + "\n"
 
 
+def _servo(lk: Link, gain: float, kp: float, kv: float) -> ET.Element:
+    """torque = clip(gain u - kp q - kv qdot, +-the joint's torque): a wheel's velocity
+    servo (kp 0) or a joint's position servo."""
+    i = lk.index
+    return ET.Element("general", {
+        "name": f"act{i}", "joint": f"joint{i}", "ctrllimited": "true", "ctrlrange": "-1 1",
+        "forcelimited": "true", "forcerange": fmt_vec((-lk.torque, lk.torque)),
+        "gaintype": "fixed", "gainprm": fmt(gain),
+        "biastype": "affine", "biasprm": fmt_vec((0.0, -kp, -kv)),
+    })  # fmt: skip
+
+
 def _actuator(lk: Link, opts: CompileOptions) -> ET.Element:
     i = lk.index
     if lk.control_mode == "velocity":
-        kv = opts.wheel_kv
-        return ET.Element("general", {
-            "name": f"act{i}", "joint": f"joint{i}", "ctrllimited": "true", "ctrlrange": "-1 1",
-            "forcelimited": "true", "forcerange": fmt_vec((-lk.torque, lk.torque)),
-            "gaintype": "fixed", "gainprm": fmt(opts.wheel_speed * kv),
-            "biastype": "affine", "biasprm": fmt_vec((0.0, 0.0, -kv)),
-        })  # fmt: skip
+        return _servo(lk, opts.wheel_speed * opts.wheel_kv, 0.0, opts.wheel_kv)
     if opts.actuation == "position":
-        kp, kv = opts.servo_kp, opts.servo_kv
-        return ET.Element("general", {
-            "name": f"act{i}", "joint": f"joint{i}", "ctrllimited": "true", "ctrlrange": "-1 1",
-            "forcelimited": "true", "forcerange": fmt_vec((-lk.torque, lk.torque)),
-            "gaintype": "fixed", "gainprm": fmt(kp * opts.servo_range),
-            "biastype": "affine", "biasprm": fmt_vec((0.0, -kp, -kv)),
-        })  # fmt: skip
+        return _servo(lk, opts.servo_kp * opts.servo_range, opts.servo_kp, opts.servo_kv)
     return ET.Element("motor", {
         "name": f"act{i}", "joint": f"joint{i}", "gear": fmt(lk.torque),
         "ctrllimited": "true", "ctrlrange": "-1 1",
