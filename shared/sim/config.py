@@ -20,7 +20,8 @@ from pydantic import (
     model_validator,
 )
 
-from shared.errors import NotFoundError, RoboMorphError
+from shared.compiler.mjcf import ACTUATIONS, CompileOptions
+from shared.errors import CompileError, NotFoundError, RoboMorphError
 from shared.sim.registry import controller_names
 
 
@@ -95,12 +96,12 @@ class ServoConfig(_Frozen):
     torque kp (target - q) - kv qdot, capped at the joint's torque. Defaults: the
     compiler's (`CompileOptions.servo_*`), where the field comments say why."""
 
-    kp: float = Field(5.0, gt=0)  # N m / rad
-    kv: float = Field(0.2, ge=0)  # N m s / rad
-    range: float = Field(1.0, gt=0)  # rad
+    kp: float = Field(CompileOptions.servo_kp, gt=0)  # N m / rad
+    kv: float = Field(CompileOptions.servo_kv, ge=0)  # N m s / rad
+    range: float = Field(CompileOptions.servo_range, gt=0)  # rad
 
 
-Actuation = Literal["position", "torque"]  # SimConfig.actuation; shared.compiler ACTUATIONS
+Actuation = Literal[ACTUATIONS]  # SimConfig.actuation: the compiler's actuations
 HealthRule = Literal["lift", "height"]  # SimConfig.health_rule; shared.sim.model
 FitnessPer = Literal["rollout", "episode", "survival"]  # SimConfig.fitness_per; --fitness
 FITNESS_PER: tuple[str, ...] = get_args(FitnessPer)
@@ -116,7 +117,7 @@ class SimConfig(_Frozen):
     # servos (`servo`), or "torque", the paper's text (a motor, the action a share of the
     # joint's torque). Under torque no learner or planner here made RoboGrammar's legged
     # designs walk (1-3 cm/s); with servos they do (docs/results.md, "Joint actuation").
-    actuation: Actuation = "position"
+    actuation: Actuation = CompileOptions.actuation
     servo: ServoConfig = ServoConfig()
 
     # environment (shared.sim.env)
@@ -186,12 +187,10 @@ class SimConfig(_Frozen):
             )
         return self
 
-    def compile_options(self, **options: Any):
+    def compile_options(self, **options: Any) -> CompileOptions:
         """The compiler's options for this config's models (`actuation`, `servo`); the
         caller's `options` (e.g. self_collisions) on top. Raises CompileError
         `invalid_option` for servo gains the integrator cannot hold."""
-        from shared.compiler.mjcf import CompileOptions
-
         return CompileOptions(
             actuation=self.actuation,
             servo_kp=self.servo.kp,
@@ -212,8 +211,6 @@ class SimConfig(_Frozen):
     @model_validator(mode="after")
     def _servo_compiles(self) -> SimConfig:
         # the compiler refuses servo gains its integrator cannot hold: say so at submission
-        from shared.errors import CompileError
-
         try:
             self.compile_options()
         except CompileError as e:  # named as the settings are: servo_kv -> servo.kv
