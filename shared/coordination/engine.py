@@ -38,16 +38,19 @@ _engines_lock = threading.Lock()
 def _engine(config: RunConfig) -> Evolution:
     """One engine per configuration in this process, so its cache of checked designs
     (filled as proposals arrive) makes the barrier's tell cheap."""
-    actuation = sim_config(config).actuation
-    key = config.model_dump_json(include={"evolution", "grammar"}) + actuation
+    # the fields the engine's prompt depends on (the actuation comes from the last three)
+    key = config.model_dump_json(
+        include={"evolution", "grammar", "preset", "controller", "sim_overrides"}
+    )
     with _engines_lock:
         evo = _engines.get(key)
         if evo is None:
             if len(_engines) > 64:
                 _engines.clear()
             evo = _engines[key] = Evolution(
-                config.evolution, load_grammar(config.grammar), actuation=actuation
-            )
+                config.evolution, load_grammar(config.grammar),
+                actuation=sim_config(config).actuation,
+            )  # fmt: skip
     return evo
 
 
