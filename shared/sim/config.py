@@ -141,7 +141,8 @@ class SimConfig(_Frozen):
     # than constants in them: designs of one topology share programs through JAX's
     # persistent cache (shared.sim.env, "Where the model lives"). On an H100 the first
     # design of a topology compiles and trains as with the model baked in, later ones
-    # compile 2.4x shorter (docs/benchmarks.md, session 5); False restores the old programs.
+    # compile 2.4x shorter (docs/benchmarks.md, "`model_in_state` on the GPU", H100,
+    # 2026-12-13); False restores the old programs.
     model_in_state: bool = True
 
     # learning (sac, ppo): the paper's budget and networks
