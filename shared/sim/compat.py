@@ -24,13 +24,21 @@ vmap wrapper), `install()` rebuilds the `Evaluator`'s rollout to reset with the 
 carried in the donated state (`info["env"]`): an argument, as in training. Same
 function, same donation; only where the design's arrays come from changes.
 
+`policy_sink` hands the parameters brax's `Evaluator` scores to the caller (the
+training-curve recorder keeps the best-scoring policy, `SimConfig.keep_policy`): brax's
+SAC has no `policy_params_fn` callback and PPO's gives the parameters apart from their
+score. The patched `run_evaluation` calls the sink set for this context, if any, with
+the same parameters it then evaluates.
+
 This is the one module that patches a third-party library; delete the first two shims
 once brax ships a release without `device_put_replicated`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import contextvars
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import jax
@@ -40,6 +48,26 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 PMAP_AXIS = "i"  # brax.training.agents.{sac,ppo}.train._PMAP_AXIS_NAME
+
+_policy_sink: contextvars.ContextVar[Callable[[Any], None] | None] = contextvars.ContextVar(
+    "policy_sink", default=None
+)
+
+
+def policy_sink_current() -> Callable[[Any], None] | None:
+    """The sink of this context (`policy_sink`), or None."""
+    return _policy_sink.get()
+
+
+@contextlib.contextmanager
+def policy_sink(sink: Callable[[Any], None]) -> Iterator[None]:
+    """Inside this context every brax `Evaluator.run_evaluation` first calls
+    `sink(policy_params)` with the (normalizer, policy) parameters it is about to score."""
+    token = _policy_sink.set(sink)
+    try:
+        yield
+    finally:
+        _policy_sink.reset(token)
 
 
 def _pmap_mesh(devices: Sequence[jax.Device]) -> Mesh:
@@ -64,7 +92,8 @@ def _patch_evaluator() -> None:
     `device_put_replicated` active and one local device (how workers run: one process
     per GPU), its first donated state gets the sharding of every later one; (b) with an
     eval env that has `design_from`, its rollout takes the design from the donated
-    state (see the module docstring). Idempotent."""
+    state (see the module docstring); and its `run_evaluation` to call the
+    `policy_sink` of the context. Idempotent."""
     from brax.training import acting
 
     init = acting.Evaluator.__init__
@@ -89,8 +118,17 @@ def _patch_evaluator() -> None:
                 generate_eval_unroll, donate_argnums=(0,), keep_unused=True
             )
 
+    run_evaluation = acting.Evaluator.run_evaluation
+
+    def run_evaluation_with_sink(self, policy_params, *args, **kwargs):
+        sink = policy_sink_current()
+        if sink is not None:
+            sink(policy_params)
+        return run_evaluation(self, policy_params, *args, **kwargs)
+
     __init__.__robomorph_shim__ = True  # type: ignore[attr-defined]
     acting.Evaluator.__init__ = __init__
+    acting.Evaluator.run_evaluation = run_evaluation_with_sink
 
 
 def install() -> bool:

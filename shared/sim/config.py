@@ -103,6 +103,7 @@ class ServoConfig(_Frozen):
 
 Actuation = Literal[ACTUATIONS]  # SimConfig.actuation: the compiler's actuations
 HealthRule = Literal["lift", "height"]  # SimConfig.health_rule; shared.sim.model
+KeepPolicy = Literal["last", "best"]  # SimConfig.keep_policy
 FitnessPer = Literal["rollout", "episode", "survival"]  # SimConfig.fitness_per; --fitness
 FITNESS_PER: tuple[str, ...] = get_args(FitnessPer)
 
@@ -155,6 +156,13 @@ class SimConfig(_Frozen):
     hidden_layers: tuple[int, ...] = (256, 256)  # actor and critic, ReLU (paper)
     normalize_observations: bool = True
     num_evals: int = Field(5, gt=0)  # points on the training curve (brax's evaluator)
+    # the trained policy the fitness scores (sac, ppo): "last", the one training ends
+    # with; "best", that of the training-curve point after the first with the highest
+    # eval return (train_eval_envs deterministic episodes), scored by the fitness's own
+    # fresh rollouts (another seed). SAC's curves swing between gaits and none: of 8
+    # paper-budget trainings of RoboGrammar's flat design, 3 fell from 0.54-0.75 m/s at
+    # a curve point to 0.0 or below at the end (docs/results.md, "Joint actuation").
+    keep_policy: KeepPolicy = "best"
     train_eval_envs: int = Field(16, gt=0)  # episodes per training-curve point
 
     # fitness (eq. 2)

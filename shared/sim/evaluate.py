@@ -158,6 +158,7 @@ def _evaluate(
             update={
                 "rollouts": rollouts,
                 "training_curve": run.training_curve,
+                "policy_step": run.policy_step,
                 "trajectory": run.trajectory,
             }
         )
@@ -166,6 +167,7 @@ def _evaluate(
         fitness=float(summary.fitness),
         rollouts=rollouts,
         training_curve=run.training_curve,
+        policy_step=run.policy_step,
         trajectory=run.trajectory,
         run=run,
     )

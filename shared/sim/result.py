@@ -90,6 +90,10 @@ class EvaluationResult(_Frozen):
     fitness: float | None = None  # eq. 2; None when failed
     rollouts: Rollouts | None = None
     training_curve: tuple[tuple[int, float], ...] = ()  # (env steps, eval episode return)
+    # the env step of the training-curve point whose policy the fitness scored
+    # (`SimConfig.keep_policy`); None for a controller that learns nothing (mppi, zero)
+    # and in results stored before it was recorded
+    policy_step: int | None = None
     timings: Timings
     device: str
     # the CPU that compiled it: "model (widest vector extension, CPUs)"; None in older results

@@ -84,6 +84,7 @@ class ControllerRun:
     lengths: np.ndarray  # (N,) steps of each rollout (T_i)
     nonfinite: np.ndarray  # (N,) bool: the rollout's simulation diverged
     training_curve: tuple[tuple[int, float], ...] = ()  # (env steps, eval episode return)
+    policy_step: int | None = None  # the curve point whose policy the rollouts ran
     train_s: float = 0.0
     eval_s: float = 0.0
     eval_seed: int | None = None

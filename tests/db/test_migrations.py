@@ -34,38 +34,62 @@ def test_models_match_migrations(db_url):
         raise AssertionError(f"models and migrations differ: {exc}") from None
 
 
-def test_runs_created_before_joint_actuation_keep_torque_motors(db_url):
-    """Revision 0004: a run stored with the old defaults (no `actuation` override) is
-    pinned to torque and to MPPI's old planner, so resuming it does not switch its designs
-    to servos; a run that named its actuation keeps it."""
+def _runs_after_upgrade(db_url, before: str, to: str, configs: dict) -> dict:
+    """Store runs with these RunConfig dumps at revision `before`, upgrade to `to`, and
+    read their configs back as RunConfigs."""
     import json
 
     from sqlalchemy import text
 
     from shared.runconfig import RunConfig
-    from shared.sim.config import preset
 
-    migrate(db_url, "0003")
+    migrate(db_url, before)
     engine = make_engine(db_url)
-    old = RunConfig(sim_overrides={"fitness_per": "episode"}).model_dump(mode="json")
-    named = RunConfig(sim_overrides={"actuation": "position"}).model_dump(mode="json")
     insert = text(
         "INSERT INTO runs (id, status, config, seed, generations_total, current_generation, "
         "cost_usd, prompt_tokens, completion_tokens, created_at, updated_at) VALUES "
         "(:id, 'running', :config, 0, 5, 2, 0, 0, 0, CURRENT_TIMESTAMP, CURRENT_TIMESTAMP)"
     )
     with engine.begin() as conn:
-        conn.execute(insert, {"id": "old", "config": json.dumps(old)})
-        conn.execute(insert, {"id": "named", "config": json.dumps(named)})
-    migrate(db_url)
+        for run_id, config in configs.items():
+            conn.execute(insert, {"id": run_id, "config": json.dumps(config)})
+    migrate(db_url, to)
     with engine.connect() as conn:
         rows = dict(conn.execute(text("SELECT id, config FROM runs")).all())
     engine.dispose()
-    configs = {k: RunConfig.model_validate(v if isinstance(v, dict) else json.loads(v))
-               for k, v in rows.items()}  # fmt: skip
+    return {k: RunConfig.model_validate(v if isinstance(v, dict) else json.loads(v))
+            for k, v in rows.items()}  # fmt: skip
+
+
+def test_runs_created_before_joint_actuation_keep_torque_motors(db_url):
+    """Revision 0004: a run stored with the old defaults (no `actuation` override) is
+    pinned to torque and to MPPI's old planner, so resuming it does not switch its designs
+    to servos; a run that named its actuation keeps it."""
+    from shared.runconfig import RunConfig
+    from shared.sim.config import preset
+
+    configs = _runs_after_upgrade(db_url, "0003", "0004", {
+        "old": RunConfig(sim_overrides={"fitness_per": "episode"}).model_dump(mode="json"),
+        "named": RunConfig(sim_overrides={"actuation": "position"}).model_dump(mode="json"),
+    })  # fmt: skip
     assert configs["old"].sim_overrides == {
         "fitness_per": "episode", "actuation": "torque", "mppi.avoid_falls": False,
     }  # fmt: skip
     assert configs["named"].sim_overrides == {"actuation": "position", "mppi.avoid_falls": False}
     resumed = preset(configs["old"].preset, **configs["old"].sim_overrides)
     assert resumed.actuation == "torque" and not resumed.mppi.avoid_falls
+
+
+def test_runs_created_before_keep_policy_score_the_last_policy(db_url):
+    """Revision 0005: a run stored before `keep_policy` goes on scoring the policy its
+    trainings end with; one that named the setting keeps its value."""
+    from shared.runconfig import RunConfig
+    from shared.sim.config import preset
+
+    configs = _runs_after_upgrade(db_url, "0004", "head", {
+        "old": RunConfig(sim_overrides={"actuation": "position"}).model_dump(mode="json"),
+        "named": RunConfig(sim_overrides={"keep_policy": "best"}).model_dump(mode="json"),
+    })  # fmt: skip
+    assert configs["old"].sim_overrides == {"actuation": "position", "keep_policy": "last"}
+    assert configs["named"].sim_overrides == {"keep_policy": "best"}
+    assert preset(configs["old"].preset, **configs["old"].sim_overrides).keep_policy == "last"

@@ -80,24 +80,50 @@ def wrap_for_training(env: LocomotionEnv, episode_length: int = 1000, action_rep
     return brax_training.AutoResetWrapper(wrapped)
 
 
-def curve_recorder(task: Task) -> tuple[Callable[[int, dict], None], list[tuple[int, float]]]:
-    """A brax `progress_fn` that records (step, eval episode return), reports progress,
-    and stops training (by raising) on a non-finite reward or past the deadline."""
-    curve: list[tuple[int, float]] = []
-    total = task.config.num_timesteps
+class CurveRecorder:
+    """brax's `progress_fn` for one training: records (step, eval episode return) on
+    `curve`, reports progress, and stops training (by raising) on a non-finite reward or
+    past the deadline. Inside `recording()` it also sees the parameters each point
+    scored (`compat.policy_sink`) and, with `SimConfig.keep_policy` "best", keeps those
+    of the highest-scoring point after the first (the untrained policy) for `policy`."""
 
-    def progress(step: int, metrics: dict) -> None:
+    def __init__(self, task: Task) -> None:
+        self.task = task
+        self.curve: list[tuple[int, float]] = []
+        self._keep_best = task.config.keep_policy == "best"
+        self._scored: object | None = None  # what the evaluator is scoring now
+        self._best: tuple[float, int, object] | None = None  # (return, step, params)
+
+    @contextlib.contextmanager
+    def recording(self) -> Iterator[None]:
+        with compat.policy_sink(self._see):
+            yield
+
+    def _see(self, params: object) -> None:
+        self._scored = params
+
+    def __call__(self, step: int, metrics: dict) -> None:
         reward = float(np.asarray(metrics.get("eval/episode_reward", np.nan)))
-        curve.append((int(step), reward))
-        task.report("train", int(step), total, reward)
+        self.curve.append((int(step), reward))
+        self.task.report("train", int(step), self.task.config.num_timesteps, reward)
         if not math.isfinite(reward):
             raise SimulationError(
                 f"training produced a non-finite evaluation reward at step {step}",
                 code="nan_reward",
             )
-        task.check_deadline("train")
+        scored, self._scored = self._scored, None
+        if self._keep_best and step > 0 and scored is not None:
+            if self._best is None or reward >= self._best[0]:  # a tie: the later one
+                self._best = (reward, int(step), scored)
+        self.task.check_deadline("train")
 
-    return progress, curve
+    def policy(self, final_params: object) -> tuple[object, int | None]:
+        """(the parameters the fitness scores, the env step of the curve point they
+        were scored at): the best point's with "best" (the final ones where no point
+        after the first was scored), else the final ones, which the last point scored."""
+        if self._best is not None:
+            return self._best[2], self._best[1]
+        return final_params, (self.curve[-1][0] if self.curve else None)
 
 
 def evaluate_policy(
@@ -106,11 +132,13 @@ def evaluate_policy(
     make_policy: Callable,
     params: object,
     *,
-    curve: list[tuple[int, float]],
+    recorder: CurveRecorder,
     train_s: float,
 ) -> ControllerRun:
-    """Eq. 2 rollouts of the trained policy, deterministic, on the evaluation model;
-    rollout 0 is recorded (`ControllerRun.trajectory`)."""
+    """Eq. 2 rollouts of the trained policy (`recorder.policy`: the last or the best
+    of the training curve), deterministic, on the evaluation model; rollout 0 is
+    recorded (`ControllerRun.trajectory`)."""
+    params, policy_step = recorder.policy(params)
     task.check_deadline("train")
     task.on_phase("evaluate")
     c = task.config
@@ -128,7 +156,8 @@ def evaluate_policy(
         returns=np.asarray(returns, np.float64),
         lengths=np.asarray(lengths, np.int64),
         nonfinite=np.asarray(bad, bool),
-        training_curve=tuple(curve),
+        training_curve=tuple(recorder.curve),
+        policy_step=policy_step,
         train_s=train_s,
         eval_s=time.monotonic() - t0,
         eval_seed=eval_seed,

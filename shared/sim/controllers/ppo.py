@@ -17,7 +17,7 @@ from brax.training.agents.ppo import train as ppo_train
 from flax import linen
 
 from shared.sim.controllers._brax import (
-    curve_recorder,
+    CurveRecorder,
     evaluate_policy,
     make_envs,
     wrap_for_training,
@@ -28,7 +28,7 @@ from shared.sim.task import ControllerRun, Task
 def run(task: Task) -> ControllerRun:
     c, p = task.config, task.config.ppo
     env, eval_env = make_envs(task)
-    progress, curve = curve_recorder(task)
+    recorder = CurveRecorder(task)
     network_factory = functools.partial(
         ppo_networks.make_ppo_networks,
         policy_hidden_layer_sizes=tuple(c.hidden_layers),
@@ -36,30 +36,31 @@ def run(task: Task) -> ControllerRun:
         activation=linen.relu,
     )
     t0 = time.monotonic()
-    make_policy, params, _ = ppo_train.train(
-        environment=env,
-        num_timesteps=c.num_timesteps,
-        episode_length=c.episode_length,
-        num_envs=c.num_envs,
-        learning_rate=c.learning_rate,
-        entropy_cost=p.entropy_cost,
-        discounting=c.discounting,
-        unroll_length=p.unroll_length,
-        batch_size=c.batch_size,
-        num_minibatches=p.num_minibatches,
-        num_updates_per_batch=p.num_updates_per_batch,
-        normalize_observations=c.normalize_observations,
-        clipping_epsilon=p.clipping_epsilon,
-        gae_lambda=p.gae_lambda,
-        max_grad_norm=p.max_grad_norm,
-        network_factory=network_factory,
-        seed=task.seed,
-        num_evals=c.num_evals,
-        eval_env=eval_env,
-        num_eval_envs=c.train_eval_envs,
-        deterministic_eval=True,
-        progress_fn=progress,
-        wrap_env_fn=wrap_for_training,
-    )
+    with recorder.recording():
+        make_policy, params, _ = ppo_train.train(
+            environment=env,
+            num_timesteps=c.num_timesteps,
+            episode_length=c.episode_length,
+            num_envs=c.num_envs,
+            learning_rate=c.learning_rate,
+            entropy_cost=p.entropy_cost,
+            discounting=c.discounting,
+            unroll_length=p.unroll_length,
+            batch_size=c.batch_size,
+            num_minibatches=p.num_minibatches,
+            num_updates_per_batch=p.num_updates_per_batch,
+            normalize_observations=c.normalize_observations,
+            clipping_epsilon=p.clipping_epsilon,
+            gae_lambda=p.gae_lambda,
+            max_grad_norm=p.max_grad_norm,
+            network_factory=network_factory,
+            seed=task.seed,
+            num_evals=c.num_evals,
+            eval_env=eval_env,
+            num_eval_envs=c.train_eval_envs,
+            deterministic_eval=True,
+            progress_fn=recorder,
+            wrap_env_fn=wrap_for_training,
+        )
     train_s = time.monotonic() - t0
-    return evaluate_policy(task, eval_env, make_policy, params, curve=curve, train_s=train_s)
+    return evaluate_policy(task, eval_env, make_policy, params, recorder=recorder, train_s=train_s)

@@ -20,7 +20,7 @@ from brax.training.agents.sac import networks as sac_networks
 from brax.training.agents.sac import train as sac_train
 
 from shared.sim.controllers._brax import (
-    curve_recorder,
+    CurveRecorder,
     evaluate_policy,
     make_envs,
     wrap_for_training,
@@ -31,33 +31,34 @@ from shared.sim.task import ControllerRun, Task
 def run(task: Task) -> ControllerRun:
     c, s = task.config, task.config.sac
     env, eval_env = make_envs(task)
-    progress, curve = curve_recorder(task)
+    recorder = CurveRecorder(task)
     network_factory = functools.partial(
         sac_networks.make_sac_networks, hidden_layer_sizes=tuple(c.hidden_layers)
     )
     t0 = time.monotonic()
-    make_policy, params, _ = sac_train.train(
-        environment=env,
-        num_timesteps=c.num_timesteps,
-        episode_length=c.episode_length,
-        num_envs=c.num_envs,
-        num_eval_envs=c.train_eval_envs,
-        learning_rate=c.learning_rate,
-        discounting=c.discounting,
-        seed=task.seed,
-        batch_size=c.batch_size,
-        num_evals=c.num_evals,
-        normalize_observations=c.normalize_observations,
-        reward_scaling=s.reward_scaling,
-        tau=s.tau,
-        min_replay_size=min(s.min_replay_size, c.num_timesteps - c.num_envs),
-        max_replay_size=s.max_replay_size,
-        grad_updates_per_step=c.grad_updates_per_step,
-        deterministic_eval=True,
-        network_factory=network_factory,
-        progress_fn=progress,
-        wrap_env_fn=wrap_for_training,
-        eval_env=eval_env,
-    )
+    with recorder.recording():
+        make_policy, params, _ = sac_train.train(
+            environment=env,
+            num_timesteps=c.num_timesteps,
+            episode_length=c.episode_length,
+            num_envs=c.num_envs,
+            num_eval_envs=c.train_eval_envs,
+            learning_rate=c.learning_rate,
+            discounting=c.discounting,
+            seed=task.seed,
+            batch_size=c.batch_size,
+            num_evals=c.num_evals,
+            normalize_observations=c.normalize_observations,
+            reward_scaling=s.reward_scaling,
+            tau=s.tau,
+            min_replay_size=min(s.min_replay_size, c.num_timesteps - c.num_envs),
+            max_replay_size=s.max_replay_size,
+            grad_updates_per_step=c.grad_updates_per_step,
+            deterministic_eval=True,
+            network_factory=network_factory,
+            progress_fn=recorder,
+            wrap_env_fn=wrap_for_training,
+            eval_env=eval_env,
+        )
     train_s = time.monotonic() - t0
-    return evaluate_policy(task, eval_env, make_policy, params, curve=curve, train_s=train_s)
+    return evaluate_policy(task, eval_env, make_policy, params, recorder=recorder, train_s=train_s)
