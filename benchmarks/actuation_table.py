@@ -8,8 +8,8 @@ evaluation rollouts ran the whole episode.
     python benchmarks/actuation_table.py                          # the table, on stdout
     python benchmarks/actuation_table.py --write docs/results.md  # between its markers
 
-Each source is a results file under `benchmarks/results/` (`SOURCES` says what each
-measured): a `benchmarks/gpu_design.py` batch file (SAC on a GPU) or a file of the same
+Each source is one or more results files under `benchmarks/results/` (`SOURCES` says
+what each measured; a row of several files pools their seeds): a `benchmarks/gpu_design.py` batch file (SAC on a GPU) or a file of the same
 shape written from `robomorph evaluate` results (MPPI on a CPU). tests/benchmarks checks
 that the table in docs/results.md is this script's output.
 """
@@ -31,7 +31,7 @@ RESULTS = ROOT / "benchmarks" / "results"
 BEGIN, END = "<!-- actuation-table:begin -->", "<!-- actuation-table:end -->"
 DESIGNS = ("flat", "gap", "ridged", "frozen")  # robogrammar-NAME, on terrain NAME
 
-# (file, controller, actuation, settings): what each file measured, in table order.
+# (file or files, controller, actuation, settings): what each measured, in table order.
 SOURCES = (
     ("2026-12-23-actuation-torque-mppi-paper-cpu.json", "MPPI", "torque", "—"),
     ("2026-12-23-actuation-position-mppi-paper-cpu.json", "MPPI", "position", "kp 5, kv 0.2, ±1 rad"),
@@ -41,9 +41,19 @@ SOURCES = (
      "lr 3e-4, γ 0.99, reward ×10"),
     ("2026-12-23-actuation-position-alive-sac-paper-h200.json", "SAC", "position",
      "as above + alive bonus 0.1"),
-    ("2026-12-23-actuation-position-lr-discount-scaling-sac-paper-h200.json", "SAC", "position",
-     "**lr 6e-4, γ 0.997, reward ×30 (default)**"),
+    (("2026-12-23-actuation-position-lr-discount-scaling-sac-paper-h200.json",
+      "2026-12-23-actuation-default-seeds23-sac-paper-h100.json",
+      "2026-12-23-actuation-default-seeds45-sac-paper-h100.json",
+      "2026-12-23-actuation-default-seeds67-sac-paper-h100.json"), "SAC", "position",
+     "**lr 6e-4, γ 0.997, reward ×30 (default; last policy scored)**"),
+    ("2026-12-23-actuation-lr3e-4-seeds2367-sac-paper-h100.json", "SAC", "position",
+     "lr 3e-4, γ 0.997, reward ×30 (flat, ridged; seeds 2, 3, 6, 7)"),
 )  # fmt: skip
+
+
+def files(source: str | tuple[str, ...]) -> tuple[str, ...]:
+    """The file names of one `SOURCES` entry."""
+    return (source,) if isinstance(source, str) else tuple(source)
 
 
 class TableError(ValueError):
@@ -61,6 +71,18 @@ def load(name: str) -> dict:
     if fitness_per != {"episode"}:
         raise TableError(f"{path}: fitness is not per episode ({sorted(map(str, fitness_per))})")
     return {"rows": rows, "device": data.get("device", "")}
+
+
+def load_all(source: str | tuple[str, ...]) -> dict:
+    """The rows of every file of one `SOURCES` entry, and a link to each file named by
+    the card (or CPU) it ran on."""
+    rows, links = [], []
+    for name in files(source):
+        data = load(name)
+        rows += data["rows"]
+        where = data["device"].removeprefix("gpu:").removeprefix("NVIDIA ").split(" ")[0] or "CPU"
+        links.append(f"[{where}](../benchmarks/results/{name})")
+    return {"rows": rows, "where": ", ".join(links)}
 
 
 def cells(rows: list[dict], design: str) -> tuple[str, str, str, str]:
@@ -83,14 +105,15 @@ def table() -> str:
         "| each seed | rollouts to the end | where |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    loaded = [(load(name), name, *rest) for name, *rest in SOURCES]
+    loaded = [(load_all(source), *rest) for source, *rest in SOURCES]
     for design in DESIGNS:
-        for data, name, controller, actuation, settings in loaded:
+        for data, controller, actuation, settings in loaded:
             n, spread, each, full = cells(data["rows"], design)
-            where = data["device"].removeprefix("gpu:") or "CPU"
+            if n == "0":
+                continue
             lines.append(
                 f"| {design} | {controller} | {actuation} | {settings} | {n} | {spread} | "
-                f"{each} | {full} | [{where}](../benchmarks/results/{name}) |"
+                f"{each} | {full} | {data['where']} |"
             )
     return "\n".join(lines) + "\n"
 

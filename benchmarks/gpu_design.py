@@ -40,6 +40,7 @@ import argparse
 import json
 import os
 import queue
+import shlex
 import signal
 import sys
 import threading
@@ -362,7 +363,8 @@ def main() -> None:
             sys.exit(
                 f"--resume: {args.resume} ran with --slots {sorted(other)}, this is --slots {args.slots}"
             )
-    report = {"mode": "batch" if args.panel else "single", "controller": args.controller,
+    report = {"command": shlex.join(["python", "benchmarks/gpu_design.py", *sys.argv[1:]]),
+              "mode": "batch" if args.panel else "single", "controller": args.controller,
               "presets": args.presets, "variants": args.variants, "seeds": args.seeds,
               "designs": [d.name for d in designs], "designs_file": str(args.designs_file),
               "device": device_name(), "host": host_info(),

@@ -18,9 +18,10 @@ def test_the_committed_table_is_built_from_its_data_files():
     doc = (ROOT / "docs" / "results.md").read_text()
     committed = doc.partition(BEGIN)[2].partition(END)[0].lstrip("\n")
     assert committed == table(), "run: python benchmarks/actuation_table.py --write docs/results.md"
-    for name, *_ in actuation_table.SOURCES:
-        assert (actuation_table.RESULTS / name).is_file()
-        assert f"../benchmarks/results/{name}" in committed
+    for source, *_ in actuation_table.SOURCES:
+        for name in actuation_table.files(source):
+            assert (actuation_table.RESULTS / name).is_file()
+            assert f"../benchmarks/results/{name}" in committed
 
 
 def test_a_file_not_scored_per_episode_is_refused_by_name(tmp_path, monkeypatch):
