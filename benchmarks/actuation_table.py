@@ -48,6 +48,8 @@ SOURCES = (
      "**lr 6e-4, γ 0.997, reward ×30 (default; last policy scored)**"),
     ("2026-12-23-actuation-lr3e-4-seeds2367-sac-paper-h100.json", "SAC", "position",
      "lr 3e-4, γ 0.997, reward ×30 (flat, ridged; seeds 2, 3, 6, 7)"),
+    ("2026-12-23-keep-policy-best-flat-sac-paper-h200.json", "SAC", "position",
+     "**default settings, best policy scored (the default rule; flat, seeds 8–11)**"),
 )  # fmt: skip
 
 

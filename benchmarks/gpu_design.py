@@ -111,7 +111,7 @@ def _row(res: dict, **keys) -> dict:
         "spread": rollouts.get("std"), "compile_s": t.get("xla_compile_s"),
         "train_s": t.get("train_s"), "eval_s": t.get("eval_s"), "total_s": t.get("total_s"),
         "failure": res.get("failure"), "lengths": rollout_lengths(res),
-        "training_curve": res.get("training_curve"),
+        "training_curve": res.get("training_curve"), "policy_step": res.get("policy_step"),
     }  # fmt: skip
 
 

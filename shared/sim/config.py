@@ -161,9 +161,10 @@ class SimConfig(_Frozen):
     # eval return (train_eval_envs deterministic episodes), scored by the fitness's own
     # fresh rollouts (another seed). SAC's curves swing between gaits and none: of 8
     # paper-budget trainings of RoboGrammar's flat design, 3 fell from 0.54-0.75 m/s at
-    # a curve point to 0.0 or below at the end. At the fast budget on a CPU (flat, seeds
-    # 0-2, the same trainings scored both ways) best gave 0.310 m/s against last's 0.151
-    # (docs/results.md, "Joint actuation"); "last" is brax's and every result before.
+    # a curve point to 0.0 or below at the end (mean 0.335 m/s); with "best", 4 fresh
+    # seeds gave 0.504-0.743 (mean 0.615). At the fast budget on a CPU (flat, seeds 0-2,
+    # the same trainings scored both ways) best 0.310 against last 0.151 (docs/results.md,
+    # "Joint actuation"). "last" is brax's rule and that of every result before.
     keep_policy: KeepPolicy = "best"
     train_eval_envs: int = Field(16, gt=0)  # episodes per training-curve point
 
