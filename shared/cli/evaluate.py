@@ -167,8 +167,9 @@ def fitness_line(result) -> str:
         return f"failed: {result.failure.code}: {result.failure.message}"
     r = result.rollouts
     t = result.timings
+    policy = "" if result.policy_step is None else f", the policy of step {result.policy_step:,}"
     return (
-        f"fitness {result.fitness:.4f} ± {r.std:.4f} (min {r.min:.4f}, max {r.max:.4f}, {len(r.averages)} rollouts); "
+        f"fitness {result.fitness:.4f} ± {r.std:.4f} (min {r.min:.4f}, max {r.max:.4f}, {len(r.averages)} rollouts{policy}); "
         f"compile {t.xla_compile_s:.1f}s, train {t.train_s:.1f}s, evaluate {t.eval_s:.1f}s, total {t.total_s:.1f}s on {result.device}"
     )
 

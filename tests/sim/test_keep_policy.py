@@ -8,6 +8,7 @@ import time
 
 import pytest
 
+from shared.cli.evaluate import fitness_line
 from shared.sim import compat, evaluate_xml, preset
 from shared.sim.controllers._brax import CurveRecorder
 from shared.sim.task import Task
@@ -76,3 +77,5 @@ def test_sac_scores_the_policy_of_the_best_curve_point(reference_xmls):
     assert best.policy_step != last.policy_step  # this seed's curve peaks before its end
     assert best.fitness != last.fitness
     assert best.config["keep_policy"] == "best"
+    # `robomorph evaluate` says which policy it scored
+    assert f"the policy of step {best.policy_step:,}" in fitness_line(best)
