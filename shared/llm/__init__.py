@@ -1,12 +1,20 @@
 """LLM access: an OpenAI-compatible chat client, and design extraction from replies.
 
 `ChatClient(LLMConfig(...))` sends chats with timeouts, retries, a concurrency cap and a
-budget; the key comes only from `OPENAI_API_KEY`. `extract_design(text)` cuts the design
-text out of a reply for the design parser.
+budget; the key comes only from the environment variable its endpoint names
+(`OPENAI_API_KEY` by default) and goes only to that endpoint (`shared.llm.endpoints`).
+`extract_design(text)` cuts the design text out of a reply for the design parser.
 """
 
 from shared.llm.client import ChatClient
 from shared.llm.config import DEFAULT_BASE_URL, DEFAULT_PRICES, LLMConfig, cost_usd, price_of
+from shared.llm.endpoints import (
+    LLM_ENDPOINT_NOT_ALLOWED,
+    EndpointNotAllowed,
+    LLMEndpoint,
+    default_endpoints,
+    resolve_endpoint,
+)
 from shared.llm.protocol import Message
 from shared.llm.reply import UNREADABLE_REPLY, ExtractedDesign, extract_design, is_step_line
 from shared.llm.result import (
@@ -16,6 +24,7 @@ from shared.llm.result import (
     LLM_BUDGET_EXCEEDED,
     LLM_CONNECTION,
     LLM_RATE_LIMITED,
+    LLM_REDIRECT,
     LLM_SERVER_ERROR,
     LLM_TIMEOUT,
     ChatResult,
@@ -31,19 +40,25 @@ __all__ = [
     "LLM_BAD_REQUEST",
     "LLM_BUDGET_EXCEEDED",
     "LLM_CONNECTION",
+    "LLM_ENDPOINT_NOT_ALLOWED",
     "LLM_RATE_LIMITED",
+    "LLM_REDIRECT",
     "LLM_SERVER_ERROR",
     "LLM_TIMEOUT",
     "UNREADABLE_REPLY",
     "ChatClient",
     "ChatResult",
+    "EndpointNotAllowed",
     "ExtractedDesign",
     "LLMConfig",
+    "LLMEndpoint",
     "Message",
     "Usage",
     "cost_usd",
+    "default_endpoints",
     "extract_design",
     "is_step_line",
     "max_call_seconds",
     "price_of",
+    "resolve_endpoint",
 ]

@@ -16,7 +16,9 @@ Guarantees: one call sends at most `max_retries + 1` requests, each cut off afte
 At most `max_concurrency` requests are in flight per client. Once the client has spent
 `budget_usd`, calls fail with `llm_budget_exceeded` without sending; calls already in
 flight when the budget is crossed still finish, so the overshoot is at most
-`max_concurrency` calls. The API key is never logged, never put in a result or message.
+`max_concurrency` calls. The API key is never logged, never put in a result or message,
+and only ever sent to its endpoint's origin (`EndpointAuth`); redirects are not followed
+(a 3xx is the failure `llm_redirect`), so a key cannot be led to another host.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ import httpx
 
 from shared.errors import GenerationError
 from shared.llm.config import LLMConfig, cost_usd, price_of, resolve_base_url
+from shared.llm.endpoints import EndpointAuth, LLMEndpoint
 from shared.llm.protocol import (
     CHAT_PATH,
     Attempt,
@@ -55,7 +58,7 @@ from shared.llm.result import (
     Usage,
 )
 from shared.llm.retry import backoff_delay, is_retryable
-from shared.llm.secret import ApiKey
+from shared.llm.secret import API_KEY_ENV, ApiKey
 
 logger = logging.getLogger(__name__)
 
@@ -92,21 +95,32 @@ class _Tally:
 class ChatClient:
     """Chat completions over HTTP; see the module docstring for the guarantees.
 
-    The key comes from `OPENAI_API_KEY` (GenerationError `llm_no_api_key` if unset).
-    `transport` replaces the network (an `httpx.MockTransport`, say); `rng` seeds the
-    backoff jitter. Close the client (or use it as a context manager) to free its thread.
+    `endpoint` is where to send and which variable holds the key (an allowed endpoint,
+    `shared.llm.endpoints`); without one, `config.base_url` (or `OPENAI_BASE_URL`) with
+    `OPENAI_API_KEY`. A missing key is GenerationError `llm_no_api_key`. `transport`
+    replaces the network (an `httpx.MockTransport`, say); `rng` seeds the backoff jitter.
+    Close the client (or use it as a context manager) to free its thread.
     """
 
     def __init__(
         self,
         config: LLMConfig | None = None,
         *,
+        endpoint: LLMEndpoint | None = None,
         transport: httpx.AsyncBaseTransport | None = None,
         rng: random.Random | None = None,
     ) -> None:
         self._config = config if config is not None else LLMConfig()
-        self._key = ApiKey.from_env(os.environ)
-        self._base_url = resolve_base_url(self._config, os.environ)
+        if endpoint is None:
+            # the caller's own choice of URL, unchecked: a bad one fails each call
+            endpoint = LLMEndpoint.model_construct(
+                base_url=resolve_base_url(self._config, os.environ), key_env=API_KEY_ENV
+            )
+        self._key = (
+            None if endpoint.key_env is None else ApiKey.from_env(os.environ, endpoint.key_env)
+        )
+        self._auth = EndpointAuth(endpoint, self._key)
+        self._base_url = endpoint.base_url.rstrip("/")
         if (
             self._config.budget_usd is not None
             and price_of(self._config.model, self._config.prices) is None
@@ -141,7 +155,7 @@ class ChatClient:
 
     @property
     def base_url(self) -> str:
-        return self._key.redact(self._base_url)
+        return self._redact(self._base_url)
 
     def usage(self) -> Usage:
         """Tokens, cost and calls so far (a snapshot)."""
@@ -217,7 +231,7 @@ class ChatClient:
         # Built on the loop thread: both objects belong to this loop.
         size = self._config.max_concurrency
         http = httpx.AsyncClient(
-            headers={"Authorization": self._key.authorization()},
+            auth=self._auth,
             timeout=httpx.Timeout(self._config.timeout_s),
             limits=httpx.Limits(max_connections=size, max_keepalive_connections=size),
             transport=transport,
@@ -308,7 +322,7 @@ class ChatClient:
             attempt = read_reply(response.status_code, response.headers, response.content)
         if attempt.error_message is not None:
             # Providers echo keys in error bodies; exception texts may quote URLs.
-            attempt = replace(attempt, error_message=self._key.redact(attempt.error_message))
+            attempt = replace(attempt, error_message=self._redact(attempt.error_message))
         self._log(
             logging.DEBUG,
             "llm reply %d: status %s in %.3f s, %s",
@@ -344,9 +358,12 @@ class ChatClient:
             error_message=attempt.error_message,
         )
 
+    def _redact(self, text: str) -> str:
+        return text if self._key is None else self._key.redact(text)
+
     def _log(self, level: int, template: str, *args: object) -> None:
         if logger.isEnabledFor(level):
-            logger.log(level, "%s", self._key.redact(template % args))
+            logger.log(level, "%s", self._redact(template % args))
 
 
 def _shutdown(

@@ -14,7 +14,7 @@ from typing import Any
 
 from shared.errors import GenerationError
 from shared.llm.config import LLMConfig
-from shared.llm.result import LLM_BAD_REPLY, LLM_BAD_REQUEST
+from shared.llm.result import LLM_BAD_REPLY, LLM_BAD_REQUEST, LLM_REDIRECT
 from shared.llm.retry import RETRY_AFTER_STATUSES, code_for_status, parse_retry_after
 
 CHAT_PATH = "/chat/completions"
@@ -81,6 +81,14 @@ def request_body(
 
 def read_reply(status: int, headers: Mapping[str, str], body: bytes) -> Attempt:
     """Interpret one HTTP response; `headers` must be case-insensitive (httpx.Headers)."""
+    if 300 <= status < 400:
+        where = headers.get("location") or "(no Location)"
+        return Attempt(
+            status=status,
+            error_code=LLM_REDIRECT,
+            error_message=f"HTTP {status}: a redirect to {_shorten(where)} was not followed "
+            "(a key is only sent to its own endpoint; configure the final URL)",
+        )
     if not 200 <= status < 300:
         code = code_for_status(status)
         retry_after = parse_retry_after(headers) if status in RETRY_AFTER_STATUSES else None

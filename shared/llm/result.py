@@ -20,6 +20,7 @@ LLM_TIMEOUT = "llm_timeout"  # an attempt ran past `timeout_s` (or 408), after r
 LLM_CONNECTION = "llm_connection"  # could not connect, or the connection dropped
 LLM_BUDGET_EXCEEDED = "llm_budget_exceeded"  # the client's budget is spent; not sent
 LLM_BAD_REPLY = "llm_bad_reply"  # a 2xx whose body is not a usable completion
+LLM_REDIRECT = "llm_redirect"  # a 3xx: not followed, so the key cannot go to another host
 
 RETRYABLE_CODES = frozenset({LLM_RATE_LIMITED, LLM_SERVER_ERROR, LLM_TIMEOUT, LLM_CONNECTION})
 

@@ -1,6 +1,7 @@
 """The API key: read from the environment, hidden from repr, scrubbed from text.
 
-The key lives only inside an `ApiKey` held privately by a client. Everything the client
+The key lives only inside an `ApiKey` held privately by a client, read from the variable
+its endpoint names (`OPENAI_API_KEY` unless `ROBOMORPH_LLM_ENDPOINTS` says otherwise). Everything the client
 says outward (results, error messages, log lines) passes through `ApiKey.redact`, because
 providers do echo keys back in error bodies ("Incorrect API key provided: sk-...").
 """
@@ -26,13 +27,12 @@ class ApiKey:
         self._value = value
 
     @classmethod
-    def from_env(cls, environ: Mapping[str, str]) -> ApiKey:
-        """Read the key from `OPENAI_API_KEY`; a missing or blank variable is an error."""
-        value = environ.get(API_KEY_ENV, "").strip()
+    def from_env(cls, environ: Mapping[str, str], name: str = API_KEY_ENV) -> ApiKey:
+        """Read the key from the variable `name`; a missing or blank variable is an error."""
+        value = environ.get(name, "").strip()
         if not value:
             raise GenerationError(
-                f"no API key: set the {API_KEY_ENV} environment variable",
-                code="llm_no_api_key",
+                f"no API key: set the {name} environment variable", code="llm_no_api_key"
             )
         return cls(value)
 

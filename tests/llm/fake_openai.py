@@ -134,8 +134,9 @@ class Recorded:
 class FakeOpenAI:
     """The server; start with `start()` or `with`, stop with `stop()`."""
 
-    def __init__(self, default: Action | None = None) -> None:
+    def __init__(self, default: Action | None = None, host: str = "127.0.0.1") -> None:
         self.default: Action = default if default is not None else Reply()
+        self.host = host  # another loopback address (127.0.0.2) is another host to a client
         self.requests: list[Recorded] = []
         self.max_in_flight = 0
         self._in_flight = 0
@@ -159,7 +160,7 @@ class FakeOpenAI:
 
     def start(self) -> FakeOpenAI:
         handler = type("Handler", (_Handler,), {"fake": self})
-        server = ThreadingHTTPServer(("127.0.0.1", 0), handler)
+        server = ThreadingHTTPServer((self.host, 0), handler)
         server.daemon_threads = True
         server.block_on_close = False  # slow handlers must not hold up teardown
         self._server = server
