@@ -3,24 +3,55 @@
 Read from environment variables (and an optional `.env`): the coordinator, every worker
 and Flower load the same values, so queue names, leases and Celery's visibility timeout
 cannot drift between processes (CELERY_OPS.md §1.3). Secrets have no working defaults in
-production: the server refuses to start with a placeholder.
+production: the server refuses to start with a placeholder. The settings hold no LLM key,
+only the names of the variables that hold them (`ROBOMORPH_LLM_ENDPOINTS`).
 """
 
 from __future__ import annotations
 
+import ipaddress
 from functools import cache
 from typing import Literal
 
-from pydantic import Field, SecretStr, model_validator
+from pydantic import (
+    Field,
+    SecretStr,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from shared.errors import RoboMorphError
+from shared.llm.endpoints import LLMEndpoint, check_endpoint_names, default_endpoints
 
 PLACEHOLDERS = {"", "changeme", "change-me", "secret", "dev", "development", "placeholder", "token"}
 DEV_API_TOKEN = "dev-api-token"
 DEV_WORKER_TOKEN = "dev-worker-token"
 
+Access = Literal["token", "open"]
+
+
+def is_loopback(host: str) -> bool:
+    """Whether a bind address is reachable from this machine only."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+class SettingsError(RoboMorphError):
+    code = "bad_settings"
+
 
 class Settings(BaseSettings):
-    model_config = SettingsConfigDict(env_file=".env", extra="ignore", frozen=True)
+    # an empty variable counts as unset (compose passes `${VAR:-}` through as "")
+    model_config = SettingsConfigDict(
+        env_file=".env", extra="ignore", frozen=True, env_ignore_empty=True
+    )
 
     database_url: str = Field(default="sqlite:///robomorph.db", alias="DATABASE_URL")
     redis_url: str = Field(default="redis://127.0.0.1:6379/0", alias="REDIS_URL")
@@ -35,6 +66,24 @@ class Settings(BaseSettings):
     cors_origins: str = Field(
         default="", alias="ROBOMORPH_CORS_ORIGINS"
     )  # comma-separated; empty: off
+
+    # who may read the public API (`read_access_for`): None is token in production or
+    # off loopback, open in development on loopback
+    read_access: Access | None = Field(default=None, alias="ROBOMORPH_READ_ACCESS")
+    read_token: SecretStr | None = Field(default=None, alias="ROBOMORPH_READ_TOKEN")
+    metrics_access: Access | None = Field(default=None, alias="ROBOMORPH_METRICS_ACCESS")
+    # request bodies: the public API (a RunConfig is a few kB) and worker uploads (videos)
+    max_body_bytes: int = Field(default=256 * 1024, ge=1024, alias="ROBOMORPH_MAX_BODY_BYTES")
+    max_upload_bytes: int = Field(
+        default=64 * 1024 * 1024, ge=1024, alias="ROBOMORPH_MAX_UPLOAD_BYTES"
+    )
+
+    # the LLM endpoints runs may use: name -> {"base_url", "key_env"}, as JSON; the first is
+    # a run's default. Unset: "openai" at OPENAI_BASE_URL (else OpenAI) with OPENAI_API_KEY
+    openai_base_url: str | None = Field(default=None, alias="OPENAI_BASE_URL")
+    llm_endpoints: dict[str, LLMEndpoint] = Field(
+        default_factory=dict, alias="ROBOMORPH_LLM_ENDPOINTS", validate_default=True
+    )
 
     # leases and timers (seconds)
     lease_s: float = Field(default=120.0, gt=0, alias="ROBOMORPH_LEASE_S")
@@ -58,13 +107,42 @@ class Settings(BaseSettings):
     def cors_origin_list(self) -> list[str]:
         return [o.strip() for o in self.cors_origins.split(",") if o.strip()]
 
+    def read_access_for(self, host: str) -> Access:
+        """Who may read when serving on `host`: the setting, else `token` in production or
+        on an address others can reach, `open` in development on loopback."""
+        if self.read_access is not None:
+            return self.read_access
+        if self.environment == "production" or not is_loopback(host):
+            return "token"
+        return "open"
+
+    @property
+    def read_credential(self) -> str:
+        """The token a command-line client reads with: the read token, else the API token."""
+        return (self.read_token or self.api_token).get_secret_value()
+
+    @field_validator("llm_endpoints")
+    @classmethod
+    def _endpoints(cls, value: dict[str, LLMEndpoint], info: ValidationInfo) -> dict:
+        if not value:
+            return default_endpoints(info.data.get("openai_base_url"))
+        check_endpoint_names(value)
+        return value
+
     @model_validator(mode="after")
     def _secrets(self) -> Settings:
+        tokens = [
+            ("ROBOMORPH_API_TOKEN", self.api_token),
+            ("ROBOMORPH_WORKER_TOKEN", self.worker_token),
+        ]
+        if self.read_token is not None:
+            tokens.append(("ROBOMORPH_READ_TOKEN", self.read_token))
+        raws = [value.get_secret_value() for _, value in tokens]
+        if len(set(raws)) != len(raws):
+            # one token for two roles would let a worker read and write the public API
+            raise ValueError(f"{', '.join(n for n, _ in tokens)} must all be different")
         if self.environment == "production":
-            for name, value in (
-                ("ROBOMORPH_API_TOKEN", self.api_token),
-                ("ROBOMORPH_WORKER_TOKEN", self.worker_token),
-            ):
+            for name, value in tokens:
                 raw = value.get_secret_value()
                 if (
                     raw.lower() in PLACEHOLDERS
@@ -79,6 +157,18 @@ class Settings(BaseSettings):
         return self
 
 
+def describe(exc: ValidationError) -> str:
+    """A settings error without the values given (they include the tokens)."""
+    parts = []
+    for error in exc.errors():
+        where = ".".join(str(p) for p in error.get("loc", ()))
+        parts.append(f"{where}: {error.get('msg', '')}" if where else error.get("msg", ""))
+    return "; ".join(parts)
+
+
 @cache
 def get_settings() -> Settings:
-    return Settings()
+    try:
+        return Settings()
+    except ValidationError as exc:
+        raise SettingsError(describe(exc)) from None
