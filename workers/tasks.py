@@ -30,7 +30,8 @@ def generate_design(design_row: int, attempt: int) -> None:
     if payload is None:
         log.info("generate %s/%s is stale; skipped", design_row, attempt)
         return
-    proposal = generate_proposal(payload)
+    # the run's LLM endpoint is checked again here, against this worker's settings
+    proposal = generate_proposal(payload, endpoints=runtime.settings().llm_endpoints)
     client.proposal(design_row, attempt, proposal)
 
 

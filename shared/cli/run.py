@@ -1,8 +1,11 @@
 """`robomorph run`: a whole evolution in one process (SQLite, no broker) — the main job.
 
 With no LLM key it uses the offline mutation generator, and without a GPU a CPU-sized
-budget (MPPI on native MuJoCo, the `smoke` preset); it says so. `robomorph serve --db
-FILE` shows the finished run through the API and dashboard.
+budget (MPPI on native MuJoCo, the `smoke` preset); it says so. `--llm-base-url` points
+the LLM generator at a server of the user's choice, with the user's `OPENAI_API_KEY`; the
+endpoint is decided the service's way (`shared.llm.endpoints`), the URL allowed besides
+the settings' endpoints. `robomorph serve --db FILE` shows the finished run through the
+API and dashboard.
 """
 
 from __future__ import annotations
@@ -10,12 +13,15 @@ from __future__ import annotations
 import os
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from shared.cli import DETERMINISTIC_HELP, FITNESS_HELP, SIM_HELP, app, fitness_per, sim_settings
 from shared.errors import RoboMorphError
+
+if TYPE_CHECKING:
+    from shared.llm.endpoints import LLMEndpoint
 
 ELITE_DRAWS_HELP = (
     "Evaluations each of the K best designs is scored by (paper: 1). Above 1, every "
@@ -58,6 +64,14 @@ def run(
         "robomorph.db"
     ),
     model: Annotated[str, typer.Option(help="LLM model name.")] = "gpt-4o",
+    llm_base_url: Annotated[
+        str | None,
+        typer.Option(
+            help="OpenAI-compatible endpoint root for the LLM generator (e.g. "
+            "http://127.0.0.1:8080/v1); it gets OPENAI_API_KEY. Default: OPENAI_BASE_URL, "
+            "else OpenAI. Give it again with --resume."
+        ),
+    ] = None,
     experiment: Annotated[
         str | None, typer.Option(help="Experiment label grouping the seeds.")
     ] = None,
@@ -91,9 +105,10 @@ def run(
     from shared.evolution.config import EvolutionConfig
     from shared.runconfig import RunConfig
 
+    endpoints = llm_endpoints(llm_base_url)
     if resume is not None:
         _refuse_settings_with_resume(ctx)
-        _resume(resume, db=db, slots=slots, deterministic=deterministic)
+        _resume(resume, db=db, slots=slots, deterministic=deterministic, endpoints=endpoints)
         return
     notes = []
     if generator is None:
@@ -106,9 +121,11 @@ def run(
         generator == "llm"
         and not os.environ.get("OPENAI_API_KEY")
         and not os.environ.get("OPENAI_BASE_URL")
+        and llm_base_url is None
     ):
         raise RoboMorphError(
-            "--generator llm needs OPENAI_API_KEY (and OPENAI_BASE_URL for a local server)",
+            "--generator llm needs OPENAI_API_KEY (and --llm-base-url or OPENAI_BASE_URL for "
+            "a local server)",
             code="no_api_key",
         )
     fitness = fitness_per(fitness)  # checked once, before anything starts
@@ -145,6 +162,7 @@ def run(
                 elite_draws=elite_draws,
                 seed=seed + i,
                 llm_model=model,
+                llm_base_url=llm_base_url,
             ),
         )  # fmt: skip
         for i in range(seeds)
@@ -159,7 +177,9 @@ def run(
     from shared.cli.progress import RunProgress
 
     progress = RunProgress(generations=generations, population=population, runs=seeds)
-    runner = EmbeddedRunner(sqlite_url(db), on_event=progress.event, slots=slots)
+    runner = EmbeddedRunner(
+        sqlite_url(db), on_event=progress.event, slots=slots, endpoints=endpoints
+    )
     try:
         ids = runner.create(configs)
         with progress:
@@ -173,6 +193,27 @@ def run(
 RUN_SETTINGS = ("terrain", "generator", "generations", "population", "k", "controller",
                 "preset", "seed", "seeds", "model", "experiment", "fitness", "sim",
                 "elite_draws")  # fmt: skip
+
+
+COMMAND_LINE_ENDPOINT = "command-line"
+
+
+def llm_endpoints(llm_base_url: str | None) -> dict[str, LLMEndpoint]:
+    """The LLM endpoints a run of this command may call: the settings' (as a service's
+    workers have them) and the user's own `--llm-base-url`, with `OPENAI_API_KEY`."""
+    from shared.llm.endpoints import LLMEndpoint, same_url
+    from shared.settings import get_settings
+
+    endpoints = dict(get_settings().llm_endpoints)
+    if llm_base_url is not None and not any(
+        same_url(llm_base_url, e.base_url) for e in endpoints.values()
+    ):
+        try:
+            endpoints[COMMAND_LINE_ENDPOINT] = LLMEndpoint(base_url=llm_base_url)
+        except ValueError as exc:
+            message = exc.errors()[0]["msg"] if hasattr(exc, "errors") else str(exc)
+            raise RoboMorphError(f"--llm-base-url {message}", code="bad_arguments") from None
+    return endpoints
 
 
 def _local_setup(slots: int | None, deterministic: bool) -> tuple[bool, int]:
@@ -207,7 +248,14 @@ def _refuse_settings_with_resume(ctx: typer.Context) -> None:
         )
 
 
-def _resume(given: str, *, db: Path, slots: int | None, deterministic: bool) -> None:
+def _resume(
+    given: str,
+    *,
+    db: Path,
+    slots: int | None,
+    deterministic: bool,
+    endpoints: dict[str, LLMEndpoint],
+) -> None:
     from shared.cli.progress import RunProgress
     from shared.coordination.embedded import EmbeddedRunner
     from shared.db.engine import make_engine, make_session_factory, sqlite_url
@@ -221,7 +269,8 @@ def _resume(given: str, *, db: Path, slots: int | None, deterministic: bool) -> 
         with make_session_factory(engine)() as s:
             [run_id] = resolve_runs(s, [given])
             run = s.get(Run, run_id)
-            population = int((run.config.get("evolution") or {}).get("population", 1))
+            evolution = run.config.get("evolution") or {}
+            population = int(evolution.get("population", 1))
             left = run.generations_total - max(run.current_generation, 1) + 1
             status = run.status
             where = f"{status}, generation {run.current_generation} of {run.generations_total}"
@@ -229,10 +278,11 @@ def _resume(given: str, *, db: Path, slots: int | None, deterministic: bool) -> 
         engine.dispose()
     if status == RunStatus.COMPLETED:
         raise RoboMorphError(f"run {run_id} is completed; nothing to resume", code="conflict")
+    _check_endpoint(run_id, evolution, endpoints)
     _, slots = _local_setup(slots, deterministic)
     progress = RunProgress(generations=left, population=population, runs=1)
     # refuses a file that another process is running; completed runs are refused too
-    runner = EmbeddedRunner(url, on_event=progress.event, slots=slots)
+    runner = EmbeddedRunner(url, on_event=progress.event, slots=slots, endpoints=endpoints)
     try:
         typer.echo(f"resuming run {run_id} ({where}), {slots} at once; results in {db}", err=True)
         with progress:
@@ -240,6 +290,22 @@ def _resume(given: str, *, db: Path, slots: int | None, deterministic: bool) -> 
     finally:
         runner.close()
     _summary(url, [run_id], db=db)
+
+
+def _check_endpoint(run_id: str, evolution: dict, endpoints: dict[str, LLMEndpoint]) -> None:
+    """Before resuming: the run's LLM endpoint must be one this command may call."""
+    from shared.llm.endpoints import EndpointNotAllowed, resolve_endpoint
+
+    if evolution.get("generator", "llm") != "llm":
+        return
+    try:
+        resolve_endpoint(
+            endpoints, name=evolution.get("llm_endpoint"), base_url=evolution.get("llm_base_url")
+        )
+    except EndpointNotAllowed as exc:
+        url = evolution.get("llm_base_url")
+        hint = f"; give --llm-base-url {url} to call it again" if url else ""
+        raise RoboMorphError(f"run {run_id}: {exc.message}{hint}", code=exc.code) from None
 
 
 def _summary(url: str, ids: list[str], *, db: Path) -> None:

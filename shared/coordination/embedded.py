@@ -19,7 +19,7 @@ import fcntl
 import os
 import socket
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -34,6 +34,7 @@ from shared.coordination.evaluator_process import EvaluatorProcess
 from shared.db.engine import make_engine, make_session_factory, migrate, sqlite_path
 from shared.db.models import Run, RunStatus
 from shared.errors import RoboMorphError
+from shared.llm.endpoints import LLMEndpoint
 from shared.queues import gpu_queue
 from shared.runconfig import RunConfig
 
@@ -50,7 +51,8 @@ class EmbeddedEvent:
 
 
 class EmbeddedRunner:
-    """Drives runs to completion: `run(configs)` returns the run ids."""
+    """Drives runs to completion: `run(configs)` returns the run ids. `endpoints` are the
+    LLM endpoints its runs may call (default: `LLMGenerator`'s)."""
 
     def __init__(
         self,
@@ -60,6 +62,7 @@ class EmbeddedRunner:
         on_event: Callable[[EmbeddedEvent], None] | None = None,
         worker_name: str | None = None,
         slots: int = 1,
+        endpoints: Mapping[str, LLMEndpoint] | None = None,
     ) -> None:
         if slots < 1:
             raise ValueError(f"slots must be at least 1, got {slots}")
@@ -74,6 +77,7 @@ class EmbeddedRunner:
         self._sessions: sessionmaker[Session] = make_session_factory(self._engine)
         self._pool = ThreadPoolExecutor(max_workers=generate_threads, thread_name_prefix="generate")
         self._on_event = on_event or (lambda e: None)
+        self._endpoints = endpoints
         self.worker = worker_name or f"embedded@{socket.gethostname()}"
         self.slots = slots
         # S > 1: S threads; each evaluation takes a free evaluator process (started on
@@ -198,7 +202,7 @@ class EmbeddedRunner:
         )
         if payload is None:
             return []
-        proposal = generate_proposal(payload)
+        proposal = generate_proposal(payload, endpoints=self._endpoints)
         self._on_event(EmbeddedEvent("proposal", payload["run_id"], {"generation": payload["generation"],
                                      "slot": payload["slot"], "valid": proposal.get("error_code") is None}))  # fmt: skip
         return self._tx(

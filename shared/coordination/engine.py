@@ -86,10 +86,12 @@ def evaluation_seed(run_seed: int, generation: int, slot: int) -> int:
 # ----------------------------------------------------------------- generation side
 
 
-def generate_proposal(payload: dict, *, generator=None) -> dict:
+def generate_proposal(payload: dict, *, generator=None, endpoints=None) -> dict:
     """Run the run's generator for one slot; returns a JSON proposal. Never raises for a
     bad design: that is a proposal with an error. A slot that re-evaluates a member of Q
-    (the payload's `remeasure`) proposes that design, without the generator."""
+    (the payload's `remeasure`) proposes that design, without the generator. `endpoints`
+    are the LLM endpoints this process may call (the settings' `llm_endpoints`): a run
+    asking for another fails its proposal with `llm_endpoint_not_allowed`, unsent."""
     config = RunConfig.model_validate(payload["config"])
     grammar = load_grammar(config.grammar)
     shots = tuple(FewShot.model_validate(f) for f in payload["fewshots"])
@@ -111,7 +113,8 @@ def generate_proposal(payload: dict, *, generator=None) -> dict:
         if generator is None:
             from shared.evolution import make_generator
 
-            generator = make_generator(config.evolution, grammar=grammar)
+            options = {"endpoints": endpoints} if config.evolution.generator == "llm" else {}
+            generator = make_generator(config.evolution, grammar=grammar, **options)
         try:
             (proposal,) = generator.generate(
                 [request], seed=derive_seed(config.seed, payload["generation"])

@@ -58,10 +58,23 @@ class EvolutionConfig(BaseModel):
         le=100_000,
         description="Reply token limit (the paper's replies average ~1500 tokens; a cut reply is lost).",
     )
+    llm_endpoint: str | None = Field(
+        default=None,
+        max_length=64,
+        pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$",
+        description=(
+            "Name of an LLM endpoint the operator allows (ROBOMORPH_LLM_ENDPOINTS; "
+            "GET /dashboard/api/options lists them); None: the first allowed one."
+        ),
+    )
     llm_base_url: str | None = Field(
         default=None,
         max_length=2000,
-        description="OpenAI-compatible endpoint root (e.g. http://127.0.0.1:8000/v1); None: the client's default.",
+        description=(
+            "OpenAI-compatible endpoint root (e.g. http://127.0.0.1:8000/v1); it must be the URL "
+            "of an allowed endpoint (with `robomorph run`, --llm-base-url allows it). None: "
+            "llm_endpoint's."
+        ),
     )
     repair_round: bool = Field(
         default=False,
@@ -106,9 +119,10 @@ class EvolutionConfig(BaseModel):
     def _url(cls, value: str | None) -> str | None:
         if value is None:
             return None
+        from shared.llm.endpoints import normalize_url
+
         value = value.strip()
-        if not value.startswith(("http://", "https://")):
-            raise ValueError("must be an http:// or https:// URL")
+        normalize_url(value)  # http(s), a host, no credentials, query or fragment
         return value.rstrip("/")
 
     @field_validator("llm_model")

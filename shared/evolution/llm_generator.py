@@ -11,6 +11,12 @@ whose design is unreadable or fails the checker is sent back once, as the origin
 conversation plus the model's reply plus the checker's error (`prompts/repair.v1.txt`),
 and the second reply is used. Token usage and cost include both calls.
 
+Endpoint: the run's `llm_endpoint` / `llm_base_url` is resolved against the allowed
+endpoints (`shared.llm.endpoints.resolve_endpoint`) when the client is built, that is, in
+the process that calls; one that is not allowed raises `EndpointNotAllowed`
+(`llm_endpoint_not_allowed`) before anything is sent, which the service records as the
+slot's failed proposal.
+
 Budget: the generator keeps the run's spend (`spent_usd`, seeded from the state when a
 run is resumed in another process). Once it reaches `budget_usd`, no request is sent and
 every proposal fails with `llm_budget_exceeded`; the client's own budget stops a batch
@@ -19,7 +25,8 @@ that crosses it midway.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import os
+from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
 from shared.design import DEFAULT_LIMITS, Limits, parse_design, validate_design
@@ -29,6 +36,8 @@ from shared.evolution.prompts import Prompt, build_repair_prompt
 from shared.evolution.records import GenerationRequest, Proposal
 from shared.grammar import Grammar, load_grammar
 from shared.llm import LLM_BUDGET_EXCEEDED, ChatClient, ChatResult, LLMConfig, extract_design
+from shared.llm.config import BASE_URL_ENV
+from shared.llm.endpoints import LLMEndpoint, default_endpoints, resolve_endpoint
 
 # OpenAI takes a 64-bit seed, but some compatible servers want a 32-bit one.
 _SEED_RANGE = 2**31
@@ -50,9 +59,11 @@ def _add_cost(a: float | None, b: float | None) -> float | None:
 
 
 class LLMGenerator:
-    """Designs from a chat model. `client` replaces the one built from the config
-    (model, base URL, temperature, remaining budget); `llm_config` replaces the config
-    used to build it. Close the generator to close a client it built."""
+    """Designs from a chat model. `endpoints` are the allowed LLM endpoints (the
+    settings' `llm_endpoints`; default: OpenAI, or `OPENAI_BASE_URL`, with
+    `OPENAI_API_KEY`). `client` replaces the one built from the config (model, endpoint,
+    temperature, remaining budget); `llm_config` replaces the config used to build it.
+    Close the generator to close a client it built."""
 
     name = "llm"
 
@@ -63,6 +74,7 @@ class LLMGenerator:
         *,
         client: ChatBackend | None = None,
         llm_config: LLMConfig | None = None,
+        endpoints: Mapping[str, LLMEndpoint] | None = None,
         spent_usd: float = 0.0,
         limits: Limits = DEFAULT_LIMITS,
     ) -> None:
@@ -72,11 +84,22 @@ class LLMGenerator:
         self.spent_usd = spent_usd
         self._client = client
         self._llm_config = llm_config
+        self._endpoints = endpoints
         self._owns_client = False
 
     # -- client ---------------------------------------------------------------------------
 
-    def llm_config(self) -> LLMConfig:
+    def endpoint(self) -> LLMEndpoint:
+        """The allowed endpoint the config asks for; `EndpointNotAllowed` if there is none."""
+        endpoints = self._endpoints
+        if endpoints is None:
+            endpoints = default_endpoints(os.environ.get(BASE_URL_ENV))
+        _, endpoint = resolve_endpoint(
+            endpoints, name=self.config.llm_endpoint, base_url=self.config.llm_base_url
+        )
+        return endpoint
+
+    def llm_config(self, endpoint: LLMEndpoint | None = None) -> LLMConfig:
         """The client settings this generator builds its client with."""
         if self._llm_config is not None:
             return self._llm_config
@@ -85,15 +108,16 @@ class LLMGenerator:
             "temperature": self.config.temperature,
             "max_tokens": self.config.llm_max_tokens,
         }
-        if self.config.llm_base_url is not None:
-            settings["base_url"] = self.config.llm_base_url
+        if endpoint is not None:
+            settings["base_url"] = endpoint.base_url
         if self.config.budget_usd is not None:
             settings["budget_usd"] = max(0.0, self.config.budget_usd - self.spent_usd)
         return LLMConfig(**settings)
 
     def _backend(self) -> ChatBackend:
         if self._client is None:
-            self._client = ChatClient(self.llm_config())
+            endpoint = self.endpoint()  # checked here, in the process that sends the key
+            self._client = ChatClient(self.llm_config(endpoint), endpoint=endpoint)
             self._owns_client = True
         return self._client
 

@@ -43,7 +43,9 @@ CONTROLLER_ORDER = ("sac", "ppo", "mppi")
 
 # never part of an automatic group label: they differ between seeds of one experiment,
 # or may hold something that is not for a report (an endpoint URL can carry credentials)
-AUTO_IGNORED = frozenset({"name", "experiment", "evolution.seed", "evolution.llm_base_url"})
+AUTO_IGNORED = frozenset(
+    {"name", "experiment", "evolution.seed", "evolution.llm_base_url", "evolution.llm_endpoint"}
+)
 SPECIAL_GROUPS = ("auto", "name", "experiment", "run")
 
 Cell = str | int | float | bool | tuple | None

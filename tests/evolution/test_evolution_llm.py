@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from shared.evolution import Evolution, EvolutionConfig, LLMGenerator, run_evolution
+from shared.llm import EndpointNotAllowed, LLMEndpoint
 from tests.evolution.support import CountingEvaluator
 from tests.llm.fake_openai import FakeOpenAI, Reply, Status, use_fake_key
 
@@ -35,6 +36,8 @@ COST = (100 * 2.50 + 50 * 10.0) / 1e6
 def server(monkeypatch):
     use_fake_key(monkeypatch)
     with FakeOpenAI() as fake:
+        # the generator's default allowed endpoint, as for a user who points it there
+        monkeypatch.setenv("OPENAI_BASE_URL", fake.base_url)
         yield fake
 
 
@@ -147,3 +150,17 @@ def test_a_full_run_with_the_llm_generator(grammar, server):
     assert result.best is not None and result.best.reasoning == "a leg pair in front gives thrust."
     prompt = server.requests[-1].body["messages"][-1]["content"]
     assert "a leg pair in front gives thrust." in prompt and "Fitness" not in prompt
+
+
+def test_an_endpoint_that_is_not_allowed_is_refused_before_anything_is_sent(grammar, server):
+    cfg = EvolutionConfig(k=2, population=2, seed=1, llm_base_url="http://127.0.0.2:9/v1")
+    evolution = Evolution(cfg, grammar)
+    _, requests = evolution.ask(evolution.init())
+    with LLMGenerator(cfg, grammar) as generator, pytest.raises(EndpointNotAllowed) as info:
+        generator.generate(requests, seed=0)
+    assert info.value.field == "llm_base_url" and "allowed endpoints: openai" in info.value.message
+    named = EvolutionConfig(k=2, population=2, seed=1, llm_endpoint="mine")
+    endpoints = {"mine": LLMEndpoint(base_url=server.base_url)}
+    with LLMGenerator(named, grammar, endpoints=endpoints) as generator:
+        assert generator.generate(requests, seed=0)[0].raw is not None  # sent to "mine"
+    assert len(server.requests) == 2
