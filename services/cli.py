@@ -26,12 +26,14 @@ def _http():
 
 
 def _api(method: str, url: str, *, token: bool = False, **kw):
-    httpx = _http()
-    headers = {}
-    if token:
-        from shared.settings import get_settings
+    """`token`: send the API token (to write); otherwise the read token, else the API
+    token, which a coordinator with `ROBOMORPH_READ_ACCESS=token` asks for."""
+    from shared.settings import get_settings
 
-        headers["Authorization"] = f"Bearer {get_settings().api_token.get_secret_value()}"
+    httpx = _http()
+    settings = get_settings()
+    secret = settings.api_token.get_secret_value() if token else settings.read_credential
+    headers = {"Authorization": f"Bearer {secret}"}
     try:
         resp = httpx.request(method, url, headers=headers, timeout=30, **kw)
     except httpx.HTTPError as exc:
@@ -51,7 +53,13 @@ def _api(method: str, url: str, *, token: bool = False, **kw):
 def register(app: typer.Typer) -> None:
     @app.command("serve")
     def serve(
-        host: Annotated[str, typer.Option(help="Interface to listen on.")] = "127.0.0.1",
+        host: Annotated[
+            str,
+            typer.Option(
+                help="Interface to listen on. Off loopback, reads need a token unless "
+                "ROBOMORPH_READ_ACCESS=open."
+            ),
+        ] = "127.0.0.1",
         port: Annotated[int, typer.Option(min=1, max=65535)] = 8000,
         db: Annotated[
             str | None, typer.Option(help="SQLite file (overrides DATABASE_URL).")
@@ -64,17 +72,12 @@ def register(app: typer.Typer) -> None:
         import uvicorn
 
         from shared.db.engine import migrate, sqlite_url
-        from shared.settings import get_settings
+        from shared.settings import get_settings, is_loopback
 
         if db is not None:
             os.environ["DATABASE_URL"] = sqlite_url(db)
             get_settings.cache_clear()
-        try:
-            settings = get_settings()
-        except Exception as exc:  # pydantic's message names the variable
-            raise RoboMorphError(
-                str(exc).splitlines()[-1] if str(exc) else "bad settings", code="bad_settings"
-            ) from None
+        settings = get_settings()  # a SettingsError names the variable, never its value
         migrate(settings.database_url)
         from services.main import create_app
 
@@ -83,11 +86,19 @@ def register(app: typer.Typer) -> None:
             from services.dispatch import NullDispatcher
 
             dispatcher = NullDispatcher()
-        application = create_app(settings, dispatcher=dispatcher, sweeper=not no_sweeper)
+        application = create_app(settings, dispatcher=dispatcher, sweeper=not no_sweeper, host=host)
         typer.echo(
-            f"coordinator on http://{host}:{port} (docs at /docs), database {settings.database_url.split('@')[-1]}",
+            f"coordinator on http://{host}:{port} (docs at /docs), database {settings.database_url.split('@')[-1]}; "
+            f"reads: {application.state.read_access}, metrics: {application.state.metrics_access} "
+            f"(ROBOMORPH_READ_ACCESS, ROBOMORPH_METRICS_ACCESS)",
             err=True,
         )
+        if settings.environment == "development" and not is_loopback(host):
+            typer.echo(
+                f"warning: serving on {host} with ROBOMORPH_ENV=development: unless you set "
+                "them, the tokens are the public development ones; use ROBOMORPH_ENV=production",
+                err=True,
+            )
         uvicorn.run(application, host=host, port=port, log_level="info", workers=1)
 
     @app.command("submit")

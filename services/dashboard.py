@@ -1,7 +1,8 @@
 """The dashboard: four HTML pages, their static files and three small JSON helpers.
 
-The pages are thin shells; `static/dashboard.js` fetches the public JSON API (`/v1/...`)
-and draws everything in the browser (tables, progress bars, SVG charts), escaping every
+The pages are thin shells (open to all: they hold no data); `static/dashboard.js` fetches
+the public JSON API (`/v1/...`, with the token it asked for when reads need one) and draws
+everything in the browser (tables, progress bars, SVG charts), escaping every
 string with `textContent`. Nothing is loaded from outside the coordinator: no CDN, no
 web fonts. docs/dashboard.md describes each page.
 
@@ -25,12 +26,12 @@ import math
 from pathlib import Path
 from typing import Annotated, get_args
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from fastapi import Path as PathParam
 from fastapi.responses import FileResponse, HTMLResponse
 from sqlalchemy import func, select
 
-from services.deps import SessionDep
+from services.deps import ReadAuth, SessionDep
 from shared.coordination.scheduler import get_run
 from shared.db.models import DesignRow, DesignStatus, Generation, GenerationStatus, LLMCall, Run
 from shared.errors import NotFoundError
@@ -130,9 +131,10 @@ def static_file(name: str) -> FileResponse:
 # --------------------------------------------------------------------------- JSON helpers
 
 
-@router.get("/dashboard/api/options")
-def options() -> dict:
-    """Choices and defaults for the dashboard's run form (from the RunConfig models)."""
+@router.get("/dashboard/api/options", dependencies=[ReadAuth])
+def options(request: Request) -> dict:
+    """Choices and defaults for the dashboard's run form (from the RunConfig models and
+    the allowed LLM endpoints)."""
     from shared.evolution.config import EvolutionConfig, FewShotMode, GeneratorName
     from shared.runconfig import CONTROLLERS, PRESETS, TERRAINS, Evaluator, RunConfig
     from shared.sim.config import Actuation, SimConfig
@@ -145,6 +147,7 @@ def options() -> dict:
         "generators": list(get_args(GeneratorName)),
         "few_shot_modes": list(get_args(FewShotMode)),
         "actuations": list(get_args(Actuation)),
+        "llm_endpoints": list(request.app.state.settings.llm_endpoints),
         "defaults": RunConfig().model_dump(mode="json"),
         "sim_defaults": {"actuation": SimConfig.model_fields["actuation"].default},
         "evolution_defaults": EvolutionConfig().model_dump(mode="json"),
@@ -180,7 +183,7 @@ def _finite(x) -> bool:
     return isinstance(x, int | float) and math.isfinite(x)
 
 
-@router.get("/dashboard/api/experiments/{experiment}")
+@router.get("/dashboard/api/experiments/{experiment}", dependencies=[ReadAuth])
 def experiment_curve(experiment: Annotated[str, PathParam(max_length=64)], s: SessionDep) -> dict:
     """Best-so-far fitness per generation of every run of an experiment (one per seed),
     and across them the mean with a 95% t-interval, per generation reached by >= 1 run."""
@@ -244,7 +247,7 @@ def _parent(row: DesignRow | None, shot: dict | None) -> dict:
     }
 
 
-@router.get("/dashboard/api/designs/{row_id}/lineage")
+@router.get("/dashboard/api/designs/{row_id}/lineage", dependencies=[ReadAuth])
 def lineage(row_id: Annotated[int, PathParam(ge=0)], s: SessionDep) -> dict:
     """The few-shot designs shown when this design was proposed, each matched to its
     design row: through `parents` (row ids), else by design id among earlier rows of the
@@ -284,7 +287,7 @@ def lineage(row_id: Annotated[int, PathParam(ge=0)], s: SessionDep) -> dict:
     return {"design": row.id, "run_id": row.run_id, "generation": row.generation, "parents": out}
 
 
-@router.get("/dashboard/api/runs/{run_id}/llm")
+@router.get("/dashboard/api/runs/{run_id}/llm", dependencies=[ReadAuth])
 def llm_usage(run_id: Annotated[str, PathParam(max_length=64)], s: SessionDep) -> dict:
     """LLM calls of a run per generation (from the call log): tokens, cost, unpriced calls
     (no price known for the model), failed calls and mean latency."""

@@ -1,4 +1,10 @@
-"""Request dependencies: the database session, the clock, and the two tokens."""
+"""Request dependencies: the database session, the clock, and the tokens.
+
+Three tokens, three roles: the API token reads and writes the public API, the read token
+(optional) only reads it, the worker token only calls `/v1/internal`. Reads need a token
+when `app.state.read_access` is `token` (`Settings.read_access_for`), `/metrics` when
+`app.state.metrics_access` is.
+"""
 
 from __future__ import annotations
 
@@ -36,13 +42,19 @@ def commit_and_send(request: Request, session: Session, tasks: list) -> None:
 SessionDep = Annotated[Session, Depends(get_session)]
 
 
-def _check(request: Request, authorization: str | None, which: str) -> None:
-    expected = getattr(request.app.state.settings, which).get_secret_value()
+def _check(request: Request, authorization: str | None, *which: str) -> None:
+    """Pass if the bearer token is one of the settings' tokens `which`, else 401."""
+    settings = request.app.state.settings
     given = ""
     if authorization and authorization.lower().startswith("bearer "):
         given = authorization[7:].strip()
-    # constant time, and no hint of the expected value in the reply
-    if not hmac.compare_digest(given.encode(), expected.encode()):
+    ok = False
+    for name in which:
+        secret = getattr(settings, name)
+        if secret is not None:
+            # constant time, every candidate compared, no hint of a value in the reply
+            ok |= hmac.compare_digest(given.encode(), secret.get_secret_value().encode())
+    if not ok:
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
             detail={"code": "unauthorized", "message": "a valid bearer token is required"},
@@ -62,8 +74,24 @@ def require_worker_token(
     _check(request, authorization, "worker_token")
 
 
+def require_read_access(
+    request: Request, authorization: Annotated[str | None, Header()] = None
+) -> None:
+    if request.app.state.read_access == "token":
+        _check(request, authorization, "api_token", "read_token")
+
+
+def require_metrics_access(
+    request: Request, authorization: Annotated[str | None, Header()] = None
+) -> None:
+    if request.app.state.metrics_access == "token":
+        _check(request, authorization, "api_token", "read_token")
+
+
 ApiAuth = Depends(require_api_token)
 WorkerAuth = Depends(require_worker_token)
+ReadAuth = Depends(require_read_access)
+MetricsAuth = Depends(require_metrics_access)
 
 
 # Ids and attempt numbers are bounded so no input can overflow a database integer.

@@ -1,7 +1,8 @@
-"""The FastAPI application: routes, error mapping, CORS, the sweeper.
+"""The FastAPI application: routes, error mapping, access, body limits, CORS, the sweeper.
 
-`create_app()` builds it from the validated settings; `robomorph serve` runs migrations
-first, then uvicorn with this app.
+`create_app()` builds it from the validated settings and the address it will be served
+on (which decides the default read access, `Settings.read_access_for`); `robomorph
+serve` runs migrations first, then uvicorn with this app.
 """
 
 from __future__ import annotations
@@ -14,16 +15,18 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 
 from services.background import Sweeper
+from services.limits import BodyLimit
 from services.routes import designs, health, internal, runs, workers
 from shared.coordination.scheduler import StateError
 from shared.db.engine import make_engine, make_session_factory
 from shared.errors import DesignError, NotFoundError, RoboMorphError
+from shared.llm.endpoints import EndpointNotAllowed
 from shared.settings import Settings, get_settings
 
 API_VERSION = "1"
 
 # Domain errors to HTTP statuses, in one place.
-STATUS = {NotFoundError: 404, StateError: 409, DesignError: 422}
+STATUS = {NotFoundError: 404, StateError: 409, DesignError: 422, EndpointNotAllowed: 422}
 
 
 def _status(exc: RoboMorphError) -> int:
@@ -34,7 +37,11 @@ def _status(exc: RoboMorphError) -> int:
 
 
 def create_app(
-    settings: Settings | None = None, *, dispatcher=None, sweeper: bool = True
+    settings: Settings | None = None,
+    *,
+    dispatcher=None,
+    sweeper: bool = True,
+    host: str = "127.0.0.1",
 ) -> FastAPI:
     settings = settings or get_settings()
     engine = make_engine(settings.database_url)
@@ -58,13 +65,21 @@ def create_app(
         title="RoboMorph coordinator",
         version=API_VERSION,
         description="Evolution runs, designs, evaluations and GPU workers. Mutating endpoints "
-        "need `Authorization: Bearer $ROBOMORPH_API_TOKEN`; `/v1/internal` is for workers.",
+        "need `Authorization: Bearer $ROBOMORPH_API_TOKEN`; with `ROBOMORPH_READ_ACCESS=token` "
+        "reads need it or `$ROBOMORPH_READ_TOKEN`; `/v1/internal` is for workers.",
         lifespan=lifespan,
     )
     app.state.settings = settings
     app.state.session_factory = session_factory
     app.state.dispatcher = dispatcher
-    if settings.cors_origin_list:
+    app.state.read_access = settings.read_access_for(host)
+    app.state.metrics_access = settings.metrics_access or app.state.read_access
+    app.add_middleware(
+        BodyLimit,
+        max_body_bytes=settings.max_body_bytes,
+        max_upload_bytes=settings.max_upload_bytes,
+    )
+    if settings.cors_origin_list:  # outside the limit, so a 413 carries CORS headers
         app.add_middleware(
             CORSMiddleware, allow_origins=settings.cors_origin_list,
             allow_methods=["GET", "POST"], allow_headers=["Authorization", "Content-Type"],
@@ -72,9 +87,11 @@ def create_app(
 
     @app.exception_handler(RoboMorphError)
     async def _domain_error(request: Request, exc: RoboMorphError) -> JSONResponse:
-        return JSONResponse(
-            {"detail": {"code": exc.code, "message": exc.message}}, status_code=_status(exc)
-        )
+        detail: dict = {"code": exc.code, "message": exc.message}
+        if isinstance(exc, EndpointNotAllowed):  # shaped like a validation error
+            detail["errors"] = [{"field": exc.field, "message": exc.message, "type": exc.code}]
+            detail["allowed"] = exc.allowed
+        return JSONResponse({"detail": detail}, status_code=_status(exc))
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:

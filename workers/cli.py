@@ -162,8 +162,13 @@ def register(app: typer.Typer) -> None:
 
         from shared.settings import get_settings
 
-        base = (url or get_settings().coordinator_url).rstrip("/")
-        rows = httpx.get(f"{base}/v1/workers", timeout=10).raise_for_status().json()
+        settings = get_settings()
+        base = (url or settings.coordinator_url).rstrip("/")
+        # the read (or API) token, never the worker token: that one cannot read the API
+        headers = {"Authorization": f"Bearer {settings.read_credential}"}
+        rows = (
+            httpx.get(f"{base}/v1/workers", headers=headers, timeout=10).raise_for_status().json()
+        )
         typer.echo(
             f"{'name':32} {'kind':8} {'status':9} {'slots':5} {'busy':4} {'heartbeat':>9}  queue"
         )

@@ -7,13 +7,13 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Response
 from sqlalchemy import select
 
-from services.deps import RowId, SessionDep
+from services.deps import ReadAuth, RowId, SessionDep
 from services.schemas import DesignDetail
 from services.views import design_fields
 from shared.db.models import DesignRow, Evaluation, Run
 from shared.errors import NotFoundError
 
-router = APIRouter(prefix="/v1/designs", tags=["designs"])
+router = APIRouter(prefix="/v1/designs", tags=["designs"], dependencies=[ReadAuth])
 
 
 def _row(s, row_id: RowId) -> DesignRow:

@@ -1,4 +1,4 @@
-"""Liveness and Prometheus metrics."""
+"""Liveness (open to all) and Prometheus metrics (`ROBOMORPH_METRICS_ACCESS`)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import PlainTextResponse
 from sqlalchemy import func, select, text
 
-from services.deps import SessionDep
+from services.deps import MetricsAuth, SessionDep
 from shared.db.models import DesignRow, Evaluation, Run, Worker
 
 router = APIRouter(tags=["health"])
@@ -18,7 +18,7 @@ def healthz(s: SessionDep) -> dict:
     return {"status": "ok"}
 
 
-@router.get("/metrics", response_class=PlainTextResponse)
+@router.get("/metrics", response_class=PlainTextResponse, dependencies=[MetricsAuth])
 def metrics(s: SessionDep, request: Request) -> str:
     """Prometheus text exposition format."""
     lines: list[str] = []

@@ -9,6 +9,7 @@ from sqlalchemy import func, select
 
 from services.deps import (
     ApiAuth,
+    ReadAuth,
     RunId,
     SessionDep,
     commit_and_send,
@@ -18,16 +19,28 @@ from services.schemas import DesignsPublic, GenerationPublic, RunPublic, RunsPub
 from services.views import design_public, run_public
 from shared.coordination import scheduler
 from shared.db.models import DesignRow, Evaluation, Generation, Run
+from shared.llm.endpoints import EndpointNotAllowed, resolve_endpoint
 from shared.runconfig import RunConfig
 
-router = APIRouter(prefix="/v1/runs", tags=["runs"])
+router = APIRouter(prefix="/v1/runs", tags=["runs"], dependencies=[ReadAuth])
 
 
 @router.post(
     "", status_code=status.HTTP_201_CREATED, response_model=RunPublic, dependencies=[ApiAuth]
 )
 def create_run(config: RunConfig, s: SessionDep, request: Request) -> RunPublic:
-    """Start a run. Every bad field of the RunConfig gives a 422 naming it."""
+    """Start a run. Every bad field of the RunConfig gives a 422 naming it; so does an
+    LLM endpoint (`evolution.llm_endpoint` or `llm_base_url`) the operator does not allow."""
+    evolution = config.evolution
+    try:
+        resolve_endpoint(
+            request.app.state.settings.llm_endpoints,
+            name=evolution.llm_endpoint,
+            base_url=evolution.llm_base_url,
+        )
+    except EndpointNotAllowed as exc:
+        exc.field = f"evolution.{exc.field}"
+        raise
     t = now()
     run = scheduler.create_run(s, config, now=t)
     tasks = scheduler.start_run(s, run, now=t)

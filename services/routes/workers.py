@@ -5,12 +5,12 @@ from __future__ import annotations
 from fastapi import APIRouter
 from sqlalchemy import select
 
-from services.deps import SessionDep
+from services.deps import ReadAuth, SessionDep
 from services.schemas import WorkerPublic
 from services.views import worker_public
 from shared.db.models import Worker
 
-router = APIRouter(prefix="/v1/workers", tags=["workers"])
+router = APIRouter(prefix="/v1/workers", tags=["workers"], dependencies=[ReadAuth])
 
 
 @router.get("", response_model=list[WorkerPublic])

@@ -98,6 +98,10 @@ def test_mutating_endpoints_need_the_api_token(api):
         ("evolution.generator", "oracle"),
         ("evolution.llm_model", "has space"),
         ("evolution.llm_base_url", "ftp://x"),
+        ("evolution.llm_base_url", "http://user:secret@llm.example/v1"),
+        ("evolution.llm_base_url", "http://169.254.169.254/v1"),  # not an allowed endpoint
+        ("evolution.llm_endpoint", "no-such-endpoint"),
+        ("evolution.llm_endpoint", "has space"),
         ("evolution.seed", -1),
         ("evolution.budget_usd", -5),
         ("evolution.crossover_rate", 2),
