@@ -3,6 +3,12 @@
  * No dependencies, nothing loaded from outside the coordinator. Every string from the API
  * (design text, reasoning, prompts, error messages: they come from an LLM) reaches the
  * page through textContent or setAttribute, never innerHTML. Charts are inline SVG.
+ *
+ * Tokens: where the coordinator needs one to read (ROBOMORPH_READ_ACCESS=token), the page
+ * asks for it once, at its first 401, and keeps it the way the run form keeps the API
+ * token: in memory, and in this tab's sessionStorage if "remember" is ticked. Every
+ * request then carries it, pictures, videos and the XML download included (fetched as
+ * blobs, since an <img src> cannot send a header).
  */
 "use strict";
 
@@ -185,10 +191,90 @@
     },
   };
 
+  // ------------------------------------------------------------------ the token
+
+  const TOKEN_KEY = "robomorph.token";
+  let token = sessionStorage.getItem(TOKEN_KEY) || "";
+
+  function keepToken(value, remember) {
+    token = value || "";
+    if (remember && token) sessionStorage.setItem(TOKEN_KEY, token);
+    else sessionStorage.removeItem(TOKEN_KEY);
+  }
+
+  const authHeaders = () => (token ? { Authorization: `Bearer ${token}` } : {});
+
+  // what waits for a token: each is called again once one is given
+  const waiting = [];
+
+  /** Ask for a read-capable token (once per page: later 401s join the same form). */
+  function askToken(retry) {
+    waiting.push(retry);
+    if (document.getElementById("token-form")) return;
+    const refused = !!token;
+    const app = document.getElementById("app");
+    const input = el("input", { name: "read-token", id: "read-token", type: "password", autocomplete: "off", placeholder: "ROBOMORPH_READ_TOKEN or ROBOMORPH_API_TOKEN", required: true });
+    const remember = el("input", { type: "checkbox", name: "remember-read-token", checked: true });
+    const form = el(
+      "form",
+      { class: "card token-form", id: "token-form" },
+      el("h2", { text: "A token is needed to read" }),
+      el("p", { class: refused ? "error" : "muted", text: refused ? "The token was refused (401). Give a read or API token of this coordinator." : "This coordinator shows its runs only to holders of a token (ROBOMORPH_READ_ACCESS=token): its read token or its API token. It is sent as Authorization: Bearer … with this page's requests." }),
+      el("div", { class: "fields" }, field("Token", input), el("label", { class: "field check" }, remember, el("span", { text: "remember the token in this tab" }))),
+      el("button", { type: "submit", text: "Use token" }),
+    );
+    form.addEventListener("submit", (ev) => {
+      ev.preventDefault();
+      keepToken(input.value.trim(), remember.checked);
+      form.remove();
+      for (const fn of waiting.splice(0)) fn();
+    });
+    app.prepend(form);
+    input.focus();
+  }
+
+  /** A blob: URL for an API file, fetched with the token. */
+  async function authedUrl(path) {
+    const res = await fetch(path, { headers: authHeaders() });
+    if (!res.ok) throw new Error(`${res.status}`);
+    return URL.createObjectURL(await res.blob());
+  }
+
+  /** An <img> or <video> of an API file: a plain src when no token is kept, else the
+   * file fetched with it (data-src keeps the API path). */
+  function media(tag, props, path) {
+    if (!token) return el(tag, { ...props, src: path });
+    const node = el(tag, { ...props, "data-src": path });
+    authedUrl(path).then((url) => {
+      node.src = url; // a blob: URL made here, not a value from the API
+      if (tag === "img") node.addEventListener("load", () => URL.revokeObjectURL(url), { once: true });
+    }, () => node.setAttribute("alt", `${props.alt || path} (could not be loaded)`));
+    return node;
+  }
+
+  /** A link that downloads an API file, with the token when one is kept. */
+  function download(props, path, filename) {
+    const a = el("a", { ...props, href: path, download: filename });
+    a.addEventListener("click", async (ev) => {
+      if (!token) return; // the browser follows the link itself
+      ev.preventDefault();
+      const url = await authedUrl(path);
+      const tmp = document.createElement("a");
+      tmp.href = url;
+      tmp.download = filename;
+      document.body.appendChild(tmp);
+      tmp.click();
+      tmp.remove();
+      setTimeout(() => URL.revokeObjectURL(url), 60_000);
+    });
+    return a;
+  }
+
   // ------------------------------------------------------------------ the API
 
   async function api(path, options) {
-    const res = await fetch(path, { cache: "no-store", headers: { Accept: "application/json" }, ...options });
+    const headers = { Accept: "application/json", ...authHeaders() };
+    const res = await fetch(path, { cache: "no-store", headers, ...options });
     let body = null;
     try {
       body = await res.json();
@@ -231,6 +317,11 @@
         if (err.status === 404) {
           stopped = true;
           say("error", `Not found: ${err.message}. Polling stopped.`);
+          return;
+        }
+        if (err.status === 401) {
+          say("error", "Waiting for a token to read (401).");
+          askToken(tick);
           return;
         }
         say("error", `Could not reach the API (${err.message}); retrying every ${seconds} s.`);
@@ -418,7 +509,12 @@
       section("All runs", "runs", list),
       section("Start a run", "start", formBox),
     );
-    api("/dashboard/api/options").then((opts) => formBox.replaceChildren(runForm(opts, () => refresh())), (err) => formBox.replaceChildren(el("p", { class: "error", text: `Could not load the form options: ${err.message}` })));
+    const loadForm = () =>
+      api("/dashboard/api/options").then(
+        (opts) => formBox.replaceChildren(runForm(opts, () => refresh())),
+        (err) => (err.status === 401 ? askToken(loadForm) : formBox.replaceChildren(el("p", { class: "error", text: `Could not load the form options: ${err.message}` }))),
+      );
+    loadForm();
 
     async function refresh() {
       const data = await api("/v1/runs?limit=200");
@@ -457,9 +553,9 @@
   function runForm(opts, onCreated) {
     const d = opts.defaults;
     const e = opts.evolution_defaults;
-    const stored = sessionStorage.getItem("robomorph.token");
-    const token = el("input", { name: "token", type: "password", autocomplete: "off", placeholder: "ROBOMORPH_API_TOKEN", required: true });
-    if (stored) token.value = stored;
+    const stored = sessionStorage.getItem(TOKEN_KEY);
+    const tokenInput = el("input", { name: "token", type: "password", autocomplete: "off", placeholder: "ROBOMORPH_API_TOKEN", required: true });
+    if (token) tokenInput.value = token;
     const remember = el("input", { type: "checkbox", name: "remember", checked: !!stored });
     const num = (name, value, min, max, step) => el("input", { name, type: "number", value: value ?? "", min, max, step: step || 1 });
     const text = (name, value, placeholder) => el("input", { name, type: "text", value: value ?? "", placeholder });
@@ -470,7 +566,7 @@
       el(
         "div",
         { class: "fields" },
-        field("API token", token, "Sent as Authorization: Bearer …; kept only in this tab if remembered."),
+        field("API token", tokenInput, "Sent as Authorization: Bearer …; kept only in this tab if remembered."),
         el("label", { class: "field check" }, remember, el("span", { text: "remember the token in this tab" })),
         field("Name", text("name", "", "optional label")),
         field("Experiment", text("experiment", "", "groups seeds, e.g. flat-llm")),
@@ -486,6 +582,7 @@
         field("Seed", num("seed", e.seed, 0)),
         field("Seeds", num("seeds", 1, 1, 20), "N runs with seeds seed … seed+N-1 (needs an experiment)"),
         field("LLM model", text("llm_model", e.llm_model)),
+        field("LLM endpoint", select("llm_endpoint", opts.llm_endpoints || [], (opts.llm_endpoints || [])[0]), "the endpoints this coordinator allows"),
         field("LLM budget (USD)", num("budget_usd", "", 0, 1000000, "any"), "optional; stops the run when spent"),
       ),
       el("button", { type: "submit", text: "Start run" }),
@@ -495,13 +592,13 @@
       ev.preventDefault();
       const v = Object.fromEntries(new FormData(form).entries());
       const seeds = Math.max(1, parseInt(v.seeds || "1", 10));
-      if (remember.checked) sessionStorage.setItem("robomorph.token", v.token);
-      else sessionStorage.removeItem("robomorph.token");
+      keepToken(v.token, remember.checked); // the page's reads use it too
       if (seeds > 1 && !v.experiment) {
         out.replaceChildren(el("p", { class: "error", text: "Name an experiment to group several seeds." }));
         return;
       }
       const evolution = { generator: v.generator, generations: +v.generations, population: +v.population, k: +v.k, llm_model: v.llm_model };
+      if (v.llm_endpoint) evolution.llm_endpoint = v.llm_endpoint;
       if (v.budget_usd) evolution.budget_usd = +v.budget_usd;
       const base = { terrain: v.terrain, controller: v.controller, preset: v.preset, evaluator: v.evaluator, sim_overrides: { actuation: v.actuation }, evolution };
       if (v.name) base.name = v.name;
@@ -793,7 +890,7 @@
               el(
                 "a",
                 { class: "design-card", href: designHref(d.id), "data-row": d.id },
-                d.pic ? el("img", { src: `/v1/designs/${d.id}/picture.png`, alt: `design ${d.id}`, loading: "lazy", width: 240, height: 180 }) : el("div", { class: "no-picture", text: "no picture" }),
+                d.pic ? media("img", { alt: `design ${d.id}`, loading: "lazy", width: 240, height: 180 }, `/v1/designs/${d.id}/picture.png`) : el("div", { class: "no-picture", text: "no picture" }),
                 el("div", { class: "card-body" }, el("strong", { text: `#${i + 1} · fitness ${fmt.num(d.f)}${d.n > 1 ? ` (mean of ${d.n})` : ""}` }), el("span", { class: "muted", text: `generation ${d.g} · slot ${d.slot}` }), el("span", { class: "summary", text: d.summary || d.design_id || "" })),
               ),
             ),
@@ -946,16 +1043,16 @@
     const ev = d.evaluation;
     const result = (ev && ev.result) || {};
     s.body.update({ d: { ...d, prompt: null, raw_reply: null } }, () => {
-      const media = [];
-      if (d.has_picture) media.push(el("figure", { class: "picture" }, el("img", { id: "design-picture", src: `/v1/designs/${d.id}/picture.png`, alt: `picture of design ${d.id}` })));
-      if (d.has_video) media.push(el("figure", { class: "picture" }, el("video", { id: "design-video", src: `/v1/designs/${d.id}/video.mp4`, controls: true, preload: "metadata" })));
-      if (!media.length) media.push(el("div", { class: "no-picture big-picture", text: d.design_id ? "no picture rendered" : "invalid design: nothing to show" }));
+      const shown = [];
+      if (d.has_picture) shown.push(el("figure", { class: "picture" }, media("img", { id: "design-picture", alt: `picture of design ${d.id}` }, `/v1/designs/${d.id}/picture.png`)));
+      if (d.has_video) shown.push(el("figure", { class: "picture" }, media("video", { id: "design-video", controls: true, preload: "metadata" }, `/v1/designs/${d.id}/video.mp4`)));
+      if (!shown.length) shown.push(el("div", { class: "no-picture big-picture", text: d.design_id ? "no picture rendered" : "invalid design: nothing to show" }));
       const xml = safeUrl(d.xml_url);
       const design = section(
         "Design",
         "design-section",
-        el("div", { class: "media" }, media),
-        xml ? el("p", null, el("a", { href: xml, download: `design-${d.id}.xml`, id: "xml-link", class: "button", text: "Download MuJoCo XML" })) : null,
+        el("div", { class: "media" }, shown),
+        xml ? el("p", null, download({ id: "xml-link", class: "button", text: "Download MuJoCo XML" }, xml, `design-${d.id}.xml`)) : null,
         d.error_code ? el("p", { class: "error" }, el("code", { text: d.error_code }), " ", el("span", { class: "error-message", text: d.error_message || "" })) : null,
         el("h3", { text: "Design text" }),
         pre(d.text || "(no design text)", "code design-text"),
@@ -1012,7 +1109,7 @@
             "div",
             { class: "shot parent", "data-row": p.row ?? "" },
             el("h4", null, `Parent ${i + 1} · `, p.row != null ? link(designHref(p.row), `design #${p.row}`) : el("span", { class: "muted", text: "initial random design (no row)" }), p.generation != null ? ` · generation ${p.generation}` : "", ` · fitness ${fmt.num(p.fitness)}`),
-            p.has_picture ? el("img", { class: "thumb", src: `/v1/designs/${p.row}/picture.png`, alt: `design ${p.row}`, width: 160, height: 120, loading: "lazy" }) : null,
+            p.has_picture ? media("img", { class: "thumb", alt: `design ${p.row}`, width: 160, height: 120, loading: "lazy" }, `/v1/designs/${p.row}/picture.png`) : null,
             p.reasoning ? el("p", { class: "reasoning", text: p.reasoning }) : null,
             details(`parent-${i}`, "design text", () => pre(p.design_text || "")),
           ),

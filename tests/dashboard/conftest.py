@@ -161,7 +161,13 @@ class Coordinator:
 
 
 @pytest.fixture
-def coordinator(tmp_path):
+def coordinator_env() -> dict:
+    """Settings of the coordinator beyond its database (a test parametrizes it)."""
+    return {}
+
+
+@pytest.fixture
+def coordinator(tmp_path, coordinator_env):
     import uvicorn
 
     from services.main import create_app
@@ -170,7 +176,8 @@ def coordinator(tmp_path):
     url = f"sqlite:///{tmp_path / 'dashboard.db'}"
     migrate(url)
     recorder = Recorder()
-    app = create_app(Settings(DATABASE_URL=url), dispatcher=recorder, sweeper=False)
+    settings = Settings(DATABASE_URL=url, **coordinator_env)
+    app = create_app(settings, dispatcher=recorder, sweeper=False)
     port = free_port()
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on"))  # fmt: skip
     thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)

@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 
 import httpx
+import pytest
 from sqlalchemy import select
 
 from shared.coordination import scheduler
@@ -361,3 +363,76 @@ def test_top_designs_are_carded_at_the_mean_of_their_evaluations(coordinator, op
     remeasured = page.locator("#generation-stats tbody tr").nth(1).locator("td").nth(5)
     assert remeasured.inner_text() == "2"
     assert watch.external == [] and watch.errors == [], (watch.external, watch.errors)
+
+
+READ_TOKEN = "dashboard-read-token-0123456789"
+
+
+@pytest.mark.parametrize(
+    "coordinator_env", [{"ROBOMORPH_READ_ACCESS": "token", "ROBOMORPH_READ_TOKEN": READ_TOKEN}]
+)
+def test_with_token_read_access_the_dashboard_asks_once_and_sends_it_everywhere(
+    coordinator, open_page, artifacts
+):
+    bench = coordinator.bench
+    bench.worker("gpu-a", slots=4)
+    run_id, tasks = bench.start(run_config(name="guarded", generations=2, population=3))
+    evals = [e for t in tasks for e in bench.generate(t)]
+    rest = []
+    for i, t in enumerate(evals):
+        rest += bench.evaluate(t, {"picture_b64": picture_b64()} if i == 0 else None)
+    bench.drive(rest)
+    with coordinator.sessions() as s:
+        pictured = next(r for r in s.scalars(select(DesignRow).where(DesignRow.run_id == run_id)) if r.picture is not None)  # fmt: skip
+    assert httpx.get(f"{coordinator.url}/v1/runs").status_code == 401  # the API itself is closed
+
+    page, watch = open_page("/")
+    sent: list[tuple[str, str | None]] = []  # (path, Authorization) of every data request
+    page.on("request", lambda r: sent.append((r.url.removeprefix(coordinator.url), r.headers.get("authorization"))) if r.url.removeprefix(coordinator.url).startswith(("/v1/", "/dashboard/api/")) else None)  # fmt: skip
+    # the first 401 asks for a token; a wrong one is refused and asked for again
+    page.wait_for_selector("#token-form")
+    assert page.locator("#token-form").count() == 1  # one form for both requests that failed
+    page.screenshot(path=str(artifacts / "token_form.png"))
+    page.fill("#read-token", "wrong-token")
+    page.click("#token-form button[type=submit]")
+    wait_text(page, "#token-form", "refused")
+    page.fill("#read-token", READ_TOKEN)
+    page.click("#token-form button[type=submit]")
+    page.wait_for_selector("#runs-table tbody tr >> text=guarded")
+    page.wait_for_selector("#run-form")  # the form's options came too
+    given = len(sent)
+
+    # another page of the tab: no question, the kept token goes with every request
+    page.click("#runs-table a.run-link")
+    page.wait_for_selector("#top-designs .design-card img")
+    page.wait_for_selector("#poll-status[data-state=stopped]")
+    page.goto(f"{coordinator.url}/designs/{pictured.id}")
+    page.wait_for_function("() => { const i = document.querySelector('#design-picture'); return i && i.complete && i.naturalWidth > 0; }")  # fmt: skip
+    assert page.locator("#token-form").count() == 0
+    picture = page.locator("#design-picture")
+    assert picture.get_attribute("src").startswith("blob:")
+    assert picture.get_attribute("data-src") == f"/v1/designs/{pictured.id}/picture.png"
+    with page.expect_download() as info:
+        page.click("#xml-link")
+    assert b"<mujoco" in Path(info.value.path()).read_bytes()
+    after = sent[given:]
+    assert after and all(auth == f"Bearer {READ_TOKEN}" for _, auth in after), after
+    assert any(p.endswith("/picture.png") for p, _ in after) and any(p.endswith("/robot.xml") for p, _ in after)  # fmt: skip
+    page.screenshot(path=str(artifacts / "design_page_token.png"), full_page=True)
+
+    # the run form takes the API token and keeps it for the page's reads as well
+    page.goto(coordinator.url + "/")
+    form = page.locator("#run-form")
+    form.wait_for()
+    assert form.locator("[name=token]").input_value() == READ_TOKEN  # the kept token, offered
+    form.locator("[name=token]").fill("dev-api-token")
+    for name, value in (("generator", "mutation"), ("evaluator", "synthetic"), ("preset", "smoke"), ("controller", "mppi")):  # fmt: skip
+        form.locator(f"[name={name}]").select_option(value)
+    assert form.locator("[name=llm_endpoint]").input_value() == "openai"
+    form.locator("[name=name]").fill("from-a-guarded-form")
+    form.locator("button[type=submit]").click()
+    wait_text(page, "#form-result", "Started 1 run")
+    page.wait_for_selector("#runs-table tbody tr >> text=from-a-guarded-form", timeout=8000)
+    assert page.evaluate("sessionStorage.getItem('robomorph.token')") == "dev-api-token"
+    errors = [e for e in watch.errors if "401 (Unauthorized)" not in e]  # before the token
+    assert watch.external == [] and errors == [], (watch.external, errors)
