@@ -23,6 +23,7 @@ ROOT = Path(__file__).resolve().parents[2]
 REDIS_URL = redis_url(0)  # this xdist worker's own database (tests/conftest.py)
 API_TOKEN = "e2e-api-token-0123456789"
 WORKER_TOKEN = "e2e-worker-token-0123456789"
+READ_TOKEN = "e2e-read-token-0123456789"  # set by the tests that close reads
 
 
 def free_port() -> int:
@@ -179,9 +180,10 @@ class Service:
 
     # API helpers
     def api(self, method: str, path: str, **kw) -> httpx.Response:
-        headers = kw.pop("headers", {})
-        if method != "GET":
-            headers["Authorization"] = f"Bearer {API_TOKEN}"
+        """A request with the API token (which also reads), unless `headers` are given."""
+        headers = kw.pop("headers", None)
+        if headers is None:
+            headers = {"Authorization": f"Bearer {API_TOKEN}"}
         return httpx.request(method, f"{self.url}{path}", headers=headers, timeout=30, **kw)
 
     @staticmethod

@@ -1,6 +1,7 @@
 """The LLM generator through the whole service, against a real loopback server that
 speaks the chat-completions API: good, wrapped and garbage replies, a server error and a
-budget cap; and no secret (LLM key, API token, worker token) anywhere a user can see."""
+budget cap; and no secret (the endpoint's LLM key, another LLM key, the API, read and
+worker tokens) anywhere a user can see, with reads behind the read token."""
 
 import json
 
@@ -8,8 +9,11 @@ from sqlalchemy import MetaData, select, text
 
 from shared.db.engine import make_engine
 from shared.design import canonical_text, sample_design
-from tests.e2e.conftest import API_TOKEN, WORKER_TOKEN
+from tests.e2e.conftest import API_TOKEN, READ_TOKEN, WORKER_TOKEN
 from tests.llm.fake_openai import SECRET_KEY, FakeOpenAI, Reply, Status
+
+OTHER_KEY = "sk-test-OTHER-KEY-789"  # a key in the workers' environment for no endpoint here
+READ = {"Authorization": f"Bearer {READ_TOKEN}"}
 
 GOOD = canonical_text(sample_design(1))
 WRAPPED = f"Let me think step by step about legs.\n\n```design\n{canonical_text(sample_design(2))}```\nThat is my robot."
@@ -18,7 +22,13 @@ WRAPPED = f"Let me think step by step about legs.\n\n```design\n{canonical_text(
 def test_llm_run_records_every_outcome_and_leaks_no_secret(service, postgres_db_url):
     with FakeOpenAI(default=Reply(GOOD)) as llm:
         llm.script(Reply(WRAPPED), Reply("I cannot design robots today."), Status(500), Reply(GOOD))
-        service.env.update(OPENAI_API_KEY=SECRET_KEY, OPENAI_BASE_URL=llm.base_url)
+        # the endpoint's key is in a variable of its own; OPENAI_API_KEY must not be sent
+        endpoints = {"fake": {"base_url": llm.base_url, "key_env": "FAKE_LLM_KEY"}}
+        service.env.update(
+            FAKE_LLM_KEY=SECRET_KEY, OPENAI_API_KEY=OTHER_KEY,
+            ROBOMORPH_LLM_ENDPOINTS=json.dumps(endpoints),
+            ROBOMORPH_READ_ACCESS="token", ROBOMORPH_READ_TOKEN=READ_TOKEN,
+        )  # fmt: skip
         service.coordinator()
         service.generate_worker()
         service.gpu_worker("cpu0")
@@ -36,7 +46,7 @@ def test_llm_run_records_every_outcome_and_leaks_no_secret(service, postgres_db_
             r.headers.get("authorization") == f"Bearer {SECRET_KEY}" for r in llm.requests
         )
 
-    designs = service.api("GET", f"/v1/runs/{run['id']}/designs").json()["items"]
+    designs = service.api("GET", f"/v1/runs/{run['id']}/designs", headers=READ).json()["items"]
     statuses = [d["status"] for d in designs]
     assert "invalid" in statuses and ("evaluated" in statuses or "reused" in statuses)
     invalid = [d for d in designs if d["status"] == "invalid"]
@@ -52,12 +62,17 @@ def test_llm_run_records_every_outcome_and_leaks_no_secret(service, postgres_db_
     assert prompt["messages"][0]["role"] == "system"
 
     # nowhere: API responses, the database, the logs
-    seen = [json.dumps(service.api("GET", p).json()) for p in (
+    seen = [json.dumps(service.api("GET", p, headers=READ).json()) for p in (
         "/v1/runs", f"/v1/runs/{run['id']}", f"/v1/runs/{run['id']}/generations",
         f"/v1/runs/{run['id']}/designs", "/v1/workers",
     )]  # fmt: skip
-    seen += [json.dumps(service.api("GET", f"/v1/designs/{d['id']}").json()) for d in designs]
-    seen.append(service.api("GET", "/metrics").text)
+    seen += [json.dumps(service.api("GET", f"/v1/designs/{d['id']}", headers=READ).json()) for d in designs]  # fmt: skip
+    seen.append(service.api("GET", "/metrics", headers=READ).text)
+    seen.append(json.dumps(service.api("GET", "/dashboard/api/options", headers=READ).json()))
+    seen.append(service.api("GET", "/openapi.json").text)
+    refused = service.api("POST", "/v1/runs", json={**body, "evolution": {**body["evolution"], "llm_endpoint": "x"}})  # fmt: skip
+    assert refused.status_code == 422
+    seen.append(refused.text)
     engine = make_engine(postgres_db_url)
     meta = MetaData()
     meta.reflect(engine)
@@ -68,5 +83,5 @@ def test_llm_run_records_every_outcome_and_leaks_no_secret(service, postgres_db_
     engine.dispose()
     seen.append(service.logs())
     blob = "\n".join(seen)
-    for secret in (SECRET_KEY, API_TOKEN, WORKER_TOKEN):
+    for secret in (SECRET_KEY, OTHER_KEY, API_TOKEN, WORKER_TOKEN, READ_TOKEN):
         assert secret not in blob
