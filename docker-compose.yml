@@ -1,7 +1,8 @@
 # RoboMorph as a service: Postgres, Redis (persistent), a one-shot migration, the API,
 # a generate worker, one GPU worker per GPU, and Flower. Secrets come from the
 # environment and have no working defaults: `docker compose up` refuses to start
-# without them. Copy .env.example to .env and fill it in. docs/operations.md has the rest.
+# without them. Copy .env.example to .env and fill it in. docs/operations.md has the rest;
+# docs/reliability.md ("Security") says which secret goes where.
 
 x-common-env: &common-env
   DATABASE_URL: postgresql+psycopg://robomorph:${POSTGRES_PASSWORD:?set POSTGRES_PASSWORD}@postgres:5432/robomorph
@@ -10,6 +11,10 @@ x-common-env: &common-env
   ROBOMORPH_API_TOKEN: ${ROBOMORPH_API_TOKEN:?set ROBOMORPH_API_TOKEN}
   ROBOMORPH_WORKER_TOKEN: ${ROBOMORPH_WORKER_TOKEN:?set ROBOMORPH_WORKER_TOKEN}
   ROBOMORPH_COORDINATOR_URL: http://api:8000
+  # the allowed LLM endpoints: the API refuses runs naming others, the generate workers
+  # check again before they call (both must see the same values); empty: OpenAI
+  ROBOMORPH_LLM_ENDPOINTS: ${ROBOMORPH_LLM_ENDPOINTS:-}
+  OPENAI_BASE_URL: ${OPENAI_BASE_URL:-}
 
 x-gpu-worker: &gpu-worker
   image: robomorph-gpu:latest
@@ -21,7 +26,6 @@ x-gpu-worker: &gpu-worker
   stop_grace_period: 10m  # let a running evaluation finish (warm shutdown)
   environment:
     <<: *common-env
-    OPENAI_API_KEY: ${OPENAI_API_KEY:-}
     ROBOMORPH_JAX_CACHE: /cache/jax  # shared by the host's GPU workers: same-topology designs reuse programs
     XLA_FLAGS: --xla_gpu_triton_gemm_any=true --xla_gpu_autotune_level=0  # docs/benchmarks.md
   volumes:
@@ -79,7 +83,11 @@ services:
       context: .
       dockerfile: docker/Dockerfile.api
     command: ["robomorph", "serve", "--host", "0.0.0.0", "--port", "8000"]
-    environment: *common-env
+    environment:
+      <<: *common-env
+      # reads need the API token or this read-only one (ROBOMORPH_ENV=production)
+      ROBOMORPH_READ_TOKEN: ${ROBOMORPH_READ_TOKEN:-}
+      ROBOMORPH_METRICS_ACCESS: ${ROBOMORPH_METRICS_ACCESS:-}
     ports:
       - "8000:8000"
     restart: unless-stopped
@@ -105,6 +113,8 @@ services:
     restart: unless-stopped
     environment:
       <<: *common-env
+      # the LLM key lives here only (and in whatever variables ROBOMORPH_LLM_ENDPOINTS
+      # names, to be added here too)
       OPENAI_API_KEY: ${OPENAI_API_KEY:-}
     depends_on:
       api:

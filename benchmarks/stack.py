@@ -52,7 +52,10 @@ class Stack:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.extra_env = dict(env or {})
-        self.http = httpx.Client(base_url=self.url, timeout=30)
+        # the API token reads too, should the environment close reads (ROBOMORPH_READ_ACCESS)
+        self.http = httpx.Client(
+            base_url=self.url, timeout=30, headers={"Authorization": f"Bearer {API_TOKEN}"}
+        )
 
     # -- lifecycle --------------------------------------------------------------------
 

@@ -469,3 +469,41 @@ def test_a_killed_run_resumes_where_it_stopped_and_completes(tmp_path):
     assert ["interrupted", "ok"] in outcomes  # the killed attempt, then the one that ran
     again = robomorph("run", "--resume", run_id[:8], "--db", str(db))
     assert again.returncode != 0 and b"is completed; nothing to resume" in again.stderr
+
+
+def test_run_sends_the_users_key_to_the_llm_base_url_it_is_given_and_only_there(tmp_path):
+    from tests.llm.fake_openai import SECRET_KEY, FakeOpenAI, Reply
+
+    db = tmp_path / "llm.db"
+    clean = {"OPENAI_BASE_URL": "", "ROBOMORPH_LLM_ENDPOINTS": "", "OPENAI_API_KEY": SECRET_KEY}
+    with FakeOpenAI(default=Reply("No robot today.")) as llm:
+        out = robomorph("run", "--generator", "llm", "--llm-base-url", llm.base_url,
+                        "--generations", "1", "--population", "2", "--db", str(db), env=clean)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        assert len(llm.requests) == 2
+        assert all(r.headers["authorization"] == f"Bearer {SECRET_KEY}" for r in llm.requests)
+    assert SECRET_KEY.encode() not in out.stdout + out.stderr + db.read_bytes()
+
+    bad = robomorph("run", "--generator", "llm", "--llm-base-url", "ftp://x/v1", env=clean)
+    assert bad.returncode != 0 and b"--llm-base-url" in bad.stderr
+
+
+def test_resume_refuses_a_run_whose_llm_endpoint_this_command_does_not_allow(tmp_path):
+    from shared.coordination.embedded import EmbeddedRunner
+    from shared.db.engine import sqlite_url
+    from shared.evolution.config import EvolutionConfig
+    from shared.runconfig import RunConfig
+
+    db = tmp_path / "stopped.db"
+    elsewhere = "http://127.0.0.2:9/v1"  # e.g. a file made on another machine
+    runner = EmbeddedRunner(sqlite_url(db))
+    config = RunConfig(evaluator="synthetic", controller="mppi", preset="smoke", evolution=EvolutionConfig(generator="llm", llm_base_url=elsewhere))  # fmt: skip
+    [run_id] = runner.create([config])
+    runner.close()
+    clean = {"OPENAI_BASE_URL": "", "ROBOMORPH_LLM_ENDPOINTS": "", "OPENAI_API_KEY": "sk-x"}
+    out = robomorph("run", "--resume", run_id, "--db", str(db), env=clean)
+    assert out.returncode != 0
+    assert (
+        b"llm_endpoint_not_allowed" in out.stderr
+        and f"--llm-base-url {elsewhere}".encode() in out.stderr
+    )

@@ -71,3 +71,17 @@ def test_one_gpu_worker_per_gpu(resolved):
         targets = [v["target"] if isinstance(v, dict) else v.split(":")[1] for v in svc["volumes"]]
         assert cache in targets
     assert sorted(ids) == ["0", "1"]
+
+
+def test_llm_keys_go_to_the_generate_worker_only_and_endpoints_to_both_sides(resolved):
+    services = resolved["services"]
+    holders = {
+        n for n, svc in services.items() if "OPENAI_API_KEY" in (svc.get("environment") or {})
+    }
+    assert holders == {"generate"}
+    # the API refuses and the worker re-checks against the same table
+    for name in ("api", "generate"):
+        env = services[name]["environment"]
+        assert "ROBOMORPH_LLM_ENDPOINTS" in env and "OPENAI_BASE_URL" in env
+    assert "ROBOMORPH_READ_TOKEN" in services["api"]["environment"]
+    assert "ROBOMORPH_READ_TOKEN" not in services["gpu0"]["environment"]
