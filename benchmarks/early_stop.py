@@ -8,7 +8,7 @@ evaluation return at `num_evals` points) and asks, for each curve point before t
   stops the rest: which of the final top `--top` designs it would have stopped (any is a
   change in what the evolution selects), and the share of training steps it saves.
 
-    python benchmarks/early_stop.py docs/gpu-batch32-h100-2026-12-12.json --keep 0.5 --top 3
+    python benchmarks/early_stop.py benchmarks/results/2026-12-12-batch32-h100.json --keep 0.5 --top 3
 
 Designs appearing twice (same text, e.g. a repeat in the panel) count once, with their
 first job. Multi-fidelity is adopted only where no curve point's rule changes the top.

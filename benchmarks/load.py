@@ -13,7 +13,7 @@ the run like dashboards do, and reports:
 
 Bounded: every loop stops at `--time-limit`; requests only go to 127.0.0.1.
 
-    python benchmarks/load.py --population 32 --generations 50 --pollers 16 --out docs/load.json
+    python benchmarks/load.py --population 32 --generations 50 --pollers 16 --out benchmarks/results/<date>-load-postgres-cpu.json
 """
 
 from __future__ import annotations

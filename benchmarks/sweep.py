@@ -1,28 +1,29 @@
 """The slot sweep's report: one GPU worker with 1, 2, 4 and 8 slots over the panel.
 
-Each pass of the sweep is one `gpu_design.py --panel --slots S` file under
-`benchmarks/sweep/` (one card, one preset, one slot count), grown call by call with
-`--resume`. This script reads every pass and writes what the GPU-cost issue asks for:
+Each pass of the sweep is one `gpu_design.py --panel --slots S` file in
+`benchmarks/results/`, named `<date>-slot-sweep-<preset>-s<S>-<card>.json` (one card, one
+preset, one slot count; the date is its last call's), grown call by call with `--resume`. This script reads every pass and writes what the GPU-cost issue asks for:
 
     python benchmarks/sweep.py                       # the table, on stdout
-    python benchmarks/sweep.py --write docs/benchmarks.md --json docs/slot-sweep.json
+    python benchmarks/sweep.py --write docs/benchmarks.md --json benchmarks/results/2026-12-23-slot-sweep-summary-h100-h200.json
 
 `--write` puts the table in FILE between the lines `<!-- slot-sweep:begin -->` and
 `<!-- slot-sweep:end -->` (appended at the end the first time, replaced after), so
-running it again after each session's calls keeps one current table; `--json` writes the
+running it again after each day's calls keeps one current table; `--json` writes the
 same figures beside it. Per pass: designs finished of those planned, calls, card time
 (the calls' wall time × GPUs, each call's idle start included), designs per hour,
 GPU-seconds per design, the range of per-job XLA compile times and how many jobs loaded
 their programs from the persistent cache (compile under `CACHED_S`). Per RoboGrammar
 design: its fitness in the pass, how many rollouts ran to the end, and whether it lies
 inside the range of its trainings done one per process (`--reference`,
-`benchmarks/reference-sac-paper.json`), which is the target's second condition.
+`benchmarks/results/2026-12-13-reference-sac-paper-h100.json`), which is the target's second condition.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -31,8 +32,9 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks.gpu_design import calls_total  # noqa: E402
 
-SWEEP_DIR = ROOT / "benchmarks" / "sweep"
-REFERENCE_FILE = ROOT / "benchmarks" / "reference-sac-paper.json"
+RESULTS_DIR = ROOT / "benchmarks" / "results"
+PASS_NAME = re.compile(r"\d{4}-\d\d-\d\d-slot-sweep-[a-z]+-s\d+-[a-z0-9]+\.json")
+REFERENCE_FILE = RESULTS_DIR / "2026-12-13-reference-sac-paper-h100.json"
 BEGIN, END = "<!-- slot-sweep:begin -->", "<!-- slot-sweep:end -->"
 CACHED_S = 20.0  # a compile this short loaded its programs from the persistent cache
 
@@ -145,7 +147,7 @@ def markdown(passes: list[dict], reference_file: str | None) -> str:
     passes = sorted(passes, key=lambda p: (p["card"], ",".join(p["presets"]), p["slots"] or 0))
     out = [
         "One GPU worker, S slots, over the 32-design panel (`benchmarks/sweep.py` wrote this "
-        "table from `benchmarks/sweep/`; each pass is spread over device calls of one wave or "
+        "table from the `*-slot-sweep-*` pass files in `benchmarks/results/`; each pass is spread over device calls of one wave or "
         "more, each call's idle start counted).",
         "",
         "| card | preset | slots | designs finished | calls | card time | designs/h | GPU-s/design "
@@ -221,20 +223,28 @@ def write_marked(
     part.replace(path)
 
 
+def default_passes(folder: Path = RESULTS_DIR) -> list[Path]:
+    """The pass files in `folder`, by name (`PASS_NAME`); per-call logs beside them are not passes."""
+    return sorted(p for p in folder.glob("*.json") if PASS_NAME.fullmatch(p.name))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument(
-        "passes", nargs="*", type=Path, help=f"pass files (default {_shown(SWEEP_DIR)}/*.json)"
+        "passes",
+        nargs="*",
+        type=Path,
+        help=f"pass files (default the <date>-slot-sweep-<preset>-s<S>-<card>.json files in {_shown(RESULTS_DIR)})",
     )
     ap.add_argument("--reference", type=Path, default=REFERENCE_FILE, metavar="JSON",
                     help="the reference designs' trainings, one per process; 'none' to skip")  # fmt: skip
     ap.add_argument("--write", type=Path, metavar="MD", help="put the table in this markdown file")
     ap.add_argument("--json", type=Path, metavar="JSON", help="write the figures to this file")
     args = ap.parse_args(argv)
-    files = args.passes or sorted(SWEEP_DIR.glob("*.json"))
+    files = args.passes or default_passes()
     try:
         if not files:
-            raise SweepError(f"no pass files (looked in {_shown(SWEEP_DIR)})")
+            raise SweepError(f"no pass files (looked in {_shown(RESULTS_DIR)})")
         use_ref = str(args.reference) != "none"
         reference = load_reference(args.reference) if use_ref else None
         passes = [summarize(f, reference) for f in files]

@@ -203,7 +203,7 @@ def test_generation_benchmark_runs_a_short_evolution(tmp_path):
 
 
 def test_design_lengths_read_from_a_stored_run(tmp_path):
-    """The `paper` evolution's stored results (benchmarks/runs/paper-flat-seed0): its best
+    """The `paper` evolution's stored results (benchmarks/results/2026-12-13-evolution-paper-flat-seed0-h200.db): its best
     fitness, 0.546 m/s, came from a policy that falls forward within ~14 control steps in
     most rollouts; generation 3's 0.254 ran every rollout to the end."""
     import shutil
@@ -211,8 +211,12 @@ def test_design_lengths_read_from_a_stored_run(tmp_path):
     from benchmarks.generation import design_lengths
 
     db = tmp_path / "run.db"
-    shutil.copy(ROOT / "benchmarks/runs/paper-flat-seed0/run.db", db)
-    run_id = json.loads((ROOT / "benchmarks/runs/paper-flat-seed0/run.json").read_text())["run_id"]
+    shutil.copy(ROOT / "benchmarks/results/2026-12-13-evolution-paper-flat-seed0-h200.db", db)
+    run_id = json.loads(
+        (
+            ROOT / "benchmarks/results/2026-12-13-evolution-paper-flat-seed0-ledger-h200.json"
+        ).read_text()
+    )["run_id"]
     lengths = design_lengths(f"sqlite:///{db}", run_id)
     assert len(lengths) == 28  # every evaluation that ran (reused designs have none of their own)
     import sqlite3

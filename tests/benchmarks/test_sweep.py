@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-H100_S8 = ROOT / "benchmarks" / "sweep" / "h100-paper-s8.json"
+H100_S8 = ROOT / "benchmarks" / "results" / "2026-12-13-slot-sweep-paper-s8-h100.json"
 
 
 def _sweep(*args: str) -> subprocess.CompletedProcess:
@@ -35,9 +35,9 @@ def test_the_committed_h100_pass_and_its_reference_designs(tmp_path):
     assert (
         p["cached_jobs"] == fast and fast >= 1
     )  # sampled-16 is sampled-3: its programs were cached
-    reference = json.loads((ROOT / "benchmarks" / "reference-sac-paper.json").read_text())[
-        "trainings"
-    ]
+    reference = json.loads(
+        (ROOT / "benchmarks" / "results" / "2026-12-13-reference-sac-paper-h100.json").read_text()
+    )["trainings"]
     refs = {e["design"]: e for e in p["reference_designs"]}
     assert set(refs) == set(reference)
     for name, e in refs.items():
@@ -103,3 +103,18 @@ def test_bad_input_is_named_and_nothing_is_overwritten(tmp_path):
     assert r.returncode == 2 and "only one of the markers" in r.stderr and md.read_text() == before
     r = _sweep(str(H100_S8), "--reference", str(tmp_path / "missing.json"))
     assert r.returncode == 2 and "reference file" in r.stderr and "cannot be read" in r.stderr
+
+
+def test_the_committed_table_is_built_from_the_committed_passes():
+    from benchmarks import sweep
+
+    reference = sweep.load_reference(sweep.REFERENCE_FILE)
+    passes = [sweep.summarize(f, reference) for f in sweep.default_passes()]
+    assert {p["slots"] for p in passes} == {1, 2, 4, 8}
+    table = sweep.markdown(passes, sweep._shown(sweep.REFERENCE_FILE))
+    doc = (ROOT / "docs" / "benchmarks.md").read_text()
+    committed = doc.partition(sweep.BEGIN)[2].partition(sweep.END)[0].lstrip("\n")
+    assert committed == table, (
+        "run: python benchmarks/sweep.py --write docs/benchmarks.md "
+        "--json benchmarks/results/2026-12-23-slot-sweep-summary-h100-h200.json"
+    )
