@@ -114,7 +114,7 @@ def deterministic_gpu_ops() -> None:
     and every evaluator process started after this (they inherit XLA_FLAGS). Without it
     two trainings of one design with one seed on one card differ (0.1214 and 0.1201;
     with it 0.1276 both times, and likewise for a second design), at 15-25 % more
-    training time (docs/benchmarks.md, sessions 20 and 25). On a CPU, trainings repeat anyway.
+    training time (docs/benchmarks.md, "Deterministic GPU trainings"). On a CPU, trainings repeat anyway.
     Results record XLA_FLAGS (`versions.xla_flags`), so each says whether it ran so."""
     flags = os.environ.get("XLA_FLAGS", "")
     already = _xla_bool_flag(flags, DETERMINISTIC_GPU_FLAG)
