@@ -2,7 +2,8 @@
 
 Each pass of the sweep is one `gpu_design.py --panel --slots S` file in
 `benchmarks/results/`, named `<date>-slot-sweep-<preset>-s<S>-<card>.json` (one card, one
-preset, one slot count; the date is its last call's), grown call by call with `--resume`. This script reads every pass and writes what the GPU-cost issue asks for:
+preset, one slot count; the date is its last call's), grown call by call with `--resume`.
+This script reads every pass and writes what the GPU-cost issue asks for:
 
     python benchmarks/sweep.py                       # the table, on stdout
     python benchmarks/sweep.py --write docs/benchmarks.md --json benchmarks/results/2026-12-23-slot-sweep-summary-h100-h200.json
@@ -16,7 +17,13 @@ GPU-seconds per design, the range of per-job XLA compile times and how many jobs
 their programs from the persistent cache (compile under `CACHED_S`). Per RoboGrammar
 design: its fitness in the pass, how many rollouts ran to the end, and whether it lies
 inside the range of its trainings done one per process (`--reference`,
-`benchmarks/results/2026-12-13-reference-sac-paper-h100.json`), which is the target's second condition.
+`benchmarks/results/2026-12-13-reference-sac-paper-h100.json`), which is the target's second
+condition.
+
+Where FILE also holds the lines `<!-- cost-headline:begin -->` and `<!-- cost-headline:end -->`
+(never appended), `--write` puts between them the headline table of docs/benchmarks.md: each
+pass's GPU-seconds per design against the paper's and plain Brax's (`PAPER_GPU_S`,
+`BRAX_GPU_S`), with a link to its file.
 """
 
 from __future__ import annotations
@@ -36,6 +43,9 @@ RESULTS_DIR = ROOT / "benchmarks" / "results"
 PASS_NAME = re.compile(r"\d{4}-\d\d-\d\d-slot-sweep-[a-z]+-s\d+-[a-z0-9]+\.json")
 REFERENCE_FILE = RESULTS_DIR / "2026-12-13-reference-sac-paper-h100.json"
 BEGIN, END = "<!-- slot-sweep:begin -->", "<!-- slot-sweep:end -->"
+HEADLINE_BEGIN, HEADLINE_END = "<!-- cost-headline:begin -->", "<!-- cost-headline:end -->"
+PAPER_GPU_S = 450.0  # the paper's ≈ 450 A100-seconds per design at its budget
+BRAX_GPU_S = 183.0  # plain Brax SAC, one design at a time on one H100 (GPU_BASELINE.md)
 CACHED_S = 20.0  # a compile this short loaded its programs from the persistent cache
 
 
@@ -186,6 +196,29 @@ def markdown(passes: list[dict], reference_file: str | None) -> str:
     return "\n".join(out) + "\n"
 
 
+def headline(passes: list[dict]) -> str:
+    """The cost table at the top of docs/benchmarks.md: GPU-s per design by card and slot
+    count, against the paper's and plain Brax's, each row linking its pass file."""
+    passes = sorted(passes, key=lambda p: (p["card"], ",".join(p["presets"]), p["slots"] or 0))
+    out = [
+        f"| card | preset | slots | designs | GPU-s/design | vs the paper's ≈ {PAPER_GPU_S:.0f} "
+        f"| vs plain Brax's {BRAX_GPU_S:.0f} | last call | data |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for p in passes:
+        g, name = p["gpu_s_per_design"], Path(p["file"]).name
+        out.append(
+            f"| {p['card']} | {','.join(p['presets'])} | {p['slots']} "
+            f"| {p['finished']} of {p['planned']} | **{_num(g)}** | {_less(PAPER_GPU_S, g)} "
+            f"| {_less(BRAX_GPU_S, g)} | {name[:10]} | [{name}](../{p['file']}) |"
+        )
+    return "\n".join(out) + "\n"
+
+
+def _less(base: float, gpu_s: float | None) -> str:
+    return "—" if not gpu_s else f"{base / gpu_s:.1f}× less"
+
+
 def _inside(r: dict) -> str:
     if "inside" not in r:
         return "—"
@@ -251,6 +284,9 @@ def main(argv: list[str] | None = None) -> int:
         table = markdown(passes, _shown(args.reference) if use_ref else None)
         if args.write:
             write_block(args.write, table)
+            text = args.write.read_text()
+            if HEADLINE_BEGIN in text or HEADLINE_END in text:
+                write_marked(args.write, headline(passes), HEADLINE_BEGIN, HEADLINE_END, SweepError)
     except SweepError as e:
         print(f"sweep: {e}", file=sys.stderr)
         return 2

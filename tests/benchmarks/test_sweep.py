@@ -105,16 +105,38 @@ def test_bad_input_is_named_and_nothing_is_overwritten(tmp_path):
     assert r.returncode == 2 and "reference file" in r.stderr and "cannot be read" in r.stderr
 
 
-def test_the_committed_table_is_built_from_the_committed_passes():
+def test_the_committed_tables_are_built_from_the_committed_passes():
+    """The slot-sweep table and the cost headline of docs/benchmarks.md are the passes'."""
     from benchmarks import sweep
 
     reference = sweep.load_reference(sweep.REFERENCE_FILE)
     passes = [sweep.summarize(f, reference) for f in sweep.default_passes()]
     assert {p["slots"] for p in passes} == {1, 2, 4, 8}
-    table = sweep.markdown(passes, sweep._shown(sweep.REFERENCE_FILE))
     doc = (ROOT / "docs" / "benchmarks.md").read_text()
-    committed = doc.partition(sweep.BEGIN)[2].partition(sweep.END)[0].lstrip("\n")
-    assert committed == table, (
+    run = (
         "run: python benchmarks/sweep.py --write docs/benchmarks.md "
         "--json benchmarks/results/2026-12-23-slot-sweep-summary-h100-h200.json"
+    )
+    for begin, end, table in (
+        (sweep.BEGIN, sweep.END, sweep.markdown(passes, sweep._shown(sweep.REFERENCE_FILE))),
+        (sweep.HEADLINE_BEGIN, sweep.HEADLINE_END, sweep.headline(passes)),
+    ):
+        committed = doc.partition(begin)[2].partition(end)[0].lstrip("\n")
+        assert committed == table, run
+    assert (
+        "| NVIDIA H100 80GB HBM3 | paper | 4 | 32 of 32 | **41.0** | 11.0× less | 4.5× less |"
+        in doc
+    )
+
+
+def test_the_cost_headline_is_written_only_where_its_markers_are(tmp_path):
+    md = tmp_path / "benchmarks.md"
+    md.write_text("# Benchmarks\n")
+    assert _sweep(str(H100_S8), "--write", str(md)).returncode == 0
+    assert "cost-headline" not in md.read_text()
+    md.write_text("# Benchmarks\n<!-- cost-headline:begin -->\nold\n<!-- cost-headline:end -->\n")
+    assert _sweep(str(H100_S8), "--write", str(md)).returncode == 0
+    text = md.read_text()
+    assert (
+        "old" not in text and "| NVIDIA H100 80GB HBM3 | paper | 8 | 32 of 32 | **41.3** |" in text
     )
