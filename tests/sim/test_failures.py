@@ -116,11 +116,11 @@ def test_non_finite_training_reward_stops_training():
         def check_deadline(self, phase):
             pass
 
-    progress, curve = _brax.curve_recorder(FakeTask())
-    progress(100, {"eval/episode_reward": 1.5})
+    recorder = _brax.CurveRecorder(FakeTask())
+    recorder(100, {"eval/episode_reward": 1.5})
     with pytest.raises(SimulationError) as e:
-        progress(200, {"eval/episode_reward": float("nan")})
-    assert e.value.code == "nan_reward" and len(curve) == 2
+        recorder(200, {"eval/episode_reward": float("nan")})
+    assert e.value.code == "nan_reward" and len(recorder.curve) == 2
 
 
 def test_results_stored_before_the_host_and_extra_versions_still_load():

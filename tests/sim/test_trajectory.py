@@ -145,7 +145,7 @@ def policy_fitness(reference_xmls):
     import jax
     import jax.numpy as jnp
 
-    from shared.sim.controllers._brax import evaluate_policy, make_envs
+    from shared.sim.controllers._brax import CurveRecorder, evaluate_policy, make_envs
     from shared.sim.task import Task
 
     train_xml, eval_xml = reference_xmls
@@ -166,7 +166,8 @@ def policy_fitness(reference_xmls):
 
     def run(poison: bool):
         params = (w, jnp.asarray(poison))
-        return evaluate_policy(task, eval_env, make_policy, params, curve=[], train_s=0.0)
+        recorder = CurveRecorder(task)  # no curve: the parameters given are scored
+        return evaluate_policy(task, eval_env, make_policy, params, recorder=recorder, train_s=0.0)
 
     return task, eval_env, run
 
