@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import html
 import math
+import statistics
 from pathlib import Path
 from typing import Annotated, get_args
 
@@ -35,6 +36,7 @@ from services.deps import ReadAuth, SessionDep
 from shared.coordination.scheduler import get_run
 from shared.db.models import DesignRow, DesignStatus, Generation, GenerationStatus, LLMCall, Run
 from shared.errors import NotFoundError
+from shared.evolution.metrics import mean_confidence_interval
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 POLL_S = 2.0  # run, design and workers pages
@@ -155,29 +157,12 @@ def options(request: Request) -> dict:
     }
 
 
-# two-sided 95% critical values of Student's t, by degrees of freedom
-T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
-        2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064,
-        2.060, 2.056, 2.052, 2.048, 2.045, 2.042)  # fmt: skip
-
-
-def t975(df: int) -> float:
-    if df < 1:
-        return math.nan
-    if df <= len(T975):
-        return T975[df - 1]
-    return 1.96 + 2.4 / df  # within 0.002 of the exact value above 30
-
-
 def mean_interval(values: list[float]) -> dict:
-    """Mean and 95% t-interval of the mean; no interval for a single value."""
-    n = len(values)
-    mean = sum(values) / n
-    if n < 2:
-        return {"n": n, "mean": mean, "lo": None, "hi": None, "sd": None}
-    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
-    half = t975(n - 1) * sd / math.sqrt(n)
-    return {"n": n, "mean": mean, "lo": mean - half, "hi": mean + half, "sd": sd}
+    """Mean and 95% t-interval of the mean (`mean_confidence_interval`); no interval for
+    a single value."""
+    mean, lo, hi = mean_confidence_interval(values, 0.95)
+    sd = statistics.stdev(values) if len(values) > 1 else None
+    return {"n": len(values), "mean": mean, "lo": lo, "hi": hi, "sd": sd}
 
 
 def _finite(x) -> bool:

@@ -255,7 +255,7 @@ def test_experiment_curve_and_runs_page_with_the_start_form(coordinator, open_pa
     mean = sum(bests) / 3
     sd = math.sqrt(sum((b - mean) ** 2 for b in bests) / 2)
     assert last["generation"] == 3 and last["n"] == 3
-    assert math.isclose(last["mean"], mean) and math.isclose(last["hi"] - mean, 4.303 * sd / math.sqrt(3))  # fmt: skip
+    assert math.isclose(last["mean"], mean) and math.isclose(last["hi"] - mean, 4.302652729 * sd / math.sqrt(3), rel_tol=1e-8)  # fmt: skip
     for r in data["runs"]:
         values = [v for _, v in r["best_so_far"]]
         assert values == sorted(values)  # best so far never decreases

@@ -15,7 +15,7 @@ from shared.evolution import (
     summarize_seeds,
     t_quantile,
 )
-from shared.evolution.metrics import generation_stats, t_cdf
+from shared.evolution.metrics import generation_stats
 from shared.evolution.prompts import make_prompt
 from shared.evolution.records import DesignRecord, GenerationRecord
 
@@ -89,13 +89,6 @@ def test_generation_stats_count_validity_failures_and_fitness():
 def test_t_quantile_matches_the_tables(df, expected):
     assert t_quantile(0.975, df) == pytest.approx(expected, abs=1e-6)
     assert t_quantile(0.025, df) == pytest.approx(-expected, abs=1e-6)
-    assert t_cdf(expected, df) == pytest.approx(0.975, abs=1e-9)
-
-
-def test_t_quantile_matches_scipy_where_installed():
-    stats = pytest.importorskip("scipy.stats")
-    for p, df in itertools.product((0.6, 0.9, 0.95, 0.975, 0.995), (1, 3, 7, 15, 31, 200)):
-        assert t_quantile(p, df) == pytest.approx(stats.t.ppf(p, df), rel=1e-8)
 
 
 def test_mean_confidence_interval_uses_student_t():
