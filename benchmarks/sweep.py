@@ -154,7 +154,7 @@ def _num(x, nd=1) -> str:
 
 
 def markdown(passes: list[dict], reference_file: str | None) -> str:
-    passes = sorted(passes, key=lambda p: (p["card"], ",".join(p["presets"]), p["slots"] or 0))
+    passes = _ordered(passes)
     out = [
         "One GPU worker, S slots, over the 32-design panel (`benchmarks/sweep.py` wrote this "
         "table from the `*-slot-sweep-*` pass files in `benchmarks/results/`; each pass is spread over device calls of one wave or "
@@ -199,7 +199,7 @@ def markdown(passes: list[dict], reference_file: str | None) -> str:
 def headline(passes: list[dict]) -> str:
     """The cost table at the top of docs/benchmarks.md: GPU-s per design by card and slot
     count, against the paper's and plain Brax's, each row linking its pass file."""
-    passes = sorted(passes, key=lambda p: (p["card"], ",".join(p["presets"]), p["slots"] or 0))
+    passes = _ordered(passes)
     out = [
         f"| card | preset | slots | designs | GPU-s/design | vs the paper's ≈ {PAPER_GPU_S:.0f} "
         f"| vs plain Brax's {BRAX_GPU_S:.0f} | last call | data |",
@@ -213,6 +213,11 @@ def headline(passes: list[dict]) -> str:
             f"| {_less(BRAX_GPU_S, g)} | {name[:10]} | [{name}](../{p['file']}) |"
         )
     return "\n".join(out) + "\n"
+
+
+def _ordered(passes: list[dict]) -> list[dict]:
+    """Both tables' row order: by card, preset, slot count."""
+    return sorted(passes, key=lambda p: (p["card"], ",".join(p["presets"]), p["slots"] or 0))
 
 
 def _less(base: float, gpu_s: float | None) -> str:
