@@ -48,8 +48,15 @@ SOURCES = (
      "**lr 6e-4, γ 0.997, reward ×30 (default; last policy scored)**"),
     ("2026-12-23-actuation-lr3e-4-seeds2367-sac-paper-h100.json", "SAC", "position",
      "lr 3e-4, γ 0.997, reward ×30 (flat, ridged; seeds 2, 3, 6, 7)"),
-    ("2026-12-23-keep-policy-best-flat-sac-paper-h200.json", "SAC", "position",
-     "**default settings, best policy scored (the default rule; flat, seeds 8–11)**"),
+    (("2026-12-23-keep-policy-best-flat-sac-paper-h200.json",
+      "2026-12-23-keep-policy-best-seeds1213-sac-paper-h100.json",
+      "2026-12-23-keep-policy-best-seeds1415-sac-paper-h100.json"), "SAC", "position",
+     "**default settings, best policy scored (the default; seeds 8–15 flat, 12–15 others)**"),
+    (("2026-12-23-updates32-gap-ridged-seeds1213-sac-paper-h100.json",
+      "2026-12-23-updates32-gap-ridged-seeds1415-sac-paper-h100.json"), "SAC", "position",
+     "as the default + 32 gradient updates per step (gap, ridged; seeds 12–15)"),
+    ("2026-12-23-batch512-gap-ridged-seeds1213-sac-paper-h100.json", "SAC", "position",
+     "as the default + batch 512 (gap, ridged; seeds 12–13)"),
 )  # fmt: skip
 
 
@@ -75,16 +82,15 @@ def load(name: str) -> dict:
     return {"rows": rows, "device": data.get("device", "")}
 
 
-def load_all(source: str | tuple[str, ...]) -> dict:
-    """The rows of every file of one `SOURCES` entry, and a link to each file named by
-    the card (or CPU) it ran on."""
-    rows, links = [], []
+def load_all(source: str | tuple[str, ...]) -> list[dict]:
+    """Each file of one `SOURCES` entry: its rows and a link to it named by the card (or
+    CPU) it ran on."""
+    loaded = []
     for name in files(source):
         data = load(name)
-        rows += data["rows"]
         where = data["device"].removeprefix("gpu:").removeprefix("NVIDIA ").split(" ")[0] or "CPU"
-        links.append(f"[{where}](../benchmarks/results/{name})")
-    return {"rows": rows, "where": ", ".join(links)}
+        loaded.append({"rows": data["rows"], "link": f"[{where}](../benchmarks/results/{name})"})
+    return loaded
 
 
 def cells(rows: list[dict], design: str) -> tuple[str, str, str, str]:
@@ -101,6 +107,10 @@ def cells(rows: list[dict], design: str) -> tuple[str, str, str, str]:
     return str(len(values)), spread, ", ".join(f"{v:.3f}" for v in values), f"{full}/{total}"
 
 
+def _has(rows: list[dict], design: str) -> bool:
+    return any(r["design"] == f"robogrammar-{design}" for r in rows)
+
+
 def table() -> str:
     lines = [
         "| design (terrain) | controller | joints | settings | n | mean ± 95 % interval (m/s) "
@@ -109,13 +119,14 @@ def table() -> str:
     ]
     loaded = [(load_all(source), *rest) for source, *rest in SOURCES]
     for design in DESIGNS:
-        for data, controller, actuation, settings in loaded:
-            n, spread, each, full = cells(data["rows"], design)
+        for parts, controller, actuation, settings in loaded:
+            n, spread, each, full = cells([r for part in parts for r in part["rows"]], design)
             if n == "0":
                 continue
+            where = ", ".join(part["link"] for part in parts if _has(part["rows"], design))
             lines.append(
                 f"| {design} | {controller} | {actuation} | {settings} | {n} | {spread} | "
-                f"{each} | {full} | {data['where']} |"
+                f"{each} | {full} | {where} |"
             )
     return "\n".join(lines) + "\n"
 

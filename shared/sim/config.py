@@ -152,7 +152,10 @@ class SimConfig(_Frozen):
     batch_size: int = Field(256, gt=0)
     learning_rate: float = Field(6e-4, gt=0)  # Adam, actor and critic (sac.reward_scaling)
     discounting: float = Field(0.997, gt=0, le=1)  # 0.99 before servos (sac.reward_scaling)
-    grad_updates_per_step: int = Field(16, gt=0)  # SAC: 3907 steps x 16 -> 62.5k updates
+    # SAC: 3907 steps x 16 -> 62.5k updates. 32 gave gap 0.195 against 0.173 and ridged
+    # 0.197 against 0.200 m/s (4 paper trainings each, best policy scored) for twice the
+    # updates; batch_size 512 scored lower (docs/results.md, "Joint actuation")
+    grad_updates_per_step: int = Field(16, gt=0)
     hidden_layers: tuple[int, ...] = (256, 256)  # actor and critic, ReLU (paper)
     normalize_observations: bool = True
     num_evals: int = Field(5, gt=0)  # points on the training curve (brax's evaluator)
@@ -161,10 +164,11 @@ class SimConfig(_Frozen):
     # eval return (train_eval_envs deterministic episodes), scored by the fitness's own
     # fresh rollouts (another seed). SAC's curves swing between gaits and none: of 8
     # paper-budget trainings of RoboGrammar's flat design, 3 fell from 0.54-0.75 m/s at
-    # a curve point to 0.0 or below at the end (mean 0.335 m/s); with "best", 4 fresh
-    # seeds gave 0.504-0.743 (mean 0.615). At the fast budget on a CPU (flat, seeds 0-2,
-    # the same trainings scored both ways) best 0.310 against last 0.151 (docs/results.md,
-    # "Joint actuation"). "last" is brax's rule and that of every result before.
+    # a curve point to 0.0 or below at the end (mean 0.335 m/s); with "best", 8 fresh
+    # seeds gave 0.504-0.857 (mean 0.650; ridged 0.200 against 0.076, 4 seeds). At the
+    # fast budget on a CPU (flat, seeds 0-2, the same trainings scored both ways) best
+    # 0.310 against last 0.151 (docs/results.md, "Joint actuation"). "last" is brax's
+    # rule and that of every result before.
     keep_policy: KeepPolicy = "best"
     train_eval_envs: int = Field(16, gt=0)  # episodes per training-curve point
 
