@@ -104,6 +104,7 @@ class ServoConfig(_Frozen):
 Actuation = Literal[ACTUATIONS]  # SimConfig.actuation: the compiler's actuations
 HealthRule = Literal["lift", "height"]  # SimConfig.health_rule; shared.sim.model
 KeepPolicy = Literal["last", "best"]  # SimConfig.keep_policy
+TrainTermination = Literal["health", "none"]  # SimConfig.train_termination
 FitnessPer = Literal["rollout", "episode", "survival"]  # SimConfig.fitness_per; --fitness
 FITNESS_PER: tuple[str, ...] = get_args(FitnessPer)
 
@@ -138,6 +139,14 @@ class SimConfig(_Frozen):
     # training only: added to each step's reward while the robot stays healthy (brax's
     # Ant has 1.0 against speeds of ~1 m/s). 0: the reward is eq. 1's head speed alone.
     alive_bonus: float = Field(0.0, ge=0)
+    # training only: "health", an unhealthy step (a flip, the head under the threshold)
+    # ends the training rollout, as it ends an evaluation rollout; "none", training
+    # rollouts run to episode_length whatever happens, so a flip leaves the robot on its
+    # back for the rest of the episode instead of ending the returns the learner weighs.
+    train_termination: TrainTermination = "health"
+    # training only: taken off the reward (m/s, before sac.reward_scaling) of each
+    # unhealthy step; 0 leaves eq. 1's reward.
+    fall_penalty: float = Field(0.0, ge=0)
     # the MJX model as an argument of the compiled training and fitness programs rather
     # than constants in them: designs of one topology share programs through JAX's
     # persistent cache (shared.sim.env, "Where the model lives"). On an H100 the first

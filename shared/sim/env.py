@@ -50,7 +50,10 @@ below the horizon (upside down), or a non-finite state.
 `alive_bonus` (training only, `SimConfig.alive_bonus`): a constant added to the reward of
 every step on which the robot is still healthy after it, so that ending an episode
 never pays more than living under SAC's entropy term. The evaluation env keeps it 0:
-the fitness is eq. 2's head speed alone. Episode length is not the env's business:
+the fitness is eq. 2's head speed alone. `terminate` and `fall_penalty` (training only,
+`SimConfig.train_termination`, `SimConfig.fall_penalty`): whether an unhealthy step ends
+the training rollout, and a constant taken off the reward of every unhealthy step, so
+that a flip costs the learner something beyond the reward it stops. Episode length is not the env's business:
 brax's EpisodeWrapper and the fitness loop truncate at `SimConfig.episode_length`.
 """
 
@@ -107,6 +110,8 @@ class LocomotionEnv(Env):
         health_rule: HealthRule = "height",
         min_up_z: float = 0.0,
         alive_bonus: float = 0.0,
+        terminate: bool = True,
+        fall_penalty: float = 0.0,
         model_in_state: bool = False,
     ) -> None:
         self.model = xml if isinstance(xml, LoadedModel) else load_model(xml)
@@ -114,6 +119,8 @@ class LocomotionEnv(Env):
         self.reset_noise_scale = float(reset_noise_scale)
         self.min_up_z = float(min_up_z)
         self.alive_bonus = float(alive_bonus)
+        self.terminate = bool(terminate)
+        self.fall_penalty = float(fall_penalty)
         self.model_in_state = bool(model_in_state)
         m = self.model.mj_model
         self._head = self.model.head_site
@@ -202,7 +209,9 @@ class LocomotionEnv(Env):
         reward = speed
         if self.alive_bonus:  # a Python constant: without it the program is unchanged
             reward = speed + jnp.where(unhealthy, 0.0, self.alive_bonus)
-        done = unhealthy.astype(jnp.float32)
+        if self.fall_penalty:  # Python constants, as the bonus
+            reward = reward - jnp.where(unhealthy, self.fall_penalty, 0.0)
+        done = unhealthy.astype(jnp.float32) if self.terminate else jnp.zeros(())
         metrics = dict(state.metrics)  # wrappers (brax's EvalWrapper) add their own keys
         metrics.update(
             head_vx=speed,

@@ -116,7 +116,10 @@ def test_bad_actuation_settings_name_the_setting():
         ({"servo.kv": 5.0}, "servo.kv 5 is unstable"),
         ({"health_rule": "vibes"}, "health_rule"),
         ({"alive_bonus": -0.1}, "alive_bonus"),
+        ({"train_termination": "never"}, "train_termination"),
+        ({"fall_penalty": -1.0}, "fall_penalty"),
     ):
         with pytest.raises(RoboMorphError) as e:
             checked_preset("paper", **settings)
         assert e.value.code == "bad_sim_settings" and named in e.value.message, e.value.message
+

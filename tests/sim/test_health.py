@@ -118,3 +118,39 @@ def test_alive_bonus_is_paid_while_healthy_and_never_reaches_the_fitness_metric(
     down = step(_with_pose(state, *collapsed()), zero)
     assert float(down.done) == 1.0
     assert float(down.reward) == pytest.approx(float(down.metrics["head_vx"]), abs=1e-6)
+
+
+def test_training_without_termination_and_with_a_fall_penalty():
+    """`train_termination="none"`: a flipped robot's step does not end the rollout;
+    `fall_penalty`: taken off every unhealthy step's reward, not off a healthy one's."""
+    penalty = 2.0
+    env = LocomotionEnv(model(), terminate=False, fall_penalty=penalty, **RULES["height"])
+    state = env.reset(jax.random.PRNGKey(0))
+    step = jax.jit(env.step)
+    zero = jnp.zeros(env.action_size)
+    down = step(_with_pose(state, *flipped()), zero)
+    assert float(down.done) == 0.0
+    assert float(down.reward) == pytest.approx(float(down.metrics["head_vx"]) - penalty, abs=1e-6)
+    up = step(state, zero)
+    assert float(up.done) == 0.0
+    assert float(up.reward) == pytest.approx(float(up.metrics["head_vx"]), abs=1e-6)
+    # the default ends the flipped rollout and pays eq. 1's reward alone
+    plain = LocomotionEnv(model(), **RULES["height"])
+    flip = jax.jit(plain.step)(_with_pose(plain.reset(jax.random.PRNGKey(0)), *flipped()), zero)
+    assert float(flip.done) == 1.0
+    assert float(flip.reward) == pytest.approx(float(flip.metrics["head_vx"]), abs=1e-6)
+
+
+def test_training_termination_settings_reach_the_training_env_only():
+    import time
+
+    from shared.sim import preset
+    from shared.sim.controllers._brax import make_envs
+    from shared.sim.task import Task
+
+    config = preset("smoke", train_termination="none", fall_penalty=0.5, alive_bonus=0.1)
+    train, evaluate = make_envs(Task(model(), model(), config, 0, time.monotonic()))
+    assert (train.terminate, train.fall_penalty, train.alive_bonus) == (False, 0.5, 0.1)
+    assert (evaluate.terminate, evaluate.fall_penalty, evaluate.alive_bonus) == (True, 0.0, 0.0)
+    default, _ = make_envs(Task(model(), model(), preset("smoke"), 0, time.monotonic()))
+    assert (default.terminate, default.fall_penalty) == (True, 0.0)

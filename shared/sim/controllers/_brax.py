@@ -29,13 +29,20 @@ EVAL_SEED_OFFSET = 10_000  # fitness rollouts use seed + this: never the trainin
 
 
 def make_envs(task: Task) -> tuple[LocomotionEnv, LocomotionEnv]:
-    """(training env: self-collisions off, with the alive bonus; evaluation env:
-    self-collisions on, the reward eq. 1's alone)."""
+    """(training env: self-collisions off, with the alive bonus, the fall penalty and
+    the training termination rule; evaluation env: self-collisions on, the reward eq. 1's
+    alone, unhealthy steps ending the rollout)."""
     compat.install()
     c = task.config
     kwargs = dict(c.env_kwargs(), model_in_state=c.model_in_state)
     return (
-        LocomotionEnv(task.train_model, alive_bonus=c.alive_bonus, **kwargs),
+        LocomotionEnv(
+            task.train_model,
+            alive_bonus=c.alive_bonus,
+            terminate=c.train_termination == "health",
+            fall_penalty=c.fall_penalty,
+            **kwargs,
+        ),
         LocomotionEnv(task.eval_model, **kwargs),
     )
 
