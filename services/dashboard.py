@@ -140,7 +140,7 @@ def options(request: Request) -> dict:
     the allowed LLM endpoints)."""
     from shared.evolution.config import EvolutionConfig, FewShotMode, GeneratorName
     from shared.runconfig import CONTROLLERS, PRESETS, TERRAINS, Evaluator, RunConfig
-    from shared.sim.config import Actuation, SimConfig
+    from shared.simconfig import Actuation, SimConfig
 
     return {
         "terrains": list(TERRAINS),

@@ -87,7 +87,7 @@ class RunConfig(BaseModel):
         if "preset" not in info.data or "controller" not in info.data:
             return value  # those fields failed already; their errors say so
         # Refuse at submission what every evaluation would fail on: build the SimConfig.
-        from shared.sim.config import checked_preset
+        from shared.simconfig import checked_preset
 
         sim = {k: v for k, v in value.items() if not k.startswith("synthetic_")}
         try:

@@ -49,7 +49,7 @@ DETERMINISTIC_HELP = (
 
 SIM_HELP = (
     "A simulation setting on top of the preset, KEY=VALUE; repeat for more. KEY is a "
-    "setting or section.setting of shared.sim.config (mppi.episodes=3: fitness over three "
+    "setting or section.setting of shared.simconfig (mppi.episodes=3: fitness over three "
     "MPPI episodes; num_timesteps=200000); the API's sim_overrides."
 )
 
@@ -57,7 +57,7 @@ SIM_HELP = (
 def sim_settings(pairs: list[str] | None) -> dict[str, bool | int | float | str]:
     """The `--sim KEY=VALUE` options as sim_overrides: a value is read as JSON where it
     is a number or true/false, else kept as the word it is. Checked against a preset by
-    `shared.sim.config.checked_preset`, not here."""
+    `shared.simconfig.checked_preset`, not here."""
     import json
 
     settings: dict[str, bool | int | float | str] = {}

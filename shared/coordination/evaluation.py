@@ -22,7 +22,7 @@ from shared.runconfig import RunConfig
 
 
 def sim_config(config: RunConfig):
-    from shared.sim.config import preset
+    from shared.simconfig import preset
 
     overrides = {k: v for k, v in config.sim_overrides.items() if not k.startswith("synthetic_")}
     return preset(config.preset, controller=config.controller, **overrides)

@@ -2,8 +2,9 @@
 
 A controller module has one public verb, `run(task: Task) -> ControllerRun`
 (`shared.sim.task`); its module name is the controller's name in `SimConfig.controller`.
-Adding a controller is adding a file here: nothing else changes. Listing the names does
-not import the modules (so no JAX is imported by config validation).
+Adding a controller is adding a file here: nothing else changes. Listing the names
+(`shared.simconfig.controller_names`) reads this directory and imports none of its modules,
+so validating a config imports neither JAX nor `shared.sim`.
 """
 
 from __future__ import annotations
@@ -11,8 +12,8 @@ from __future__ import annotations
 import importlib
 
 from shared.errors import NotFoundError
-from shared.sim.registry import controller_names
 from shared.sim.task import Controller
+from shared.simconfig import controller_names
 
 __all__ = ["controller_names", "get_controller"]
 
