@@ -1,4 +1,5 @@
-"""The FastAPI application: routes, error mapping, access, body limits, CORS, the sweeper.
+"""The FastAPI application: routes, error mapping, access, body limits, CORS, metrics, the
+sweeper.
 
 `create_app()` builds it from the validated settings and the address it will be served
 on (which decides the default read access, `Settings.read_access_for`); `robomorph
@@ -16,6 +17,7 @@ from fastapi.responses import JSONResponse
 
 from services.background import Sweeper
 from services.limits import BodyLimit
+from services.metrics import AppMetrics, RequestLatency
 from services.routes import designs, health, internal, runs, workers
 from shared.coordination.scheduler import StateError
 from shared.db.engine import make_engine, make_session_factory
@@ -74,6 +76,7 @@ def create_app(
     app.state.dispatcher = dispatcher
     app.state.read_access = settings.read_access_for(host)
     app.state.metrics_access = settings.metrics_access or app.state.read_access
+    app.state.metrics = AppMetrics(session_factory)
     app.add_middleware(
         BodyLimit,
         max_body_bytes=settings.max_body_bytes,
@@ -84,6 +87,8 @@ def create_app(
             CORSMiddleware, allow_origins=settings.cors_origin_list,
             allow_methods=["GET", "POST"], allow_headers=["Authorization", "Content-Type"],
         )  # fmt: skip
+    # added last, so outermost: it times the requests the body limit refuses, too
+    app.add_middleware(RequestLatency, histogram=app.state.metrics.request_seconds)
 
     @app.exception_handler(RoboMorphError)
     async def _domain_error(request: Request, exc: RoboMorphError) -> JSONResponse:
