@@ -1,6 +1,7 @@
 """The coordinator never loads the simulation stack: a run's whole life through the API
-(submit, generate, compile its XML, evaluate, finish, dashboard, metrics) leaves no
-`shared.sim`, JAX or MuJoCo module in the process and XLA_FLAGS as it found them."""
+(submit, generate, compile its XML, evaluate, finish, a sweeper pass, every read route,
+the dashboard, metrics) leaves no `shared.sim`, JAX or MuJoCo module in the process and
+XLA_FLAGS as it found them."""
 
 from __future__ import annotations
 
@@ -54,11 +55,23 @@ with TestClient(app) as api:
     ev = sent[-1]
     claim = {"attempt": ev.attempt, "worker": "w"}
     assert api.post(f"/v1/internal/evaluations/{ev.evaluation}/claim", json=claim, headers=WORKER).status_code == 200
+    beat = {**claim, "progress": {"env_steps": 5}}
+    assert api.post(f"/v1/internal/evaluations/{ev.evaluation}/heartbeat", json=beat, headers=WORKER).status_code == 200
     result = {"status": "ok", "fitness": 0.5, "timings": {"total_s": 2.0}}
     done = {"attempt": ev.attempt, "worker": "w", "result": result}
     assert api.post(f"/v1/internal/evaluations/{ev.evaluation}/complete", json=done, headers=WORKER).status_code == 200
-    assert api.get(f"/v1/runs/{run.json()['id']}").json()["status"] == "completed"
-    for path in ("/dashboard/api/options", "/v1/workers", "/metrics"):
+    run_id = run.json()["id"]
+    assert api.get(f"/v1/runs/{run_id}").json()["status"] == "completed"
+    assert api.get(f"/v1/internal/designs/{row}/video-task", headers=WORKER).status_code == 200
+    from services.background import tick
+    from shared.coordination.scheduler import Timers
+    tick(app.state.session_factory, app.state.dispatcher, Timers.from_settings(app.state.settings), resend_after_s=0)
+    for path in (
+        "/v1/runs", f"/v1/runs/{run_id}", f"/v1/runs/{run_id}/generations", f"/v1/runs/{run_id}/designs",
+        f"/v1/designs/{row}", "/v1/workers", "/", f"/runs/{run_id}", f"/designs/{row}", "/workers",
+        "/dashboard/api/options", f"/dashboard/api/experiments/{run_body['experiment']}",
+        f"/dashboard/api/designs/{row}/lineage", f"/dashboard/api/runs/{run_id}/llm", "/healthz", "/metrics",
+    ):
         assert api.get(path).status_code == 200, path
 print(json.dumps({
     "loaded": sorted(m for m in sys.modules if any(m == p or m.startswith(p + ".") for p in HEAVY)),
@@ -69,7 +82,7 @@ print(json.dumps({
 
 def test_the_api_process_never_imports_the_simulation_stack(sqlite_db_url):  # noqa: F811
     migrate(sqlite_db_url)
-    body = {**small_run(population=1), "sim_overrides": {"num_envs": 32}}
+    body = {**small_run(population=1), "sim_overrides": {"num_envs": 32}, "experiment": "light"}
     env = {**os.environ, "XLA_FLAGS": "--xla_dump_to=/nonexistent/robomorph-test"}
     done = subprocess.run(
         [sys.executable, "-c", f"HEAVY = {HEAVY!r}\n{SCRIPT}", sqlite_db_url, json.dumps(body),
