@@ -122,4 +122,3 @@ def test_bad_actuation_settings_name_the_setting():
         with pytest.raises(RoboMorphError) as e:
             checked_preset("paper", **settings)
         assert e.value.code == "bad_sim_settings" and named in e.value.message, e.value.message
-
