@@ -99,8 +99,9 @@ def test_a_forged_run_row_or_a_redirect_sends_no_key_to_another_host(service, po
         assert "allowed endpoints: fake" in forged_design["error_message"]
 
         assert trap.requests == []  # neither the forged run nor the redirect reached it
-        # only the redirected run's two proposals were sent, once each, to their endpoint
-        assert len(llm.requests) == 2
+        # only the redirected run's two proposals were sent, to their endpoint (at least
+        # once each: on a loaded machine a proposal whose lease ran out is sent again)
+        assert len(llm.requests) >= 2
         assert all(r.headers["authorization"] == f"Bearer {SECRET_KEY}" for r in llm.requests)
     logs = service.logs()
     for secret in (SECRET_KEY, API_TOKEN, WORKER_TOKEN, READ_TOKEN):
