@@ -4,6 +4,11 @@ changes silently.
 
     python benchmarks/panel.py --check          # the saved file still means the same robots
     python benchmarks/panel.py --write          # (re)write it: only on purpose, say why
+    python benchmarks/panel.py --sample 2027 --count 32 --out benchmarks/sampled-2027.json
+
+`--sample` writes freshly sampled designs (a seed other than the panel's) in the panel's
+format, for `benchmarks/gpu_design.py --designs-file`: designs no search or setting was
+chosen on.
 
 Each entry keeps the design text, its design id and the terrain it is scored on. Loading
 re-derives every design and refuses a file whose designs no longer have their saved ids
@@ -52,20 +57,36 @@ def _design_id(text: str) -> str:
     return design_id(derive(parse_design(text)).graph)
 
 
+def sampled(
+    seed: int, count: int, terrain: str = "flat", prefix: str | None = None
+) -> list[PanelDesign]:
+    """`sample_designs(seed, count)` as entries named <prefix><i> (default sampled-<seed>-)."""
+    from shared.design import canonical_text, sample_designs
+
+    prefix = f"sampled-{seed}-" if prefix is None else prefix
+    out = []
+    for i, design in enumerate(sample_designs(seed, count)):
+        text = canonical_text(design)
+        out.append(PanelDesign(f"{prefix}{i}", f"sample_designs(seed={seed})[{i}]",
+                               terrain, _design_id(text), text))  # fmt: skip
+    return out
+
+
+def write_designs(path: Path, designs: list[PanelDesign], about: str) -> None:
+    doc = {"about": about, "designs": [d.__dict__ for d in designs]}
+    path.write_text(json.dumps(doc, indent=2) + "\n")
+
+
 def build_panel() -> list[PanelDesign]:
     """The panel from its definition (used by --write and --check)."""
-    from shared.design import canonical_text, from_rule_indices, parse_rule_indices, sample_designs
+    from shared.design import canonical_text, from_rule_indices, parse_rule_indices
 
     out = []
     for name, seq in ROBOGRAMMAR.items():
         text = canonical_text(from_rule_indices(parse_rule_indices(seq)))
         out.append(PanelDesign(f"robogrammar-{name}", f"RoboGrammar's published {name} design",
                                name, _design_id(text), text))  # fmt: skip
-    for i, design in enumerate(sample_designs(SAMPLE_SEED, SAMPLE_COUNT)):
-        text = canonical_text(design)
-        out.append(PanelDesign(f"sampled-{i}", f"sample_designs(seed={SAMPLE_SEED})[{i}]",
-                               "flat", _design_id(text), text))  # fmt: skip
-    return out
+    return out + sampled(SAMPLE_SEED, SAMPLE_COUNT, prefix="sampled-")
 
 
 def load_panel(path: Path = PANEL_FILE) -> list[PanelDesign]:
@@ -81,12 +102,11 @@ def load_panel(path: Path = PANEL_FILE) -> list[PanelDesign]:
 
 def write_panel(path: Path = PANEL_FILE) -> list[PanelDesign]:
     panel = build_panel()
-    doc = {
-        "about": "GPU benchmark panel (benchmarks/panel.py): RoboGrammar's 4 published designs "
-        f"and {SAMPLE_COUNT} designs from sample_designs(seed={SAMPLE_SEED}).",
-        "designs": [d.__dict__ for d in panel],
-    }
-    path.write_text(json.dumps(doc, indent=2) + "\n")
+    about = (
+        "GPU benchmark panel (benchmarks/panel.py): RoboGrammar's 4 published designs "
+        f"and {SAMPLE_COUNT} designs from sample_designs(seed={SAMPLE_SEED})."
+    )
+    write_designs(path, panel, about)
     return panel
 
 
@@ -94,7 +114,24 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--write", action="store_true", help="rewrite the saved panel")
     ap.add_argument("--check", action="store_true", help="saved panel == its definition")
+    ap.add_argument("--sample", type=int, default=None, metavar="SEED",
+                    help="write sample_designs(SEED, --count) to --out instead")  # fmt: skip
+    ap.add_argument("--count", type=int, default=32)
+    ap.add_argument("--terrain", default="flat", help="the sampled designs' terrain")
+    ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
+    if args.sample is not None:
+        if args.sample == SAMPLE_SEED or args.out is None or args.count < 1:
+            sys.exit(
+                f"--sample needs a seed other than the panel's {SAMPLE_SEED}, --out, --count >= 1"
+            )
+        designs = sampled(args.sample, args.count, args.terrain)
+        about = (f"sample_designs(seed={args.sample}, count={args.count}) on {args.terrain} "
+                 f"(python benchmarks/panel.py --sample {args.sample} --count {args.count}).")  # fmt: skip
+        write_designs(args.out, designs, about)
+        for d in designs:
+            print(f"{d.name:20} {d.terrain:7} {d.design_id}")
+        return
     if args.write:
         for d in write_panel():
             print(f"{d.name:20} {d.terrain:7} {d.design_id}")

@@ -33,3 +33,23 @@ def test_every_panel_design_compiles(design):
         parse_design(design.text), design.terrain, CompileOptions(self_collisions=True)
     )
     assert "<mujoco" in xml and 'name="head"' in xml
+
+
+def test_a_fresh_sample_file_loads_and_shares_no_design_with_the_panel(tmp_path):
+    from benchmarks.panel import sampled, write_designs
+
+    fresh = sampled(2027, 6)
+    path = tmp_path / "sampled.json"
+    write_designs(path, fresh, "test")
+    loaded = load_panel(path)
+    assert [d.name for d in loaded] == [f"sampled-2027-{i}" for i in range(6)]
+    assert {d.design_id for d in loaded}.isdisjoint(d.design_id for d in load_panel())
+
+
+def test_the_committed_fresh_sample_is_its_definition():
+    from pathlib import Path
+
+    from benchmarks.panel import sampled
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "sampled-2027.json"
+    assert [d.design_id for d in load_panel(path)] == [d.design_id for d in sampled(2027, 32)]
