@@ -8,6 +8,9 @@ evaluation rollouts ran the whole episode.
     python benchmarks/actuation_table.py                          # the table, on stdout
     python benchmarks/actuation_table.py --write docs/results.md  # between its markers
 
+`--write` also writes the headline table of the defaults (`HEADLINE`) between its own
+markers at the top of the file.
+
 Each source is one or more results files under `benchmarks/results/` (`SOURCES` says
 what each measured; a row of several files pools their seeds): a `benchmarks/gpu_design.py` batch file (SAC on a GPU) or a file of the same
 shape written from `robomorph evaluate` results (MPPI on a CPU). tests/benchmarks checks
@@ -29,6 +32,7 @@ from shared.evolution.metrics import mean_confidence_interval  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
 BEGIN, END = "<!-- actuation-table:begin -->", "<!-- actuation-table:end -->"
+HEAD_BEGIN, HEAD_END = "<!-- actuation-headline:begin -->", "<!-- actuation-headline:end -->"
 DESIGNS = ("flat", "gap", "ridged", "frozen")  # robogrammar-NAME, on terrain NAME
 
 # (file or files, controller, actuation, settings): what each measured, in table order.
@@ -57,6 +61,15 @@ SOURCES = (
      "as the default + 32 gradient updates per step (gap, ridged; seeds 12–15)"),
     ("2026-12-23-batch512-gap-ridged-seeds1213-sac-paper-h100.json", "SAC", "position",
      "as the default + batch 512 (gap, ridged; seeds 12–13)"),
+)  # fmt: skip
+
+
+# The headline table of docs/results.md: (column, a file of the SOURCES entry it shows).
+HEADLINE = (
+    ("SAC, `paper`, default (best policy scored)",
+     "2026-12-23-keep-policy-best-flat-sac-paper-h200.json"),
+    ("SAC, last policy scored", "2026-12-23-actuation-default-seeds23-sac-paper-h100.json"),
+    ("MPPI, `paper`, default", "2026-12-23-actuation-position-avoid-falls-mppi-paper-cpu.json"),
 )  # fmt: skip
 
 
@@ -131,9 +144,28 @@ def table() -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_block(path: Path, text: str) -> None:
-    """Put the table between this table's markers in `path` (`benchmarks.sweep.write_marked`)."""
-    write_marked(path, text, BEGIN, END, TableError)
+def _source_with(name: str) -> str | tuple[str, ...]:
+    (source,) = (src for src, *_ in SOURCES if name in files(src))
+    return source
+
+
+def headline() -> str:
+    """RoboGrammar's designs under the defaults (`HEADLINE`): mean ± 95 % interval (n)."""
+    columns = [(title, load_all(_source_with(name))) for title, name in HEADLINE]
+    lines = ["| RoboGrammar's design | " + " | ".join(t for t, _ in columns) + " |",
+             "|---" * (len(columns) + 1) + "|"]  # fmt: skip
+    for design in DESIGNS:
+        row = []
+        for i, (_, parts) in enumerate(columns):
+            n, spread, _, _ = cells([r for part in parts for r in part["rows"]], design)
+            row.append(f"**{spread}** ({n})" if i == 0 and design == "flat" else f"{spread} ({n})")
+        lines.append(f"| {design} | " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_block(path: Path, text: str, begin: str = BEGIN, end: str = END) -> None:
+    """Put a table between its markers in `path` (`benchmarks.sweep.write_marked`)."""
+    write_marked(path, text, begin, end, TableError)
 
 
 def main() -> None:
@@ -144,6 +176,7 @@ def main() -> None:
         text = table()
         if args.write:
             write_block(args.write, text)
+            write_block(args.write, headline(), HEAD_BEGIN, HEAD_END)
     except TableError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None

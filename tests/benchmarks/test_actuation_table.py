@@ -9,7 +9,16 @@ from pathlib import Path
 import pytest
 
 from benchmarks import actuation_table
-from benchmarks.actuation_table import BEGIN, END, TableError, table, write_block
+from benchmarks.actuation_table import (
+    BEGIN,
+    END,
+    HEAD_BEGIN,
+    HEAD_END,
+    TableError,
+    headline,
+    table,
+    write_block,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -22,6 +31,22 @@ def test_the_committed_table_is_built_from_its_data_files():
         for name in actuation_table.files(source):
             assert (actuation_table.RESULTS / name).is_file()
             assert f"../benchmarks/results/{name}" in committed
+
+
+def test_the_committed_headline_is_built_from_the_same_files():
+    doc = (ROOT / "docs" / "results.md").read_text()
+    committed = doc.partition(HEAD_BEGIN)[2].partition(HEAD_END)[0].lstrip("\n")
+    assert committed == headline(), (
+        "run: python benchmarks/actuation_table.py --write docs/results.md"
+    )
+    assert doc.index(HEAD_BEGIN) < doc.index(BEGIN)  # the answer first
+    # each headline column is one table row's source: its means are the table's
+    rows = table()
+    for design in actuation_table.DESIGNS:
+        line = next(x for x in committed.splitlines() if x.startswith(f"| {design} |"))
+        for cell in line.split(" | ")[1:]:
+            mean = cell.strip("| *").split(" ")[0].strip("*")
+            assert f"| {design} |" in rows and mean in rows, (design, mean)
 
 
 def test_a_file_not_scored_per_episode_is_refused_by_name(tmp_path, monkeypatch):
