@@ -12,21 +12,21 @@ from datetime import UTC, datetime
 
 from sqlalchemy import select
 
-from shared.coordination import scheduler
+from shared.coordination import lifecycle, outbox, sweeper
 from shared.db.models import Run, RunStatus
 
 log = logging.getLogger(__name__)
 
 
-def tick(session_factory, dispatcher, timers: scheduler.Timers, *, resend_after_s: float) -> int:
+def tick(session_factory, dispatcher, timers: outbox.Timers, *, resend_after_s: float) -> int:
     """One pass; returns how many tasks it sent."""
     now = datetime.now(UTC)
     with session_factory() as s:
-        tasks: list[scheduler.Task] = []
+        tasks: list[outbox.Task] = []
         for run in s.scalars(select(Run).where(Run.status == RunStatus.PENDING)).all():
-            tasks += scheduler.start_run(s, run, now=now)
-        tasks += scheduler.sweep(s, now=now, timers=timers)
-        tasks += scheduler.resend_undelivered(s, now=now, older_than_s=resend_after_s)
+            tasks += lifecycle.start_run(s, run, now=now)
+        tasks += sweeper.sweep(s, now=now, timers=timers)
+        tasks += sweeper.resend_undelivered(s, now=now, older_than_s=resend_after_s)
         s.commit()
     if tasks:
         dispatcher.send(tasks)
@@ -35,7 +35,7 @@ def tick(session_factory, dispatcher, timers: scheduler.Timers, *, resend_after_
 
 class Sweeper:
     def __init__(self, session_factory, dispatcher, settings) -> None:
-        self._args = (session_factory, dispatcher, scheduler.Timers.from_settings(settings))
+        self._args = (session_factory, dispatcher, outbox.Timers.from_settings(settings))
         self._interval = settings.sweep_s
         self._resend_after = settings.resend_s
         self._stop = threading.Event()

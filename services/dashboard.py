@@ -33,7 +33,7 @@ from fastapi.responses import FileResponse, HTMLResponse
 from sqlalchemy import func, select
 
 from services.deps import ReadAuth, SessionDep
-from shared.coordination.scheduler import get_run
+from shared.coordination.runs import get_run
 from shared.db.models import DesignRow, DesignStatus, Generation, GenerationStatus, LLMCall, Run
 from shared.errors import NotFoundError
 from shared.evolution.metrics import mean_confidence_interval

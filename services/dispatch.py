@@ -11,7 +11,7 @@ from typing import Protocol
 
 from kombu import Queue
 
-from shared.coordination.scheduler import EvaluateTask, GenerateTask, Task, VideoTask
+from shared.coordination.outbox import EvaluateTask, GenerateTask, Task, VideoTask
 from shared.queues import GENERATE_QUEUE, TASK_EVALUATE, TASK_GENERATE, TASK_VIDEO, validate_queue
 
 log = logging.getLogger(__name__)

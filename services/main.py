@@ -17,7 +17,7 @@ from fastapi.responses import JSONResponse
 from services.background import Sweeper
 from services.limits import BodyLimit
 from services.routes import designs, health, internal, runs, workers
-from shared.coordination.scheduler import StateError
+from shared.coordination.runs import StateError
 from shared.db.engine import make_engine, make_session_factory
 from shared.errors import DesignError, NotFoundError, RoboMorphError
 from shared.llm.endpoints import EndpointNotAllowed

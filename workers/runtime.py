@@ -1,5 +1,6 @@
-"""Per-process state of a worker: settings, the coordinator client, its name, and the
-warm evaluator process (created lazily in the pool child, never in the parent)."""
+"""Per-process state of a worker: settings, the coordinator client, its name, the
+warm evaluator process (created lazily in the pool child, never in the parent) and the
+thread that renders pictures and videos."""
 
 from __future__ import annotations
 
@@ -44,6 +45,21 @@ def evaluator():
     if pid not in _evaluators:
         _evaluators[pid] = EvaluatorProcess()
     return _evaluators[pid]
+
+
+_render_threads: dict[int, object] = {}
+
+
+def render_thread():
+    """This process's one rendering thread (GL contexts belong to a thread); per process
+    id, as a thread does not cross a fork."""
+    from shared.coordination.rendering import RenderThread
+
+    pid = os.getpid()
+    with _lock:
+        if pid not in _render_threads:
+            _render_threads[pid] = RenderThread()
+    return _render_threads[pid]
 
 
 def set_busy(delta: int) -> None:

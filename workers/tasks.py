@@ -23,7 +23,7 @@ log = logging.getLogger(__name__)
 
 @shared_task(name=TASK_GENERATE, acks_late=True)
 def generate_design(design_row: int, attempt: int) -> None:
-    from shared.coordination.engine import generate_proposal
+    from shared.coordination.generation import generate_proposal
 
     client = runtime.client()
     payload = client.generate_task(design_row, attempt)
@@ -31,21 +31,22 @@ def generate_design(design_row: int, attempt: int) -> None:
         log.info("generate %s/%s is stale; skipped", design_row, attempt)
         return
     # the run's LLM endpoint is checked again here, against this worker's settings
-    proposal = generate_proposal(payload, endpoints=runtime.settings().llm_endpoints)
+    proposal = generate_proposal(
+        payload, endpoints=runtime.settings().llm_endpoints, renderer=runtime.render_thread()
+    )
     client.proposal(design_row, attempt, proposal)
 
 
 @shared_task(name=TASK_VIDEO, acks_late=True)
 def render_video(design_row: int) -> None:
     """A video of a design's trained policy, from the rollout its evaluation recorded."""
-    from shared.coordination.engine import in_render_thread
     from shared.coordination.evaluation import render_design_video
 
     client = runtime.client()
     payload = client.video_task(design_row)
     if payload is None:
         return
-    out = in_render_thread(render_design_video, payload)
+    out = runtime.render_thread().run(render_design_video, payload)
     if "video_b64" in out:
         client.video(design_row, out["video_b64"], out["format"])
     else:

@@ -26,35 +26,35 @@ from services.schemas import (
     WorkerBeat,
     WorkerRegister,
 )
-from shared.coordination import scheduler
+from shared.coordination import attempts, dispatch, outbox, proposals, videos, worker_registry
 from shared.queues import GENERATE_QUEUE, gpu_queue
 
 router = APIRouter(prefix="/v1/internal", tags=["internal"], dependencies=[WorkerAuth])
 
 
-def _timers(request: Request) -> scheduler.Timers:
-    return scheduler.Timers.from_settings(request.app.state.settings)
+def _timers(request: Request) -> outbox.Timers:
+    return outbox.Timers.from_settings(request.app.state.settings)
 
 
 @router.post("/workers/register")
 def register(body: WorkerRegister, s: SessionDep, request: Request) -> dict:
     queue = gpu_queue(body.name) if body.kind == "gpu" else GENERATE_QUEUE
-    w = scheduler.register_worker(
+    w = worker_registry.register_worker(
         s, name=body.name, kind=body.kind, queue=queue, slots=body.slots,
         host=body.host, device=body.device, now=now(),
     )  # fmt: skip
-    tasks = scheduler.dispatch_evaluations(s, now=now(), timers=_timers(request))
+    tasks = dispatch.dispatch_evaluations(s, now=now(), timers=_timers(request))
     commit_and_send(request, s, tasks)
     return {"name": w.name, "queue": w.queue, "slots": w.slots}
 
 
 @router.post("/workers/{name}/heartbeat")
 def worker_heartbeat(name: WorkerName, body: WorkerBeat, s: SessionDep, request: Request) -> dict:
-    w = scheduler.worker_heartbeat(s, name, now=now(), draining=body.draining)
+    w = worker_registry.worker_heartbeat(s, name, now=now(), draining=body.draining)
     tasks = (
         []
         if body.draining
-        else scheduler.dispatch_evaluations(s, now=now(), timers=_timers(request))
+        else dispatch.dispatch_evaluations(s, now=now(), timers=_timers(request))
     )
     commit_and_send(request, s, tasks)
     return {"name": w.name, "status": w.status}
@@ -63,20 +63,20 @@ def worker_heartbeat(name: WorkerName, body: WorkerBeat, s: SessionDep, request:
 @router.post("/workers/{name}/deregister")
 def deregister(name: WorkerName, s: SessionDep, request: Request) -> dict:
     commit_and_send(
-        request, s, scheduler.deregister_worker(s, name, now=now(), timers=_timers(request))
+        request, s, worker_registry.deregister_worker(s, name, now=now(), timers=_timers(request))
     )
     return {"name": name, "status": "offline"}
 
 
 @router.get("/designs/{row_id}/task")
 def generate_task(row_id: RowId, attempt: Attempt, s: SessionDep) -> dict:
-    payload = scheduler.generate_payload(s, row_id, attempt, now=now())
+    payload = proposals.generate_payload(s, row_id, attempt, now=now())
     return {"stale": payload is None, "task": payload}
 
 
 @router.post("/designs/{row_id}/proposal")
 def proposal(row_id: RowId, body: ProposalIn, s: SessionDep, request: Request) -> dict:
-    tasks = scheduler.record_proposal(
+    tasks = proposals.record_proposal(
         s, row_id, body.attempt, body.proposal, now=now(), timers=_timers(request)
     )
     commit_and_send(request, s, tasks)
@@ -85,18 +85,18 @@ def proposal(row_id: RowId, body: ProposalIn, s: SessionDep, request: Request) -
 
 @router.get("/designs/{row_id}/video-task")
 def video_task(row_id: RowId, s: SessionDep) -> dict:
-    payload = scheduler.video_payload(s, row_id)
+    payload = videos.video_payload(s, row_id)
     return {"stale": payload is None, "task": payload}
 
 
 @router.post("/designs/{row_id}/video")
 def video(row_id: RowId, body: VideoIn, s: SessionDep) -> dict:
-    return {"stored": scheduler.record_video(s, row_id, body.video_b64, now=now())}
+    return {"stored": videos.record_video(s, row_id, body.video_b64, now=now())}
 
 
 @router.post("/evaluations/{eval_id}/claim")
 def claim(eval_id: RowId, body: ClaimIn, s: SessionDep, request: Request) -> dict:
-    payload = scheduler.claim_evaluation(
+    payload = attempts.claim_evaluation(
         s,
         eval_id,
         body.attempt,
@@ -110,14 +110,14 @@ def claim(eval_id: RowId, body: ClaimIn, s: SessionDep, request: Request) -> dic
 
 @router.post("/evaluations/{eval_id}/heartbeat")
 def heartbeat(eval_id: RowId, body: HeartbeatIn, s: SessionDep, request: Request) -> dict:
-    return scheduler.heartbeat_evaluation(
+    return attempts.heartbeat_evaluation(
         s, eval_id, body.attempt, body.worker, body.progress, now=now(), timers=_timers(request)
     )
 
 
 @router.post("/evaluations/{eval_id}/complete")
 def complete(eval_id: RowId, body: CompleteIn, s: SessionDep, request: Request) -> dict:
-    tasks = scheduler.complete_evaluation(
+    tasks = attempts.complete_evaluation(
         s, eval_id, body.attempt, body.result, now=now(), timers=_timers(request)
     )
     commit_and_send(request, s, tasks)

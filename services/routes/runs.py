@@ -17,7 +17,7 @@ from services.deps import (
 )
 from services.schemas import DesignsPublic, GenerationPublic, RunPublic, RunsPublic
 from services.views import design_public, run_public
-from shared.coordination import scheduler
+from shared.coordination import lifecycle, runs
 from shared.db.models import DesignRow, Evaluation, Generation, Run
 from shared.llm.endpoints import EndpointNotAllowed, resolve_endpoint
 from shared.runconfig import RunConfig
@@ -42,8 +42,8 @@ def create_run(config: RunConfig, s: SessionDep, request: Request) -> RunPublic:
         exc.field = f"evolution.{exc.field}"
         raise
     t = now()
-    run = scheduler.create_run(s, config, now=t)
-    tasks = scheduler.start_run(s, run, now=t)
+    run = runs.create_run(s, config, now=t)
+    tasks = lifecycle.start_run(s, run, now=t)
     commit_and_send(request, s, tasks)
     return run_public(s, run, detail=True)
 
@@ -59,20 +59,20 @@ def list_runs(
     if experiment:
         q = q.where(Run.experiment == experiment)
     total = s.scalar(select(func.count()).select_from(q.subquery()))
-    runs = s.scalars(q.order_by(Run.created_at.desc(), Run.id).limit(limit).offset(offset)).all()
+    page = s.scalars(q.order_by(Run.created_at.desc(), Run.id).limit(limit).offset(offset)).all()
     return RunsPublic(
-        items=[run_public(s, r) for r in runs], total=total or 0, limit=limit, offset=offset
+        items=[run_public(s, r) for r in page], total=total or 0, limit=limit, offset=offset
     )
 
 
 @router.get("/{run_id}", response_model=RunPublic)
 def get_run(run_id: RunId, s: SessionDep) -> RunPublic:
-    return run_public(s, scheduler.get_run(s, run_id), detail=True)
+    return run_public(s, runs.get_run(s, run_id), detail=True)
 
 
 @router.get("/{run_id}/generations", response_model=list[GenerationPublic])
 def generations(run_id: RunId, s: SessionDep) -> list[GenerationPublic]:
-    scheduler.get_run(s, run_id)
+    runs.get_run(s, run_id)
     gens = s.scalars(
         select(Generation).where(Generation.run_id == run_id).order_by(Generation.number)
     ).all()
@@ -97,7 +97,7 @@ def designs(
     limit: Annotated[int, Query(ge=1, le=5000)] = 1000,
     order: Annotated[str, Query(pattern="^(slot|fitness)$")] = "slot",
 ) -> DesignsPublic:
-    scheduler.get_run(s, run_id)
+    runs.get_run(s, run_id)
     q = select(DesignRow, Evaluation).outerjoin(Evaluation, Evaluation.design_row == DesignRow.id)
     q = q.where(DesignRow.run_id == run_id)
     if generation is not None:
@@ -112,11 +112,11 @@ def designs(
 
 @router.post("/{run_id}/cancel", response_model=RunPublic, dependencies=[ApiAuth])
 def cancel(run_id: RunId, s: SessionDep) -> RunPublic:
-    run = scheduler.cancel_run(s, run_id, now=now())
+    run = lifecycle.cancel_run(s, run_id, now=now())
     return run_public(s, run, detail=True)
 
 
 @router.post("/{run_id}/resume", response_model=RunPublic, dependencies=[ApiAuth])
 def resume(run_id: RunId, s: SessionDep, request: Request) -> RunPublic:
-    commit_and_send(request, s, scheduler.resume_run(s, run_id, now=now()))
-    return run_public(s, scheduler.get_run(s, run_id), detail=True)
+    commit_and_send(request, s, lifecycle.resume_run(s, run_id, now=now()))
+    return run_public(s, runs.get_run(s, run_id), detail=True)

@@ -26,7 +26,7 @@ def video(
     database_url: Annotated[str | None, typer.Option(help="Database URL instead of --db.")] = None,
 ) -> None:
     """Render the rollout recorded when the design's controller was evaluated."""
-    from shared.coordination import scheduler
+    from shared.coordination import videos
     from shared.coordination.evaluation import render_design_video
     from shared.db.engine import make_engine, make_session_factory, sqlite_url
     from shared.db.models import DesignRow
@@ -51,7 +51,7 @@ def video(
                 output.write_bytes(row.video)
                 typer.echo(f"wrote {output} (stored video)", err=True)
                 return
-            payload = scheduler.video_payload(s, design, even_if_stored=True)
+            payload = videos.video_payload(s, design, even_if_stored=True)
     finally:
         engine.dispose()
     if payload is None:

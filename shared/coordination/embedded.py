@@ -27,10 +27,20 @@ from queue import SimpleQueue
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from shared.coordination import scheduler
-from shared.coordination.engine import generate_proposal
-from shared.coordination.evaluation import evaluate_payload
+from shared.coordination import (
+    attempts,
+    lifecycle,
+    outbox,
+    proposals,
+    runs,
+    sweeper,
+    videos,
+    worker_registry,
+)
+from shared.coordination.evaluation import evaluate_payload, render_design_video
 from shared.coordination.evaluator_process import EvaluatorProcess
+from shared.coordination.generation import generate_proposal
+from shared.coordination.rendering import RenderThread
 from shared.db.engine import make_engine, make_session_factory, migrate, sqlite_path
 from shared.db.models import Run, RunStatus
 from shared.errors import RoboMorphError
@@ -77,6 +87,7 @@ class EmbeddedRunner:
         self._sessions: sessionmaker[Session] = make_session_factory(self._engine)
         self._pool = ThreadPoolExecutor(max_workers=generate_threads, thread_name_prefix="generate")
         self._on_event = on_event or (lambda e: None)
+        self._render = RenderThread()  # pictures and videos: GL contexts belong to a thread
         self._endpoints = endpoints
         self.worker = worker_name or f"embedded@{socket.gethostname()}"
         self.slots = slots
@@ -91,7 +102,7 @@ class EmbeddedRunner:
             for evaluator in self._evaluators:
                 self._free.put(evaluator)
         # the evaluator is a worker with `slots` slots: the same dispatch rules apply
-        self._timers = scheduler.Timers(
+        self._timers = outbox.Timers(
             lease_s=10 * 24 * 3600,
             dispatch_timeout_s=10 * 24 * 3600,
             worker_offline_s=10 * 24 * 3600,
@@ -103,6 +114,7 @@ class EmbeddedRunner:
             self._eval_pool.shutdown(wait=True)
         for evaluator in self._evaluators:
             evaluator.close()
+        self._render.close()
         self._engine.dispose()
         if self._lock is not None:
             os.close(self._lock)  # closing the descriptor releases the lock
@@ -115,11 +127,11 @@ class EmbeddedRunner:
             return out
 
     def create(self, configs: list[RunConfig]) -> list[str]:
-        return [self._tx(lambda s, c=c: scheduler.create_run(s, c, now=_now()).id) for c in configs]
+        return [self._tx(lambda s, c=c: runs.create_run(s, c, now=_now()).id) for c in configs]
 
     def run(self, run_ids: list[str]) -> None:
         self._tx(
-            lambda s: scheduler.register_worker(
+            lambda s: worker_registry.register_worker(
                 s,
                 name=self.worker,
                 kind="gpu",
@@ -130,7 +142,7 @@ class EmbeddedRunner:
                 now=_now(),
             )  # fmt: skip
         )
-        tasks: deque[scheduler.Task] = deque()
+        tasks: deque[outbox.Task] = deque()
         for run_id in run_ids:
             tasks.extend(self._tx(lambda s, r=run_id: self._start_or_resume(s, r)))
         pending: list[Future] = []
@@ -138,9 +150,9 @@ class EmbeddedRunner:
             # generation tasks go to the pool; their results come back as new tasks
             while tasks:
                 task = tasks.popleft()
-                if isinstance(task, scheduler.GenerateTask):
+                if isinstance(task, outbox.GenerateTask):
                     pending.append(self._pool.submit(self._generate, task))
-                elif isinstance(task, scheduler.VideoTask):
+                elif isinstance(task, outbox.VideoTask):
                     pending.append(self._pool.submit(self._video, task))
                 elif self._eval_pool is not None:
                     pending.append(self._eval_pool.submit(self._evaluate, task))
@@ -155,15 +167,17 @@ class EmbeddedRunner:
             if pending:
                 wait(pending, return_when=FIRST_COMPLETED)  # whichever ends first frees a slot
                 continue
-            tasks.extend(self._tx(lambda s: scheduler.sweep(s, now=_now(), timers=self._timers)))
+            tasks.extend(self._tx(lambda s: sweeper.sweep(s, now=_now(), timers=self._timers)))
             if not tasks and self._all_finished(run_ids):
                 break
             if not tasks:  # nothing to do and not finished: resend what may be stuck
-                tasks.extend(self._tx(lambda s: scheduler.resend_undelivered(s, now=_now())))
+                tasks.extend(self._tx(lambda s: sweeper.resend_undelivered(s, now=_now())))
                 if not tasks:
                     break
         self._tx(
-            lambda s: scheduler.deregister_worker(s, self.worker, now=_now(), timers=self._timers)
+            lambda s: worker_registry.deregister_worker(
+                s, self.worker, now=_now(), timers=self._timers
+            )
         )
 
     def resume(self, run_ids: list[str]) -> None:
@@ -174,21 +188,21 @@ class EmbeddedRunner:
 
         def check(s: Session) -> None:
             for run_id in run_ids:
-                run = scheduler.get_run(s, run_id)
+                run = runs.get_run(s, run_id)
                 if run.status == RunStatus.COMPLETED:
-                    raise scheduler.StateError(f"run {run_id} is completed; nothing to resume")
-            scheduler.release_interrupted(s, run_ids)
+                    raise runs.StateError(f"run {run_id} is completed; nothing to resume")
+            runs.release_interrupted(s, run_ids)
 
         self._tx(check)
         self.run(run_ids)
 
-    def _start_or_resume(self, s: Session, run_id: str) -> list[scheduler.Task]:
-        run = scheduler.get_run(s, run_id)
+    def _start_or_resume(self, s: Session, run_id: str) -> list[outbox.Task]:
+        run = runs.get_run(s, run_id)
         if run.status == RunStatus.PENDING:
-            return scheduler.start_run(s, run, now=_now())
+            return lifecycle.start_run(s, run, now=_now())
         if run.status in (RunStatus.CANCELLED, RunStatus.FAILED):
-            return scheduler.resume_run(s, run_id, now=_now())
-        return scheduler.resend_undelivered(s, now=_now())
+            return lifecycle.resume_run(s, run_id, now=_now())
+        return sweeper.resend_undelivered(s, now=_now())
 
     def _all_finished(self, run_ids: list[str]) -> bool:
         def check(s: Session) -> bool:
@@ -196,39 +210,34 @@ class EmbeddedRunner:
 
         return self._tx(check)
 
-    def _generate(self, task: scheduler.GenerateTask) -> list[scheduler.Task]:
+    def _generate(self, task: outbox.GenerateTask) -> list[outbox.Task]:
         payload = self._tx(
-            lambda s: scheduler.generate_payload(s, task.design_row, task.attempt, now=_now())
+            lambda s: proposals.generate_payload(s, task.design_row, task.attempt, now=_now())
         )
         if payload is None:
             return []
-        proposal = generate_proposal(payload, endpoints=self._endpoints)
+        proposal = generate_proposal(payload, endpoints=self._endpoints, renderer=self._render)
         self._on_event(EmbeddedEvent("proposal", payload["run_id"], {"generation": payload["generation"],
                                      "slot": payload["slot"], "valid": proposal.get("error_code") is None}))  # fmt: skip
         return self._tx(
-            lambda s: scheduler.record_proposal(
+            lambda s: proposals.record_proposal(
                 s, task.design_row, task.attempt, proposal, now=_now(), timers=self._timers
             )
         )
 
-    def _video(self, task: scheduler.VideoTask) -> list[scheduler.Task]:
-        from shared.coordination.engine import in_render_thread
-        from shared.coordination.evaluation import render_design_video
-
-        payload = self._tx(lambda s: scheduler.video_payload(s, task.design_row))
+    def _video(self, task: outbox.VideoTask) -> list[outbox.Task]:
+        payload = self._tx(lambda s: videos.video_payload(s, task.design_row))
         if payload is not None:
-            out = in_render_thread(render_design_video, payload)
+            out = self._render.run(render_design_video, payload)
             if "video_b64" in out:
                 self._tx(
-                    lambda s: scheduler.record_video(
-                        s, task.design_row, out["video_b64"], now=_now()
-                    )
+                    lambda s: videos.record_video(s, task.design_row, out["video_b64"], now=_now())
                 )
         return []
 
-    def _evaluate(self, task: scheduler.EvaluateTask) -> list[scheduler.Task]:
+    def _evaluate(self, task: outbox.EvaluateTask) -> list[outbox.Task]:
         payload = self._tx(
-            lambda s: scheduler.claim_evaluation(
+            lambda s: attempts.claim_evaluation(
                 s,
                 task.evaluation,
                 task.attempt,
@@ -260,17 +269,17 @@ class EmbeddedRunner:
                 {"fitness": result.get("fitness"), "status": result.get("status")},
             )
         )
-        before = self._tx(lambda s: scheduler.get_run(s, run_id).current_generation)
+        before = self._tx(lambda s: runs.get_run(s, run_id).current_generation)
         tasks = self._tx(
-            lambda s: scheduler.complete_evaluation(
+            lambda s: attempts.complete_evaluation(
                 s, task.evaluation, task.attempt, result, now=_now(), timers=self._timers
             )
         )
         after = self._tx(
             lambda s: (
-                scheduler.get_run(s, run_id).current_generation,
-                scheduler.get_run(s, run_id).status,
-                scheduler.get_run(s, run_id).best_fitness,
+                runs.get_run(s, run_id).current_generation,
+                runs.get_run(s, run_id).status,
+                runs.get_run(s, run_id).best_fitness,
             )
         )
         if after[0] != before or after[1] in RunStatus.TERMINAL:

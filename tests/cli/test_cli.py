@@ -328,7 +328,7 @@ def test_recheck_measures_a_runs_top_designs_again_under_its_settings(tmp_path):
     """`recheck` trains the run's best designs again under the run's own settings: on the
     seed the search used, the search's fitness to every digit; on the next, a new draw;
     a design file is measured beside them, and all are ranked by the mean."""
-    from shared.coordination.engine import evaluation_seed
+    from shared.coordination.evolution_state import evaluation_seed
 
     db = tmp_path / "run.db"
     made = robomorph("run", "--terrain", "flat", "--generations", "1", "--population", "3",

@@ -1,5 +1,5 @@
-"""A scheduler test bench: a migrated database (SQLite and Postgres) and a recorder
-dispatcher standing in for the transport."""
+"""A scheduler test bench: a migrated database (SQLite and Postgres, or Postgres alone for
+races that need two writers at once) and a clock."""
 
 from datetime import UTC, datetime, timedelta
 
@@ -32,3 +32,12 @@ def sessions(request):
 @pytest.fixture
 def clock():
     return Clock()
+
+
+@pytest.fixture
+def pg_sessions(postgres_db_url):  # noqa: F811  (the fixture imported above)
+    """Postgres only: SQLite has one writer at a time, and the race needs two at once."""
+    migrate(postgres_db_url)
+    engine = make_engine(postgres_db_url)
+    yield make_session_factory(engine)
+    engine.dispose()

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import pytest
 
-from shared.coordination import scheduler
-from shared.coordination.engine import generate_proposal
+from shared.coordination import attempts, lifecycle, outbox, proposals, runs, worker_registry
 from shared.coordination.evaluation import evaluate_payload
+from shared.coordination.generation import generate_proposal
 from shared.db.engine import make_engine, make_session_factory, migrate
 from shared.evolution.config import EvolutionConfig
 from shared.runconfig import RunConfig
@@ -34,7 +34,7 @@ CHROMIUM_ARGS = [
     "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
 ]  # fmt: skip
-TIMERS = scheduler.Timers(lease_s=600, dispatch_timeout_s=600, generate_timeout_s=600, worker_offline_s=600)  # fmt: skip
+TIMERS = outbox.Timers(lease_s=600, dispatch_timeout_s=600, generate_timeout_s=600, worker_offline_s=600)  # fmt: skip
 
 
 def free_port() -> int:
@@ -99,40 +99,40 @@ class Bench:
         return datetime.now(UTC)
 
     def worker(self, name: str = "gpu-a", slots: int = 2) -> str:
-        return self.tx(lambda s: scheduler.register_worker(
+        return self.tx(lambda s: worker_registry.register_worker(
             s, name=name, kind="gpu", queue=f"gpu.{name}", slots=slots, host="node-1",
             device="NVIDIA H100", now=self.now(),
         ).name)  # fmt: skip
 
     def start(self, config: RunConfig) -> tuple[str, list]:
         def go(s):
-            run = scheduler.create_run(s, config, now=self.now())
-            return run.id, scheduler.start_run(s, run, now=self.now())
+            run = runs.create_run(s, config, now=self.now())
+            return run.id, lifecycle.start_run(s, run, now=self.now())
 
         return self.tx(go)
 
     def generate(self, task, tamper=None) -> list:
-        payload = self.tx(lambda s: scheduler.generate_payload(s, task.design_row, task.attempt, now=self.now()))  # fmt: skip
+        payload = self.tx(lambda s: proposals.generate_payload(s, task.design_row, task.attempt, now=self.now()))  # fmt: skip
         if payload is None:
             return []
         proposal = generate_proposal(payload)
         if tamper is not None:
             proposal = tamper(payload["slot"], proposal) or proposal
-        return self.tx(lambda s: scheduler.record_proposal(s, task.design_row, task.attempt, proposal, now=self.now(), timers=TIMERS))  # fmt: skip
+        return self.tx(lambda s: proposals.record_proposal(s, task.design_row, task.attempt, proposal, now=self.now(), timers=TIMERS))  # fmt: skip
 
     def claim(self, task) -> dict | None:
-        return self.tx(lambda s: scheduler.claim_evaluation(
+        return self.tx(lambda s: attempts.claim_evaluation(
             s, task.evaluation, task.attempt, task.worker, claim_id="c", now=self.now(), timers=TIMERS,
         ))  # fmt: skip
 
     def heartbeat(self, task, progress: dict) -> dict:
-        return self.tx(lambda s: scheduler.heartbeat_evaluation(
+        return self.tx(lambda s: attempts.heartbeat_evaluation(
             s, task.evaluation, task.attempt, task.worker, progress, now=self.now(), timers=TIMERS,
         ))  # fmt: skip
 
     def complete(self, task, payload: dict, extra: dict | None = None) -> list:
         result = evaluate_payload(payload) | (extra or {})
-        return self.tx(lambda s: scheduler.complete_evaluation(s, task.evaluation, task.attempt, result, now=self.now(), timers=TIMERS))  # fmt: skip
+        return self.tx(lambda s: attempts.complete_evaluation(s, task.evaluation, task.attempt, result, now=self.now(), timers=TIMERS))  # fmt: skip
 
     def evaluate(self, task, extra: dict | None = None) -> list:
         payload = self.claim(task)
@@ -143,9 +143,9 @@ class Bench:
         tasks = list(tasks)
         while tasks:
             t = tasks.pop(0)
-            if isinstance(t, scheduler.VideoTask):
+            if isinstance(t, outbox.VideoTask):
                 continue  # no recorded rollout with the synthetic evaluator
-            tasks += self.generate(t) if isinstance(t, scheduler.GenerateTask) else self.evaluate(t)
+            tasks += self.generate(t) if isinstance(t, outbox.GenerateTask) else self.evaluate(t)
 
 
 def picture_b64() -> str:

@@ -12,7 +12,7 @@ import httpx
 import pytest
 from sqlalchemy import select
 
-from shared.coordination import scheduler
+from shared.coordination import outbox
 from shared.db.models import DesignRow, Evaluation, Run
 from tests.dashboard.conftest import picture_b64, png, run_config
 
@@ -112,7 +112,7 @@ def test_run_page_follows_a_run_and_stops_polling_when_it_completes(
 
     # generation 1 finishes while the page is open: the page moves to generation 2
     nxt = bench.complete(second, bench.claim(second))  # the same claim again: its payload
-    gen2 = [t for t in nxt if isinstance(t, scheduler.GenerateTask)]
+    gen2 = [t for t in nxt if isinstance(t, outbox.GenerateTask)]
     assert len(gen2) == 3
     evals2 = []
     for t in gen2:
@@ -335,9 +335,9 @@ def test_top_designs_are_carded_at_the_mean_of_their_evaluations(coordinator, op
 
     while pending:
         t = pending.pop(0)
-        if isinstance(t, scheduler.GenerateTask):
+        if isinstance(t, outbox.GenerateTask):
             pending += bench.generate(t)
-        elif isinstance(t, scheduler.EvaluateTask):
+        elif isinstance(t, outbox.EvaluateTask):
             pending += bench.evaluate(t, {"fitness": planned[slot_of(t)]})
     with coordinator.sessions() as s:
         rows = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id).order_by(DesignRow.id)).all()  # fmt: skip

@@ -54,8 +54,8 @@ def guarded(sqlite_db_url):  # noqa: F811
 def _seed(client: TestClient) -> dict[str, str]:
     """A finished one-design run with a picture and a video: values for every path
     parameter of the public GET routes."""
-    from shared.coordination.engine import generate_proposal
     from shared.coordination.evaluation import evaluate_payload
+    from shared.coordination.generation import generate_proposal
 
     body = {**small_run(population=1), "experiment": "walk"}
     run = client.post("/v1/runs", json=body, headers=API).json()

@@ -142,8 +142,8 @@ def test_worker_flow_through_the_internal_api(api):
     )
     assert reg.json()["queue"] == "gpu.cpu0"
     (gen_task,) = api.recorder.sent
-    from shared.coordination.engine import generate_proposal
     from shared.coordination.evaluation import evaluate_payload
+    from shared.coordination.generation import generate_proposal
 
     task = api.get(
         f"/v1/internal/designs/{gen_task.design_row}/task", params={"attempt": 1}, headers=WORKER
@@ -179,7 +179,7 @@ def test_worker_flow_through_the_internal_api(api):
 def _one_design(api, run: dict, worker: str) -> tuple[dict, dict]:
     """Generate generation 1's only design of `run` through the internal API and claim
     its evaluation: (the design's detail, the evaluation task)."""
-    from shared.coordination.engine import generate_proposal
+    from shared.coordination.generation import generate_proposal
 
     api.post("/v1/internal/workers/register", json={"name": worker, "kind": "gpu", "slots": 1},
              headers=WORKER)  # fmt: skip

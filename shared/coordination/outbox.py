@@ -1,0 +1,55 @@
+"""What a scheduler transaction returns: the tasks to send once the caller commits.
+
+Every transaction of the scheduler (`runs`, `lifecycle`, `proposals`, `attempts`,
+`barrier`, `sweeper`, `worker_registry`) takes an open `Session`, changes rows, and
+returns these; the caller sends them *after* it commits (the outbox rule: never enqueue
+inside a transaction), to Celery queues (the coordinator) or to in-process executors
+(the embedded runner). `Timers` are the leases and timeouts those transactions apply.
+The principles they keep: ARCHITECTURE.md, CELERY_OPS.md §2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class GenerateTask:
+    design_row: int
+    attempt: int
+
+
+@dataclass(frozen=True)
+class EvaluateTask:
+    evaluation: int
+    attempt: int
+    queue: str
+    worker: str
+
+
+@dataclass(frozen=True)
+class VideoTask:
+    """Render the trained policy's recorded rollout of a design (best-effort)."""
+
+    design_row: int
+
+
+Task = GenerateTask | EvaluateTask | VideoTask
+
+
+@dataclass(frozen=True)
+class Timers:
+    lease_s: float = 120.0
+    dispatch_timeout_s: float = 600.0
+    generate_timeout_s: float = 900.0
+    worker_offline_s: float = 60.0
+
+    @classmethod
+    def from_settings(cls, settings: Any) -> Timers:
+        return cls(
+            lease_s=settings.lease_s,
+            dispatch_timeout_s=settings.dispatch_timeout_s,
+            generate_timeout_s=settings.generate_time_limit_s,
+            worker_offline_s=settings.worker_offline_s,
+        )

@@ -1,0 +1,147 @@
+"""The coordinator's side of a generate task: what the task needs, and its proposal
+recorded once (invalid ones with their error, valid ones queued for evaluation or
+reusing an earlier evaluation of the same design), with the LLM's usage and cost."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session
+
+from shared.coordination import evolution_state
+from shared.coordination.barrier import maybe_advance
+from shared.coordination.columns import clip, decode_picture
+from shared.coordination.dispatch import dispatch_evaluations, topology_key
+from shared.coordination.outbox import Task, Timers
+from shared.coordination.runs import get_run, run_config
+from shared.db.models import (
+    DesignRow,
+    DesignStatus,
+    EvalStatus,
+    Evaluation,
+    Generation,
+    LLMCall,
+    Run,
+    RunStatus,
+)
+
+
+def generate_payload(s: Session, design_row: int, attempt: int, *, now: datetime) -> dict | None:
+    """What a generate task needs, or None when the attempt is stale."""
+    row = s.get(DesignRow, design_row)
+    if row is None or row.attempt != attempt or row.status != DesignStatus.PENDING:
+        return None
+    run = s.get(Run, row.run_id)
+    if run is None or run.status != RunStatus.RUNNING:
+        return None
+    gen = s.scalars(
+        select(Generation).where(Generation.run_id == run.id, Generation.number == row.generation)
+    ).one()
+    row.updated_at = now  # taken: the sweeper resends only long-untouched generate tasks
+    if row.taken_at is None:
+        row.taken_at = now
+    return {
+        "design_row": row.id,
+        "attempt": attempt,
+        "run_id": run.id,
+        "generation": row.generation,
+        "slot": row.slot,
+        "config": run.config,
+        "fewshots": gen.fewshots,
+        "remeasure": evolution_state.remeasure(run.engine_state, run_config(run), row.slot),
+    }
+
+
+def record_proposal(
+    s: Session, design_row: int, attempt: int, proposal: dict, *, now: datetime, timers: Timers
+) -> list[Task]:
+    """Store a generated proposal: invalid ones are recorded with their error and skipped;
+    valid ones are evaluated (or reuse an earlier evaluation of the same design, unless
+    the slot re-measures a member of Q)."""
+    row = s.get(DesignRow, design_row, with_for_update=True)
+    if row is None or row.attempt != attempt or row.status != DesignStatus.PENDING:
+        return []  # a duplicate or stale delivery: one effect only
+    run = get_run(s, row.run_id)
+    config = run_config(run)
+    row.raw_reply = clip(proposal.get("raw_reply"), 200_000)
+    row.reasoning = clip(proposal.get("reasoning"), 50_000)
+    row.prompt = proposal.get("prompt")
+    row.updated_at = now
+    usage = proposal.get("usage") or {}
+    if usage:
+        _record_llm_call(s, run, row, usage, now=now)
+    checked = evolution_state.check_proposal(proposal, config)
+    row.text = checked.text
+    if checked.ok and proposal.get("picture_b64"):
+        row.picture = decode_picture(proposal["picture_b64"])
+    if not checked.ok:
+        row.status = DesignStatus.INVALID
+        row.error_code, row.error_message = checked.error_code, clip(checked.error_message, 5000)
+        return maybe_advance(s, run, row.generation, now=now)
+    row.design_id, row.plan = checked.design_id, checked.plan
+    row.topology = topology_key(proposal.get("topology"))
+    planned = evolution_state.remeasure(run.engine_state, config, row.slot)
+    remeasure = planned is not None and planned["design_id"] == checked.design_id
+    if not config.evolution.reevaluate_duplicates and not remeasure:
+        # The same design evaluated earlier, or being evaluated now (a repeat within the
+        # generation): reuse it. A repeat of one in flight gets its fitness (or failure)
+        # when that evaluation ends (`_settle_repeats`); the barrier waits for it anyway.
+        earlier = s.scalars(
+            select(DesignRow)
+            .where(
+                DesignRow.run_id == run.id,
+                DesignRow.design_id == checked.design_id,
+                DesignRow.status.in_((DesignStatus.EVALUATED, DesignStatus.EVALUATING)),
+                DesignRow.id != row.id,
+            )
+            .order_by(DesignRow.status != DesignStatus.EVALUATED, DesignRow.id)
+        ).first()
+        if earlier is not None:
+            row.status = DesignStatus.REUSED
+            # the engine's fitness for it (a mean, where it was drawn again), as the engine
+            # will tell this record at the barrier; a repeat of one in flight has none yet
+            remembered = evolution_state.remembered_fitness(run.engine_state, checked.design_id)
+            row.fitness = earlier.fitness if remembered is None else remembered
+            row.reused_from = earlier.id
+            return maybe_advance(s, run, row.generation, now=now)
+    row.status = DesignStatus.EVALUATING
+    s.add(
+        Evaluation(
+            design_row=row.id,
+            run_id=run.id,
+            generation=row.generation,
+            status=EvalStatus.QUEUED,
+            attempt=0,
+            max_attempts=config.max_attempts,
+            history=[],
+            created_at=now,
+        )  # fmt: skip
+    )
+    s.flush()
+    return dispatch_evaluations(s, now=now, timers=timers)
+
+
+def _record_llm_call(s: Session, run: Run, row: DesignRow, usage: dict, *, now: datetime) -> None:
+    call = LLMCall(
+        run_id=run.id, design_row=row.id, model=str(usage.get("model", "")),
+        prompt_tokens=int(usage.get("prompt_tokens") or 0),
+        completion_tokens=int(usage.get("completion_tokens") or 0),
+        cost_usd=usage.get("cost_usd"), latency_s=usage.get("latency_s"),
+        attempts=int(usage.get("attempts") or 1), error_code=usage.get("error_code"), created_at=now,
+    )  # fmt: skip
+    s.add(call)
+    # In SQL, not read-modify-write: proposals of one run are recorded concurrently, and
+    # on Postgres two such transactions would otherwise lose one's tokens and cost (the
+    # budget cap reads cost_usd).
+    s.execute(
+        update(Run)
+        .where(Run.id == run.id)
+        .values(
+            prompt_tokens=Run.prompt_tokens + call.prompt_tokens,
+            completion_tokens=Run.completion_tokens + call.completion_tokens,
+            cost_usd=Run.cost_usd + (call.cost_usd or 0.0),
+        )
+        .execution_options(synchronize_session=False)
+    )
+    s.expire(run, ["prompt_tokens", "completion_tokens", "cost_usd"])
