@@ -1,18 +1,15 @@
-"""Evaluation attempts are fenced: duplicate and stale deliveries have one effect."""
+"""Evaluation attempts are fenced: duplicate and stale deliveries have one effect, a
+heartbeat renews only its own attempt's lease and carries cancellation, and a result
+without a finite fitness fails the design."""
 
-from shared.coordination import (
-    attempts,
-)
+from datetime import timedelta
+
+import pytest
+
+from shared.coordination import attempts, columns, lifecycle
 from shared.coordination.evaluation import evaluate_payload
-from shared.db.models import Evaluation, Run
-from tests.coordination.bench import (
-    TIMERS,
-    add_worker,
-    config,
-    generate,
-    start,
-    tx,
-)
+from shared.db.models import DesignRow, Evaluation, Run
+from tests.coordination.bench import TIMERS, add_worker, config, generate, start, tx
 
 
 def test_duplicate_and_stale_deliveries_have_one_effect(sessions, clock):
@@ -62,3 +59,63 @@ def test_duplicate_and_stale_deliveries_have_one_effect(sessions, clock):
         ev = s.get(Evaluation, task.evaluation)
         assert ev.status == "done" and ev.fitness == result["fitness"]
         assert s.get(Run, run_id).status == "completed"
+
+
+def _claimed(sessions, clock):
+    add_worker(sessions, clock, slots=1)
+    run_id, tasks = start(sessions, clock, config(population=1, generations=1))
+    (task,) = [e for t in tasks for e in generate(sessions, clock, t)]
+    assert tx(sessions, lambda s: attempts.claim_evaluation(
+        s, task.evaluation, task.attempt, "w1", claim_id="a", now=clock(), timers=TIMERS
+    ))  # fmt: skip
+    return run_id, task
+
+
+def test_a_heartbeat_renews_the_lease_and_keeps_the_progress(sessions, clock):
+    _, task = _claimed(sessions, clock)
+    clock.advance(20)
+    beat = tx(sessions, lambda s: attempts.heartbeat_evaluation(
+        s, task.evaluation, task.attempt, "w1", {"phase": "train"}, now=clock(), timers=TIMERS
+    ))  # fmt: skip
+    assert beat == {"ok": True, "cancel": False}
+    with sessions() as s:
+        ev = s.get(Evaluation, task.evaluation)
+        assert ev.progress == {"phase": "train"}
+        assert columns.aware(ev.lease_expires_at) == clock() + timedelta(seconds=TIMERS.lease_s)
+
+
+@pytest.mark.parametrize(("attempt", "worker"), [(2, "w1"), (1, "w2")])
+def test_a_heartbeat_of_another_attempt_or_worker_is_told_to_stop(sessions, clock, attempt, worker):
+    _, task = _claimed(sessions, clock)
+    beat = tx(sessions, lambda s: attempts.heartbeat_evaluation(
+        s, task.evaluation, attempt, worker, None, now=clock(), timers=TIMERS
+    ))  # fmt: skip
+    assert beat == {"ok": False, "cancel": True}
+
+
+def test_a_heartbeat_carries_the_cancellation_of_its_run(sessions, clock):
+    run_id, task = _claimed(sessions, clock)
+    tx(sessions, lambda s: lifecycle.cancel_run(s, run_id, now=clock()))
+    beat = tx(sessions, lambda s: attempts.heartbeat_evaluation(
+        s, task.evaluation, task.attempt, "w1", None, now=clock(), timers=TIMERS
+    ))  # fmt: skip
+    assert beat == {"ok": True, "cancel": True}
+
+
+@pytest.mark.parametrize(
+    "result",
+    [
+        {"status": "ok", "fitness": "fast"},
+        {"status": "failed", "failure": {"code": "diverged", "message": "NaN in qpos"}},
+    ],
+)
+def test_a_result_without_a_finite_fitness_fails_the_design(sessions, clock, result):
+    _, task = _claimed(sessions, clock)
+    tx(sessions, lambda s: attempts.complete_evaluation(
+        s, task.evaluation, task.attempt, result, now=clock(), timers=TIMERS
+    ))  # fmt: skip
+    with sessions() as s:
+        ev = s.get(Evaluation, task.evaluation)
+        assert ev.status == "failed" and ev.fitness is None and ev.error_code
+        assert s.get(DesignRow, ev.design_row).status == "failed"
+        assert ev.history[-1]["outcome"] == "failed"

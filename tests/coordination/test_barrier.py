@@ -4,12 +4,7 @@ and tells the engine re-measured members of Q (`elite_draws`)."""
 import pytest
 from sqlalchemy import func, select
 
-from shared.coordination import (
-    attempts,
-    outbox,
-    proposals,
-    sweeper,
-)
+from shared.coordination import attempts, outbox, proposals, sweeper
 from shared.coordination.generation import generate_proposal
 from shared.db.models import DesignRow, Evaluation, Generation, Run
 from tests.coordination.bench import (

@@ -6,13 +6,7 @@ from datetime import timedelta
 
 from sqlalchemy import func, select
 
-from shared.coordination import (
-    columns,
-    dispatch,
-    outbox,
-    proposals,
-    worker_registry,
-)
+from shared.coordination import columns, dispatch, outbox, proposals, worker_registry
 from shared.coordination.generation import generate_proposal
 from shared.db.models import DesignRow, Evaluation, Run
 from tests.coordination.bench import (

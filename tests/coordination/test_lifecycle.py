@@ -3,21 +3,9 @@ one terminal evaluation per design, it cancels and resumes, and one seed gives o
 
 from sqlalchemy import select
 
-from shared.coordination import (
-    attempts,
-    lifecycle,
-    sweeper,
-)
+from shared.coordination import attempts, lifecycle, sweeper
 from shared.db.models import DesignRow, Evaluation, Generation, Run
-from tests.coordination.bench import (
-    TIMERS,
-    add_worker,
-    config,
-    drive,
-    generate,
-    start,
-    tx,
-)
+from tests.coordination.bench import TIMERS, add_worker, config, drive, generate, start, tx
 
 
 def test_a_run_completes_and_every_design_has_one_terminal_evaluation(sessions, clock):

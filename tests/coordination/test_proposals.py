@@ -3,19 +3,10 @@ usage recorded concurrently is never lost, a malformed topology key is dropped."
 
 from sqlalchemy import func, select
 
-from shared.coordination import (
-    proposals,
-)
+from shared.coordination import proposals
 from shared.coordination.generation import generate_proposal
 from shared.db.models import DesignRow, Evaluation, Run
-from tests.coordination.bench import (
-    TIMERS,
-    add_worker,
-    config,
-    drive,
-    start,
-    tx,
-)
+from tests.coordination.bench import TIMERS, add_worker, config, drive, start, tx
 
 
 def _propose_same_design(sessions, clock, tasks):

@@ -1,22 +1,9 @@
 """The sweeper: expired leases go to another worker until attempts run out, and an
 offline worker's unclaimed evaluation goes back at once."""
 
-from shared.coordination import (
-    attempts,
-    outbox,
-    sweeper,
-    worker_registry,
-)
+from shared.coordination import attempts, outbox, sweeper, worker_registry
 from shared.db.models import Evaluation, Run
-from tests.coordination.bench import (
-    TIMERS,
-    add_worker,
-    config,
-    evaluate,
-    generate,
-    start,
-    tx,
-)
+from tests.coordination.bench import TIMERS, add_worker, config, evaluate, generate, start, tx
 
 
 def test_expired_lease_goes_to_another_worker_then_fails_after_max_attempts(sessions, clock):
@@ -86,3 +73,21 @@ def test_an_offline_workers_unclaimed_evaluation_goes_back_at_once(sessions, clo
     evaluate(sessions, clock, resent[0], worker="w2")
     with sessions() as s:
         assert s.get(Evaluation, task.evaluation).status == "done"
+
+
+def test_resend_undelivered_sends_untouched_tasks_again_with_their_attempt(sessions, clock):
+    add_worker(sessions, clock, slots=1)
+    _, tasks = start(sessions, clock, config(population=2, generations=1))
+    # nothing older than a minute yet; then the two generate tasks, not yet taken
+    assert tx(sessions, lambda s: sweeper.resend_undelivered(s, now=clock(), older_than_s=60)) == []
+    clock.advance(61)
+    again = tx(sessions, lambda s: sweeper.resend_undelivered(s, now=clock(), older_than_s=60))
+    assert sorted(again, key=lambda t: t.design_row) == sorted(tasks, key=lambda t: t.design_row)
+    # once their proposals are in, the dispatched and unclaimed evaluation is sent again
+    add_worker(sessions, clock, slots=1)  # a heartbeat: the worker is live
+    sent = [e for t in tasks for e in generate(sessions, clock, t)]
+    assert len(sent) == 1  # one slot: the other waits in the database
+    clock.advance(61)
+    assert (
+        tx(sessions, lambda s: sweeper.resend_undelivered(s, now=clock(), older_than_s=60)) == sent
+    )

@@ -1,22 +1,13 @@
 """Video tasks: lost ones are sent again a bounded number of times; one that cannot be
-made is not asked for again."""
+made is not asked for again; the first video stored stays."""
+
+import base64
 
 from sqlalchemy import select
 
-from shared.coordination import (
-    outbox,
-    sweeper,
-    videos,
-)
+from shared.coordination import outbox, sweeper, videos
 from shared.db.models import DesignRow
-from tests.coordination.bench import (
-    TIMERS,
-    add_worker,
-    config,
-    drive,
-    start,
-    tx,
-)
+from tests.coordination.bench import TIMERS, add_worker, config, drive, start, tx
 
 
 def _videos_sent(tasks):
@@ -66,3 +57,17 @@ def test_a_video_that_cannot_be_made_is_not_asked_for_again(sessions, clock):
         assert tx(sessions, lambda s, row=row: videos.video_payload(s, row)) is None
     clock.advance(TIMERS.generate_timeout_s + 1)
     assert _videos_sent(tx(sessions, lambda s: sweeper.sweep(s, now=clock(), timers=TIMERS))) == []
+
+
+def test_the_first_video_stored_stays(sessions, clock):
+    add_worker(sessions, clock)
+    run_id, tasks = start(sessions, clock, config(population=2, generations=1))
+    drive(sessions, clock, tasks)
+    with sessions() as s:
+        row_id = s.scalars(select(DesignRow.id).where(DesignRow.run_id == run_id)).first()
+    first, second = (base64.b64encode(b).decode() for b in (b"first", b"second"))
+    assert tx(sessions, lambda s: videos.record_video(s, row_id, first, now=clock()))
+    assert not tx(sessions, lambda s: videos.record_video(s, row_id, second, now=clock()))
+    assert not tx(sessions, lambda s: videos.record_video(s, 10**9, first, now=clock()))
+    with sessions() as s:
+        assert s.get(DesignRow, row_id).video == b"first"
