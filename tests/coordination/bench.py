@@ -3,7 +3,15 @@ config with the synthetic evaluator, a worker, and generate/evaluate steps."""
 
 from sqlalchemy import select
 
-from shared.coordination import attempts, lifecycle, outbox, proposals, runs, worker_registry
+from shared.coordination import (
+    attempts,
+    evolution_state,
+    lifecycle,
+    outbox,
+    proposals,
+    runs,
+    worker_registry,
+)
 from shared.coordination.evaluation import evaluate_payload
 from shared.coordination.generation import generate_proposal
 from shared.db.models import Evaluation
@@ -100,3 +108,10 @@ def dispatched(sessions, worker):
         return s.scalars(
             select(Evaluation).where(Evaluation.worker == worker, Evaluation.status == "dispatched")
         ).all()
+
+
+def evaluation_payload(cfg=None, seed=11, **extra):
+    """What a claimed evaluation of one of the run's initial few-shots carries."""
+    cfg = cfg or config()
+    text = evolution_state.fewshots(evolution_state.initial_state(cfg), cfg)[0]["design_text"]
+    return {"design_text": text, "config": cfg.model_dump(mode="json"), "seed": seed, **extra}
