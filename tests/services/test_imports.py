@@ -64,7 +64,7 @@ with TestClient(app) as api:
     assert api.get(f"/v1/runs/{run_id}").json()["status"] == "completed"
     assert api.get(f"/v1/internal/designs/{row}/video-task", headers=WORKER).status_code == 200
     from services.background import tick
-    from shared.coordination.scheduler import Timers
+    from shared.coordination.outbox import Timers
     tick(app.state.session_factory, app.state.dispatcher, Timers.from_settings(app.state.settings), resend_after_s=0)
     for path in (
         "/v1/runs", f"/v1/runs/{run_id}", f"/v1/runs/{run_id}/generations", f"/v1/runs/{run_id}/designs",
