@@ -7,6 +7,8 @@ from typing import Any
 
 from pydantic import BaseModel, Field
 
+from shared.runconfig import Slots
+
 
 class ErrorBody(BaseModel):
     code: str
@@ -129,7 +131,7 @@ class WorkerPublic(BaseModel):
 class WorkerRegister(BaseModel):
     name: str = Field(min_length=1, max_length=121, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.@-]*$")
     kind: str = Field(pattern=r"^(gpu|generate)$")
-    slots: int = Field(default=1, ge=1, le=64)
+    slots: Slots = 1
     host: str | None = Field(default=None, max_length=200)
     device: str | None = Field(default=None, max_length=200)
 

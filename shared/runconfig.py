@@ -7,22 +7,38 @@ validates a `RunConfig`; every bad field comes back as a 422 that names it.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
+from shared.compiler.terrains import terrain_names
 from shared.errors import RoboMorphError
 from shared.evolution.config import EvolutionConfig
 from shared.grammar.model import DEFAULT_GRAMMAR
+from shared.simconfig import controller_names, preset_names
 
-TERRAINS = ("flat", "frozen", "ridged", "beams", "gap", "stepped", "wall")
-CONTROLLERS = ("sac", "ppo", "mppi")
-PRESETS = ("paper", "fast", "smoke")
-
-Terrain = Literal["flat", "frozen", "ridged", "beams", "gap", "stepped", "wall"]
-Controller = Literal["sac", "ppo", "mppi"]
-Preset = Literal["paper", "fast", "smoke"]
+# The choices are the registries' (`shared.compiler.terrains`, the files of
+# `shared/sim/controllers`, `shared.simconfig.PRESETS`): a terrain, controller or preset
+# added there is a choice of the API, the CLI and the dashboard's form. The `zero`
+# controller (every actuator at 0) is one too: a run of it is the passive baseline, what
+# designs score by falling, sliding or rolling on their own.
+Terrain = Literal[terrain_names()]
+Controller = Literal[controller_names()]
+Preset = Literal[preset_names()]
 Evaluator = Literal["simulation", "synthetic"]
+
+# Options of the machine that runs a run, not stored with it: `robomorph run --slots`,
+# `robomorph worker gpu --slots` and the slots a worker registers with (`POST
+# /v1/internal/workers/register`); `--seeds` of `robomorph run` and the dashboard's form.
+Slots = Annotated[
+    int, Field(ge=1, le=64, description="Designs evaluated at once, each in its own process.")
+]
+Seeds = Annotated[
+    int,
+    Field(
+        default=1, ge=1, le=64, description="Runs of one experiment, with seeds seed, seed+1, ..."
+    ),
+]
 
 
 class RunConfig(BaseModel):
@@ -37,7 +53,9 @@ class RunConfig(BaseModel):
     )  # fmt: skip
     terrain: Terrain = Field(default="flat", description="Terrain the designs are evaluated on.")
     controller: Controller = Field(
-        default="sac", description="sac (the paper), ppo, or mppi (RoboGrammar's MPC)."
+        default="sac",
+        description="Controller trained or run for each design, a module of "
+        "shared/sim/controllers (sac: the paper's; zero: no control, the passive baseline).",
     )
     preset: Preset = Field(
         default="paper",
@@ -99,3 +117,30 @@ class RunConfig(BaseModel):
     @property
     def seed(self) -> int:
         return self.evolution.seed
+
+
+# Slots (evaluator processes) for one GPU when not told: on one H100 with 16 CPU cores, at
+# the paper's budget, 169 GPU-s per design with 1 slot, 60 with 2, 41 with 4 and 41 with 8
+# over the 32-design panel (docs/benchmarks.md, "The slot sweep, pass by pass"); about
+# 2.3 GB of GPU memory a slot. On the CPU every evaluator uses all the cores: one.
+GPU_SLOTS = 4
+
+# Without a GPU: MPPI on native MuJoCo at the smoke budget, and at that preset a small
+# evolution, so that a first `robomorph run` ends in minutes.
+CPU_RUN: dict[str, Any] = {"controller": "mppi", "preset": "smoke"}
+CPU_EVOLUTION: dict[str, Any] = {"generations": 6, "population": 8}
+
+
+def default_machine_options(*, gpu: bool, preset: str | None = None) -> dict[str, Any]:
+    """What a run on this machine takes where not told: `controller`, `preset`,
+    `generations`, `population` and `slots`. On a GPU, the configs' defaults (the paper's)
+    and `GPU_SLOTS` evaluators; on a CPU, `CPU_RUN`, one evaluator, and `CPU_EVOLUTION` at
+    the CPU preset. `preset`: the one chosen, if any (the evolution's size follows it)."""
+    run, evolution = RunConfig.model_fields, EvolutionConfig.model_fields
+    chosen = {name: run[name].default for name in CPU_RUN} if gpu else dict(CPU_RUN)
+    chosen["preset"] = preset or chosen["preset"]
+    small = not gpu and chosen["preset"] == CPU_RUN["preset"]
+    for name in CPU_EVOLUTION:
+        chosen[name] = CPU_EVOLUTION[name] if small else evolution[name].default
+    chosen["slots"] = GPU_SLOTS if gpu else 1
+    return chosen

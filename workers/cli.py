@@ -11,6 +11,8 @@ from typing import Annotated
 import typer
 
 from shared.cli import DETERMINISTIC_HELP
+from shared.cli.options import field_option, model_field
+from shared.runconfig import Slots
 
 log = logging.getLogger(__name__)
 
@@ -77,8 +79,8 @@ def register(app: typer.Typer) -> None:
 
     @worker.command("generate")
     def generate(
-        concurrency: Annotated[
-            int, typer.Option(min=1, max=64, help="Parallel generate tasks (LLM calls).")
+        concurrency: Annotated[  # registered as the worker's slots
+            int, field_option(model_field(Slots), help="Parallel generate tasks (LLM calls).")
         ] = 4,
         name: Annotated[
             str | None, typer.Option(help="Worker name (default generate@HOST).")
@@ -104,11 +106,11 @@ def register(app: typer.Typer) -> None:
         ] = 0,
         slots: Annotated[
             int | None,
-            typer.Option(
-                min=1,
-                max=64,
-                help="Designs trained at once on this GPU (default: 4 where the evaluators' "
-                "JAX sees a GPU, 1 on the CPU).",
+            field_option(
+                model_field(Slots),
+                machine_default="slots",
+                help=f"{model_field(Slots).description} On this GPU, or on the CPU where "
+                "the evaluators' JAX sees none.",
             ),
         ] = None,
         name: Annotated[
@@ -129,11 +131,11 @@ def register(app: typer.Typer) -> None:
         os.environ["CUDA_VISIBLE_DEVICES"] = str(device)
         os.environ.setdefault("CUDA_DEVICE_ORDER", "PCI_BUS_ID")
         if slots is None:
-            from shared.coordination.evaluator_process import default_slots
+            from shared.runconfig import default_machine_options
             from shared.sim import gpu_in_a_child
 
             gpu = gpu_in_a_child()
-            slots = default_slots(gpu)
+            slots = default_machine_options(gpu=gpu)["slots"]
             typer.echo(
                 f"{slots} slot(s): the evaluators' JAX "
                 f"{'sees a GPU' if gpu else 'sees no GPU (training on the CPU)'}; --slots sets it",

@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from shared.cli import app
+from shared.compiler.terrains import terrain_names
 from shared.design import (
     body_plan,
     canonical_text,
@@ -30,9 +31,7 @@ app.add_typer(design_app, name="design")
 FileArg = Annotated[str, typer.Argument(help="Design file, or '-' for standard input.")]
 TerrainOpt = Annotated[
     str,
-    typer.Option(
-        "--terrain", "-t", help="Terrain name (flat, frozen, ridged, beams, gap, stepped, wall)."
-    ),
+    typer.Option("--terrain", "-t", help=f"Terrain name ({', '.join(terrain_names())})."),
 ]
 
 

@@ -11,7 +11,9 @@ from typing import Annotated
 import typer
 
 from shared.cli import DETERMINISTIC_HELP, FITNESS_HELP, SIM_HELP, app, fitness_per, sim_settings
+from shared.compiler.terrains import terrain_names
 from shared.errors import RoboMorphError
+from shared.simconfig import controller_names, preset_names
 
 
 @app.command("evaluate")
@@ -25,9 +27,11 @@ def evaluate(
             "--rules", help='RoboGrammar rule indices instead of a file, e.g. "0, 7, 1, ...".'
         ),
     ] = None,
-    terrain: Annotated[str, typer.Option("--terrain", "-t", help="Terrain name.")] = "flat",
-    controller: Annotated[str, typer.Option(help="sac, ppo or mppi.")] = "sac",
-    preset: Annotated[str, typer.Option(help="paper, fast or smoke.")] = "smoke",
+    terrain: Annotated[
+        str, typer.Option("--terrain", "-t", help=f"Terrain name ({', '.join(terrain_names())}).")
+    ] = "flat",
+    controller: Annotated[str, typer.Option(help=f"{', '.join(controller_names())}.")] = "sac",
+    preset: Annotated[str, typer.Option(help=f"{', '.join(preset_names())}.")] = "smoke",
     seed: Annotated[int, typer.Option(min=0, help="Training and evaluation seed.")] = 0,
     seeds: Annotated[
         int,

@@ -18,52 +18,62 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from shared.cli import DETERMINISTIC_HELP, FITNESS_HELP, SIM_HELP, app, fitness_per, sim_settings
+from shared.cli.options import field_option, model_field
 from shared.errors import RoboMorphError
+from shared.evolution.config import EvolutionConfig, GeneratorName
+from shared.runconfig import (
+    CPU_RUN,
+    Controller,
+    Preset,
+    RunConfig,
+    Seeds,
+    Slots,
+    Terrain,
+    default_machine_options,
+)
 
 if TYPE_CHECKING:
     from shared.llm.endpoints import LLMEndpoint
 
-ELITE_DRAWS_HELP = (
-    "Evaluations each of the K best designs is scored by (paper: 1). Above 1, every "
-    "generation spends its first slots evaluating again the best designs with fewer, and "
-    "ranks them by their mean, so one lucky evaluation does not keep a design on top."
-)
+RUN = RunConfig.model_fields
+EVOLUTION = EvolutionConfig.model_fields
 
 
 @app.command("run")
 def run(
     ctx: typer.Context,
-    terrain: Annotated[
-        str, typer.Option(help="flat, frozen, ridged, beams, gap, stepped, wall.")
-    ] = "flat",
+    terrain: Annotated[Terrain, field_option(RUN["terrain"])] = RUN["terrain"].default,
     generator: Annotated[
-        str | None,
-        typer.Option(help="llm, mutation or random (default: llm with a key, else mutation)."),
+        GeneratorName | None,
+        field_option(
+            EVOLUTION["generator"],
+            help=f"{EVOLUTION['generator'].description} Default: llm with OPENAI_API_KEY, "
+            "else mutation.",
+            show_default=False,
+        ),
     ] = None,
     generations: Annotated[
-        int | None, typer.Option(min=1, max=1000, help="Generations (paper: 50).")
+        int | None, field_option(EVOLUTION["generations"], machine_default="generations")
     ] = None,
     population: Annotated[
-        int | None, typer.Option(min=1, max=1024, help="Designs per generation (paper: 32).")
+        int | None, field_option(EVOLUTION["population"], machine_default="population")
     ] = None,
-    k: Annotated[
-        int, typer.Option(min=1, max=64, help="Few-shots and elite queue size (paper: 3).")
-    ] = 3,
+    k: Annotated[int, field_option(EVOLUTION["k"])] = EVOLUTION["k"].default,
     controller: Annotated[
-        str | None, typer.Option(help="sac, ppo or mppi (default: sac on a GPU, mppi on a CPU).")
+        Controller | None, field_option(RUN["controller"], machine_default="controller")
     ] = None,
-    preset: Annotated[
-        str | None,
-        typer.Option(help="paper, fast or smoke (default: paper on a GPU, smoke on a CPU)."),
-    ] = None,
-    seed: Annotated[int, typer.Option(min=0, help="Seed of the first run.")] = 0,
-    seeds: Annotated[
-        int, typer.Option(min=1, max=64, help="Repeat over this many seeds (seed, seed+1, ...).")
-    ] = 1,
+    preset: Annotated[Preset | None, field_option(RUN["preset"], machine_default="preset")] = None,
+    seed: Annotated[
+        int,
+        field_option(
+            EVOLUTION["seed"], help=f"{EVOLUTION['seed'].description} With --seeds: the first's."
+        ),
+    ] = EVOLUTION["seed"].default,
+    seeds: Annotated[int, field_option(model_field(Seeds))] = model_field(Seeds).default,
     db: Annotated[Path, typer.Option(help="SQLite file that keeps every result.")] = Path(
         "robomorph.db"
     ),
-    model: Annotated[str, typer.Option(help="LLM model name.")] = "gpt-4o",
+    model: Annotated[str, field_option(EVOLUTION["llm_model"])] = EVOLUTION["llm_model"].default,
     llm_base_url: Annotated[
         str | None,
         typer.Option(
@@ -73,23 +83,21 @@ def run(
         ),
     ] = None,
     experiment: Annotated[
-        str | None, typer.Option(help="Experiment label grouping the seeds.")
+        str | None,
+        field_option(
+            RUN["experiment"],
+            help=f"{RUN['experiment'].description} Default with --seeds above 1: run-TIME.",
+        ),
     ] = None,
     fitness: Annotated[str, typer.Option(help=FITNESS_HELP)] = "rollout",
     sim: Annotated[
         list[str] | None, typer.Option("--sim", metavar="KEY=VALUE", help=SIM_HELP)
     ] = None,
-    slots: Annotated[
-        int | None,
-        typer.Option(
-            min=1,
-            max=64,
-            help="Designs evaluated at once, each in its own process (default: 4 on a GPU, "
-            "1 on a CPU).",
-        ),
-    ] = None,
+    slots: Annotated[int | None, field_option(model_field(Slots), machine_default="slots")] = None,
     deterministic: Annotated[bool, typer.Option(help=DETERMINISTIC_HELP)] = False,
-    elite_draws: Annotated[int, typer.Option(min=1, max=64, help=ELITE_DRAWS_HELP)] = 1,
+    elite_draws: Annotated[int, field_option(EVOLUTION["elite_draws"])] = EVOLUTION[
+        "elite_draws"
+    ].default,
     resume: Annotated[
         str | None,
         typer.Option(
@@ -102,8 +110,6 @@ def run(
     """Run an evolution (the paper's Algorithm 1) on this machine."""
     from shared.coordination.embedded import EmbeddedRunner
     from shared.db.engine import sqlite_url
-    from shared.evolution.config import EvolutionConfig
-    from shared.runconfig import RunConfig
 
     endpoints = llm_endpoints(llm_base_url)
     if resume is not None:
@@ -133,18 +139,19 @@ def run(
     if fitness != "rollout":
         overrides["fitness_per"] = fitness
     gpu, slots = _local_setup(slots, deterministic)
-    if controller is None:
-        controller = "sac" if gpu else "mppi"
-    if preset is None:
-        preset = "paper" if gpu else "smoke"
-    if not gpu and (controller, preset) == ("mppi", "smoke"):
-        notes.append("no GPU: CPU-sized budget (MPPI on native MuJoCo, smoke preset)")
+    machine = default_machine_options(gpu=gpu, preset=preset)
+    controller = controller or machine["controller"]
+    preset = machine["preset"]
+    if not gpu and {"controller": controller, "preset": preset} == CPU_RUN:
+        notes.append(
+            f"no GPU: CPU-sized budget ({CPU_RUN['controller']} on native MuJoCo, "
+            f"{CPU_RUN['preset']} preset)"
+        )
     from shared.sim.config import checked_preset
 
     checked_preset(preset, controller=controller, **overrides)  # a typed error, before the run
-    cpu_sized = not gpu and preset == "smoke"
-    generations = generations or (6 if cpu_sized else 50)
-    population = population or (8 if cpu_sized else 32)
+    generations = generations or machine["generations"]
+    population = population or machine["population"]
     experiment = experiment or (f"run-{int(time.time())}" if seeds > 1 else None)
     configs = [
         RunConfig(
@@ -189,10 +196,9 @@ def run(
     _summary(sqlite_url(db), ids, db=db)
 
 
-# what a run's stored configuration fixes: --resume takes them from the database
-RUN_SETTINGS = ("terrain", "generator", "generations", "population", "k", "controller",
-                "preset", "seed", "seeds", "model", "experiment", "fitness", "sim",
-                "elite_draws")  # fmt: skip
+# What --resume takes besides the run: this machine's side of it. Every other option of
+# `run` is a setting the run's stored configuration fixes, refused with --resume.
+RESUME_OPTIONS = ("resume", "db", "slots", "deterministic", "llm_base_url")
 
 
 COMMAND_LINE_ENDPOINT = "command-line"
@@ -219,7 +225,6 @@ def llm_endpoints(llm_base_url: str | None) -> dict[str, LLMEndpoint]:
 def _local_setup(slots: int | None, deterministic: bool) -> tuple[bool, int]:
     """This machine's side of a run: whether it has a GPU, and how many designs to
     evaluate at once."""
-    from shared.coordination.evaluator_process import default_slots
     from shared.sim import deterministic_gpu_ops, gpu_in_a_child
 
     if deterministic:  # in this process's environment: the evaluator processes inherit it
@@ -227,7 +232,7 @@ def _local_setup(slots: int | None, deterministic: bool) -> tuple[bool, int]:
     # asked in a child: with slots, this process must not start JAX (it would hold most
     # of the GPU's memory); with one slot it starts it at the first evaluation
     gpu = gpu_in_a_child()
-    slots = slots or default_slots(gpu)
+    slots = slots or default_machine_options(gpu=gpu)["slots"]
     if slots > 1:  # the evaluator processes share the card
         os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
     return gpu, slots
@@ -236,9 +241,10 @@ def _local_setup(slots: int | None, deterministic: bool) -> tuple[bool, int]:
 def _refuse_settings_with_resume(ctx: typer.Context) -> None:
     # by name: typer's context may come from its own copy of click
     given = [
-        "--" + name.replace("_", "-")
-        for name in RUN_SETTINGS
-        if getattr(ctx.get_parameter_source(name), "name", None) == "COMMANDLINE"
+        "--" + param.name.replace("_", "-")
+        for param in ctx.command.params
+        if param.name not in RESUME_OPTIONS
+        and getattr(ctx.get_parameter_source(param.name), "name", None) == "COMMANDLINE"
     ]
     if given:
         raise RoboMorphError(
@@ -269,8 +275,8 @@ def _resume(
         with make_session_factory(engine)() as s:
             [run_id] = resolve_runs(s, [given])
             run = s.get(Run, run_id)
-            evolution = run.config.get("evolution") or {}
-            population = int(evolution.get("population", 1))
+            evolution = RunConfig.model_validate(run.config).evolution
+            population = evolution.population
             left = run.generations_total - max(run.current_generation, 1) + 1
             status = run.status
             where = f"{status}, generation {run.current_generation} of {run.generations_total}"
@@ -292,18 +298,18 @@ def _resume(
     _summary(url, [run_id], db=db)
 
 
-def _check_endpoint(run_id: str, evolution: dict, endpoints: dict[str, LLMEndpoint]) -> None:
+def _check_endpoint(
+    run_id: str, evolution: EvolutionConfig, endpoints: dict[str, LLMEndpoint]
+) -> None:
     """Before resuming: the run's LLM endpoint must be one this command may call."""
     from shared.llm.endpoints import EndpointNotAllowed, resolve_endpoint
 
-    if evolution.get("generator", "llm") != "llm":
+    if evolution.generator != "llm":
         return
     try:
-        resolve_endpoint(
-            endpoints, name=evolution.get("llm_endpoint"), base_url=evolution.get("llm_base_url")
-        )
+        resolve_endpoint(endpoints, name=evolution.llm_endpoint, base_url=evolution.llm_base_url)
     except EndpointNotAllowed as exc:
-        url = evolution.get("llm_base_url")
+        url = evolution.llm_base_url
         hint = f"; give --llm-base-url {url} to call it again" if url else ""
         raise RoboMorphError(f"run {run_id}: {exc.message}{hint}", code=exc.code) from None
 
@@ -348,7 +354,7 @@ def _summary(url: str, ids: list[str], *, db: Path) -> None:
                         f"  its fitness is the mean of {len(draws)} evaluations: "
                         + ", ".join(f"{d:.4f}" for d in draws)
                     )
-                wanted = (run.config.get("evolution") or {}).get("elite_draws", 1)
+                wanted = RunConfig.model_validate(run.config).evolution.elite_draws
                 if len(draws) < wanted:  # it entered Q too late to be drawn again
                     typer.echo(
                         f"  note: it has {len(draws)} of the {wanted} evaluations --elite-draws "

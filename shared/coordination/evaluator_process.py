@@ -22,17 +22,6 @@ from collections.abc import Callable
 
 PROTOCOL = 1
 
-# Slots (evaluator processes) for one GPU when not told: on one H100 with 16 CPU cores, at
-# the paper's budget, 169 GPU-s per design with 1 slot, 60 with 2, 41 with 4 and 41 with 8
-# over the 32-design panel (docs/benchmarks.md, "The slot sweep, pass by pass"); about
-# 2.3 GB of GPU memory a slot. On the CPU every evaluator uses all the cores: one.
-GPU_SLOTS = 4
-
-
-def default_slots(gpu: bool) -> int:
-    """Evaluator processes for a worker or an embedded run that was not told how many."""
-    return GPU_SLOTS if gpu else 1
-
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
     try:

@@ -33,10 +33,10 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from shared.compiler.terrains import terrain_names
 from shared.errors import RoboMorphError
 from shared.evolution.config import EVOLUTION_STRATEGIES
 from shared.evolution.metrics import mean_confidence_interval, summarize_seeds
-from shared.runconfig import TERRAINS
 
 CONTROLLER_FAMILY = {"sac": "RL", "ppo": "RL", "mppi": "MPC"}
 CONTROLLER_ORDER = ("sac", "ppo", "mppi")
@@ -219,9 +219,9 @@ def _num(x: Any) -> float | None:
 
 
 def terrain_order(runs: Iterable[RunRecord]) -> list[str]:
-    """The terrains of `runs`: the paper's order first (TERRAINS), then any other."""
+    """The terrains of `runs`: the registry's order first (terrain_names), then any other."""
     present = list(dict.fromkeys(r.terrain for r in runs))
-    known = [t for t in TERRAINS if t in present]
+    known = [t for t in terrain_names() if t in present]
     return known + [t for t in present if t not in known]
 
 
