@@ -136,16 +136,16 @@ def static_file(name: str) -> FileResponse:
 
 @router.get("/dashboard/api/options", dependencies=[ReadAuth])
 def options(request: Request) -> dict:
-    """Choices and defaults for the dashboard's run form (from the RunConfig models and
-    the allowed LLM endpoints)."""
+    """Choices, defaults and bounds for the dashboard's run form, from the RunConfig models
+    (the schemas `POST /v1/runs` validates with) and the allowed LLM endpoints."""
     from shared.evolution.config import EvolutionConfig, FewShotMode, GeneratorName
-    from shared.runconfig import CONTROLLERS, PRESETS, TERRAINS, Evaluator, RunConfig
+    from shared.runconfig import Controller, Evaluator, Preset, RunConfig, Terrain
     from shared.simconfig import Actuation, SimConfig
 
     return {
-        "terrains": list(TERRAINS),
-        "controllers": list(CONTROLLERS),
-        "presets": list(PRESETS),
+        "terrains": list(get_args(Terrain)),
+        "controllers": list(get_args(Controller)),
+        "presets": list(get_args(Preset)),
         "evaluators": list(get_args(Evaluator)),
         "generators": list(get_args(GeneratorName)),
         "few_shot_modes": list(get_args(FewShotMode)),
@@ -154,6 +154,33 @@ def options(request: Request) -> dict:
         "defaults": RunConfig().model_dump(mode="json"),
         "sim_defaults": {"actuation": SimConfig.model_fields["actuation"].default},
         "evolution_defaults": EvolutionConfig().model_dump(mode="json"),
+        "fields": form_fields(),
+    }
+
+
+def form_fields() -> dict[str, dict]:
+    """The JSON schema of every run option, as the form's inputs read it: `run` (RunConfig),
+    `evolution` (EvolutionConfig) and `seeds` (how many runs the form starts), each with
+    its `minimum`/`maximum` (or `exclusiveMinimum`...), `default`, `description`, `enum`."""
+    from pydantic import TypeAdapter
+
+    from shared.evolution.config import EvolutionConfig
+    from shared.runconfig import RunConfig, Seeds
+
+    def flat(prop: dict) -> dict:  # an optional field: its non-null branch, and what it says
+        branches = [b for b in prop.get("anyOf", [prop]) if b.get("type") != "null"]
+        spec = dict(branches[0]) if len(branches) == 1 else {}
+        spec.update({k: prop[k] for k in ("default", "description") if k in prop})
+        return spec
+
+    def fields(model: type) -> dict:
+        props = model.model_json_schema()["properties"]
+        return {name: flat(p) for name, p in props.items() if "$ref" not in p}
+
+    return {
+        "run": fields(RunConfig),
+        "evolution": fields(EvolutionConfig),
+        "seeds": flat(TypeAdapter(Seeds).json_schema()),
     }
 
 

@@ -557,7 +557,10 @@
     const tokenInput = el("input", { name: "token", type: "password", autocomplete: "off", placeholder: "ROBOMORPH_API_TOKEN", required: true });
     if (token) tokenInput.value = token;
     const remember = el("input", { type: "checkbox", name: "remember", checked: !!stored });
-    const num = (name, value, min, max, step) => el("input", { name, type: "number", value: value ?? "", min, max, step: step || 1 });
+    // bounds, default and help of a number input: the RunConfig field's JSON schema (opts.fields)
+    const num = (spec, name) =>
+      el("input", { name, type: "number", value: spec.default ?? "", min: spec.minimum ?? spec.exclusiveMinimum, max: spec.maximum ?? spec.exclusiveMaximum, step: spec.type === "integer" ? 1 : "any", title: spec.description });
+    const evo = (name) => num(opts.fields.evolution[name], name);
     const text = (name, value, placeholder) => el("input", { name, type: "text", value: value ?? "", placeholder });
     const out = el("div", { class: "form-result", id: "form-result", "aria-live": "polite" });
     const form = el(
@@ -576,14 +579,14 @@
         field("Preset", select("preset", opts.presets, d.preset), "paper, fast (~1/10), smoke (seconds, CPU)"),
         field("Joints", select("actuation", opts.actuations, opts.sim_defaults.actuation), "position: servos to target angles (RoboGrammar's); torque: motors (the paper's text)"),
         field("Evaluator", select("evaluator", opts.evaluators, d.evaluator), "synthetic is for tests only"),
-        field("Generations", num("generations", e.generations, 1, 1000)),
-        field("Population", num("population", e.population, 1, 1024)),
-        field("Few-shots k", num("k", e.k, 1, 64)),
-        field("Seed", num("seed", e.seed, 0)),
-        field("Seeds", num("seeds", 1, 1, 20), "N runs with seeds seed … seed+N-1 (needs an experiment)"),
+        field("Generations", evo("generations")),
+        field("Population", evo("population")),
+        field("Few-shots k", evo("k")),
+        field("Seed", evo("seed")),
+        field("Seeds", num(opts.fields.seeds, "seeds"), "N runs with seeds seed … seed+N-1 (needs an experiment)"),
         field("LLM model", text("llm_model", e.llm_model)),
         field("LLM endpoint", select("llm_endpoint", opts.llm_endpoints || [], (opts.llm_endpoints || [])[0]), "the endpoints this coordinator allows"),
-        field("LLM budget (USD)", num("budget_usd", "", 0, 1000000, "any"), "optional; stops the run when spent"),
+        field("LLM budget (USD)", evo("budget_usd"), "optional; stops the run when spent"),
       ),
       el("button", { type: "submit", text: "Start run" }),
       out,
@@ -625,7 +628,7 @@
       onCreated();
     });
     const host = location.origin;
-    const example = JSON.stringify({ terrain: "flat", controller: "sac", preset: "paper", evolution: { generator: "llm", generations: 50, population: 32 } });
+    const example = JSON.stringify({ terrain: d.terrain, controller: d.controller, preset: d.preset, evolution: { generator: e.generator, generations: e.generations, population: e.population } });
     return el(
       "div",
       null,
