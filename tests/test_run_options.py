@@ -279,3 +279,10 @@ def test_a_changed_bound_or_default_reaches_the_cli_the_api_and_the_form(sqlite_
     assert seen["api"] == [422, 201, 422]
     assert seen["register"] == [200, 422]
     assert seen["form"] == [2, 16, 5]
+
+
+def test_slots_default_to_one_on_the_cpu_and_several_on_a_gpu():
+    from shared.runconfig import GPU_SLOTS
+
+    assert default_machine_options(gpu=False)["slots"] == 1
+    assert default_machine_options(gpu=True)["slots"] == GPU_SLOTS > 1

@@ -4,7 +4,7 @@ forwards progress, and starts again after it is cancelled or dies."""
 import pytest
 
 from shared.coordination.evaluation import evaluate_payload
-from shared.coordination.evaluator_process import GPU_SLOTS, EvaluatorProcess, default_slots
+from shared.coordination.evaluator_process import EvaluatorProcess
 from tests.coordination.bench import config, evaluation_payload
 
 
@@ -51,7 +51,3 @@ def test_an_evaluator_that_dies_mid_evaluation_is_a_failed_result(evaluator):
     result = evaluator.run(evaluation_payload(slow), on_progress=kill)
     assert result["status"] == "failed" and result["failure"]["code"] == "evaluator_died"
     assert evaluator.run(evaluation_payload())["status"] == "ok"  # a fresh process for the next one
-
-
-def test_default_slots_are_one_on_the_cpu_and_several_on_a_gpu():
-    assert default_slots(False) == 1 and default_slots(True) == GPU_SLOTS > 1
