@@ -40,7 +40,11 @@ SOURCES = (
     ("2026-12-23-actuation-torque-mppi-paper-cpu.json", "MPPI", "torque", "—"),
     ("2026-12-23-actuation-position-mppi-paper-cpu.json", "MPPI", "position", "kp 5, kv 0.2, ±1 rad"),
     ("2026-12-23-actuation-position-avoid-falls-mppi-paper-cpu.json", "MPPI", "position",
-     "**as above + plans that fall get no weight (default)**"),
+     "as above + plans that fall get no weight (64 samples a replan)"),
+    ("2026-12-23-mppi-samples128-paper-cpu.json", "MPPI", "position",
+     "**as above + 128 samples a replan (default)**"),
+    ("2026-12-23-mppi-samples256-paper-cpu.json", "MPPI", "position",
+     "as above + 256 samples a replan"),
     ("2026-12-23-actuation-position-sac-paper-h200.json", "SAC", "position",
      "lr 3e-4, γ 0.99, reward ×10"),
     ("2026-12-23-actuation-position-alive-sac-paper-h200.json", "SAC", "position",
@@ -69,7 +73,7 @@ HEADLINE = (
     ("SAC, `paper`, default (best policy scored)",
      "2026-12-23-keep-policy-best-flat-sac-paper-h200.json"),
     ("SAC, last policy scored", "2026-12-23-actuation-default-seeds23-sac-paper-h100.json"),
-    ("MPPI, `paper`, default", "2026-12-23-actuation-position-avoid-falls-mppi-paper-cpu.json"),
+    ("MPPI, `paper`, default", "2026-12-23-mppi-samples128-paper-cpu.json"),
 )  # fmt: skip
 
 

@@ -86,10 +86,28 @@ def test_runs_created_before_keep_policy_score_the_last_policy(db_url):
     from shared.runconfig import RunConfig
     from shared.sim.config import preset
 
-    configs = _runs_after_upgrade(db_url, "0004", "head", {
+    configs = _runs_after_upgrade(db_url, "0004", "0005", {
         "old": RunConfig(sim_overrides={"actuation": "position"}).model_dump(mode="json"),
         "named": RunConfig(sim_overrides={"keep_policy": "best"}).model_dump(mode="json"),
     })  # fmt: skip
     assert configs["old"].sim_overrides == {"actuation": "position", "keep_policy": "last"}
     assert configs["named"].sim_overrides == {"keep_policy": "best"}
     assert preset(configs["old"].preset, **configs["old"].sim_overrides).keep_policy == "last"
+
+
+def test_runs_created_before_128_mppi_samples_plan_with_64(db_url):
+    """Revision 0006: a run stored before MPPI's replans drew 128 samples goes on with 64;
+    one that named its samples, or whose preset sets them (smoke), keeps its own."""
+    from shared.runconfig import RunConfig
+    from shared.sim.config import preset
+
+    configs = _runs_after_upgrade(db_url, "0005", "head", {
+        "old": RunConfig(controller="mppi", sim_overrides={"keep_policy": "last"}).model_dump(mode="json"),
+        "named": RunConfig(controller="mppi", sim_overrides={"mppi.samples": 256}).model_dump(mode="json"),
+        "smoke": RunConfig(controller="mppi", preset="smoke").model_dump(mode="json"),
+    })  # fmt: skip
+    assert configs["old"].sim_overrides == {"keep_policy": "last", "mppi.samples": 64}
+    assert configs["named"].sim_overrides == {"mppi.samples": 256}
+    assert configs["smoke"].sim_overrides == {}
+    assert preset(configs["old"].preset, **configs["old"].sim_overrides).mppi.samples == 64
+    assert preset("smoke").mppi.samples == 32 and preset("paper").mppi.samples == 128
