@@ -44,7 +44,7 @@ SOURCES = (
     ("2026-12-23-mppi-samples128-paper-cpu.json", "MPPI", "position",
      "**as above + 128 samples a replan (default)**"),
     ("2026-12-23-mppi-samples256-paper-cpu.json", "MPPI", "position",
-     "as above + 256 samples a replan"),
+     "as the default, 256 samples a replan"),
     ("2026-12-23-actuation-position-sac-paper-h200.json", "SAC", "position",
      "lr 3e-4, γ 0.99, reward ×10"),
     ("2026-12-23-actuation-position-alive-sac-paper-h200.json", "SAC", "position",

@@ -89,8 +89,8 @@ class MPPIConfig(_Frozen):
     # samples for every replan. RoboGrammar uses 64; under servos with avoid_falls,
     # RoboGrammar's designs (3 seeds each, per episode) went flat 1.040 -> 1.074, gap
     # 0.370 -> 0.426, frozen 0.138 -> 0.196, ridged 0.459 -> 0.445 with 128, every episode
-    # whole, for twice the planning time; 256 gave frozen 0.243 and ridged 0.451 at four
-    # times (docs/results.md, "Joint actuation"). The smoke preset keeps 32.
+    # whole, for twice the planning time; 256 gave flat 1.231, gap 0.411, ridged 0.451,
+    # frozen 0.243 at four times (docs/results.md, "Joint actuation"). Smoke keeps 32.
     samples: int = Field(128, gt=0)
     history_noise: float = Field(0.05, ge=0)  # even samples: periodic history + noise
     warm_start_noise: float = Field(0.25, ge=0)  # odd samples: current plan + noise
