@@ -6,8 +6,6 @@ delivery until it gets an answer: a duplicate has no second effect.
 
 from __future__ import annotations
 
-from datetime import UTC, datetime
-
 from fastapi import APIRouter, Request
 
 from services.deps import (
@@ -29,7 +27,6 @@ from services.schemas import (
     WorkerRegister,
 )
 from shared.coordination import attempts, dispatch, outbox, proposals, videos, worker_registry
-from shared.db.models import Evaluation
 from shared.queues import GENERATE_QUEUE, gpu_queue
 
 router = APIRouter(prefix="/v1/internal", tags=["internal"], dependencies=[WorkerAuth])
@@ -120,24 +117,12 @@ def heartbeat(eval_id: RowId, body: HeartbeatIn, s: SessionDep, request: Request
 
 @router.post("/evaluations/{eval_id}/complete")
 def complete(eval_id: RowId, body: CompleteIn, s: SessionDep, request: Request) -> dict:
-    at = now()
+    recorded: list[str] = []  # the outcome, when this delivery is the one recorded
     tasks = attempts.complete_evaluation(
-        s, eval_id, body.attempt, body.result, now=at, timers=_timers(request)
-    )
-    ev = s.get(Evaluation, eval_id)
-    recorded = ev is not None and _finished_at(ev, at)
-    outcome = ev.status if recorded else None
+        s, eval_id, body.attempt, body.result, now=now(), timers=_timers(request),
+        on_recorded=recorded.append,
+    )  # fmt: skip
     commit_and_send(request, s, tasks)
-    if recorded:
+    for outcome in recorded:
         request.app.state.metrics.evaluation_done(outcome, body.result)
     return {"ok": True}
-
-
-def _finished_at(ev: Evaluation, at: datetime) -> bool:
-    """Whether the result was recorded by the call that passed `at` as its time, rather
-    than being a stale or duplicate delivery: the scheduler sets `finished_at` to that
-    time exactly when it records one. SQLite gives it back without its time zone (UTC)."""
-    finished = ev.finished_at
-    if finished is not None and finished.tzinfo is None:
-        finished = finished.replace(tzinfo=UTC)
-    return finished == at

@@ -4,6 +4,7 @@ heartbeating and completing all name the attempt, and a stale one changes nothin
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from datetime import datetime, timedelta
 from typing import Any
 
@@ -79,9 +80,17 @@ def heartbeat_evaluation(
 
 
 def complete_evaluation(
-    s: Session, evaluation: int, attempt: int, result: dict, *, now: datetime, timers: Timers
+    s: Session,
+    evaluation: int,
+    attempt: int,
+    result: dict,
+    *,
+    now: datetime,
+    timers: Timers,
+    on_recorded: Callable[[EvalStatus], None] | None = None,
 ) -> list[Task]:
-    """Record an attempt's result once; a stale or duplicate delivery changes nothing."""
+    """Record an attempt's result once; a stale or duplicate delivery changes nothing.
+    `on_recorded` is called with the evaluation's new status when this call recorded it."""
     ev = s.get(Evaluation, evaluation)
     if ev is None:
         return []
@@ -118,6 +127,8 @@ def complete_evaluation(
         row.status = DesignStatus.FAILED
     row.updated_at = now
     _settle_repeats(s, row, ev, now=now)
+    if on_recorded is not None:
+        on_recorded(ev.status)
     if run.status == RunStatus.CANCELLING:
         return finish_cancelling(s, run, now=now)
     return maybe_advance(s, run, ev.generation, now=now) + dispatch_evaluations(

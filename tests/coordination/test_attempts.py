@@ -36,25 +36,30 @@ def test_duplicate_and_stale_deliveries_have_one_effect(sessions, clock):
         is None
     )
     result = evaluate_payload(payload)
+    recorded = []  # what on_recorded heard: the one delivery that was recorded
     tx(
         sessions,
         lambda s: attempts.complete_evaluation(
-            s, task.evaluation, task.attempt, result, now=clock(), timers=TIMERS
+            s, task.evaluation, task.attempt, result, now=clock(), timers=TIMERS,
+            on_recorded=recorded.append,
         ),
-    )
+    )  # fmt: skip
     bogus = dict(result, fitness=-99.0)
     tx(
         sessions,
         lambda s: attempts.complete_evaluation(
-            s, task.evaluation, task.attempt, bogus, now=clock(), timers=TIMERS
+            s, task.evaluation, task.attempt, bogus, now=clock(), timers=TIMERS,
+            on_recorded=recorded.append,
         ),
-    )
+    )  # fmt: skip
     tx(
         sessions,
         lambda s: attempts.complete_evaluation(
-            s, task.evaluation, task.attempt + 1, bogus, now=clock(), timers=TIMERS
+            s, task.evaluation, task.attempt + 1, bogus, now=clock(), timers=TIMERS,
+            on_recorded=recorded.append,
         ),
-    )
+    )  # fmt: skip
+    assert recorded == ["done"]
     with sessions() as s:
         ev = s.get(Evaluation, task.evaluation)
         assert ev.status == "done" and ev.fitness == result["fitness"]
