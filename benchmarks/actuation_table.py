@@ -13,8 +13,12 @@ markers at the top of the file.
 
 Each source is one or more results files under `benchmarks/results/` (`SOURCES` says
 what each measured; a row of several files pools their seeds): a `benchmarks/gpu_design.py` batch file (SAC on a GPU) or a file of the same
-shape written from `robomorph evaluate` results (MPPI on a CPU). tests/benchmarks checks
-that the table in docs/results.md is this script's output.
+shape written from `robomorph evaluate` results (MPPI on a CPU). `FILE#N` takes only the
+jobs of the file's `--variant` number N (from 0), for a file that measured several.
+
+`--write` also writes the sampled-designs table (`SAMPLED`: freshly sampled designs, each
+trained once under each of the files' variants) between its markers. tests/benchmarks
+checks that the tables in docs/results.md are this script's output.
 """
 
 from __future__ import annotations
@@ -33,6 +37,9 @@ from shared.evolution.metrics import mean_confidence_interval  # noqa: E402
 RESULTS = ROOT / "benchmarks" / "results"
 BEGIN, END = "<!-- actuation-table:begin -->", "<!-- actuation-table:end -->"
 HEAD_BEGIN, HEAD_END = "<!-- actuation-headline:begin -->", "<!-- actuation-headline:end -->"
+SHARE_BEGIN, SHARE_END = "<!-- sampled-share:begin -->", "<!-- sampled-share:end -->"
+MOVES = 0.05  # m/s per episode: the sampled-designs table counts the designs at or above it
+WHOLE = 0.9  # ... and of those, the ones with at least this share of rollouts run to the end
 DESIGNS = ("flat", "gap", "ridged", "frozen")  # robogrammar-NAME, on terrain NAME
 
 # (file or files, controller, actuation, settings): what each measured, in table order.
@@ -65,7 +72,26 @@ SOURCES = (
      "as the default + 32 gradient updates per step (gap, ridged; seeds 12–15)"),
     ("2026-12-23-batch512-gap-ridged-seeds1213-sac-paper-h100.json", "SAC", "position",
      "as the default + batch 512 (gap, ridged; seeds 12–13)"),
+    ("2026-12-23-frozen-falls-seeds1213-sac-paper-h100.json#2", "SAC", "position",
+     "as the default + fall penalty 10 (frozen; seeds 12–13)"),
+    ("2026-12-23-frozen-falls-seeds1213-sac-paper-h100.json#1", "SAC", "position",
+     "as the default, training episodes never end early (frozen; seeds 12–13)"),
+    ("2026-12-23-frozen-falls-seeds1213-sac-paper-h100.json#3", "SAC", "position",
+     "never end early + fall penalty 1 (frozen; seeds 12–13)"),
+    ("2026-12-23-frozen-falls-seeds1213-sac-paper-h100.json#0", "SAC", "position",
+     "never end early + fall penalty 10 (frozen; seeds 12–13)"),
 )  # fmt: skip
+
+# The sampled-designs table: `benchmarks/gpu_design.py --designs-file
+# benchmarks/sampled-2027.json` files, each design trained once under each variant, and
+# what each variant is (in the files' `--variant` order).
+SAMPLED = (
+    "2026-12-23-sampled2027-designs0-3-sac-paper-h100.json",
+    "2026-12-23-sampled2027-designs4-7-sac-paper-h100.json",
+    "2026-12-23-sampled2027-designs8-11-sac-paper-h100.json",
+    "2026-12-23-sampled2027-designs12-13-sac-paper-h100.json",
+)
+SAMPLED_VARIANTS = ("default (servos)", "old default (torque motors)")
 
 
 # The headline table of docs/results.md: (column, a file of the SOURCES entry it shows).
@@ -86,17 +112,29 @@ class TableError(ValueError):
     """A results file is not what this table reads."""
 
 
+def file_of(name: str) -> str:
+    """The file a `SOURCES` name reads (`FILE#N` → `FILE`)."""
+    return name.partition("#")[0]
+
+
 def load(name: str) -> dict:
-    path = RESULTS / name
+    """The ok jobs of a results file (`FILE#N`: of its variant N only) and its device."""
+    file, _, variant = name.partition("#")
+    path = RESULTS / file
     try:
         data = json.loads(path.read_text())
         rows = [r for r in data["results"] if r.get("status") == "ok"]
-        fitness_per = {v.get("fitness_per") for v in data["variants"]}
+        variants = data["variants"]
+        fitness_per = {v.get("fitness_per") for v in variants}
     except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
         raise TableError(f"{path}: not a results file ({type(e).__name__}: {e})") from e
     if fitness_per != {"episode"}:
         raise TableError(f"{path}: fitness is not per episode ({sorted(map(str, fitness_per))})")
-    return {"rows": rows, "device": data.get("device", "")}
+    if variant:
+        if not variant.isdigit() or int(variant) >= len(variants):
+            raise TableError(f"{path}: no variant {variant!r} (it has {len(variants)})")
+        rows = [r for r in rows if r.get("variant") == int(variant)]
+    return {"rows": rows, "device": data.get("device", ""), "variants": variants}
 
 
 def load_all(source: str | tuple[str, ...]) -> list[dict]:
@@ -105,9 +143,14 @@ def load_all(source: str | tuple[str, ...]) -> list[dict]:
     loaded = []
     for name in files(source):
         data = load(name)
-        where = data["device"].removeprefix("gpu:").removeprefix("NVIDIA ").split(" ")[0] or "CPU"
-        loaded.append({"rows": data["rows"], "link": f"[{where}](../benchmarks/results/{name})"})
+        loaded.append({"rows": data["rows"], "link": _link(data["device"], file_of(name))})
     return loaded
+
+
+def _link(device: str, file: str) -> str:
+    """A link to a results file named by the card (or CPU) it ran on."""
+    where = device.removeprefix("gpu:").removeprefix("NVIDIA ").split(" ")[0] or "CPU"
+    return f"[{where}](../benchmarks/results/{file})"
 
 
 def cells(rows: list[dict], design: str) -> tuple[str, str, str, str]:
@@ -167,6 +210,38 @@ def headline() -> str:
     return "\n".join(lines) + "\n"
 
 
+def sampled() -> str:
+    """Freshly sampled designs (`SAMPLED`), one training each under each variant: every
+    design's fitness and rollouts run to the end, then how many reach `MOVES` m/s."""
+    parts = [load(name) for name in SAMPLED]
+    variants = parts[0]["variants"]
+    if len(variants) != len(SAMPLED_VARIANTS) or any(p["variants"] != variants for p in parts):
+        raise TableError(f"{', '.join(SAMPLED)}: not the same {len(SAMPLED_VARIANTS)} variants")
+    by = {(r["design"], r["variant"]): r for p in parts for r in p["rows"]}
+    designs = sorted({d for d, _ in by}, key=lambda d: int(d.rpartition("-")[2]))
+    lines = ["| design | " + " | ".join(f"{v}: m/s (rollouts to the end)" for v in SAMPLED_VARIANTS)
+             + " |", "|---" * (len(SAMPLED_VARIANTS) + 1) + "|"]  # fmt: skip
+    moving = [[0, 0] for _ in SAMPLED_VARIANTS]
+    for d in designs:
+        row = []
+        for v, count in enumerate(moving):
+            r = by.get((d, v))
+            if r is None:
+                row.append("—")
+                continue
+            fitness, lengths = float(r["fitness"]), r["lengths"]
+            whole = int(lengths["full_length"]) / int(lengths["rollouts"])
+            count[0] += fitness >= MOVES
+            count[1] += fitness >= MOVES and whole >= WHOLE
+            row.append(f"{fitness:.3f} ({lengths['full_length']}/{lengths['rollouts']})")
+        lines.append(f"| {d} | " + " | ".join(row) + " |")
+    n = len(designs)
+    lines.append(f"| **≥ {MOVES} m/s** | " + " | ".join(
+        f"**{a} of {n}** ({b} with ≥ {WHOLE:.0%} of rollouts whole)" for a, b in moving) + " |")
+    links = ", ".join(_link(p["device"], name) for p, name in zip(parts, SAMPLED, strict=True))
+    return "\n".join(lines) + f"\n\nData: {links}.\n"
+
+
 def write_block(path: Path, text: str, begin: str = BEGIN, end: str = END) -> None:
     """Put a table between its markers in `path` (`benchmarks.sweep.write_marked`)."""
     write_marked(path, text, begin, end, TableError)
@@ -181,6 +256,7 @@ def main() -> None:
         if args.write:
             write_block(args.write, text)
             write_block(args.write, headline(), HEAD_BEGIN, HEAD_END)
+            write_block(args.write, sampled(), SHARE_BEGIN, SHARE_END)
     except TableError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -14,8 +14,11 @@ from benchmarks.actuation_table import (
     END,
     HEAD_BEGIN,
     HEAD_END,
+    SHARE_BEGIN,
+    SHARE_END,
     TableError,
     headline,
+    sampled,
     table,
     write_block,
 )
@@ -29,8 +32,54 @@ def test_the_committed_table_is_built_from_its_data_files():
     assert committed == table(), "run: python benchmarks/actuation_table.py --write docs/results.md"
     for source, *_ in actuation_table.SOURCES:
         for name in actuation_table.files(source):
-            assert (actuation_table.RESULTS / name).is_file()
-            assert f"../benchmarks/results/{name}" in committed
+            file = actuation_table.file_of(name)
+            assert (actuation_table.RESULTS / file).is_file()
+            assert f"../benchmarks/results/{file}" in committed
+
+
+def test_the_committed_sampled_designs_table_is_built_from_its_files():
+    doc = (ROOT / "docs" / "results.md").read_text()
+    committed = doc.partition(SHARE_BEGIN)[2].partition(SHARE_END)[0].lstrip("\n")
+    assert committed == sampled(), (
+        "run: python benchmarks/actuation_table.py --write docs/results.md"
+    )
+    for name in actuation_table.SAMPLED:
+        assert f"../benchmarks/results/{name}" in committed
+
+
+def test_sampled_counts_designs_that_move_and_those_that_also_stay_whole(tmp_path, monkeypatch):
+    def job(design, variant, fitness, whole):
+        lengths = {"rollouts": 10, "full_length": whole}
+        return {"design": design, "variant": variant, "status": "ok", "fitness": fitness,
+                "lengths": lengths}  # fmt: skip
+
+    variants = [{"fitness_per": "episode"}, {"fitness_per": "episode", "actuation": "torque"}]
+    results = [job("s-0", 0, 0.30, 10), job("s-0", 1, 0.06, 0), job("s-1", 0, 0.049, 10),
+               job("s-1", 1, 0.0, 10)]  # fmt: skip
+    data = {"variants": variants, "results": results, "device": "gpu:NVIDIA H100 80GB HBM3"}
+    (tmp_path / "a.json").write_text(json.dumps(data))
+    monkeypatch.setattr(actuation_table, "RESULTS", tmp_path)
+    monkeypatch.setattr(actuation_table, "SAMPLED", ("a.json",))
+    text = sampled()
+    assert "| s-0 | 0.300 (10/10) | 0.060 (0/10) |" in text
+    assert "**1 of 2** (1 with ≥ 90% of rollouts whole) | **1 of 2** (0 with" in text
+    assert "[H100](../benchmarks/results/a.json)" in text
+    data["variants"] = variants[:1]
+    (tmp_path / "a.json").write_text(json.dumps(data))
+    with pytest.raises(TableError, match="not the same 2 variants"):
+        sampled()
+
+
+def test_a_variant_selector_takes_only_that_variants_jobs(tmp_path, monkeypatch):
+    variants = [{"fitness_per": "episode"}, {"fitness_per": "episode", "fall_penalty": 10}]
+    results = [{"design": "robogrammar-frozen", "variant": v, "seed": 0, "status": "ok"}
+               for v in (0, 1)]  # fmt: skip
+    (tmp_path / "f.json").write_text(json.dumps({"variants": variants, "results": results}))
+    monkeypatch.setattr(actuation_table, "RESULTS", tmp_path)
+    assert [r["variant"] for r in actuation_table.load("f.json#1")["rows"]] == [1]
+    assert len(actuation_table.load("f.json")["rows"]) == 2
+    with pytest.raises(TableError, match="f.json: no variant '2'"):
+        actuation_table.load("f.json#2")
 
 
 def test_the_committed_headline_is_built_from_the_same_files():
