@@ -23,7 +23,6 @@ checks that the tables in docs/results.md are this script's output.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -32,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.sweep import write_marked  # noqa: E402
+from benchmarks.tables import Block, TableError, cli  # noqa: E402
 from shared.evolution.metrics import mean_confidence_interval  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
@@ -106,10 +106,6 @@ HEADLINE = (
 def files(source: str | tuple[str, ...]) -> tuple[str, ...]:
     """The file names of one `SOURCES` entry."""
     return (source,) if isinstance(source, str) else tuple(source)
-
-
-class TableError(ValueError):
-    """A results file is not what this table reads."""
 
 
 def file_of(name: str) -> str:
@@ -236,8 +232,13 @@ def sampled() -> str:
             row.append(f"{fitness:.3f} ({lengths['full_length']}/{lengths['rollouts']})")
         lines.append(f"| {d} | " + " | ".join(row) + " |")
     n = len(designs)
-    lines.append(f"| **≥ {MOVES} m/s** | " + " | ".join(
-        f"**{a} of {n}** ({b} with ≥ {WHOLE:.0%} of rollouts whole)" for a, b in moving) + " |")
+    lines.append(
+        f"| **≥ {MOVES} m/s** | "
+        + " | ".join(
+            f"**{a} of {n}** ({b} with ≥ {WHOLE:.0%} of rollouts whole)" for a, b in moving
+        )
+        + " |"
+    )
     links = ", ".join(_link(p["device"], name) for p, name in zip(parts, SAMPLED, strict=True))
     return "\n".join(lines) + f"\n\nData: {links}.\n"
 
@@ -247,22 +248,11 @@ def write_block(path: Path, text: str, begin: str = BEGIN, end: str = END) -> No
     write_marked(path, text, begin, end, TableError)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--write", type=Path, default=None, metavar="FILE")
-    args = ap.parse_args()
-    try:
-        text = table()
-        if args.write:
-            write_block(args.write, text)
-            write_block(args.write, headline(), HEAD_BEGIN, HEAD_END)
-            write_block(args.write, sampled(), SHARE_BEGIN, SHARE_END)
-    except TableError as e:
-        print(f"error: {e}", file=sys.stderr)
-        raise SystemExit(2) from None
-    if not args.write:
-        print(text, end="")
+def blocks() -> list[Block]:
+    """The joint-actuation table, the headline of the defaults and the sampled designs."""
+    return [Block(table(), BEGIN, END), Block(headline(), HEAD_BEGIN, HEAD_END),
+            Block(sampled(), SHARE_BEGIN, SHARE_END)]  # fmt: skip
 
 
 if __name__ == "__main__":
-    main()
+    cli(__doc__, blocks)

@@ -13,7 +13,6 @@ tests/benchmarks checks that the table in docs/benchmarks.md is this script's ou
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -21,15 +20,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.sweep import write_marked  # noqa: E402
+from benchmarks.tables import Block, TableError, cli  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
 SOURCE = "2026-12-12-batch32-h100.json"
 BEGIN, END = "<!-- batch32-table:begin -->", "<!-- batch32-table:end -->"
-
-
-class TableError(ValueError):
-    """The batch file is not what this table reads."""
 
 
 def table(name: str = SOURCE) -> str:
@@ -66,20 +61,5 @@ def table(name: str = SOURCE) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--write", type=Path, default=None, metavar="FILE")
-    args = ap.parse_args()
-    try:
-        text = table()
-        if args.write:
-            write_marked(args.write, text, BEGIN, END, TableError)
-    except TableError as e:
-        print(f"error: {e}", file=sys.stderr)
-        raise SystemExit(2) from None
-    if not args.write:
-        print(text, end="")
-
-
 if __name__ == "__main__":
-    main()
+    cli(__doc__, lambda: [Block(table(), BEGIN, END)])

@@ -19,7 +19,6 @@ docs/results.md are this script's output.
 
 from __future__ import annotations
 
-import argparse
 import math
 import shutil
 import statistics
@@ -31,7 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.sweep import write_marked  # noqa: E402
+from benchmarks.tables import Block, TableError, cli  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
 COMMAND = "python benchmarks/run_tables.py --write docs/results.md"
@@ -42,10 +41,6 @@ RUNS = {
     "paper-episode": "2026-12-21-evolution-paper-flat-seed0-episode-h200.db",
     "frozen-draws3": "2026-12-23-mpc-evolution-frozen-episode4-draws3-cpu.db",
 }
-
-
-class TableError(ValueError):
-    """A run database is not what its table reads."""
 
 
 def markers(name: str) -> tuple[str, str]:
@@ -228,26 +223,10 @@ TABLES: dict[str, Callable[[], str]] = {
 }
 
 
-def write_all(path: Path) -> None:
-    """Put every table between its markers in `path` (`benchmarks.sweep.write_marked`)."""
-    for name, build in TABLES.items():
-        write_marked(path, build(), *markers(name), TableError)
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--write", type=Path, default=None, metavar="FILE")
-    args = ap.parse_args()
-    try:
-        if args.write:
-            write_all(args.write)
-        else:
-            for name, build in TABLES.items():
-                print(f"{name}:\n{build()}")
-    except TableError as e:
-        print(f"error: {e}", file=sys.stderr)
-        raise SystemExit(2) from None
+def blocks() -> list[Block]:
+    """Every table with its markers."""
+    return [Block(build(), *markers(name)) for name, build in TABLES.items()]
 
 
 if __name__ == "__main__":
-    main()
+    cli(__doc__, blocks)

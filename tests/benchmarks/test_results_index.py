@@ -47,3 +47,27 @@ def test_data_files_are_named_by_date_what_and_card():
 def test_no_data_file_is_left_under_docs():
     left = [p.name for p in (ROOT / "docs").iterdir() if p.suffix not in (".md", ".png", ".svg")]
     assert not left, f"measured data belongs in benchmarks/results/: {left}"
+
+
+FEEDS = re.compile(r"`(docs/[a-z-]+\.md)`((?:, \"[^\"]+\")*)")
+
+
+def test_every_section_the_index_says_a_file_feeds_is_in_that_doc():
+    """A row's "feeds" names a doc and the sections of it (quoted) that read the file: each
+    quoted name opens a heading of that doc (so a renamed section breaks the index here)."""
+    wrong = []
+    for line in (RESULTS / "README.md").read_text().splitlines():
+        if not line.startswith("| `"):
+            continue
+        feeds = line.rsplit(" | ", 1)[-1]
+        for doc, sections in FEEDS.findall(feeds):
+            path = ROOT / doc
+            if not path.is_file():
+                wrong.append(f"{doc}: no such doc")
+                continue
+            headings = [h.lstrip("#").strip() for h in path.read_text().splitlines()
+                        if h.startswith("#")]  # fmt: skip
+            for section in re.findall(r"\"([^\"]+)\"", sections):
+                if not any(h.startswith(section) for h in headings):
+                    wrong.append(f'{doc}, "{section}"')
+    assert not wrong, f"benchmarks/results/README.md names sections that are not there: {wrong}"
