@@ -165,6 +165,10 @@ class SimConfig(_Frozen):
     # ends the training rollout, as it ends an evaluation rollout; "none", training
     # rollouts run to episode_length whatever happens, so a flip leaves the robot on its
     # back for the rest of the episode instead of ending the returns the learner weighs.
+    # Against frozen's flips under SAC at `paper` neither this nor fall_penalty helped:
+    # "none", a penalty of 10, or both, 2 seeds each on one H100, all within 0.01 m/s of
+    # zero (the learner lies still; the default 0.016), so both stay off by default
+    # (docs/results.md, "Joint actuation", 2026-12-23).
     train_termination: TrainTermination = "health"
     # training only: taken off the reward (m/s, before sac.reward_scaling) of each
     # unhealthy step; 0 leaves eq. 1's reward.
