@@ -52,6 +52,10 @@ SOURCES = (
      "**as above + 128 samples a replan (default)**"),
     ("2026-12-23-mppi-samples256-paper-cpu.json", "MPPI", "position",
      "as the default, 256 samples a replan"),
+    ("2026-12-23-mppi-ridged-horizon-range-paper-cpu.json#0", "MPPI", "position",
+     "as the default, a 24-step horizon (ridged)"),
+    ("2026-12-23-mppi-ridged-horizon-range-paper-cpu.json#1", "MPPI", "position",
+     "as the default, servo range ±1.5 rad (ridged)"),
     ("2026-12-23-actuation-position-sac-paper-h200.json", "SAC", "position",
      "lr 3e-4, γ 0.99, reward ×10"),
     ("2026-12-23-actuation-position-alive-sac-paper-h200.json", "SAC", "position",
@@ -145,7 +149,8 @@ def load_all(source: str | tuple[str, ...]) -> list[dict]:
 
 def _link(device: str, file: str) -> str:
     """A link to a results file named by the card (or CPU) it ran on."""
-    where = device.removeprefix("gpu:").removeprefix("NVIDIA ").split(" ")[0] or "CPU"
+    where = device.removeprefix("gpu:").removeprefix("NVIDIA ").split(" ")[0]
+    where = "CPU" if where.lower() in ("", "cpu") else where
     return f"[{where}](../benchmarks/results/{file})"
 
 
