@@ -1,4 +1,5 @@
-"""Sending scheduler tasks: to Celery queues (the service) by task name.
+"""Sending scheduler tasks: to Celery queues (the service) by task name, each task's one
+argument a queue message of the worker protocol (`shared.protocol.messages`).
 
 Tasks are sent only after the transaction that produced them committed. A send that
 fails (broker down) is not lost: the sweeper's `resend_undelivered` sends it again.
@@ -37,20 +38,22 @@ class CeleryDispatcher:
             try:
                 if isinstance(task, GenerateTask):
                     self.app.send_task(
-                        TASK_GENERATE, args=[task.design_row, task.attempt],
+                        TASK_GENERATE,
+                        args=[task.message().wire()],
                         queue=Queue(GENERATE_QUEUE, routing_key=GENERATE_QUEUE),
                         task_id=f"gen-{task.design_row}-{task.attempt}",
                     )  # fmt: skip
                 elif isinstance(task, VideoTask):
                     self.app.send_task(
-                        TASK_VIDEO, args=[task.design_row],
+                        TASK_VIDEO, args=[task.message().wire()],
                         queue=Queue(GENERATE_QUEUE, routing_key=GENERATE_QUEUE),
                         task_id=f"video-{task.design_row}",
                     )  # fmt: skip
                 elif isinstance(task, EvaluateTask):
                     name = validate_queue(task.queue)
                     self.app.send_task(
-                        TASK_EVALUATE, args=[task.evaluation, task.attempt],
+                        TASK_EVALUATE,
+                        args=[task.message().wire()],
                         queue=Queue(name, routing_key=name),
                         task_id=f"eval-{task.evaluation}-{task.attempt}",
                     )  # fmt: skip

@@ -23,6 +23,7 @@ from shared.coordination.runs import StateError
 from shared.db.engine import make_engine, make_session_factory
 from shared.errors import DesignError, NotFoundError, RoboMorphError
 from shared.llm.endpoints import EndpointNotAllowed
+from shared.protocol import PROTOCOL
 from shared.settings import Settings, get_settings
 
 API_VERSION = "1"
@@ -110,11 +111,16 @@ def create_app(
                     "type": e.get("type"),
                 }
             )
-        return JSONResponse(
-            {"detail": {"code": "validation_error", "message": "; ".join(f"{x['field']}: {x['message']}" for x in errors),
-                        "errors": errors}},
-            status_code=422,
-        )  # fmt: skip
+        detail = {"code": "validation_error", "message": "; ".join(f"{x['field']}: {x['message']}" for x in errors),
+                  "errors": errors}  # fmt: skip
+        if any(x["field"] == "protocol" for x in errors):  # a worker of another version
+            detail["code"] = "protocol_mismatch"
+            detail["message"] = (
+                f"this coordinator speaks worker protocol {PROTOCOL}; the message is of "
+                f"another version or of none (upgrade the worker): {detail['message']}"
+            )
+            detail["protocol"] = PROTOCOL
+        return JSONResponse({"detail": detail}, status_code=422)
 
     for module in (runs, designs, workers, internal, health):
         app.include_router(module.router)

@@ -35,6 +35,7 @@ from sqlalchemy.orm import Session
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from shared.db.models import DesignRow, Evaluation, Run, Worker
+from shared.protocol.result import EvaluationResult
 
 # An evaluation is a smoke training (seconds) up to a paper-budget one (`SimConfig.
 # time_limit_s` defaults to an hour); the last bucket catches those given more.
@@ -99,13 +100,12 @@ class AppMetrics:
             registry=self.registry,
         )
 
-    def evaluation_done(self, outcome: str, result: dict) -> None:
+    def evaluation_done(self, outcome: str, result: EvaluationResult) -> None:
         """Count a recorded result (`outcome`: the evaluation's status, done or failed)
         and observe its duration where the worker reported one."""
         self.evaluation_results.labels(outcome=outcome).inc()
-        timings = result.get("timings")
-        total = timings.get("total_s") if isinstance(timings, dict) else None
-        if isinstance(total, int | float) and math.isfinite(total) and total >= 0:
+        total = result.timings.total_s if result.timings is not None else None
+        if total is not None and math.isfinite(total) and total >= 0:
             self.evaluation_seconds.labels(outcome=outcome).observe(total)
 
 

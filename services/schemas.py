@@ -1,4 +1,6 @@
-"""The API's response models, one family per entity (RunPublic, RunsPublic, ...)."""
+"""The API's response models, one family per entity (RunPublic, RunsPublic, ...).
+
+The workers' request and reply models are the protocol's: `shared.protocol.messages`."""
 
 from __future__ import annotations
 
@@ -6,8 +8,6 @@ from datetime import datetime
 from typing import Any
 
 from pydantic import BaseModel, Field
-
-from shared.runconfig import Slots
 
 
 class ErrorBody(BaseModel):
@@ -126,42 +126,3 @@ class WorkerPublic(BaseModel):
     last_heartbeat: datetime
     heartbeat_age_s: float
     current_tasks: list[dict[str, Any]] = Field(default_factory=list)
-
-
-class WorkerRegister(BaseModel):
-    name: str = Field(min_length=1, max_length=121, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.@-]*$")
-    kind: str = Field(pattern=r"^(gpu|generate)$")
-    slots: Slots = 1
-    host: str | None = Field(default=None, max_length=200)
-    device: str | None = Field(default=None, max_length=200)
-
-
-class WorkerBeat(BaseModel):
-    draining: bool = False
-
-
-class AttemptIn(BaseModel):
-    attempt: int = Field(ge=1, le=1_000_000)
-    worker: str = Field(min_length=1, max_length=121)
-
-
-class ClaimIn(AttemptIn):
-    claim_id: str = Field(default="", max_length=64)
-
-
-class HeartbeatIn(AttemptIn):
-    progress: dict[str, Any] | None = None
-
-
-class CompleteIn(AttemptIn):
-    result: dict[str, Any]
-
-
-class ProposalIn(BaseModel):
-    attempt: int = Field(ge=1, le=1_000_000)
-    proposal: dict[str, Any]
-
-
-class VideoIn(BaseModel):
-    video_b64: str = Field(max_length=64 * 1024 * 1024)
-    format: str = Field(default="mp4", pattern="^(mp4|gif)$")

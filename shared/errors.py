@@ -94,3 +94,9 @@ class NotFoundError(RoboMorphError):
     """A named thing (terrain, preset, controller, run, design) does not exist."""
 
     code = "not_found"
+
+
+class ProtocolError(RoboMorphError):
+    """A worker <-> coordinator message is of another protocol version, or malformed."""
+
+    code = "protocol_mismatch"

@@ -24,6 +24,7 @@ from typer.testing import CliRunner
 from shared.cli import _register, app
 from shared.compiler.terrains import terrain_names
 from shared.evolution.config import EvolutionConfig
+from shared.protocol import PROTOCOL
 from shared.runconfig import RunConfig, Seeds, Slots, default_machine_options
 from shared.simconfig import controller_names, preset_names
 from tests.db.conftest import sqlite_db_url  # noqa: F401
@@ -184,7 +185,7 @@ def test_a_zero_controller_run_is_the_passive_baseline(api):
 def test_a_worker_registers_with_the_slots_bounds(api):
     spec = schema(None, "slots")
     for value, accepted in _edges(spec):
-        body = {"name": f"w{value}", "kind": "gpu", "slots": value}
+        body = {"protocol": PROTOCOL, "name": f"w{value}", "kind": "gpu", "slots": value}
         r = api.post("/v1/internal/workers/register", json=body, headers=WORKER)
         assert (r.status_code < 300) == accepted, (value, r.text)
 
@@ -234,6 +235,7 @@ from fastapi.testclient import TestClient
 from typer.main import get_command
 from shared.cli import _register, app
 from services.main import create_app
+from shared.protocol import PROTOCOL
 from shared.settings import Settings
 from shared.db.engine import migrate
 
@@ -251,7 +253,7 @@ def post(n):
     return client.post("/v1/runs", json={**body, "evolution": {**body["evolution"], "population": n}},
                        headers={"Authorization": "Bearer dev-api-token"}).status_code
 def register(n):
-    return client.post("/v1/internal/workers/register", json={"name": f"w{n}", "kind": "gpu", "slots": n},
+    return client.post("/v1/internal/workers/register", json={"protocol": PROTOCOL, "name": f"w{n}", "kind": "gpu", "slots": n},
                        headers={"Authorization": "Bearer dev-worker-token"}).status_code
 fields = client.get("/dashboard/api/options").json()["fields"]["evolution"]["population"]
 print(json.dumps({

@@ -2,6 +2,8 @@
 
 A result that cannot be delivered is retried until it is (exponential backoff, capped),
 never dropped: the coordinator may be restarting, and every endpoint is idempotent.
+Requests and replies are the protocol's models (`shared.protocol.messages`): a reply of
+another protocol version, or a 422 `protocol_mismatch`, is a `ProtocolError`.
 """
 
 from __future__ import annotations
@@ -10,11 +12,39 @@ import logging
 import random
 import threading
 import time
-from typing import Any
+from typing import Any, TypeVar
 
 import httpx
 
+from shared.errors import ProtocolError
+from shared.protocol.messages import (
+    PROTOCOL,
+    Ack,
+    ClaimIn,
+    CompleteIn,
+    DesignProposal,
+    EvaluatePayload,
+    GeneratePayload,
+    HeartbeatIn,
+    HeartbeatReply,
+    Message,
+    Progress,
+    ProposalIn,
+    Registered,
+    TaskReply,
+    VideoIn,
+    VideoPayload,
+    VideoStored,
+    WorkerBeat,
+    WorkerRegister,
+    WorkerState,
+    read,
+)
+from shared.protocol.result import EvaluationResult
+
 log = logging.getLogger(__name__)
+
+R = TypeVar("R", bound=Message)
 
 
 class CoordinatorClient:
@@ -40,14 +70,20 @@ class CoordinatorClient:
         return f"CoordinatorClient({self._base!r})"
 
     def _call(
-        self, method: str, path: str, *, json: Any = None, params: Any = None, retry: bool = True
-    ) -> dict:
+        self, method: str, path: str, *, body: Message | None = None, params: Any = None,
+        retry: bool = True,
+    ) -> Any:  # fmt: skip
         delay, start = 0.5, time.monotonic()
+        content = None if body is None else body.model_dump_json()
+        headers = None if body is None else {"Content-Type": "application/json"}
         while True:
             try:
                 with self._lock:
-                    resp = self._http.request(method, path, json=json, params=params)
+                    resp = self._http.request(
+                        method, path, content=content, headers=headers, params=params
+                    )
                 if resp.status_code < 500 and resp.status_code != 429:
+                    _refused(resp, method, path)
                     resp.raise_for_status()
                     return resp.json()
                 reason = f"HTTP {resp.status_code}"
@@ -65,58 +101,80 @@ class CoordinatorClient:
             time.sleep(delay * (0.5 + random.random()))
             delay = min(delay * 2, 15.0)
 
+    def _send(
+        self, reply: type[R], method: str, path: str, *, body: Message | None = None,
+        params: Any = None, retry: bool = True,
+    ) -> R:  # fmt: skip
+        """A request; its reply read as `reply` (a `ProtocolError` if it is not one)."""
+        params = None if body is not None else {**(params or {}), "protocol": PROTOCOL}
+        out = self._call(method, path, body=body, params=params, retry=retry)
+        return read(reply, out, what=f"the coordinator's reply to {method} {path}")
+
     # workers
     def register(
         self, *, name: str, kind: str, slots: int, host: str | None, device: str | None
-    ) -> dict:
-        return self._call("POST", "/v1/internal/workers/register",
-                          json={"name": name, "kind": kind, "slots": slots, "host": host, "device": device})  # fmt: skip
+    ) -> Registered:
+        body = WorkerRegister.build(name=name, kind=kind, slots=slots, host=host, device=device)
+        return self._send(Registered, "POST", "/v1/internal/workers/register", body=body)
 
-    def worker_heartbeat(self, name: str, *, draining: bool = False) -> dict:
-        return self._call(
-            "POST",
-            f"/v1/internal/workers/{name}/heartbeat",
-            json={"draining": draining},
-            retry=False,
-        )
+    def worker_heartbeat(self, name: str, *, draining: bool = False) -> WorkerState:
+        return self._send(WorkerState, "POST", f"/v1/internal/workers/{name}/heartbeat",
+                          body=WorkerBeat.build(draining=draining), retry=False)  # fmt: skip
 
-    def deregister(self, name: str) -> dict:
-        return self._call("POST", f"/v1/internal/workers/{name}/deregister", json={}, retry=False)
+    def deregister(self, name: str) -> WorkerState:
+        return self._send(WorkerState, "POST", f"/v1/internal/workers/{name}/deregister",
+                          body=Message.build(), retry=False)  # fmt: skip
 
     # generation
-    def generate_task(self, row: int, attempt: int) -> dict | None:
-        out = self._call("GET", f"/v1/internal/designs/{row}/task", params={"attempt": attempt})
-        return None if out.get("stale") else out["task"]
+    def generate_task(self, row: int, attempt: int) -> GeneratePayload | None:
+        out = self._send(TaskReply[GeneratePayload], "GET", f"/v1/internal/designs/{row}/task",
+                         params={"attempt": attempt})  # fmt: skip
+        return None if out.stale else out.task
 
-    def proposal(self, row: int, attempt: int, proposal: dict) -> None:
-        self._call(
-            "POST",
-            f"/v1/internal/designs/{row}/proposal",
-            json={"attempt": attempt, "proposal": proposal},
-        )
+    def proposal(self, row: int, attempt: int, proposal: DesignProposal) -> None:
+        self._send(Ack, "POST", f"/v1/internal/designs/{row}/proposal",
+                   body=ProposalIn.build(attempt=attempt, proposal=proposal))  # fmt: skip
 
     # videos
-    def video_task(self, row: int) -> dict | None:
-        out = self._call("GET", f"/v1/internal/designs/{row}/video-task")
-        return None if out.get("stale") else out["task"]
+    def video_task(self, row: int) -> VideoPayload | None:
+        out = self._send(TaskReply[VideoPayload], "GET", f"/v1/internal/designs/{row}/video-task")
+        return None if out.stale else out.task
 
     def video(self, row: int, video_b64: str, fmt: str) -> None:
-        self._call(
-            "POST",
-            f"/v1/internal/designs/{row}/video",
-            json={"video_b64": video_b64, "format": fmt},
-        )
+        self._send(VideoStored, "POST", f"/v1/internal/designs/{row}/video",
+                   body=VideoIn.build(video_b64=video_b64, format=fmt))  # fmt: skip
 
     # evaluation
-    def claim(self, evaluation: int, attempt: int, worker: str, claim_id: str) -> dict | None:
-        out = self._call("POST", f"/v1/internal/evaluations/{evaluation}/claim",
-                         json={"attempt": attempt, "worker": worker, "claim_id": claim_id})  # fmt: skip
-        return None if out.get("stale") else out["task"]
+    def claim(
+        self, evaluation: int, attempt: int, worker: str, claim_id: str
+    ) -> EvaluatePayload | None:
+        body = ClaimIn.build(attempt=attempt, worker=worker, claim_id=claim_id)
+        out = self._send(TaskReply[EvaluatePayload], "POST",
+                         f"/v1/internal/evaluations/{evaluation}/claim", body=body)  # fmt: skip
+        return None if out.stale else out.task
 
-    def heartbeat(self, evaluation: int, attempt: int, worker: str, progress: dict | None) -> dict:
-        return self._call("POST", f"/v1/internal/evaluations/{evaluation}/heartbeat",
-                          json={"attempt": attempt, "worker": worker, "progress": progress}, retry=False)  # fmt: skip
+    def heartbeat(
+        self, evaluation: int, attempt: int, worker: str, progress: Progress | None
+    ) -> HeartbeatReply:
+        body = HeartbeatIn.build(attempt=attempt, worker=worker, progress=progress)
+        return self._send(HeartbeatReply, "POST",
+                          f"/v1/internal/evaluations/{evaluation}/heartbeat", body=body,
+                          retry=False)  # fmt: skip
 
-    def complete(self, evaluation: int, attempt: int, worker: str, result: dict) -> None:
-        self._call("POST", f"/v1/internal/evaluations/{evaluation}/complete",
-                   json={"attempt": attempt, "worker": worker, "result": result})  # fmt: skip
+    def complete(
+        self, evaluation: int, attempt: int, worker: str, result: EvaluationResult
+    ) -> None:
+        body = CompleteIn.build(attempt=attempt, worker=worker, result=result)
+        self._send(Ack, "POST", f"/v1/internal/evaluations/{evaluation}/complete", body=body)
+
+
+def _refused(resp: httpx.Response, method: str, path: str) -> None:
+    """A 422 that says the coordinator does not read this message: a `ProtocolError`."""
+    if resp.status_code != 422:
+        return
+    try:
+        detail = resp.json().get("detail") or {}
+    except ValueError:
+        return
+    if isinstance(detail, dict) and detail.get("code") in ("protocol_mismatch", "validation_error"):
+        raise ProtocolError(f"the coordinator refused {method} {path}: {detail.get('message')}")

@@ -3,6 +3,10 @@
 Like web views (Celery's guide): no logic lives here. `generate_design` runs the run's
 design generator for one slot; `evaluate_design` claims an attempt, runs it in the warm
 evaluator process with heartbeats (which also carry cancellation), and reports.
+
+Each task's one argument is a queue message of the worker protocol
+(`shared.protocol.messages`); a message of another version (or none: positional ids)
+fails the task with a `ProtocolError` before anything is asked of the coordinator.
 """
 
 from __future__ import annotations
@@ -15,6 +19,14 @@ import uuid
 from celery import shared_task
 from celery.exceptions import SoftTimeLimitExceeded
 
+from shared.protocol.messages import (
+    EvaluateMessage,
+    GenerateMessage,
+    Progress,
+    VideoMessage,
+    read_task,
+)
+from shared.protocol.result import EvaluationResult
 from shared.queues import TASK_EVALUATE, TASK_GENERATE, TASK_VIDEO
 from workers import runtime
 
@@ -22,9 +34,11 @@ log = logging.getLogger(__name__)
 
 
 @shared_task(name=TASK_GENERATE, acks_late=True)
-def generate_design(design_row: int, attempt: int) -> None:
+def generate_design(*args, **kwargs) -> None:
     from shared.coordination.generation import generate_proposal
 
+    message = read_task(GenerateMessage, args, kwargs)
+    design_row, attempt = message.design_row, message.attempt
     client = runtime.client()
     payload = client.generate_task(design_row, attempt)
     if payload is None:
@@ -38,10 +52,11 @@ def generate_design(design_row: int, attempt: int) -> None:
 
 
 @shared_task(name=TASK_VIDEO, acks_late=True)
-def render_video(design_row: int) -> None:
+def render_video(*args, **kwargs) -> None:
     """A video of a design's trained policy, from the rollout its evaluation recorded."""
     from shared.coordination.evaluation import render_design_video
 
+    design_row = read_task(VideoMessage, args, kwargs).design_row
     client = runtime.client()
     payload = client.video_task(design_row)
     if payload is None:
@@ -54,7 +69,9 @@ def render_video(design_row: int) -> None:
 
 
 @shared_task(name=TASK_EVALUATE, acks_late=True)
-def evaluate_design(evaluation: int, attempt: int) -> None:
+def evaluate_design(*args, **kwargs) -> None:
+    message = read_task(EvaluateMessage, args, kwargs)
+    evaluation, attempt = message.evaluation, message.attempt
     client = runtime.client()
     worker = runtime.worker_name()
     claim_id = uuid.uuid4().hex
@@ -71,11 +88,12 @@ def evaluate_design(evaluation: int, attempt: int) -> None:
         interval = runtime.settings().heartbeat_s
         while not stop.wait(interval):
             try:
-                reply = client.heartbeat(evaluation, attempt, worker, dict(latest) or None)
+                progress = Progress.model_validate(dict(latest)) if latest else None
+                reply = client.heartbeat(evaluation, attempt, worker, progress)
             except Exception as exc:  # the coordinator may be restarting
                 log.warning("heartbeat failed: %s", exc)
                 continue
-            if reply.get("cancel"):
+            if reply.cancel:
                 cancelled.set()
                 runtime.evaluator().cancel()
                 return
@@ -86,10 +104,7 @@ def evaluate_design(evaluation: int, attempt: int) -> None:
         result = runtime.evaluator().run(payload, on_progress=latest.update)
     except SoftTimeLimitExceeded:
         runtime.evaluator().cancel()
-        result = {
-            "status": "failed",
-            "failure": {"code": "time_limit", "message": "the evaluation exceeded its time limit"},
-        }
+        result = EvaluationResult.failed("time_limit", "the evaluation exceeded its time limit")
     finally:
         stop.set()
         thread.join(timeout=5)
@@ -97,6 +112,5 @@ def evaluate_design(evaluation: int, attempt: int) -> None:
     if cancelled.is_set():
         log.info("evaluation %s/%s cancelled by the coordinator", evaluation, attempt)
         return
-    result.setdefault("worker", worker)
-    result.setdefault("pid", os.getpid())
-    client.complete(evaluation, attempt, worker, result)
+    provenance = {"worker": result.worker or worker, "pid": result.pid or os.getpid()}
+    client.complete(evaluation, attempt, worker, result.model_copy(update=provenance))

@@ -4,7 +4,7 @@ heartbeating and completing all name the attempt, and a stale one changes nothin
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from datetime import datetime, timedelta
 from typing import Any
 
@@ -18,12 +18,14 @@ from shared.coordination.dispatch import dispatch_evaluations
 from shared.coordination.outbox import Task, Timers
 from shared.coordination.runs import finish_cancelling, get_run
 from shared.db.models import DesignRow, DesignStatus, EvalStatus, Evaluation, Run, RunStatus
+from shared.protocol.messages import EvaluatePayload, HeartbeatReply, Progress, jsonable
+from shared.protocol.result import EvaluationResult
 
 
 def claim_evaluation(
     s: Session, evaluation: int, attempt: int, worker: str, *, claim_id: str = "",
     now: datetime, timers: Timers,
-) -> dict | None:  # fmt: skip
+) -> EvaluatePayload | None:  # fmt: skip
     """A worker starts an attempt: returns what it needs, or None if the attempt is stale
     (superseded, cancelled, finished, or already claimed by another execution: a
     duplicate message) and must not run. Retrying the same claim is idempotent."""
@@ -45,23 +47,24 @@ def claim_evaluation(
     ev.claim_id = claim_id
     ev.heartbeat_at = now
     ev.lease_expires_at = now + timedelta(seconds=timers.lease_s)
-    return {
-        "evaluation": ev.id,
-        "attempt": ev.attempt,
-        "run_id": run.id,
-        "design_row": row.id,
-        "design_id": row.design_id,
-        "design_text": row.text,
-        "config": run.config,
-        "seed": evolution_state.evaluation_seed(run.seed, row.generation, row.slot),
-    }
+    return EvaluatePayload(
+        evaluation=ev.id,
+        attempt=ev.attempt,
+        run_id=run.id,
+        design_row=row.id,
+        design_id=row.design_id,
+        design_text=row.text,
+        config=run.config,
+        seed=evolution_state.evaluation_seed(run.seed, row.generation, row.slot),
+    )
 
 
 def heartbeat_evaluation(
-    s: Session, evaluation: int, attempt: int, worker: str, progress: dict | None,
-    *, now: datetime, timers: Timers,
-) -> dict:  # fmt: skip
-    """Renew a lease. The reply says whether the worker should stop (`cancel`)."""
+    s: Session, evaluation: int, attempt: int, worker: str,
+    progress: Progress | Mapping[str, Any] | None, *, now: datetime, timers: Timers,
+) -> HeartbeatReply:  # fmt: skip
+    """Renew a lease. The reply says whether the worker should stop (`cancel`). The
+    progress is stored as the worker sent it."""
     ev = s.get(Evaluation, evaluation, with_for_update=True)
     if (
         ev is None
@@ -69,28 +72,30 @@ def heartbeat_evaluation(
         or ev.worker != worker
         or ev.status != EvalStatus.RUNNING
     ):
-        return {"ok": False, "cancel": True}
+        return HeartbeatReply.build(ok=False, cancel=True)
     run = s.get(Run, ev.run_id)
     cancel = run is None or run.status != RunStatus.RUNNING
     ev.heartbeat_at = now
     ev.lease_expires_at = now + timedelta(seconds=timers.lease_s)
     if progress is not None:
-        ev.progress = progress
-    return {"ok": True, "cancel": cancel}
+        ev.progress = jsonable(Progress.model_validate(progress), exclude_unset=True)
+    return HeartbeatReply.build(ok=True, cancel=cancel)
 
 
 def complete_evaluation(
     s: Session,
     evaluation: int,
     attempt: int,
-    result: dict,
+    result: EvaluationResult | Mapping[str, Any],
     *,
     now: datetime,
     timers: Timers,
     on_recorded: Callable[[EvalStatus], None] | None = None,
 ) -> list[Task]:
     """Record an attempt's result once; a stale or duplicate delivery changes nothing.
-    `on_recorded` is called with the evaluation's new status when this call recorded it."""
+    `on_recorded` is called with the evaluation's new status when this call recorded it.
+    The result is stored as its model's JSON (every field; the picture goes to the row)."""
+    result = EvaluationResult.model_validate(result)
     ev = s.get(Evaluation, evaluation)
     if ev is None:
         return []
@@ -100,14 +105,12 @@ def complete_evaluation(
         return []
     run = get_run(s, ev.run_id)
     row = s.get(DesignRow, ev.design_row)
-    result = dict(result)
-    picture = result.pop("picture_b64", None)
-    if picture is not None and not row.has_picture:
-        row.picture = decode_picture(picture)
-    ok = result.get("status") == "ok" and _finite(result.get("fitness"))
+    if result.picture_b64 is not None and not row.has_picture:
+        row.picture = decode_picture(result.picture_b64)
+    ok = result.ok  # an ok result has a finite fitness (the model checks it)
     ev.finished_at = now
-    ev.result = result
-    ev.device = clip(result.get("device"), 128)
+    ev.result = jsonable(result, exclude={"picture_b64"})
+    ev.device = clip(result.device, 128)
     ev.progress = None
     ev.history = [
         *ev.history,
@@ -115,15 +118,13 @@ def complete_evaluation(
     ]
     if ok:
         ev.status = EvalStatus.DONE
-        ev.fitness = float(result["fitness"])
+        ev.fitness = result.fitness
         row.status, row.fitness = DesignStatus.EVALUATED, ev.fitness
     else:
         ev.status = EvalStatus.FAILED
-        failure = result.get("failure") or {}
-        ev.error_code = clip(
-            failure.get("code") or result.get("error_code") or "evaluation_failed", 64
-        )
-        ev.error_message = clip(failure.get("message") or result.get("error_message"), 5000)
+        failure = result.failure
+        ev.error_code = clip(failure.code if failure else "evaluation_failed", 64)
+        ev.error_message = clip(failure.message if failure else None, 5000)
         row.status = DesignStatus.FAILED
     row.updated_at = now
     _settle_repeats(s, row, ev, now=now)
@@ -155,11 +156,3 @@ def _settle_repeats(s: Session, row: DesignRow, ev: Evaluation, *, now: datetime
             r.error_message = clip(
                 f"the same design (row {row.id}) failed: {ev.error_message}", 5000
             )
-
-
-def _finite(x: Any) -> bool:
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return False
-    return v == v and abs(v) != float("inf")

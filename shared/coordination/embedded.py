@@ -217,8 +217,8 @@ class EmbeddedRunner:
         if payload is None:
             return []
         proposal = generate_proposal(payload, endpoints=self._endpoints, renderer=self._render)
-        self._on_event(EmbeddedEvent("proposal", payload["run_id"], {"generation": payload["generation"],
-                                     "slot": payload["slot"], "valid": proposal.get("error_code") is None}))  # fmt: skip
+        self._on_event(EmbeddedEvent("proposal", payload.run_id, {"generation": payload.generation,
+                                     "slot": payload.slot, "valid": proposal.error_code is None}))  # fmt: skip
         return self._tx(
             lambda s: proposals.record_proposal(
                 s, task.design_row, task.attempt, proposal, now=_now(), timers=self._timers
@@ -249,7 +249,7 @@ class EmbeddedRunner:
         )
         if payload is None:
             return []
-        run_id = payload["run_id"]
+        run_id = payload.run_id
 
         def progress(p: dict) -> None:
             self._on_event(EmbeddedEvent("progress", run_id, p))
@@ -266,7 +266,7 @@ class EmbeddedRunner:
             EmbeddedEvent(
                 "evaluation",
                 run_id,
-                {"fitness": result.get("fitness"), "status": result.get("status")},
+                {"fitness": result.fitness, "status": result.status},
             )
         )
         before = self._tx(lambda s: runs.get_run(s, run_id).current_generation)

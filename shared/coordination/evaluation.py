@@ -1,4 +1,4 @@
-"""One evaluation task, as a domain function: design text + run config -> result dict.
+"""One evaluation task, as a domain function: design text + run config -> EvaluationResult.
 
 Called by the GPU worker's warm evaluator process and by the embedded runner. The design
 is compiled twice (self-collisions off for training, on for the final evaluation, as the
@@ -13,11 +13,14 @@ from __future__ import annotations
 import hashlib
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from typing import Any
 
 from shared.design import body_plan, parse_design, validate_design
 from shared.errors import RoboMorphError
 from shared.grammar import load_grammar
+from shared.protocol.messages import EvaluatePayload, VideoPayload
+from shared.protocol.result import EvaluationResult, Timings
 from shared.runconfig import RunConfig
 
 
@@ -42,29 +45,27 @@ def synthetic_fitness(plan, seed: int) -> float:
     return round(score + 0.01 * jitter, 9)
 
 
-def _failed(code: str, message: str, **extra) -> dict:
-    return {
-        "status": "failed",
-        "fitness": None,
-        "failure": {"code": code, "message": message},
-        **extra,
-    }
+_failed = EvaluationResult.failed
 
 
 def evaluate_payload(
-    payload: dict, *, progress_fn: Callable[[dict], None] | None = None, picture: bool = True
-) -> dict:
+    payload: EvaluatePayload | Mapping[str, Any],
+    *,
+    progress_fn: Callable[[dict], None] | None = None,
+    picture: bool = True,
+) -> EvaluationResult:
     started = time.monotonic()
     try:
-        config = RunConfig.model_validate(payload["config"])
+        payload = EvaluatePayload.model_validate(payload)
+        config = RunConfig.model_validate(payload.config)
         grammar = load_grammar(config.grammar)
-        design = parse_design(payload["design_text"])
+        design = parse_design(payload.design_text)
         derivation = validate_design(design, grammar)
     except RoboMorphError as exc:
         return _failed(exc.code, exc.one_line())
-    except Exception as exc:  # a malformed payload is a failed evaluation, not a crash
+    except Exception as exc:  # a malformed payload (ValidationError) is a failed evaluation
         return _failed("bad_payload", f"{type(exc).__name__}: {exc}")
-    seed = int(payload.get("seed", 0))
+    seed = payload.seed
     if config.evaluator == "synthetic":
         return _synthetic(config, body_plan(derivation.graph, grammar), seed, progress_fn, started)
     try:
@@ -77,10 +78,10 @@ def evaluate_payload(
         result = evaluate_xml(train_xml, eval_xml, sim, seed=seed, progress_fn=progress_fn)
     except RoboMorphError as exc:
         return _failed(exc.code, exc.one_line())
-    return result.model_dump(mode="json")
+    return result
 
 
-def _synthetic(config: RunConfig, plan, seed: int, progress_fn, started: float) -> dict:
+def _synthetic(config: RunConfig, plan, seed: int, progress_fn, started: float) -> EvaluationResult:
     seconds = float(config.sim_overrides.get("synthetic_seconds", 0.0))
     if config.sim_overrides.get("synthetic_nan"):
         return _failed("nonfinite", "the synthetic evaluator was told to produce NaN")
@@ -94,17 +95,17 @@ def _synthetic(config: RunConfig, plan, seed: int, progress_fn, started: float) 
     fitness = synthetic_fitness(plan, seed)
     if not math.isfinite(fitness):  # pragma: no cover - the function is finite
         return _failed("nonfinite", "non-finite synthetic fitness")
-    return {
-        "status": "ok",
-        "fitness": fitness,
-        "evaluator": "synthetic",
-        "timings": {"total_s": time.monotonic() - started},
-        "device": "synthetic",
-        "seeds": {"train": seed},
-    }
+    return EvaluationResult(
+        status="ok",
+        fitness=fitness,
+        evaluator="synthetic",
+        timings=Timings(total_s=time.monotonic() - started),
+        device="synthetic",
+        seeds={"train": seed},
+    )
 
 
-def render_design_video(payload: dict) -> dict:
+def render_design_video(payload: VideoPayload | Mapping[str, Any]) -> dict:
     """The video of a design's recorded rollout: {"video_b64", "format"} or {"error"}.
     Runs wherever MuJoCo and a GL backend are (a generate or GPU worker, the embedded
     runner)."""
@@ -114,20 +115,21 @@ def render_design_video(payload: dict) -> dict:
         from shared.compiler import CompileOptions, compile_design
         from shared.compiler.video import render_video
 
-        config = RunConfig.model_validate(payload["config"])
+        payload = VideoPayload.model_validate(payload)
+        config = RunConfig.model_validate(payload.config)
         xml = compile_design(
-            parse_design(payload["design_text"]),
+            parse_design(payload.design_text),
             config.terrain,
             CompileOptions(self_collisions=True),
         )
-        traj = payload["trajectory"]
+        traj = payload.trajectory
         try:
-            data = render_video(xml, traj["qpos"], traj["fps"], fmt="mp4")
+            data = render_video(xml, traj.qpos, traj.fps, fmt="mp4")
             fmt = "mp4"
         except RoboMorphError as exc:
             if exc.code != "no_video_encoder":
                 raise
-            data, fmt = render_video(xml, traj["qpos"], traj["fps"], fmt="gif"), "gif"
+            data, fmt = render_video(xml, traj.qpos, traj.fps, fmt="gif"), "gif"
     except RoboMorphError as exc:
         return {"error": exc.one_line()}
     except Exception as exc:  # a video is best-effort: never fail a run for one

@@ -18,9 +18,15 @@ import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from typing import Any
 
-PROTOCOL = 1
+from pydantic import BaseModel, ValidationError
+
+from shared.protocol.messages import EvaluatePayload
+from shared.protocol.result import EvaluationResult
+
+PROTOCOL = 1  # of the pipe between the owner and this program (not the worker protocol's)
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -44,28 +50,33 @@ class EvaluatorProcess:
             )  # fmt: skip
         return self._proc
 
-    def run(self, payload: dict, *, on_progress: Callable[[dict], None] | None = None) -> dict:
+    def run(
+        self,
+        payload: EvaluatePayload | Mapping[str, Any],
+        *,
+        on_progress: Callable[[dict], None] | None = None,
+    ) -> EvaluationResult:
+        """Evaluate `payload` in the process; a result it sends that is not an
+        `EvaluationResult` is a failed one (`invalid_result`), never passed on."""
         with self._lock:
             proc = self._ensure()
         try:
-            proc.stdin.write(json.dumps({"v": PROTOCOL, "payload": payload}) + "\n")
+            data = payload.model_dump(mode="json") if isinstance(payload, BaseModel) else payload
+            request = {"v": PROTOCOL, "payload": data}
+            proc.stdin.write(json.dumps(request) + "\n")
             proc.stdin.flush()
             for line in proc.stdout:
                 msg = json.loads(line)
                 if "progress" in msg and on_progress is not None:
                     on_progress(msg["progress"])
                 elif "result" in msg:
-                    return msg["result"]
+                    return _result(msg["result"])
         except (BrokenPipeError, ValueError, OSError):
             pass
         code = proc.poll()
-        return {
-            "status": "failed",
-            "failure": {
-                "code": "evaluator_died",
-                "message": f"the evaluator process exited (code {code})",
-            },
-        }
+        return EvaluationResult.failed(
+            "evaluator_died", f"the evaluator process exited (code {code})"
+        )
 
     def cancel(self) -> None:
         with self._lock:
@@ -78,6 +89,15 @@ class EvaluatorProcess:
             proc.wait(timeout=10)
 
     close = cancel
+
+
+def _result(data: dict) -> EvaluationResult:
+    try:
+        return EvaluationResult.model_validate(data)
+    except ValidationError as exc:
+        return EvaluationResult.failed(
+            "invalid_result", f"the evaluator's result is not an EvaluationResult: {exc}"
+        )
 
 
 def main() -> None:
@@ -96,11 +116,8 @@ def main() -> None:
         try:
             result = evaluate_payload(request["payload"], progress_fn=progress)
         except Exception as exc:  # evaluate_payload returns failures; this is a bug guard
-            result = {
-                "status": "failed",
-                "failure": {"code": "internal", "message": f"{type(exc).__name__}: {exc}"},
-            }
-        out.write(json.dumps({"result": result}, default=float) + "\n")
+            result = EvaluationResult.failed("internal", f"{type(exc).__name__}: {exc}")
+        out.write('{"result": ' + result.model_dump_json() + "}\n")
         out.flush()
 
 

@@ -19,6 +19,7 @@ from shared.errors import RoboMorphError
 from shared.evolution import Evolution, EvolutionState, Proposal
 from shared.evolution.loop import derive_seed
 from shared.grammar import load_grammar
+from shared.protocol.messages import DesignProposal
 from shared.runconfig import RunConfig
 
 
@@ -100,13 +101,13 @@ class Checked:
     error_message: str | None = None
 
 
-def check_proposal(proposal: dict, config: RunConfig) -> Checked:
+def check_proposal(proposal: DesignProposal, config: RunConfig) -> Checked:
     """The coordinator's cheap check of a proposal (parse, grammar checker, id)."""
-    text = proposal.get("text")
-    if proposal.get("error_code") or not text:
+    text = proposal.text
+    if proposal.error_code or not text:
         return Checked(
-            False, text, error_code=proposal.get("error_code") or "no_design",
-            error_message=proposal.get("error_message") or "the generator returned no design",
+            False, text, error_code=proposal.error_code or "no_design",
+            error_message=proposal.error_message or "the generator returned no design",
         )  # fmt: skip
     try:
         canonical, identity, plan = ENGINES(config).check_text(text)

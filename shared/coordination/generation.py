@@ -10,6 +10,8 @@ Never raises for a bad design: that is a proposal with an error.
 from __future__ import annotations
 
 import base64
+from collections.abc import Mapping
+from typing import Any
 
 from shared.coordination.evaluation import compile_options, sim_config
 from shared.coordination.rendering import RenderThread
@@ -24,34 +26,37 @@ from shared.evolution import (
 )
 from shared.evolution.loop import derive_seed
 from shared.grammar import load_grammar
+from shared.protocol.messages import DesignProposal, GeneratePayload, Usage
 from shared.runconfig import RunConfig
 
 
 def generate_proposal(
-    payload: dict, *, generator=None, endpoints=None, renderer: RenderThread | None = None
-) -> dict:
-    """Run the run's generator for one slot; returns a JSON proposal. Never raises for a
+    payload: GeneratePayload | Mapping[str, Any], *, generator=None, endpoints=None,
+    renderer: RenderThread | None = None,
+) -> DesignProposal:  # fmt: skip
+    """Run the run's generator for one slot; returns its proposal. Never raises for a
     bad design: that is a proposal with an error. A slot that re-evaluates a member of Q
     (the payload's `remeasure`) proposes that design, without the generator. `endpoints`
     are the LLM endpoints this process may call (the settings' `llm_endpoints`): a run
     asking for another fails its proposal with `llm_endpoint_not_allowed`, unsent.
     `renderer` draws the design's picture (the caller's render thread; without one, a
     thread of its own for this call)."""
-    config = RunConfig.model_validate(payload["config"])
+    payload = GeneratePayload.model_validate(payload)
+    config = RunConfig.model_validate(payload.config)
     grammar = load_grammar(config.grammar)
-    shots = tuple(FewShot.model_validate(f) for f in payload["fewshots"])
+    shots = tuple(FewShot.model_validate(f) for f in payload.fewshots)
     with_fitness = config.evolution.fitness_in_prompt
     request = GenerationRequest(
-        generation=payload["generation"],
-        slot=payload["slot"],
-        seed=derive_seed(config.seed, payload["generation"], payload["slot"]),
+        generation=payload.generation,
+        slot=payload.slot,
+        seed=derive_seed(config.seed, payload.generation, payload.slot),
         fewshots=shots,
         with_fitness=with_fitness,
         prompt=build_prompt(
             grammar, shots, with_fitness=with_fitness, actuation=sim_config(config).actuation
         ),
     )
-    elite = payload.get("remeasure")
+    elite = payload.remeasure
     if elite is not None:
         proposal = Elite.model_validate(elite).as_remeasure(request.slot)
     else:
@@ -62,7 +67,7 @@ def generate_proposal(
             generator = make_generator(config.evolution, grammar=grammar, **options)
         try:
             (proposal,) = generator.generate(
-                [request], seed=derive_seed(config.seed, payload["generation"])
+                [request], seed=derive_seed(config.seed, payload.generation)
             )
         except RoboMorphError as exc:
             proposal = Proposal.failed(request.slot, exc.code, exc.one_line())
@@ -77,12 +82,12 @@ def generate_proposal(
         "first_error": proposal.first_error,
     }
     if proposal.prompt_tokens or proposal.completion_tokens or proposal.cost_usd:
-        out["usage"] = {
-            "model": config.evolution.llm_model,
-            "prompt_tokens": proposal.prompt_tokens,
-            "completion_tokens": proposal.completion_tokens,
-            "cost_usd": proposal.cost_usd,
-        }
+        out["usage"] = Usage(
+            model=config.evolution.llm_model,
+            prompt_tokens=proposal.prompt_tokens,
+            completion_tokens=proposal.completion_tokens,
+            cost_usd=proposal.cost_usd,
+        )
     if proposal.design_text is not None and proposal.error_code is None:
         problem, topology = compile_check(proposal.design_text, config)
         if problem is not None:
@@ -97,7 +102,7 @@ def generate_proposal(
                     picture = design_picture(proposal.design_text, config, renderer)
                 if picture is not None:
                     out["picture_b64"] = picture
-    return out
+    return DesignProposal(**out)
 
 
 def design_picture(text: str, config: RunConfig, renderer: RenderThread) -> str | None:

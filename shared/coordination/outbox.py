@@ -13,11 +13,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from shared.protocol.messages import EvaluateMessage, GenerateMessage, VideoMessage
+
 
 @dataclass(frozen=True)
 class GenerateTask:
     design_row: int
     attempt: int
+
+    def message(self) -> GenerateMessage:
+        """What the generate queue carries to a worker."""
+        return GenerateMessage.build(design_row=self.design_row, attempt=self.attempt)
 
 
 @dataclass(frozen=True)
@@ -27,12 +33,19 @@ class EvaluateTask:
     queue: str
     worker: str
 
+    def message(self) -> EvaluateMessage:
+        """What the worker's GPU queue carries to it."""
+        return EvaluateMessage.build(evaluation=self.evaluation, attempt=self.attempt)
+
 
 @dataclass(frozen=True)
 class VideoTask:
     """Render the trained policy's recorded rollout of a design (best-effort)."""
 
     design_row: int
+
+    def message(self) -> VideoMessage:
+        return VideoMessage.build(design_row=self.design_row)
 
 
 Task = GenerateTask | EvaluateTask | VideoTask

@@ -4,7 +4,9 @@ reusing an earlier evaluation of the same design), with the LLM's usage and cost
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from datetime import datetime
+from typing import Any
 
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
@@ -25,9 +27,12 @@ from shared.db.models import (
     Run,
     RunStatus,
 )
+from shared.protocol.messages import DesignProposal, GeneratePayload, Usage
 
 
-def generate_payload(s: Session, design_row: int, attempt: int, *, now: datetime) -> dict | None:
+def generate_payload(
+    s: Session, design_row: int, attempt: int, *, now: datetime
+) -> GeneratePayload | None:
     """What a generate task needs, or None when the attempt is stale."""
     row = s.get(DesignRow, design_row)
     if row is None or row.attempt != attempt or row.status != DesignStatus.PENDING:
@@ -41,46 +46,47 @@ def generate_payload(s: Session, design_row: int, attempt: int, *, now: datetime
     row.updated_at = now  # taken: the sweeper resends only long-untouched generate tasks
     if row.taken_at is None:
         row.taken_at = now
-    return {
-        "design_row": row.id,
-        "attempt": attempt,
-        "run_id": run.id,
-        "generation": row.generation,
-        "slot": row.slot,
-        "config": run.config,
-        "fewshots": gen.fewshots,
-        "remeasure": evolution_state.remeasure(run.engine_state, run_config(run), row.slot),
-    }
+    return GeneratePayload(
+        design_row=row.id,
+        attempt=attempt,
+        run_id=run.id,
+        generation=row.generation,
+        slot=row.slot,
+        config=run.config,
+        fewshots=gen.fewshots,
+        remeasure=evolution_state.remeasure(run.engine_state, run_config(run), row.slot),
+    )
 
 
 def record_proposal(
-    s: Session, design_row: int, attempt: int, proposal: dict, *, now: datetime, timers: Timers
-) -> list[Task]:
+    s: Session, design_row: int, attempt: int, proposal: DesignProposal | Mapping[str, Any],
+    *, now: datetime, timers: Timers,
+) -> list[Task]:  # fmt: skip
     """Store a generated proposal: invalid ones are recorded with their error and skipped;
     valid ones are evaluated (or reuse an earlier evaluation of the same design, unless
     the slot re-measures a member of Q)."""
+    proposal = DesignProposal.model_validate(proposal)
     row = s.get(DesignRow, design_row, with_for_update=True)
     if row is None or row.attempt != attempt or row.status != DesignStatus.PENDING:
         return []  # a duplicate or stale delivery: one effect only
     run = get_run(s, row.run_id)
     config = run_config(run)
-    row.raw_reply = clip(proposal.get("raw_reply"), 200_000)
-    row.reasoning = clip(proposal.get("reasoning"), 50_000)
-    row.prompt = proposal.get("prompt")
+    row.raw_reply = clip(proposal.raw_reply, 200_000)
+    row.reasoning = clip(proposal.reasoning, 50_000)
+    row.prompt = proposal.prompt
     row.updated_at = now
-    usage = proposal.get("usage") or {}
-    if usage:
-        _record_llm_call(s, run, row, usage, now=now)
+    if proposal.usage is not None:
+        _record_llm_call(s, run, row, proposal.usage, now=now)
     checked = evolution_state.check_proposal(proposal, config)
     row.text = checked.text
-    if checked.ok and proposal.get("picture_b64"):
-        row.picture = decode_picture(proposal["picture_b64"])
+    if checked.ok and proposal.picture_b64:
+        row.picture = decode_picture(proposal.picture_b64)
     if not checked.ok:
         row.status = DesignStatus.INVALID
         row.error_code, row.error_message = checked.error_code, clip(checked.error_message, 5000)
         return maybe_advance(s, run, row.generation, now=now)
     row.design_id, row.plan = checked.design_id, checked.plan
-    row.topology = topology_key(proposal.get("topology"))
+    row.topology = topology_key(proposal.topology)
     planned = evolution_state.remeasure(run.engine_state, config, row.slot)
     remeasure = planned is not None and planned["design_id"] == checked.design_id
     if not config.evolution.reevaluate_duplicates and not remeasure:
@@ -122,13 +128,12 @@ def record_proposal(
     return dispatch_evaluations(s, now=now, timers=timers)
 
 
-def _record_llm_call(s: Session, run: Run, row: DesignRow, usage: dict, *, now: datetime) -> None:
+def _record_llm_call(s: Session, run: Run, row: DesignRow, usage: Usage, *, now: datetime) -> None:
     call = LLMCall(
-        run_id=run.id, design_row=row.id, model=str(usage.get("model", "")),
-        prompt_tokens=int(usage.get("prompt_tokens") or 0),
-        completion_tokens=int(usage.get("completion_tokens") or 0),
-        cost_usd=usage.get("cost_usd"), latency_s=usage.get("latency_s"),
-        attempts=int(usage.get("attempts") or 1), error_code=usage.get("error_code"), created_at=now,
+        run_id=run.id, design_row=row.id, model=usage.model,
+        prompt_tokens=usage.prompt_tokens or 0, completion_tokens=usage.completion_tokens or 0,
+        cost_usd=usage.cost_usd, latency_s=usage.latency_s, attempts=usage.attempts or 1,
+        error_code=usage.error_code, created_at=now,
     )  # fmt: skip
     s.add(call)
     # In SQL, not read-modify-write: proposals of one run are recorded concurrently, and

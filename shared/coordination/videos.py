@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session
 from shared.coordination.columns import aware, decode_picture
 from shared.coordination.outbox import Task, Timers, VideoTask
 from shared.db.models import DesignRow, DesignStatus, Evaluation, Run
+from shared.protocol.messages import VideoPayload
 from shared.runconfig import RunConfig
 
 VIDEO_ATTEMPTS = 3  # video tasks sent per design at most (best effort, bounded)
@@ -60,7 +61,9 @@ def final_videos(
     return tasks
 
 
-def video_payload(s: Session, design_row: int, *, even_if_stored: bool = False) -> dict | None:
+def video_payload(
+    s: Session, design_row: int, *, even_if_stored: bool = False
+) -> VideoPayload | None:
     """What a video task needs: the design, its terrain and the recorded rollout."""
     row = s.get(DesignRow, design_row)
     if row is None or (row.has_video and not even_if_stored) or not row.text:
@@ -71,12 +74,9 @@ def video_payload(s: Session, design_row: int, *, even_if_stored: bool = False) 
         row.video_attempts = VIDEO_ATTEMPTS  # nothing to draw from: asking again won't help
         return None
     run = s.get(Run, row.run_id)
-    return {
-        "design_row": row.id,
-        "design_text": row.text,
-        "config": run.config,
-        "trajectory": trajectory,
-    }
+    return VideoPayload(
+        design_row=row.id, design_text=row.text, config=run.config, trajectory=trajectory
+    )
 
 
 def record_video(s: Session, design_row: int, video_b64: str, *, now: datetime) -> bool:

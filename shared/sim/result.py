@@ -1,116 +1,22 @@
-"""`EvaluationResult`: what one design evaluation returns, ok or failed, with provenance.
-
-A frozen pydantic model so it crosses process boundaries (Celery, the API, the database)
-as JSON. No JAX here.
-"""
+"""`EvaluationResult` and its parts (defined in `shared.protocol.result`, as the workers'
+protocol carries them, and re-exported here), and how to read a result's rollout lengths.
+No JAX here."""
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from shared.protocol.result import (
+    EvaluationResult,
+    Failure,
+    Rollouts,
+    Timings,
+    Trajectory,
+    Versions,
+)
 
-from pydantic import BaseModel, ConfigDict, model_validator
-
-
-class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-
-class Failure(_Frozen):
-    """Why an evaluation failed. Codes are stable: model_rejected, contract_violation,
-    mjx_unsupported, nan_state, nan_reward, timeout, out_of_memory, unknown_controller,
-    internal_error."""
-
-    code: str
-    message: str
-    phase: str  # load | preflight | train | evaluate
-
-
-class Rollouts(_Frozen):
-    """Eq. 2 rollouts: each one's length T_i and average reward (return / T_i, or
-    return / episode length where `SimConfig.fitness_per` is "episode", that times
-    T_i / episode length where it is "survival")."""
-
-    lengths: tuple[int, ...]
-    averages: tuple[float, ...]
-    std: float
-    min: float
-    max: float
-    nonfinite: int  # rollouts whose simulation diverged (left out of the mean)
-
-
-class Timings(_Frozen):
-    xla_compile_s: float  # backend compilation, summed over every program compiled
-    train_s: float  # the controller's training phase (includes its compiles)
-    eval_s: float  # the fitness rollouts (includes their compile)
-    total_s: float
-
-
-class Trajectory(_Frozen):
-    """The joint positions of one recorded evaluation rollout, for a video of it.
-
-    `qpos[k]` is the full `qpos` (nq floats, rounded to 5 decimals) after `k × stride`
-    control steps: frame 0 is the reset pose, the last frame is at or before the
-    rollout's end. `fps = 1 / (control dt × stride)` plays it back in real time.
-
-    The qpos order is that of the model MuJoCo compiles from the *evaluation* XML with
-    `fusestatic` (welded bodies merged into their parents): load the XML with
-    `shared.sim.model.load_mj_model(eval_xml)` (as `shared.compiler.video.render_video`
-    does) before writing these rows into an `MjData`, never with
-    `MjModel.from_xml_string`, whose body and joint order may differ.
-    """
-
-    fps: float
-    nq: int
-    stride: int = 1  # control steps between two frames
-    qpos: tuple[tuple[float, ...], ...]
-
-    @model_validator(mode="after")
-    def _rows_have_nq_columns(self) -> Trajectory:
-        bad = [i for i, row in enumerate(self.qpos) if len(row) != self.nq]
-        if bad:
-            raise ValueError(f"trajectory rows {bad[:5]} do not have nq={self.nq} values")
-        return self
-
-
-class Versions(_Frozen):
-    mujoco: str
-    mujoco_mjx: str
-    brax: str
-    jax: str
-    jaxlib: str
-    # None in results stored before these were recorded
-    flax: str | None = None  # brax's networks
-    optax: str | None = None  # its optimiser
-    xla_flags: str | None = None  # $XLA_FLAGS as the evaluation ran ("" when unset)
-
-
-class EvaluationResult(_Frozen):
-    status: Literal["ok", "failed"]
-    failure: Failure | None = None
-    fitness: float | None = None  # eq. 2; None when failed
-    rollouts: Rollouts | None = None
-    training_curve: tuple[tuple[int, float], ...] = ()  # (env steps, eval episode return)
-    # the env step of the training-curve point whose policy the fitness scored
-    # (`SimConfig.keep_policy`); None for a controller that learns nothing (mppi, zero)
-    # and in results stored before it was recorded
-    policy_step: int | None = None
-    timings: Timings
-    device: str
-    # the CPU that compiled it: "model (widest vector extension, CPUs)"; None in older results
-    host: str | None = None
-    seeds: dict[str, int]
-    versions: Versions
-    config: dict[str, Any]  # SimConfig.model_dump(): every value used
-    # rollout 0 of the fitness rollouts (MPPI: its first episode), for a video; see
-    # `Trajectory`. None when the controller recorded none or the evaluation failed early.
-    trajectory: Trajectory | None = None
-
-    @property
-    def ok(self) -> bool:
-        return self.status == "ok"
-
+__all__ = ["EvaluationResult", "Failure", "Rollouts", "Timings", "Trajectory", "Versions"]
 
 # ---------------------------------------------------------------- rollout lengths
+
 #
 # Eq. 2 averages each rollout's reward over its own length T_i, and a rollout ends early
 # once the robot is unhealthy (the head below `min_head_height_ratio` of its start

@@ -1,14 +1,17 @@
 """Evaluation attempts are fenced: duplicate and stale deliveries have one effect, a
-heartbeat renews only its own attempt's lease and carries cancellation, and a result
-without a finite fitness fails the design."""
+heartbeat renews only its own attempt's lease and carries cancellation, a failed result
+fails the design, and a result without a finite fitness is refused."""
 
+import math
 from datetime import timedelta
 
 import pytest
+from pydantic import ValidationError
 
 from shared.coordination import attempts, columns, lifecycle
 from shared.coordination.evaluation import evaluate_payload
 from shared.db.models import DesignRow, Evaluation, Run
+from shared.protocol.result import EvaluationResult
 from tests.coordination.bench import TIMERS, add_worker, config, generate, start, tx
 
 
@@ -44,7 +47,7 @@ def test_duplicate_and_stale_deliveries_have_one_effect(sessions, clock):
             on_recorded=recorded.append,
         ),
     )  # fmt: skip
-    bogus = dict(result, fitness=-99.0)
+    bogus = result.model_copy(update={"fitness": -99.0})
     tx(
         sessions,
         lambda s: attempts.complete_evaluation(
@@ -62,7 +65,7 @@ def test_duplicate_and_stale_deliveries_have_one_effect(sessions, clock):
     assert recorded == ["done"]
     with sessions() as s:
         ev = s.get(Evaluation, task.evaluation)
-        assert ev.status == "done" and ev.fitness == result["fitness"]
+        assert ev.status == "done" and ev.fitness == result.fitness
         assert s.get(Run, run_id).status == "completed"
 
 
@@ -82,7 +85,7 @@ def test_a_heartbeat_renews_the_lease_and_keeps_the_progress(sessions, clock):
     beat = tx(sessions, lambda s: attempts.heartbeat_evaluation(
         s, task.evaluation, task.attempt, "w1", {"phase": "train"}, now=clock(), timers=TIMERS
     ))  # fmt: skip
-    assert beat == {"ok": True, "cancel": False}
+    assert (beat.ok, beat.cancel) == (True, False)
     with sessions() as s:
         ev = s.get(Evaluation, task.evaluation)
         assert ev.progress == {"phase": "train"}
@@ -95,7 +98,7 @@ def test_a_heartbeat_of_another_attempt_or_worker_is_told_to_stop(sessions, cloc
     beat = tx(sessions, lambda s: attempts.heartbeat_evaluation(
         s, task.evaluation, attempt, worker, None, now=clock(), timers=TIMERS
     ))  # fmt: skip
-    assert beat == {"ok": False, "cancel": True}
+    assert (beat.ok, beat.cancel) == (False, True)
 
 
 def test_a_heartbeat_carries_the_cancellation_of_its_run(sessions, clock):
@@ -104,17 +107,59 @@ def test_a_heartbeat_carries_the_cancellation_of_its_run(sessions, clock):
     beat = tx(sessions, lambda s: attempts.heartbeat_evaluation(
         s, task.evaluation, task.attempt, "w1", None, now=clock(), timers=TIMERS
     ))  # fmt: skip
-    assert beat == {"ok": True, "cancel": True}
+    assert (beat.ok, beat.cancel) == (True, True)
 
 
 @pytest.mark.parametrize(
     "result",
     [
         {"status": "ok", "fitness": "fast"},
-        {"status": "failed", "failure": {"code": "diverged", "message": "NaN in qpos"}},
+        {"status": "ok"},
+        {"status": "ok", "fitness": float("nan")},
+        {"status": "failed", "fitness": float("inf")},
     ],
 )
-def test_a_result_without_a_finite_fitness_fails_the_design(sessions, clock, result):
+def test_a_result_without_a_finite_fitness_is_refused_and_changes_nothing(sessions, clock, result):
+    """The protocol's model refuses it (the coordinator answers a 422 naming the field);
+    the worker's evaluator process turns such a result into a failed one before sending."""
+    _, task = _claimed(sessions, clock)
+    with pytest.raises(ValidationError) as refused:
+        tx(sessions, lambda s: attempts.complete_evaluation(
+            s, task.evaluation, task.attempt, result, now=clock(), timers=TIMERS
+        ))  # fmt: skip
+    assert [e["loc"] for e in refused.value.errors()] == [("fitness",)]
+    with sessions() as s:
+        assert s.get(Evaluation, task.evaluation).status == "running"
+
+
+def test_non_finite_numbers_of_a_failed_result_are_stored_as_strings(sessions, clock):
+    """A diverged evaluation's rollouts hold NaN averages: JSON (and a Postgres JSON column)
+    has no NaN, so they are stored as "NaN"/"Infinity" and read back as floats."""
+    _, task = _claimed(sessions, clock)
+    nan, inf = float("nan"), float("inf")
+    rollouts = {"lengths": [3, 5], "averages": [nan, -inf], "std": nan, "min": nan, "max": inf,
+                "nonfinite": 2}  # fmt: skip
+    result = {"status": "failed", "failure": {"code": "nan_state", "message": "diverged"},
+              "rollouts": rollouts, "timings": {"total_s": inf}}  # fmt: skip
+    tx(sessions, lambda s: attempts.complete_evaluation(
+        s, task.evaluation, task.attempt, result, now=clock(), timers=TIMERS
+    ))  # fmt: skip
+    with sessions() as s:
+        ev = s.get(Evaluation, task.evaluation)
+        assert ev.status == "failed" and ev.error_code == "nan_state"
+        assert ev.result["rollouts"]["averages"] == ["NaN", "-Infinity"]
+        back = EvaluationResult.model_validate(ev.result)
+    assert math.isnan(back.rollouts.averages[0]) and back.rollouts.max == inf
+
+
+@pytest.mark.parametrize(
+    "result",
+    [
+        {"status": "failed", "failure": {"code": "diverged", "message": "NaN in qpos"}},
+        {"status": "failed"},
+    ],
+)
+def test_a_failed_result_fails_the_design(sessions, clock, result):
     _, task = _claimed(sessions, clock)
     tx(sessions, lambda s: attempts.complete_evaluation(
         s, task.evaluation, task.attempt, result, now=clock(), timers=TIMERS

@@ -125,9 +125,9 @@ def test_a_design_proposed_again_reuses_the_mean_of_its_draws(sessions, clock):
     gen2 = finish(evals)
     assert len(gen2) == 2
     payload = tx(sessions, lambda s: proposals.generate_payload(s, gen2[0].design_row, 1, now=clock()))  # fmt: skip
-    assert payload["remeasure"] is not None
+    assert payload.remeasure is not None
     again = generate_proposal(payload)
-    assert again["reasoning"].startswith("Re-measured")
+    assert again.reasoning.startswith("Re-measured")
 
     def propose(rows, proposal):
         out = []

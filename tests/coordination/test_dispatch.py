@@ -59,7 +59,7 @@ def test_dispatch_starts_one_design_per_topology_first(sessions, clock):
             lambda s, t=task: proposals.generate_payload(s, t.design_row, t.attempt, now=clock()),
         )
         proposal = generate_proposal(payload)
-        assert len(proposal["topology"]) == 16  # the real key, from the loaded MuJoCo model
+        assert len(proposal.topology) == 16  # the real key, from the loaded MuJoCo model
         recorded += tx(sessions, lambda s, t=task, p=dict(proposal, topology=topology):
                        proposals.record_proposal(s, t.design_row, t.attempt, p, now=clock(), timers=TIMERS))  # fmt: skip
     assert recorded == []  # no worker yet: all four wait in the database
@@ -124,10 +124,7 @@ def test_concurrent_dispatches_never_count_one_free_slot_twice(pg_sessions, cloc
         for t in tasks
     ]
     replies = [generate_proposal(p) for p in payloads]
-    assert (
-        all(p.get("error_code") is None for p in replies)
-        and replies[0]["text"] != replies[1]["text"]
-    )
+    assert all(p.error_code is None for p in replies) and replies[0].text != replies[1].text
     with sessions() as first, sessions() as second:
         a = proposals.record_proposal(
             first, tasks[0].design_row, tasks[0].attempt, replies[0], now=clock(), timers=TIMERS

@@ -1,4 +1,4 @@
-"""The evaluate task's body: a payload to a result dict that never raises; the synthetic
+"""The evaluate task's body: a payload to an EvaluationResult, never an exception; the synthetic
 evaluator stands in for physics, deterministically."""
 
 from shared.coordination.evaluation import evaluate_payload, render_design_video
@@ -7,9 +7,9 @@ from tests.coordination.bench import config, evaluation_payload
 
 def test_the_synthetic_evaluator_is_a_function_of_the_design_and_seed():
     first = evaluate_payload(evaluation_payload())
-    assert first["status"] == "ok" and first["evaluator"] == "synthetic"
-    assert evaluate_payload(evaluation_payload())["fitness"] == first["fitness"]
-    assert evaluate_payload(evaluation_payload(seed=12))["fitness"] != first["fitness"]
+    assert first.status == "ok" and first.evaluator == "synthetic"
+    assert evaluate_payload(evaluation_payload()).fitness == first.fitness
+    assert evaluate_payload(evaluation_payload(seed=12)).fitness != first.fitness
 
 
 def test_progress_is_reported_while_it_trains():
@@ -20,19 +20,19 @@ def test_progress_is_reported_while_it_trains():
 
 def test_a_malformed_payload_is_a_failed_evaluation():
     result = evaluate_payload({"design_text": "x"})
-    assert result["status"] == "failed" and result["failure"]["code"] == "bad_payload"
+    assert result.status == "failed" and result.failure.code == "bad_payload"
 
 
 def test_a_design_that_does_not_parse_fails_with_its_code():
     result = evaluate_payload(dict(evaluation_payload(), design_text="not a design"))
-    assert result["status"] == "failed" and result["fitness"] is None
-    assert result["failure"]["code"] != "bad_payload" and result["failure"]["message"]
+    assert result.status == "failed" and result.fitness is None
+    assert result.failure.code != "bad_payload" and result.failure.message
 
 
 def test_a_synthetic_nan_is_a_nonfinite_failure():
     cfg = config().model_copy(update={"sim_overrides": {"synthetic_nan": True}})
     result = evaluate_payload(evaluation_payload(cfg))
-    assert result["status"] == "failed" and result["failure"]["code"] == "nonfinite"
+    assert result.status == "failed" and result.failure.code == "nonfinite"
 
 
 def test_a_video_that_cannot_be_made_is_an_error_not_an_exception():

@@ -16,10 +16,8 @@ def evaluator():
 
 
 def _same(a, b):
-    drop = ("timings",)
-    return {k: v for k, v in a.items() if k not in drop} == {
-        k: v for k, v in b.items() if k not in drop
-    }
+    drop = {"timings"}
+    return a.model_dump(exclude=drop) == b.model_dump(exclude=drop)
 
 
 def test_it_answers_as_the_in_process_evaluator_does_and_stays_warm(evaluator):
@@ -39,7 +37,7 @@ def test_after_a_cancel_the_next_evaluation_starts_a_new_process(evaluator):
     old = evaluator._proc
     evaluator.cancel()
     assert old.poll() is not None
-    assert evaluator.run(evaluation_payload())["status"] == "ok" and evaluator._proc is not old
+    assert evaluator.run(evaluation_payload()).status == "ok" and evaluator._proc is not old
 
 
 def test_an_evaluator_that_dies_mid_evaluation_is_a_failed_result(evaluator):
@@ -49,5 +47,5 @@ def test_an_evaluator_that_dies_mid_evaluation_is_a_failed_result(evaluator):
         evaluator._proc.kill()
 
     result = evaluator.run(evaluation_payload(slow), on_progress=kill)
-    assert result["status"] == "failed" and result["failure"]["code"] == "evaluator_died"
-    assert evaluator.run(evaluation_payload())["status"] == "ok"  # a fresh process for the next one
+    assert result.status == "failed" and result.failure.code == "evaluator_died"
+    assert evaluator.run(evaluation_payload()).status == "ok"  # a fresh process for the next one

@@ -5,6 +5,7 @@ import pytest
 
 from shared.coordination import evolution_state
 from shared.coordination.evolution_state import EngineCache
+from shared.protocol.messages import DesignProposal
 from tests.coordination.bench import config
 
 
@@ -38,11 +39,12 @@ def test_the_initial_state_has_k_random_fewshots_from_the_runs_seed():
 def test_a_valid_proposal_gets_its_canonical_text_id_and_plan():
     cfg = config(k=2)
     text = evolution_state.fewshots(evolution_state.initial_state(cfg), cfg)[0]["design_text"]
-    checked = evolution_state.check_proposal({"text": text}, cfg)
+    checked = evolution_state.check_proposal(DesignProposal(text=text), cfg)
     assert checked.ok and checked.design_id and checked.text
     assert {"summary", "leg_pairs", "wheels", "hinges"} <= set(checked.plan)
     assert (
-        evolution_state.check_proposal({"text": checked.text}, cfg).design_id == checked.design_id
+        evolution_state.check_proposal(DesignProposal(text=checked.text), cfg).design_id
+        == checked.design_id
     )
 
 
@@ -54,12 +56,12 @@ def test_a_valid_proposal_gets_its_canonical_text_id_and_plan():
     ],
 )
 def test_a_proposal_without_a_design_keeps_its_error(proposal, code):
-    checked = evolution_state.check_proposal(proposal, config())
+    checked = evolution_state.check_proposal(DesignProposal(**proposal), config())
     assert not checked.ok and checked.error_code == code and checked.error_message
 
 
 def test_a_proposal_that_does_not_parse_names_its_error():
-    checked = evolution_state.check_proposal({"text": "this is not a design"}, config())
+    checked = evolution_state.check_proposal(DesignProposal(text="this is not a design"), config())
     assert not checked.ok and checked.error_code and checked.error_message
     assert checked.text == "this is not a design"
 

@@ -19,9 +19,9 @@ def _payload(cfg, slot=0):
 def test_the_same_payload_gives_the_same_proposal():
     payload = _payload(config(seed=3))
     first = generate_proposal(payload)
-    assert first["text"] and first["error_code"] is None
+    assert first.text and first.error_code is None
     assert generate_proposal(payload) == first
-    assert generate_proposal(_payload(config(seed=3), slot=1))["text"] != first["text"]
+    assert generate_proposal(_payload(config(seed=3), slot=1)).text != first.text
 
 
 def test_a_slot_that_remeasures_proposes_its_elite_without_the_generator():
@@ -38,7 +38,7 @@ def test_a_slot_that_remeasures_proposes_its_elite_without_the_generator():
             raise AssertionError("the generator was asked")
 
     out = generate_proposal(payload, generator=NoGenerator())
-    assert out["text"] == shot["design_text"] and out["error_code"] is None
+    assert out.text == shot["design_text"] and out.error_code is None
 
 
 def test_a_design_that_does_not_parse_fails_the_compile_check():

@@ -49,7 +49,7 @@ def test_cancel_then_resume_continues(sessions, clock):
             s, first.evaluation, first.attempt, "w1", None, now=clock(), timers=TIMERS
         ),
     )
-    assert beat["cancel"] is True
+    assert beat.cancel is True
     clock.advance(31)
     tx(sessions, lambda s: sweeper.sweep(s, now=clock(), timers=TIMERS))
     with sessions() as s:

@@ -87,7 +87,7 @@ def test_concurrent_proposals_lose_no_llm_usage(sessions, clock):
             sessions, lambda s, t=t: proposals.generate_payload(s, t.design_row, 1, now=clock())
         )
         usage = {"model": "m", "prompt_tokens": 100, "completion_tokens": 10, "cost_usd": 0.01}
-        replies.append((t, dict(generate_proposal(payload), usage=usage)))
+        replies.append((t, {**generate_proposal(payload).model_dump(), "usage": usage}))
     errors = []
 
     def record(t, proposal):
@@ -118,7 +118,7 @@ def test_a_malformed_topology_key_is_dropped_not_stored(sessions, clock):
         sessions,
         lambda s: proposals.generate_payload(s, task.design_row, task.attempt, now=clock()),
     )
-    proposal = dict(generate_proposal(payload), topology="'; DROP TABLE designs; --")
+    proposal = {**generate_proposal(payload).model_dump(), "topology": "'; DROP TABLE designs; --"}
     tx(
         sessions,
         lambda s: proposals.record_proposal(

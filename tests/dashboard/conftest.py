@@ -131,7 +131,7 @@ class Bench:
         ))  # fmt: skip
 
     def complete(self, task, payload: dict, extra: dict | None = None) -> list:
-        result = evaluate_payload(payload) | (extra or {})
+        result = evaluate_payload(payload).model_dump(mode="json") | (extra or {})
         return self.tx(lambda s: attempts.complete_evaluation(s, task.evaluation, task.attempt, result, now=self.now(), timers=TIMERS))  # fmt: skip
 
     def evaluate(self, task, extra: dict | None = None) -> list:

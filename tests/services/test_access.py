@@ -14,6 +14,7 @@ from fastapi.testclient import TestClient
 from services.main import create_app
 from shared.db.engine import migrate
 from shared.db.models import DesignRow
+from shared.protocol import PROTOCOL
 from shared.settings import Settings
 from tests.db.conftest import sqlite_db_url  # noqa: F401
 from tests.services.test_api import Recorder, small_run
@@ -59,15 +60,15 @@ def _seed(client: TestClient) -> dict[str, str]:
 
     body = {**small_run(population=1), "experiment": "walk"}
     run = client.post("/v1/runs", json=body, headers=API).json()
-    client.post("/v1/internal/workers/register", json={"name": "cpu0", "kind": "gpu"}, headers=WORKER)  # fmt: skip
+    client.post("/v1/internal/workers/register", json={"protocol": PROTOCOL, "name": "cpu0", "kind": "gpu"}, headers=WORKER)  # fmt: skip
     sent = client.app.state.dispatcher.sent
     row = sent[0].design_row
-    task = client.get(f"/v1/internal/designs/{row}/task", params={"attempt": 1}, headers=WORKER).json()["task"]  # fmt: skip
-    client.post(f"/v1/internal/designs/{row}/proposal", json={"attempt": 1, "proposal": generate_proposal(task)}, headers=WORKER)  # fmt: skip
+    task = client.get(f"/v1/internal/designs/{row}/task", params={"attempt": 1, "protocol": PROTOCOL}, headers=WORKER).json()["task"]  # fmt: skip
+    client.post(f"/v1/internal/designs/{row}/proposal", json={"protocol": PROTOCOL, "attempt": 1, "proposal": generate_proposal(task).model_dump(mode="json")}, headers=WORKER)  # fmt: skip
     ev = sent[-1]
-    claim = client.post(f"/v1/internal/evaluations/{ev.evaluation}/claim", json={"attempt": ev.attempt, "worker": "cpu0"}, headers=WORKER).json()  # fmt: skip
+    claim = client.post(f"/v1/internal/evaluations/{ev.evaluation}/claim", json={"protocol": PROTOCOL, "attempt": ev.attempt, "worker": "cpu0"}, headers=WORKER).json()  # fmt: skip
     client.post(f"/v1/internal/evaluations/{ev.evaluation}/complete",
-                json={"attempt": ev.attempt, "worker": "cpu0", "result": evaluate_payload(claim["task"])}, headers=WORKER)  # fmt: skip
+                json={"protocol": PROTOCOL, "attempt": ev.attempt, "worker": "cpu0", "result": evaluate_payload(claim["task"]).model_dump(mode="json")}, headers=WORKER)  # fmt: skip
     with client.app.state.session_factory() as s:
         design = s.get(DesignRow, row)
         design.picture = base64.b64decode(
@@ -136,10 +137,10 @@ def test_each_token_keeps_to_its_role(guarded):
     assert guarded.post("/v1/runs", json=small_run(), headers=WORKER).status_code == 401
     assert guarded.post(f"/v1/runs/{run_id}/cancel", headers=WORKER).status_code == 401
     # API and read tokens cannot call the workers' endpoints
-    register = {"name": "x", "kind": "gpu"}
+    register = {"protocol": PROTOCOL, "name": "x", "kind": "gpu"}
     for headers in (API, READ, {}):
         assert guarded.post("/v1/internal/workers/register", json=register, headers=headers).status_code == 401  # fmt: skip
-        assert guarded.get("/v1/internal/designs/1/task", params={"attempt": 1}, headers=headers).status_code == 401  # fmt: skip
+        assert guarded.get("/v1/internal/designs/1/task", params={"attempt": 1, "protocol": PROTOCOL}, headers=headers).status_code == 401  # fmt: skip
     assert guarded.post("/v1/internal/workers/register", json=register, headers=WORKER).status_code == 200  # fmt: skip
     assert guarded.get("/v1/runs", headers=API).json()["total"] == 1
 
@@ -239,8 +240,8 @@ def test_bodies_over_the_limit_are_a_413_whatever_their_declared_length(sqlite_d
         assert client.get("/v1/runs").json()["total"] == 0
         assert client.post("/v1/runs", json=small_run(), headers=API).status_code == 201
         # worker uploads have their own limit
-        video = {"video_b64": "A" * 100_000, "format": "mp4"}
+        video = {"protocol": PROTOCOL, "video_b64": "A" * 100_000, "format": "mp4"}
         r = client.post("/v1/internal/designs/1/video", json=video, headers=WORKER)
         assert r.status_code == 413 and "ROBOMORPH_MAX_UPLOAD_BYTES" in r.text
-        small = {"video_b64": "A" * 10_000, "format": "mp4"}
+        small = {"protocol": PROTOCOL, "video_b64": "A" * 10_000, "format": "mp4"}
         assert client.post("/v1/internal/designs/1/video", json=small, headers=WORKER).status_code == 200  # fmt: skip

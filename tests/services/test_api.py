@@ -5,6 +5,7 @@ from fastapi.testclient import TestClient
 
 from services.main import create_app
 from shared.db.engine import migrate
+from shared.protocol import PROTOCOL
 from shared.settings import Settings
 from tests.db.conftest import postgres_db_url, sqlite_db_url  # noqa: F401
 
@@ -63,7 +64,9 @@ def test_mutating_endpoints_need_the_api_token(api):
     assert api.post("/v1/runs", json=small_run(), headers=WORKER).status_code == 401
     assert (
         api.post(
-            "/v1/internal/workers/register", json={"name": "x", "kind": "gpu"}, headers=TOKEN
+            "/v1/internal/workers/register",
+            json={"protocol": PROTOCOL, "name": "x", "kind": "gpu"},
+            headers=TOKEN,
         ).status_code
         == 401
     )
@@ -137,7 +140,7 @@ def test_worker_flow_through_the_internal_api(api):
     run = api.post("/v1/runs", json=small_run(population=1), headers=TOKEN).json()
     reg = api.post(
         "/v1/internal/workers/register",
-        json={"name": "cpu0", "kind": "gpu", "slots": 1},
+        json={"protocol": PROTOCOL, "name": "cpu0", "kind": "gpu", "slots": 1},
         headers=WORKER,
     )
     assert reg.json()["queue"] == "gpu.cpu0"
@@ -146,24 +149,26 @@ def test_worker_flow_through_the_internal_api(api):
     from shared.coordination.generation import generate_proposal
 
     task = api.get(
-        f"/v1/internal/designs/{gen_task.design_row}/task", params={"attempt": 1}, headers=WORKER
+        f"/v1/internal/designs/{gen_task.design_row}/task",
+        params={"attempt": 1, "protocol": PROTOCOL},
+        headers=WORKER,
     ).json()["task"]
     api.post(f"/v1/internal/designs/{gen_task.design_row}/proposal",
-             json={"attempt": 1, "proposal": generate_proposal(task)}, headers=WORKER)  # fmt: skip
+             json={"protocol": PROTOCOL, "attempt": 1, "proposal": generate_proposal(task).model_dump(mode="json")}, headers=WORKER)  # fmt: skip
     ev_task = api.recorder.sent[-1]
     assert ev_task.queue == "gpu.cpu0"
     claim = api.post(f"/v1/internal/evaluations/{ev_task.evaluation}/claim",
-                     json={"attempt": ev_task.attempt, "worker": "cpu0", "claim_id": "k"}, headers=WORKER).json()  # fmt: skip
+                     json={"protocol": PROTOCOL, "attempt": ev_task.attempt, "worker": "cpu0", "claim_id": "k"}, headers=WORKER).json()  # fmt: skip
     assert not claim["stale"]
     beat = api.post(f"/v1/internal/evaluations/{ev_task.evaluation}/heartbeat",
-                    json={"attempt": ev_task.attempt, "worker": "cpu0", "progress": {"env_steps": 5}}, headers=WORKER).json()  # fmt: skip
-    assert beat == {"ok": True, "cancel": False}
+                    json={"protocol": PROTOCOL, "attempt": ev_task.attempt, "worker": "cpu0", "progress": {"env_steps": 5}}, headers=WORKER).json()  # fmt: skip
+    assert beat == {"protocol": PROTOCOL, "ok": True, "cancel": False}
     workers = api.get("/v1/workers").json()
     assert workers[0]["current_tasks"][0]["progress"] == {"env_steps": 5}
-    result = evaluate_payload(claim["task"])
+    result = evaluate_payload(claim["task"]).model_dump(mode="json")
     for _ in range(2):  # a retried delivery is harmless
         api.post(f"/v1/internal/evaluations/{ev_task.evaluation}/complete",
-                 json={"attempt": ev_task.attempt, "worker": "cpu0", "result": result}, headers=WORKER)  # fmt: skip
+                 json={"protocol": PROTOCOL, "attempt": ev_task.attempt, "worker": "cpu0", "result": result}, headers=WORKER)  # fmt: skip
     done = api.get(f"/v1/runs/{run['id']}").json()
     assert done["status"] == "completed" and done["best_fitness"] == result["fitness"]
     designs = api.get(f"/v1/runs/{run['id']}/designs", params={"generation": 1}).json()["items"]
@@ -181,17 +186,17 @@ def _one_design(api, run: dict, worker: str) -> tuple[dict, dict]:
     its evaluation: (the design's detail, the evaluation task)."""
     from shared.coordination.generation import generate_proposal
 
-    api.post("/v1/internal/workers/register", json={"name": worker, "kind": "gpu", "slots": 1},
+    api.post("/v1/internal/workers/register", json={"protocol": PROTOCOL, "name": worker, "kind": "gpu", "slots": 1},
              headers=WORKER)  # fmt: skip
     gen_task = next(t for t in api.recorder.sent if getattr(t, "design_row", None)
                     and api.get(f"/v1/designs/{t.design_row}").json()["run_id"] == run["id"])  # fmt: skip
-    task = api.get(f"/v1/internal/designs/{gen_task.design_row}/task", params={"attempt": 1},
+    task = api.get(f"/v1/internal/designs/{gen_task.design_row}/task", params={"attempt": 1, "protocol": PROTOCOL},
                    headers=WORKER).json()["task"]  # fmt: skip
     api.post(f"/v1/internal/designs/{gen_task.design_row}/proposal",
-             json={"attempt": 1, "proposal": generate_proposal(task)}, headers=WORKER)  # fmt: skip
+             json={"protocol": PROTOCOL, "attempt": 1, "proposal": generate_proposal(task).model_dump(mode="json")}, headers=WORKER)  # fmt: skip
     ev_task = api.recorder.sent[-1]
     claim = api.post(f"/v1/internal/evaluations/{ev_task.evaluation}/claim",
-                     json={"attempt": ev_task.attempt, "worker": worker, "claim_id": worker},
+                     json={"protocol": PROTOCOL, "attempt": ev_task.attempt, "worker": worker, "claim_id": worker},
                      headers=WORKER).json()  # fmt: skip
     return api.get(f"/v1/designs/{gen_task.design_row}").json(), claim["task"]
 
@@ -209,7 +214,7 @@ def test_a_runs_joint_actuation_reaches_its_worker_its_xml_and_its_result(api):
     xml = api.get(design["xml_url"]).text
     assert "<motor" in xml and 'biastype="affine" biasprm="0 -' not in xml
     result = evaluate_payload(task)
-    assert result["status"] == "ok" and result["config"]["actuation"] == "torque"
+    assert result.status == "ok" and result.config["actuation"] == "torque"
 
     servo = api.post("/v1/runs", json=body, headers=TOKEN).json()  # the default: servos
     design, task = _one_design(api, servo, "cpu-servo")

@@ -25,6 +25,7 @@ SCRIPT = """
 import json, os, sys
 from fastapi.testclient import TestClient
 from services.main import create_app
+from shared.protocol import PROTOCOL
 from shared.settings import Settings
 
 url, run_body, design_text = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
@@ -43,26 +44,26 @@ with TestClient(app) as api:
     assert api.post("/v1/runs", json=bad, headers=API).status_code == 422
     run = api.post("/v1/runs", json=run_body, headers=API)
     assert run.status_code == 201, run.text
-    api.post("/v1/internal/workers/register", json={"name": "w", "kind": "gpu"}, headers=WORKER)
+    api.post("/v1/internal/workers/register", json={"protocol": PROTOCOL, "name": "w", "kind": "gpu"}, headers=WORKER)
     sent = app.state.dispatcher.sent
     row = sent[0].design_row
-    got = api.get(f"/v1/internal/designs/{row}/task", params={"attempt": 1}, headers=WORKER)
+    got = api.get(f"/v1/internal/designs/{row}/task", params={"attempt": 1, "protocol": PROTOCOL}, headers=WORKER)
     assert got.status_code == 200, got.text
-    proposal = {"attempt": 1, "proposal": {"text": design_text}}
+    proposal = {"protocol": PROTOCOL, "attempt": 1, "proposal": {"text": design_text}}
     assert api.post(f"/v1/internal/designs/{row}/proposal", json=proposal, headers=WORKER).status_code == 200
     xml = api.get(f"/v1/designs/{row}/robot.xml")
     assert xml.status_code == 200 and xml.text.startswith("<mujoco"), xml.text
     ev = sent[-1]
-    claim = {"attempt": ev.attempt, "worker": "w"}
+    claim = {"protocol": PROTOCOL, "attempt": ev.attempt, "worker": "w"}
     assert api.post(f"/v1/internal/evaluations/{ev.evaluation}/claim", json=claim, headers=WORKER).status_code == 200
     beat = {**claim, "progress": {"env_steps": 5}}
     assert api.post(f"/v1/internal/evaluations/{ev.evaluation}/heartbeat", json=beat, headers=WORKER).status_code == 200
     result = {"status": "ok", "fitness": 0.5, "timings": {"total_s": 2.0}}
-    done = {"attempt": ev.attempt, "worker": "w", "result": result}
+    done = {"protocol": PROTOCOL, "attempt": ev.attempt, "worker": "w", "result": result}
     assert api.post(f"/v1/internal/evaluations/{ev.evaluation}/complete", json=done, headers=WORKER).status_code == 200
     run_id = run.json()["id"]
     assert api.get(f"/v1/runs/{run_id}").json()["status"] == "completed"
-    assert api.get(f"/v1/internal/designs/{row}/video-task", headers=WORKER).status_code == 200
+    assert api.get(f"/v1/internal/designs/{row}/video-task", params={"protocol": PROTOCOL}, headers=WORKER).status_code == 200
     from services.background import tick
     from shared.coordination.outbox import Timers
     tick(app.state.session_factory, app.state.dispatcher, Timers.from_settings(app.state.settings), resend_after_s=0)

@@ -9,6 +9,7 @@ from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
 
 from services.main import create_app
+from shared.protocol import PROTOCOL
 from shared.settings import Settings
 from tests.db.conftest import postgres_db_url, sqlite_db_url  # noqa: F401
 from tests.services.test_access import READ, client_for
@@ -41,7 +42,11 @@ def samples(family, suffix: str = "", **labels: str) -> list[float]:
 def test_the_database_series_keep_their_names_types_and_labels(api):  # noqa: F811
     run = api.post("/v1/runs", json=small_run(), headers=TOKEN)
     assert run.status_code == 201, run.text
-    api.post("/v1/internal/workers/register", json={"name": "g0", "kind": "gpu"}, headers=WORKER)
+    api.post(
+        "/v1/internal/workers/register",
+        json={"protocol": PROTOCOL, "name": "g0", "kind": "gpu"},
+        headers=WORKER,
+    )
     families = scrape(api)
     expected = {
         "robomorph_runs": "gauge",
@@ -77,7 +82,7 @@ def test_an_evaluation_result_is_counted_once_with_its_duration(api):  # noqa: F
     result = {"status": "ok", "fitness": 0.25, "timings": {"total_s": 42.0}}
     for _ in range(2):  # the retried delivery changes nothing, so it is not counted
         done = api.post(f"/v1/internal/evaluations/{ev.evaluation}/complete",
-                        json={"attempt": ev.attempt, "worker": "g1", "result": result},
+                        json={"protocol": PROTOCOL, "attempt": ev.attempt, "worker": "g1", "result": result},
                         headers=WORKER)  # fmt: skip
         assert done.status_code == 200, done.text
     families = scrape(api)
