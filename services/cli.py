@@ -10,6 +10,8 @@ from typing import Annotated
 
 import typer
 
+from shared.cli import FITNESS_HELP, SIM_HELP, sim_settings
+from shared.cli.options import with_config_options
 from shared.errors import RoboMorphError
 
 
@@ -48,6 +50,29 @@ def _api(method: str, url: str, *, token: bool = False, **kw):
             msg = resp.text[:300]
         raise RoboMorphError(f"HTTP {resp.status_code}: {msg}", code="api_error")
     return resp.json()
+
+
+def _run_body(
+    path: Path | None, options: dict, *, fitness: str | None, sim: list[str] | None
+) -> dict:
+    """The RunConfig JSON to post: the file's (or none), with the options given on top."""
+    body: dict = {}
+    if path is not None:
+        try:
+            body = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise RoboMorphError(f"cannot read {path}: {exc}", code="bad_config") from None
+        if not isinstance(body, dict):
+            raise RoboMorphError(f"{path} is not a JSON object (a RunConfig)", code="bad_config")
+    body.update(options["run"])
+    if options["evolution"]:
+        body["evolution"] = {**(body.get("evolution") or {}), **options["evolution"]}
+    overrides = sim_settings(sim)
+    if fitness is not None:
+        overrides["fitness_per"] = fitness
+    if overrides:
+        body["sim_overrides"] = {**(body.get("sim_overrides") or {}), **overrides}
+    return body
 
 
 def register(app: typer.Typer) -> None:
@@ -102,17 +127,29 @@ def register(app: typer.Typer) -> None:
         uvicorn.run(application, host=host, port=port, log_level="info", workers=1)
 
     @app.command("submit")
+    @with_config_options
     def submit(
-        config: Annotated[
-            Path, typer.Argument(help="RunConfig as JSON (see `POST /v1/runs` in /docs).")
-        ],
+        config_file: Annotated[
+            Path | None,
+            typer.Argument(
+                metavar="[CONFIG]",
+                help="RunConfig as JSON (see `POST /v1/runs` in /docs); the options below "
+                "change it. Without one: the options' values, else the fields' defaults.",
+            ),
+        ] = None,
         url: Annotated[str | None, typer.Option(help="Coordinator URL.")] = None,
+        fitness: Annotated[
+            str | None, typer.Option(help=f"{FITNESS_HELP} Default: the config's.")
+        ] = None,
+        sim: Annotated[
+            list[str] | None, typer.Option("--sim", metavar="KEY=VALUE", help=SIM_HELP)
+        ] = None,
+        *,
+        config: dict,
     ) -> None:
-        """Post a run to a coordinator; prints its id."""
-        try:
-            body = json.loads(config.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            raise RoboMorphError(f"cannot read {config}: {exc}", code="bad_config") from None
+        """Post a run to a coordinator; prints its id. The coordinator checks it (a bad
+        value is refused with the field it names)."""
+        body = _run_body(config_file, config, fitness=fitness, sim=sim)
         run = _api("POST", f"{_base(url)}/v1/runs", token=True, json=body)
         typer.echo(run["id"])
 

@@ -22,6 +22,7 @@ from typer.main import get_command
 from typer.testing import CliRunner
 
 from shared.cli import _register, app
+from shared.cli.options import CONFIG_OPTIONS
 from shared.compiler.terrains import terrain_names
 from shared.evolution.config import EvolutionConfig
 from shared.protocol import PROTOCOL
@@ -63,12 +64,14 @@ def commands():
     _register()  # the `worker` group comes through its entry point
     root = get_command(app)
     worker = root.commands["worker"]
-    return {"run": root.commands["run"], "worker gpu": worker.commands["gpu"],
-            "worker generate": worker.commands["generate"]}  # fmt: skip
+    return {"run": root.commands["run"], "submit": root.commands["submit"],
+            "worker gpu": worker.commands["gpu"], "worker generate": worker.commands["generate"]}  # fmt: skip
 
 
 def _option_source(command: str, name: str) -> tuple[str | None, str] | None:
     """Where an option of `command` is defined: (group, field name), or None (its own)."""
+    if command == "submit":
+        return CONFIG_OPTIONS.get(name)
     if command != "run":
         return (None, name) if name in ANNOTATED else None
     name = CLI_NAMES.get(name, name)
@@ -86,7 +89,7 @@ def _choices(annotation) -> list[str]:
     return [c for a in typing.get_args(annotation) for c in _choices(a)]
 
 
-@pytest.mark.parametrize("command", ["run", "worker gpu", "worker generate"])
+@pytest.mark.parametrize("command", ["run", "submit", "worker gpu", "worker generate"])
 def test_the_cli_options_are_the_fields(commands, command):
     checked = 0
     for param in commands[command].params:
@@ -99,7 +102,11 @@ def test_the_cli_options_are_the_fields(commands, command):
         assert param.max == spec.get("maximum"), param.name
         if param.name != "concurrency":  # a generate worker's slots are its LLM calls
             assert (spec.get("description") or "") in param.help, param.name
-        if param.name in default_machine_options(gpu=True):  # the machine decides: help says
+        if command == "submit":  # unset: the config file's value, else the field's default
+            default = "none" if spec.get("default") is None else spec["default"]
+            assert param.default is None, param.name
+            assert f"Default: the config file's, else {default}." in param.help, param.name
+        elif param.name in default_machine_options(gpu=True):  # the machine decides: help says
             assert param.default is None
             gpu, cpu = (default_machine_options(gpu=g)[param.name] for g in (True, False))
             assert f"Default: {gpu} on a GPU, {cpu} on a CPU" in param.help, param.name
@@ -107,7 +114,16 @@ def test_the_cli_options_are_the_fields(commands, command):
             assert param.default == spec["default"], param.name
         if "enum" in spec:
             assert _choices(param.type_descriptor.annotation) == spec["enum"], param.name
-    assert checked >= (8 if command == "run" else 1)
+    assert checked >= (8 if command in ("run", "submit") else 1)
+
+
+def test_submit_takes_every_option_of_run_that_sets_the_config(commands):
+    """`run`'s options that set a field (not this machine's: --slots, --seeds) are
+    `submit`'s too, by the same names."""
+    submit = {p.name for p in commands["submit"].params}
+    fields = {p.name for p in commands["run"].params if _option_source("run", p.name)}
+    assert fields - {"slots", "seeds"} <= submit
+    assert {"fitness", "sim", "llm_base_url"} <= submit
 
 
 @pytest.mark.parametrize(
@@ -234,6 +250,7 @@ get_args(runconfig.Slots)[1].metadata[:] = [annotated_types.Ge(1), annotated_typ
 from fastapi.testclient import TestClient
 from typer.main import get_command
 from shared.cli import _register, app
+from shared.cli.options import CONFIG_OPTIONS
 from services.main import create_app
 from shared.protocol import PROTOCOL
 from shared.settings import Settings
@@ -242,6 +259,7 @@ from shared.db.engine import migrate
 _register()
 cli = {p.name: p for p in get_command(app).commands["run"].params}
 gpu = {p.name: p for p in get_command(app).commands["worker"].commands["gpu"].params}
+submit = {p.name: p for p in get_command(app).commands["submit"].params}
 migrate(sys.argv[1])
 class Recorder:
     def send(self, tasks):
@@ -258,6 +276,7 @@ def register(n):
 fields = client.get("/dashboard/api/options").json()["fields"]["evolution"]["population"]
 print(json.dumps({
     "cli": [cli["population"].min, cli["population"].max, cli["population"].help],
+    "submit": [submit["population"].min, submit["population"].max, submit["population"].help],
     "slots": [cli["slots"].max, gpu["slots"].max],
     "api": [post(1), post(16), post(17)],
     "register": [register(3), register(4)],
@@ -277,6 +296,8 @@ def test_a_changed_bound_or_default_reaches_the_cli_the_api_and_the_form(sqlite_
     seen = json.loads(done.stdout.strip().splitlines()[-1])
     low, high, help_text = seen["cli"]
     assert (low, high) == (2, 16) and "Default: 5 on a GPU" in help_text
+    low, high, help_text = seen["submit"]
+    assert (low, high) == (2, 16) and "Default: the config file's, else 5." in help_text
     assert seen["slots"] == [3, 3]
     assert seen["api"] == [422, 201, 422]
     assert seen["register"] == [200, 422]

@@ -10,7 +10,10 @@ type, which the registries build, and the option's annotation is that type.
 
 from __future__ import annotations
 
-from typing import Any
+import functools
+import inspect
+from collections.abc import Callable
+from typing import Annotated, Any, Optional
 
 import annotated_types
 import typer
@@ -68,3 +71,64 @@ def field_option(
         text = f"{text} {machine_default_help(machine_default)}".strip()
         option.setdefault("show_default", False)
     return typer.Option(*param_decls, help=text, min=low, max=high, **option)
+
+
+# The options that set a field of the run's configuration, as `run` names them: CLI name
+# -> (group, field); group "run" is a RunConfig field, "evolution" an EvolutionConfig one.
+CONFIG_OPTIONS: dict[str, tuple[str, str]] = {
+    "terrain": ("run", "terrain"),
+    "generator": ("evolution", "generator"),
+    "generations": ("evolution", "generations"),
+    "population": ("evolution", "population"),
+    "k": ("evolution", "k"),
+    "controller": ("run", "controller"),
+    "preset": ("run", "preset"),
+    "seed": ("evolution", "seed"),
+    "model": ("evolution", "llm_model"),
+    "llm_base_url": ("evolution", "llm_base_url"),
+    "experiment": ("run", "experiment"),
+    "elite_draws": ("evolution", "elite_draws"),
+}
+
+
+def config_field(group: str, name: str) -> FieldInfo:
+    from shared.evolution.config import EvolutionConfig
+    from shared.runconfig import RunConfig
+
+    return (RunConfig if group == "run" else EvolutionConfig).model_fields[name]
+
+
+def config_parameters() -> list[inspect.Parameter]:
+    """`CONFIG_OPTIONS` as a command's keyword parameters, each None unless given (the
+    value then comes from elsewhere: a config file, else the field's default)."""
+    params = []
+    for cli, (group, name) in CONFIG_OPTIONS.items():
+        field = config_field(group, name)
+        default = "none" if field.default is None else field.default
+        text = f"{field.description or ''} Default: the config file's, else {default}.".strip()
+        option = field_option(field, help=text, show_default=False)
+        annotation = Annotated[Optional[field.annotation], option]  # noqa: UP045 (a runtime type)
+        params.append(
+            inspect.Parameter(
+                cli, inspect.Parameter.KEYWORD_ONLY, default=None, annotation=annotation
+            )
+        )
+    return params
+
+
+def with_config_options(command: Callable[..., Any]) -> Callable[..., Any]:
+    """`command` with the `CONFIG_OPTIONS` added to its options; it receives those given as
+    `config={"run": {field: value}, "evolution": {field: value}}`."""
+
+    @functools.wraps(command)
+    def wrapper(**kwargs: Any) -> Any:
+        config: dict[str, dict[str, Any]] = {"run": {}, "evolution": {}}
+        for cli, (group, name) in CONFIG_OPTIONS.items():
+            value = kwargs.pop(cli, None)
+            if value is not None:
+                config[group][name] = value
+        return command(**kwargs, config=config)
+
+    own = [p for p in inspect.signature(command).parameters.values() if p.name != "config"]
+    wrapper.__signature__ = inspect.Signature(own + config_parameters())  # type: ignore[attr-defined]
+    return wrapper

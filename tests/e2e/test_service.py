@@ -100,3 +100,76 @@ def test_a_gpu_worker_told_deterministic_runs_every_evaluation_so(service, postg
     assert results and all(
         "--xla_gpu_deterministic_ops=true" in r["versions"]["xla_flags"].split() for r in results
     )
+
+
+def test_submit_takes_the_run_options_and_the_coordinator_checks_them(service, tmp_path):
+    """`robomorph submit` against a real coordinator: the options change the config file's
+    fields (or stand alone), and a value the coordinator refuses names its field."""
+    import json
+    import subprocess
+    import sys
+
+    from tests.e2e.conftest import ROOT
+
+    service.coordinator()
+
+    def submit(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-m", "shared.cli", "submit", *args, "--url", service.url],
+            cwd=ROOT, env=service.env, capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+
+    config = tmp_path / "run.json"
+    config.write_text(json.dumps({**RUN, "name": "from a file"}))
+    done = submit(str(config), "--terrain", "gap", "--population", "3", "--k", "1",
+                  "--sim", "synthetic_seconds=0.1", "--fitness", "episode")  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    run = service.api("GET", f"/v1/runs/{done.stdout.strip()}").json()
+    assert run["name"] == "from a file" and run["terrain"] == "gap"
+    evolution = run["config"]["evolution"]
+    assert (evolution["population"], evolution["k"], evolution["seed"]) == (3, 1, 21)
+    assert run["config"]["sim_overrides"] == {"synthetic_seconds": 0.1, "fitness_per": "episode"}
+
+    alone = submit("--controller", "mppi", "--preset", "smoke", "--generator", "mutation",
+                   "--generations", "1", "--experiment", "cli")  # fmt: skip
+    assert alone.returncode == 0, alone.stderr
+    run = service.api("GET", f"/v1/runs/{alone.stdout.strip()}").json()
+    assert (run["controller"], run["preset"], run["experiment"]) == ("mppi", "smoke", "cli")
+    assert run["config"]["evolution"]["population"] == 32  # the field's default
+
+    refused = submit(str(config), "--sim", "num_envs=0")  # checked by the coordinator
+    assert refused.returncode != 0 and "HTTP 422" in refused.stderr
+    assert "num_envs" in refused.stderr
+    out_of_bounds = submit("--population", "0")  # the field's bound, in the CLI
+    assert out_of_bounds.returncode == 2 and "population" in out_of_bounds.stderr
+    assert service.api("GET", "/v1/runs").json()["total"] == 2
+
+
+def test_a_worker_fails_a_task_message_of_another_protocol_and_works_on(service):
+    """A message in a coordinator's old format (positional ids) on a real worker's queue
+    fails its task with a ProtocolError, before the coordinator is asked; the worker then
+    completes a run as usual."""
+    from celery import Celery
+    from kombu import Queue
+
+    from shared.queues import TASK_EVALUATE, celery_config
+    from shared.settings import Settings
+
+    service.coordinator()
+    service.generate_worker()
+    service.gpu_worker("cpu0")
+    service.wait(lambda: len([w for w in service.api("GET", "/v1/workers").json() if w["status"] == "online"]) == 2,
+                 90, "two workers registered")  # fmt: skip
+    producer = Celery("old-coordinator")
+    producer.conf.update(celery_config(Settings(REDIS_URL=service.env["REDIS_URL"])))
+    producer.send_task(
+        TASK_EVALUATE, args=[424242, 1], queue=Queue("gpu.cpu0", routing_key="gpu.cpu0")
+    )
+    service.wait(lambda: "ProtocolError" in service.logs(), 60, "the old message refused")
+    assert "424242" not in "".join(
+        line for line in service.logs().splitlines() if "/v1/internal/evaluations/" in line
+    )
+    run = {**RUN, "evolution": {**RUN["evolution"], "generations": 1, "population": 2}}
+    r = service.api("POST", "/v1/runs", json=run)
+    assert r.status_code == 201, r.text
+    assert service.wait_run(r.json()["id"])["status"] == "completed"
