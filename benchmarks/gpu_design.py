@@ -229,7 +229,7 @@ def batch(args, designs: list[PanelDesign], report: dict) -> None:
                 except queue.Empty:
                     return
                 t = time.perf_counter()
-                res = proc.run(payload)
+                res = proc.run(payload).model_dump(mode="json")
                 row = _row(res, design=d.name, preset=name, variant=v, seed=seed, slot=i)
                 row["wall_s"] = round(time.perf_counter() - t, 1)
                 row["finished_at_s"] = round(time.perf_counter() - t0, 1)

@@ -216,16 +216,18 @@ class GeneratePayload(_Strict):
 
 
 class EvaluatePayload(_Strict):
-    """What an evaluation needs: the design, the run's config and the slot's seed."""
+    """What an evaluation needs: the design, the run's config and the slot's seed, and
+    which attempt of which design it is (the coordinator always says; None for a job run
+    outside one, as a benchmark's)."""
 
-    evaluation: int
-    attempt: int
-    run_id: str
-    design_row: int
-    design_id: str | None
     design_text: str
-    config: dict[str, Any]
+    config: dict[str, Any]  # the run's RunConfig, as stored (the evaluator validates it)
     seed: int
+    evaluation: int | None = None
+    attempt: int | None = None
+    run_id: str | None = None
+    design_row: int | None = None
+    design_id: str | None = None
 
 
 class VideoPayload(_Strict):

@@ -114,5 +114,4 @@ def evaluation_payload(cfg=None, seed=11, **extra):
     """What a claimed evaluation of one of the run's initial few-shots carries."""
     cfg = cfg or config()
     text = evolution_state.fewshots(evolution_state.initial_state(cfg), cfg)[0]["design_text"]
-    return {"evaluation": 1, "attempt": 1, "run_id": "run", "design_row": 1, "design_id": None,
-            "design_text": text, "config": cfg.model_dump(mode="json"), "seed": seed, **extra}  # fmt: skip
+    return {"design_text": text, "config": cfg.model_dump(mode="json"), "seed": seed, **extra}
