@@ -18,6 +18,7 @@ import uuid
 
 from celery import shared_task
 from celery.exceptions import SoftTimeLimitExceeded
+from pydantic import ValidationError
 
 from shared.protocol.messages import (
     EvaluateMessage,
@@ -89,6 +90,9 @@ def evaluate_design(*args, **kwargs) -> None:
         while not stop.wait(interval):
             try:
                 progress = Progress.model_validate(dict(latest)) if latest else None
+            except ValidationError:  # a report the protocol lacks: renew the lease anyway
+                progress = None
+            try:
                 reply = client.heartbeat(evaluation, attempt, worker, progress)
             except Exception as exc:  # the coordinator may be restarting
                 log.warning("heartbeat failed: %s", exc)

@@ -179,6 +179,7 @@ def test_the_same_task_delivered_twice_has_one_effect(service, postgres_db_url):
     from celery import Celery
     from kombu import Queue
 
+    from shared.protocol.messages import EvaluateMessage
     from shared.queues import TASK_EVALUATE, celery_config
     from shared.settings import Settings
 
@@ -199,7 +200,11 @@ def test_the_same_task_delivered_twice_has_one_effect(service, postgres_db_url):
                         for q in ("gpu.cpu0", "gpu.cpu1"):
                             producer.send_task(
                                 TASK_EVALUATE,
-                                args=[ev.id, ev.attempt],
+                                args=[
+                                    EvaluateMessage.build(
+                                        evaluation=ev.id, attempt=ev.attempt
+                                    ).wire()
+                                ],
                                 queue=Queue(q, routing_key=q),
                             )
             time.sleep(0.2)
