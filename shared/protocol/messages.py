@@ -102,9 +102,6 @@ class VideoMessage(Message):
     design_row: int
 
 
-QueueMessage = GenerateMessage | EvaluateMessage | VideoMessage
-
-
 def read_task(model: type[T], args: Sequence[Any], kwargs: Mapping[str, Any]) -> T:
     """A Celery task's one argument, read as `model`. A message of the protocol before
     versioning (positional ids) or of another version is a `ProtocolError`."""
