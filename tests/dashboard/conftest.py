@@ -115,9 +115,9 @@ class Bench:
         payload = self.tx(lambda s: proposals.generate_payload(s, task.design_row, task.attempt, now=self.now()))  # fmt: skip
         if payload is None:
             return []
-        proposal = generate_proposal(payload)
+        proposal = generate_proposal(payload).model_dump(mode="json")
         if tamper is not None:
-            proposal = tamper(payload["slot"], proposal) or proposal
+            proposal = tamper(payload.slot, proposal) or proposal
         return self.tx(lambda s: proposals.record_proposal(s, task.design_row, task.attempt, proposal, now=self.now(), timers=TIMERS))  # fmt: skip
 
     def claim(self, task) -> dict | None:
