@@ -13,10 +13,13 @@ including one that is itself running an event loop.
 
 Guarantees: one call sends at most `max_retries + 1` requests, each cut off after
 `timeout_s`, so it returns within `retry.max_call_seconds(config)` of its first request.
-At most `max_concurrency` requests are in flight per client. Once the client has spent
-`budget_usd`, calls fail with `llm_budget_exceeded` without sending; calls already in
-flight when the budget is crossed still finish, so the overshoot is at most
-`max_concurrency` calls. The API key is never logged, never put in a result or message,
+At most `max_concurrency` requests are in flight per client. The budget is exact under
+concurrency: a call reserves the most its request can cost (`call_cost_bound`: every
+byte of the messages a token, a reply of `max_tokens`) before it is sent, and is refused
+(`llm_budget_exceeded`, unsent) when that does not fit `budget_usd` less what is spent
+and what calls in flight have reserved; when it ends, its reservation becomes its cost
+(the reservation itself where a reply reports no usage). So the spend never passes
+the budget, for a server that honours `max_tokens`. The API key is never logged, never put in a result or message,
 and only ever sent to its endpoint's origin (`EndpointAuth`); redirects are not followed
 (a 3xx is the failure `llm_redirect`), so a key cannot be led to another host.
 """
@@ -38,7 +41,7 @@ from typing import Any, TypeVar
 import httpx
 
 from shared.errors import GenerationError
-from shared.llm.config import LLMConfig, cost_usd, price_of, resolve_base_url
+from shared.llm.config import LLMConfig, call_cost_bound, cost_usd, price_of, resolve_base_url
 from shared.llm.endpoints import EndpointAuth, LLMEndpoint
 from shared.llm.protocol import (
     CHAT_PATH,
@@ -68,14 +71,30 @@ _SHUTDOWN_WAIT_S = 5.0
 
 
 class _Tally:
-    """Running totals of one client; locked because `usage()` reads from any thread."""
+    """Running totals of one client, and its budget's reservations; locked because
+    `usage()` reads from any thread."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._usage = Usage()
+        self._charged = 0.0  # what ended calls count against the budget
+        self._reserved = 0.0  # the most that calls in flight may still cost
 
-    def record(self, result: ChatResult) -> None:
+    def reserve(self, amount: float, budget: float) -> tuple[bool, float, float]:
+        """Hold `amount` if it fits `budget` beside what is charged and held; returns
+        (held, charged, held before)."""
         with self._lock:
+            charged, held = self._charged, self._reserved
+            if charged + held + amount > budget:
+                return False, charged, held
+            self._reserved += amount
+            return True, charged, held
+
+    def record(self, result: ChatResult, reserved: float = 0.0) -> None:
+        """A call ended: its usage added, its reservation turned into its cost."""
+        with self._lock:
+            self._reserved -= reserved
+            self._charged += result.cost_usd if result.cost_usd is not None else reserved
             u = self._usage
             self._usage = Usage(
                 calls=u.calls + 1,
@@ -245,14 +264,16 @@ class ChatClient:
         attempt = Attempt()
         attempts = 0
         started: float | None = None
+        reserved = 0.0  # held from the first request to the call's end (retries included)
         for retry_index in range(config.max_retries + 1):
             async with self._slots:
-                # Checked once a slot is ours, so a queued batch cannot all pass the check
-                # before the first reply is paid for: overshoot <= max_concurrency calls.
-                stop = self._budget_stop(attempt.status)
-                if stop is not None:
-                    attempt = stop
-                    break
+                if attempts == 0 and config.budget_usd is not None:
+                    bound = call_cost_bound(config, messages) or 0.0
+                    stop = self._reserve(bound, attempt.status)
+                    if stop is not None:
+                        attempt = stop
+                        break
+                    reserved = bound
                 if started is None:
                     started = time.monotonic()
                 attempts += 1
@@ -275,7 +296,7 @@ class ChatClient:
 
         latency = 0.0 if started is None else time.monotonic() - started
         result = self._result(attempt, attempts, latency)
-        self._tally.record(result)
+        self._tally.record(result, reserved)
         if not result.ok:
             self._log(
                 logging.INFO,
@@ -286,12 +307,17 @@ class ChatClient:
             )
         return result
 
-    def _budget_stop(self, last_status: int | None) -> Attempt | None:
+    def _reserve(self, bound: float, last_status: int | None) -> Attempt | None:
+        """None once `bound` is held against the budget; else the refusal."""
         budget = self._config.budget_usd
-        spent = self._tally.snapshot().cost_usd
-        if budget is None or spent < budget:
+        assert budget is not None
+        held, spent, in_flight = self._tally.reserve(bound, budget)
+        if held:
             return None
-        message = f"budget of ${budget:g} spent (${spent:.4f} so far); request not sent"
+        message = (
+            f"budget of ${budget:g}: ${spent:.4f} spent and ${in_flight:.4f} held by calls in "
+            f"flight leave less than this request's most (${bound:.4f}); request not sent"
+        )
         self._log(logging.WARNING, "llm call stopped: %s", message)
         return Attempt(status=last_status, error_code=LLM_BUDGET_EXCEEDED, error_message=message)
 

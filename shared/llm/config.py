@@ -8,12 +8,16 @@ run or sent to a worker without carrying a credential.
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
 DEFAULT_BASE_URL = "https://api.openai.com/v1"
 BASE_URL_ENV = "OPENAI_BASE_URL"
+
+# The chat format's tokens around each message and before the reply (OpenAI's: 3-4).
+TOKENS_PER_MESSAGE = 16
 
 # USD per million (input, output) tokens.
 DEFAULT_PRICES: dict[str, tuple[float, float]] = {
@@ -47,7 +51,8 @@ class LLMConfig(BaseModel):
     backoff_cap_s: float = Field(default=30.0, ge=0.0)
     # Requests in flight at once, per client.
     max_concurrency: int = Field(default=8, ge=1)
-    # Once a client has spent this much, it stops sending; None means no cap.
+    # The most a client may spend: a request is sent only if the most it can cost
+    # (`call_cost_bound`) fits what is left; None means no cap.
     budget_usd: float | None = Field(default=None, ge=0.0)
     prices: dict[str, tuple[float, float]] = Field(default_factory=lambda: dict(DEFAULT_PRICES))
 
@@ -72,6 +77,19 @@ def cost_usd(
         return None
     per_input, per_output = price
     return (prompt_tokens * per_input + completion_tokens * per_output) / 1_000_000
+
+
+def prompt_token_bound(messages: Sequence[Mapping[str, Any]]) -> int:
+    """The most input tokens `messages` can be: a byte-level BPE token (OpenAI's) is at
+    least one byte of the text, plus `TOKENS_PER_MESSAGE` of chat format each and once."""
+    text = sum(len(str(m.get("content") or "").encode()) for m in messages)
+    return text + TOKENS_PER_MESSAGE * (len(messages) + 1)
+
+
+def call_cost_bound(config: LLMConfig, messages: Sequence[Mapping[str, Any]]) -> float | None:
+    """The most one request of `messages` can cost in USD: every byte a prompt token and
+    a reply of `max_tokens`; None when the model has no price."""
+    return cost_usd(config.model, prompt_token_bound(messages), config.max_tokens, config.prices)
 
 
 def resolve_base_url(config: LLMConfig, environ: Mapping[str, str]) -> str:

@@ -7,7 +7,7 @@ from email.utils import formatdate
 
 import httpx
 import pytest
-from fake_openai import Reply, Status
+from fake_openai import RawBody, Reply, Status
 
 from shared.errors import GenerationError
 from shared.llm import (
@@ -18,7 +18,7 @@ from shared.llm import (
     max_call_seconds,
     price_of,
 )
-from shared.llm.config import DEFAULT_PRICES, resolve_base_url
+from shared.llm.config import DEFAULT_PRICES, call_cost_bound, resolve_base_url
 from shared.llm.protocol import read_reply, request_body
 from shared.llm.retry import backoff_delay, code_for_status, is_retryable, parse_retry_after
 
@@ -156,29 +156,48 @@ def test_unknown_model_records_no_cost_and_does_not_crash(make_client, fake_open
     assert usage.unpriced_calls == 1 and usage.cost_usd == 0.0 and usage.prompt_tokens == 100
 
 
+# Replies that cost what the cap assumes at most for their kind: input tokens no more
+# than ASK's bytes, a reply of at most max_tokens.
+CAPPED = {"max_tokens": 500}
+PRICED = Reply(prompt_tokens=10, completion_tokens=500)  # $0.005025
+
+
 def test_the_budget_stops_calls_without_sending(make_client, fake_openai):
-    fake_openai.default = Reply(prompt_tokens=1000, completion_tokens=500)  # $0.0075 each
-    client = make_client(budget_usd=0.01)
+    fake_openai.default = PRICED
+    client = make_client(budget_usd=0.012, **CAPPED)  # room for two calls' most
     first, second, third = (client.complete(ASK) for _ in range(3))
     assert first.ok and second.ok
     assert third.error_code == LLM_BUDGET_EXCEEDED and third.attempts == 0
-    assert third.cost_usd == 0.0 and "0.01" in (third.error_message or "")
+    assert third.cost_usd == 0.0 and "0.012" in (third.error_message or "")
     assert len(fake_openai.requests) == 2
-    assert client.usage().cost_usd == pytest.approx(0.015)
+    assert client.usage().cost_usd == pytest.approx(0.01005)
     later = client.complete_many([ASK] * 4)
     assert all(r.error_code == LLM_BUDGET_EXCEEDED for r in later)
     assert len(fake_openai.requests) == 2
 
 
-@pytest.mark.parametrize("cap", [1, 2])
-def test_a_queued_batch_overshoots_the_budget_by_at_most_the_concurrency_cap(
-    make_client, fake_openai, cap
-):
-    fake_openai.default = Reply(prompt_tokens=1000, completion_tokens=500, delay_s=0.05)
-    client = make_client(budget_usd=0.001, max_concurrency=cap)
-    results = client.complete_many([ASK] * 8)
-    assert sum(r.ok for r in results) == cap == len(fake_openai.requests)
-    assert sum(r.error_code == LLM_BUDGET_EXCEEDED for r in results) == 8 - cap
+def test_concurrent_calls_never_spend_past_the_budget(make_client, fake_openai):
+    fake_openai.default = Reply(prompt_tokens=10, completion_tokens=500, delay_s=0.3)
+    probe = make_client(**CAPPED)
+    most = call_cost_bound(probe.config, ASK)
+    budget = 5.5 * most
+    client = make_client(budget_usd=budget, max_concurrency=32, **CAPPED)
+    results = client.complete_many([ASK] * 32)  # all 32 asked at once
+    sent = [r for r in results if r.attempts]
+    assert len(sent) == 5 == len(fake_openai.requests) == fake_openai.max_in_flight
+    assert all(r.ok for r in sent)
+    assert sum(r.error_code == LLM_BUDGET_EXCEEDED for r in results) == 27
+    assert client.usage().cost_usd <= budget
+
+
+def test_a_reply_without_usage_counts_as_the_most_it_could_cost(make_client, fake_openai):
+    body = b'{"choices": [{"message": {"content": "hi"}, "finish_reason": "stop"}]}'
+    fake_openai.default = RawBody(body)
+    most = call_cost_bound(make_client(**CAPPED).config, ASK)
+    client = make_client(budget_usd=1.5 * most, **CAPPED)
+    first, second = client.complete(ASK), client.complete(ASK)
+    assert first.ok and first.cost_usd is None
+    assert second.error_code == LLM_BUDGET_EXCEEDED and len(fake_openai.requests) == 1
 
 
 def test_a_zero_budget_sends_nothing(make_client, fake_openai):
