@@ -24,7 +24,7 @@ def tick(session_factory, dispatcher, timers: outbox.Timers, *, resend_after_s: 
     with session_factory() as s:
         tasks: list[outbox.Task] = []
         for run in s.scalars(select(Run).where(Run.status == RunStatus.PENDING)).all():
-            tasks += lifecycle.start_run(s, run, now=now)
+            tasks += lifecycle.start_run(s, run, now=now, timers=timers)
         tasks += sweeper.sweep(s, now=now, timers=timers)
         tasks += sweeper.resend_undelivered(s, now=now, older_than_s=resend_after_s)
         s.commit()

@@ -16,6 +16,8 @@ from typing import Annotated
 from fastapi import Depends, Header, HTTPException, Path, Query, Request, status
 from sqlalchemy.orm import Session
 
+from shared.coordination.outbox import Timers
+
 
 def now() -> datetime:
     return datetime.now(UTC)
@@ -30,6 +32,11 @@ def get_session(request: Request) -> Iterator[Session]:
         except BaseException:
             session.rollback()
             raise
+
+
+def timers(request: Request) -> Timers:
+    """The scheduler's leases, timeouts and limits, from this coordinator's settings."""
+    return Timers.from_settings(request.app.state.settings)
 
 
 def commit_and_send(request: Request, session: Session, tasks: list) -> None:

@@ -85,6 +85,12 @@ class Settings(BaseSettings):
         default_factory=dict, alias="ROBOMORPH_LLM_ENDPOINTS", validate_default=True
     )
 
+    # the most proposals (LLM calls) of one run in flight at once, whatever the run asks
+    # (its `evolution.proposals_in_flight`)
+    proposals_in_flight_max: int = Field(
+        default=64, ge=1, le=1024, alias="ROBOMORPH_PROPOSALS_IN_FLIGHT_MAX"
+    )
+
     # leases and timers (seconds)
     lease_s: float = Field(default=120.0, gt=0, alias="ROBOMORPH_LEASE_S")
     heartbeat_s: float = Field(default=15.0, gt=0, alias="ROBOMORPH_HEARTBEAT_S")

@@ -16,6 +16,7 @@ from services.deps import (
     WorkerName,
     commit_and_send,
     now,
+    timers,
 )
 from services.schemas import (
     ClaimIn,
@@ -26,14 +27,10 @@ from services.schemas import (
     WorkerBeat,
     WorkerRegister,
 )
-from shared.coordination import attempts, dispatch, outbox, proposals, videos, worker_registry
+from shared.coordination import attempts, dispatch, proposals, videos, worker_registry
 from shared.queues import GENERATE_QUEUE, gpu_queue
 
 router = APIRouter(prefix="/v1/internal", tags=["internal"], dependencies=[WorkerAuth])
-
-
-def _timers(request: Request) -> outbox.Timers:
-    return outbox.Timers.from_settings(request.app.state.settings)
 
 
 @router.post("/workers/register")
@@ -43,7 +40,7 @@ def register(body: WorkerRegister, s: SessionDep, request: Request) -> dict:
         s, name=body.name, kind=body.kind, queue=queue, slots=body.slots,
         host=body.host, device=body.device, now=now(),
     )  # fmt: skip
-    tasks = dispatch.dispatch_evaluations(s, now=now(), timers=_timers(request))
+    tasks = dispatch.dispatch_evaluations(s, now=now(), timers=timers(request))
     commit_and_send(request, s, tasks)
     return {"name": w.name, "queue": w.queue, "slots": w.slots}
 
@@ -52,9 +49,7 @@ def register(body: WorkerRegister, s: SessionDep, request: Request) -> dict:
 def worker_heartbeat(name: WorkerName, body: WorkerBeat, s: SessionDep, request: Request) -> dict:
     w = worker_registry.worker_heartbeat(s, name, now=now(), draining=body.draining)
     tasks = (
-        []
-        if body.draining
-        else dispatch.dispatch_evaluations(s, now=now(), timers=_timers(request))
+        [] if body.draining else dispatch.dispatch_evaluations(s, now=now(), timers=timers(request))
     )
     commit_and_send(request, s, tasks)
     return {"name": w.name, "status": w.status}
@@ -63,7 +58,7 @@ def worker_heartbeat(name: WorkerName, body: WorkerBeat, s: SessionDep, request:
 @router.post("/workers/{name}/deregister")
 def deregister(name: WorkerName, s: SessionDep, request: Request) -> dict:
     commit_and_send(
-        request, s, worker_registry.deregister_worker(s, name, now=now(), timers=_timers(request))
+        request, s, worker_registry.deregister_worker(s, name, now=now(), timers=timers(request))
     )
     return {"name": name, "status": "offline"}
 
@@ -77,7 +72,7 @@ def generate_task(row_id: RowId, attempt: Attempt, s: SessionDep) -> dict:
 @router.post("/designs/{row_id}/proposal")
 def proposal(row_id: RowId, body: ProposalIn, s: SessionDep, request: Request) -> dict:
     tasks = proposals.record_proposal(
-        s, row_id, body.attempt, body.proposal, now=now(), timers=_timers(request)
+        s, row_id, body.attempt, body.proposal, now=now(), timers=timers(request)
     )
     commit_and_send(request, s, tasks)
     return {"ok": True}
@@ -103,7 +98,7 @@ def claim(eval_id: RowId, body: ClaimIn, s: SessionDep, request: Request) -> dic
         body.worker,
         claim_id=body.claim_id,
         now=now(),
-        timers=_timers(request),
+        timers=timers(request),
     )
     return {"stale": payload is None, "task": payload}
 
@@ -111,7 +106,7 @@ def claim(eval_id: RowId, body: ClaimIn, s: SessionDep, request: Request) -> dic
 @router.post("/evaluations/{eval_id}/heartbeat")
 def heartbeat(eval_id: RowId, body: HeartbeatIn, s: SessionDep, request: Request) -> dict:
     return attempts.heartbeat_evaluation(
-        s, eval_id, body.attempt, body.worker, body.progress, now=now(), timers=_timers(request)
+        s, eval_id, body.attempt, body.worker, body.progress, now=now(), timers=timers(request)
     )
 
 
@@ -119,7 +114,7 @@ def heartbeat(eval_id: RowId, body: HeartbeatIn, s: SessionDep, request: Request
 def complete(eval_id: RowId, body: CompleteIn, s: SessionDep, request: Request) -> dict:
     recorded: list[str] = []  # the outcome, when this delivery is the one recorded
     tasks = attempts.complete_evaluation(
-        s, eval_id, body.attempt, body.result, now=now(), timers=_timers(request),
+        s, eval_id, body.attempt, body.result, now=now(), timers=timers(request),
         on_recorded=recorded.append,
     )  # fmt: skip
     commit_and_send(request, s, tasks)

@@ -14,6 +14,7 @@ from services.deps import (
     SessionDep,
     commit_and_send,
     now,
+    timers,
 )
 from services.schemas import DesignsPublic, GenerationPublic, RunPublic, RunsPublic
 from services.views import design_public, run_public
@@ -43,7 +44,7 @@ def create_run(config: RunConfig, s: SessionDep, request: Request) -> RunPublic:
         raise
     t = now()
     run = runs.create_run(s, config, now=t)
-    tasks = lifecycle.start_run(s, run, now=t)
+    tasks = lifecycle.start_run(s, run, now=t, timers=timers(request))
     commit_and_send(request, s, tasks)
     return run_public(s, run, detail=True)
 
@@ -118,5 +119,5 @@ def cancel(run_id: RunId, s: SessionDep) -> RunPublic:
 
 @router.post("/{run_id}/resume", response_model=RunPublic, dependencies=[ApiAuth])
 def resume(run_id: RunId, s: SessionDep, request: Request) -> RunPublic:
-    commit_and_send(request, s, lifecycle.resume_run(s, run_id, now=now()))
+    commit_and_send(request, s, lifecycle.resume_run(s, run_id, now=now(), timers=timers(request)))
     return run_public(s, runs.get_run(s, run_id), detail=True)

@@ -31,6 +31,7 @@ from shared.runconfig import (
     Terrain,
     default_machine_options,
 )
+from shared.settings import get_settings
 
 if TYPE_CHECKING:
     from shared.llm.endpoints import LLMEndpoint
@@ -97,6 +98,9 @@ def run(
     deterministic: Annotated[bool, typer.Option(help=DETERMINISTIC_HELP)] = False,
     elite_draws: Annotated[int, field_option(EVOLUTION["elite_draws"])] = EVOLUTION[
         "elite_draws"
+    ].default,
+    proposals_in_flight: Annotated[int, field_option(EVOLUTION["proposals_in_flight"])] = EVOLUTION[
+        "proposals_in_flight"
     ].default,
     resume: Annotated[
         str | None,
@@ -167,6 +171,7 @@ def run(
                 population=population,
                 k=k,
                 elite_draws=elite_draws,
+                proposals_in_flight=proposals_in_flight,
                 seed=seed + i,
                 llm_model=model,
                 llm_base_url=llm_base_url,
@@ -185,8 +190,9 @@ def run(
 
     progress = RunProgress(generations=generations, population=population, runs=seeds)
     runner = EmbeddedRunner(
-        sqlite_url(db), on_event=progress.event, slots=slots, endpoints=endpoints
-    )
+        sqlite_url(db), on_event=progress.event, slots=slots, endpoints=endpoints,
+        proposals_in_flight_max=get_settings().proposals_in_flight_max,
+    )  # fmt: skip
     try:
         ids = runner.create(configs)
         with progress:
@@ -208,7 +214,6 @@ def llm_endpoints(llm_base_url: str | None) -> dict[str, LLMEndpoint]:
     """The LLM endpoints a run of this command may call: the settings' (as a service's
     workers have them) and the user's own `--llm-base-url`, with `OPENAI_API_KEY`."""
     from shared.llm.endpoints import LLMEndpoint, same_url
-    from shared.settings import get_settings
 
     endpoints = dict(get_settings().llm_endpoints)
     if llm_base_url is not None and not any(
@@ -288,7 +293,10 @@ def _resume(
     _, slots = _local_setup(slots, deterministic)
     progress = RunProgress(generations=left, population=population, runs=1)
     # refuses a file that another process is running; completed runs are refused too
-    runner = EmbeddedRunner(url, on_event=progress.event, slots=slots, endpoints=endpoints)
+    runner = EmbeddedRunner(
+        url, on_event=progress.event, slots=slots, endpoints=endpoints,
+        proposals_in_flight_max=get_settings().proposals_in_flight_max,
+    )  # fmt: skip
     try:
         typer.echo(f"resuming run {run_id} ({where}), {slots} at once; results in {db}", err=True)
         with progress:

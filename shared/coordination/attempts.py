@@ -131,7 +131,7 @@ def complete_evaluation(
         on_recorded(ev.status)
     if run.status == RunStatus.CANCELLING:
         return finish_cancelling(s, run, now=now)
-    return maybe_advance(s, run, ev.generation, now=now) + dispatch_evaluations(
+    return maybe_advance(s, run, ev.generation, now=now, timers=timers) + dispatch_evaluations(
         s, now=now, timers=timers
     )
 

@@ -15,9 +15,10 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from shared.coordination import evolution_state
-from shared.coordination.outbox import GenerateTask, Task
+from shared.coordination.outbox import Task, Timers
 from shared.coordination.runs import run_config
 from shared.coordination.videos import final_videos, video_tasks
+from shared.coordination.window import send_proposals
 from shared.db.models import (
     DesignRow,
     DesignStatus,
@@ -39,8 +40,10 @@ def lock_generation(s: Session, run_id: str, number: int) -> Generation | None:
 
 
 def open_generation(
-    s: Session, run: Run, config: RunConfig, number: int, *, now: datetime
+    s: Session, run: Run, config: RunConfig, number: int, *, now: datetime, timers: Timers
 ) -> list[Task]:
+    """Generation `number` opens: its few-shots, one row per slot (unsent, attempt 0),
+    and the generate tasks of as many as the run's window holds (`window`)."""
     fewshots = evolution_state.fewshots(run.engine_state, config)
     s.add(
         Generation(
@@ -52,17 +55,22 @@ def open_generation(
         )  # fmt: skip
     )
     run.current_generation = number
-    tasks: list[Task] = []
     parents = _fewshot_rows(s, run.id, number, fewshots)
     for slot in range(config.evolution.population):
-        row = DesignRow(
-            run_id=run.id, generation=number, slot=slot, status=DesignStatus.PENDING,
-            attempt=1, parents=parents, created_at=now, updated_at=now,
-        )  # fmt: skip
-        s.add(row)
-        s.flush()
-        tasks.append(GenerateTask(row.id, 1))
-    return tasks
+        s.add(
+            DesignRow(
+                run_id=run.id,
+                generation=number,
+                slot=slot,
+                status=DesignStatus.PENDING,
+                attempt=0,
+                parents=parents,
+                created_at=now,
+                updated_at=now,
+            )  # fmt: skip
+        )
+    s.flush()
+    return send_proposals(s, run, config, number, timers=timers, now=now)
 
 
 def _fewshot_rows(s: Session, run_id: str, number: int, fewshots: list[dict]) -> list[int]:
@@ -88,7 +96,9 @@ def _fewshot_rows(s: Session, run_id: str, number: int, fewshots: list[dict]) ->
     return [first[d] for d in dict.fromkeys(wanted) if d in first]
 
 
-def maybe_advance(s: Session, run: Run, number: int, *, now: datetime) -> list[Task]:
+def maybe_advance(
+    s: Session, run: Run, number: int, *, now: datetime, timers: Timers
+) -> list[Task]:
     """If every design of generation `number` is terminal, advance exactly once."""
     gen = lock_generation(s, run.id, number)
     if gen is None or gen.status == GenerationStatus.DONE or run.status != RunStatus.RUNNING:
@@ -148,4 +158,4 @@ def maybe_advance(s: Session, run: Run, number: int, *, now: datetime) -> list[T
             run.error = f"stopped early: LLM budget of {budget} USD spent"
         return videos + final_videos(s, run, config, state, now=now)
     # the next generation's tasks go first: they are on the critical path, videos are not
-    return open_generation(s, run, config, number + 1, now=now) + videos
+    return open_generation(s, run, config, number + 1, now=now, timers=timers) + videos

@@ -2,8 +2,8 @@
 
 Same schema, same scheduler transactions and same domain functions as the service; only
 the transport differs: tasks go to in-process executors instead of Celery queues. Design
-generation runs in a thread pool (LLM calls overlap). Evaluations run one at a time in
-this process with `slots=1`; with `slots=S` up to S at once, each in its own warm
+generation runs in threads, a thread for each proposal a run's window may have in flight
+(`window`; an LLM call is I/O). Evaluations run one at a time in this process with `slots=1`; with `slots=S` up to S at once, each in its own warm
 evaluator process (the GPU worker's: on a GPU, slots keep the card busy while other
 slots compile). JAX is never forked here. The database can be served afterwards with
 `robomorph serve --db FILE`.
@@ -35,6 +35,7 @@ from shared.coordination import (
     runs,
     sweeper,
     videos,
+    window,
     worker_registry,
 )
 from shared.coordination.evaluation import evaluate_payload, render_design_video
@@ -62,13 +63,14 @@ class EmbeddedEvent:
 
 class EmbeddedRunner:
     """Drives runs to completion: `run(configs)` returns the run ids. `endpoints` are the
-    LLM endpoints its runs may call (default: `LLMGenerator`'s)."""
+    LLM endpoints its runs may call (default: `LLMGenerator`'s); `proposals_in_flight_max`
+    caps each run's proposals in flight (the operator's `ROBOMORPH_PROPOSALS_IN_FLIGHT_MAX`)."""
 
     def __init__(
         self,
         database_url: str,
         *,
-        generate_threads: int = 4,
+        proposals_in_flight_max: int = outbox.Timers.proposals_in_flight_max,
         on_event: Callable[[EmbeddedEvent], None] | None = None,
         worker_name: str | None = None,
         slots: int = 1,
@@ -85,7 +87,7 @@ class EmbeddedRunner:
             raise
         self._engine = make_engine(database_url)
         self._sessions: sessionmaker[Session] = make_session_factory(self._engine)
-        self._pool = ThreadPoolExecutor(max_workers=generate_threads, thread_name_prefix="generate")
+        self._pool = ThreadPoolExecutor(max_workers=1)  # generate and video tasks: see `run`
         self._on_event = on_event or (lambda e: None)
         self._render = RenderThread()  # pictures and videos: GL contexts belong to a thread
         self._endpoints = endpoints
@@ -106,6 +108,7 @@ class EmbeddedRunner:
             lease_s=10 * 24 * 3600,
             dispatch_timeout_s=10 * 24 * 3600,
             worker_offline_s=10 * 24 * 3600,
+            proposals_in_flight_max=proposals_in_flight_max,
         )
 
     def close(self) -> None:
@@ -142,6 +145,9 @@ class EmbeddedRunner:
                 now=_now(),
             )  # fmt: skip
         )
+        self._pool.shutdown(wait=True)  # a thread for each proposal in flight, one for videos
+        limits = self._tx(lambda s: [window.in_flight_limit(runs.run_config(runs.get_run(s, r)), self._timers) for r in run_ids])  # fmt: skip
+        self._pool = ThreadPoolExecutor(sum(limits) + 1, thread_name_prefix="generate")
         tasks: deque[outbox.Task] = deque()
         for run_id in run_ids:
             tasks.extend(self._tx(lambda s, r=run_id: self._start_or_resume(s, r)))
@@ -199,9 +205,9 @@ class EmbeddedRunner:
     def _start_or_resume(self, s: Session, run_id: str) -> list[outbox.Task]:
         run = runs.get_run(s, run_id)
         if run.status == RunStatus.PENDING:
-            return lifecycle.start_run(s, run, now=_now())
+            return lifecycle.start_run(s, run, now=_now(), timers=self._timers)
         if run.status in (RunStatus.CANCELLED, RunStatus.FAILED):
-            return lifecycle.resume_run(s, run_id, now=_now())
+            return lifecycle.resume_run(s, run_id, now=_now(), timers=self._timers)
         return sweeper.resend_undelivered(s, now=_now())
 
     def _all_finished(self, run_ids: list[str]) -> bool:

@@ -11,12 +11,13 @@ from sqlalchemy.orm import Session
 
 from shared.coordination import evolution_state
 from shared.coordination.barrier import maybe_advance, open_generation
-from shared.coordination.outbox import GenerateTask, Task
+from shared.coordination.outbox import GenerateTask, Task, Timers
 from shared.coordination.runs import StateError, get_run, run_config
+from shared.coordination.window import send_proposals
 from shared.db.models import DesignRow, DesignStatus, EvalStatus, Evaluation, Run, RunStatus
 
 
-def start_run(s: Session, run: Run, *, now: datetime) -> list[Task]:
+def start_run(s: Session, run: Run, *, now: datetime, timers: Timers) -> list[Task]:
     """pending -> running: the initial few-shots, then generation 1."""
     if run.status != RunStatus.PENDING:
         return []
@@ -24,7 +25,7 @@ def start_run(s: Session, run: Run, *, now: datetime) -> list[Task]:
     run.engine_state = evolution_state.initial_state(config)
     run.status = RunStatus.RUNNING
     run.started_at = run.updated_at = now
-    return open_generation(s, run, config, 1, now=now)
+    return open_generation(s, run, config, 1, now=now, timers=timers)
 
 
 def cancel_run(s: Session, run_id: str, *, now: datetime) -> Run:
@@ -52,7 +53,7 @@ def cancel_run(s: Session, run_id: str, *, now: datetime) -> Run:
     return run
 
 
-def resume_run(s: Session, run_id: str, *, now: datetime) -> list[Task]:
+def resume_run(s: Session, run_id: str, *, now: datetime, timers: Timers) -> list[Task]:
     """A cancelled (or failed) run continues where it stopped: unfinished work of the
     current generation is queued again."""
     run = get_run(s, run_id, lock=True)
@@ -68,7 +69,7 @@ def resume_run(s: Session, run_id: str, *, now: datetime) -> list[Task]:
     run.updated_at = now
     if run.current_generation == 0:
         run.status = RunStatus.PENDING
-        return start_run(s, run, now=now)
+        return start_run(s, run, now=now, timers=timers)
     tasks: list[Task] = []
     rows = s.scalars(
         select(DesignRow).where(
@@ -78,9 +79,10 @@ def resume_run(s: Session, run_id: str, *, now: datetime) -> list[Task]:
     for row in rows:
         if row.status in (DesignStatus.PENDING, DesignStatus.CANCELLED) and row.design_id is None:
             row.status = DesignStatus.PENDING
-            row.attempt += 1
-            row.updated_at = now
-            tasks.append(GenerateTask(row.id, row.attempt))
+            if row.attempt > 0:  # sent before; an unsent row waits for the window
+                row.attempt += 1
+                row.updated_at = now
+                tasks.append(GenerateTask(row.id, row.attempt))
         elif row.status in (DesignStatus.CANCELLED, DesignStatus.EVALUATING):
             row.status = DesignStatus.EVALUATING
             ev = s.scalars(select(Evaluation).where(Evaluation.design_row == row.id)).first()
@@ -88,4 +90,6 @@ def resume_run(s: Session, run_id: str, *, now: datetime) -> list[Task]:
                 ev.status = EvalStatus.QUEUED
                 ev.error_code = ev.error_message = None
                 ev.finished_at = None
-    return tasks + maybe_advance(s, run, run.current_generation, now=now)
+    config = run_config(run)
+    tasks += send_proposals(s, run, config, run.current_generation, timers=timers, now=now)
+    return tasks + maybe_advance(s, run, run.current_generation, now=now, timers=timers)

@@ -4,7 +4,8 @@ Every transaction of the scheduler (`runs`, `lifecycle`, `proposals`, `attempts`
 `barrier`, `sweeper`, `worker_registry`) takes an open `Session`, changes rows, and
 returns these; the caller sends them *after* it commits (the outbox rule: never enqueue
 inside a transaction), to Celery queues (the coordinator) or to in-process executors
-(the embedded runner). `Timers` are the leases and timeouts those transactions apply.
+(the embedded runner). `Timers` are the leases, timeouts and limits those transactions
+apply.
 The principles they keep: ARCHITECTURE.md, CELERY_OPS.md §2.
 """
 
@@ -44,6 +45,8 @@ class Timers:
     dispatch_timeout_s: float = 600.0
     generate_timeout_s: float = 900.0
     worker_offline_s: float = 60.0
+    # the operator's cap on a run's proposals in flight (`window.in_flight_limit`)
+    proposals_in_flight_max: int = 64
 
     @classmethod
     def from_settings(cls, settings: Any) -> Timers:
@@ -52,4 +55,5 @@ class Timers:
             dispatch_timeout_s=settings.dispatch_timeout_s,
             generate_timeout_s=settings.generate_time_limit_s,
             worker_offline_s=settings.worker_offline_s,
+            proposals_in_flight_max=settings.proposals_in_flight_max,
         )

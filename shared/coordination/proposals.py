@@ -15,6 +15,7 @@ from shared.coordination.columns import clip, decode_picture
 from shared.coordination.dispatch import dispatch_evaluations, topology_key
 from shared.coordination.outbox import Task, Timers
 from shared.coordination.runs import get_run, run_config
+from shared.coordination.window import send_proposals
 from shared.db.models import (
     DesignRow,
     DesignStatus,
@@ -25,6 +26,7 @@ from shared.db.models import (
     Run,
     RunStatus,
 )
+from shared.runconfig import RunConfig
 
 
 def generate_payload(s: Session, design_row: int, attempt: int, *, now: datetime) -> dict | None:
@@ -58,12 +60,21 @@ def record_proposal(
 ) -> list[Task]:
     """Store a generated proposal: invalid ones are recorded with their error and skipped;
     valid ones are evaluated (or reuse an earlier evaluation of the same design, unless
-    the slot re-measures a member of Q)."""
+    the slot re-measures a member of Q). Its place in the run's window goes to the next
+    unsent row of the generation (`window`)."""
     row = s.get(DesignRow, design_row, with_for_update=True)
     if row is None or row.attempt != attempt or row.status != DesignStatus.PENDING:
         return []  # a duplicate or stale delivery: one effect only
     run = get_run(s, row.run_id)
     config = run_config(run)
+    tasks = _store_proposal(s, run, config, row, proposal, now=now, timers=timers)
+    return send_proposals(s, run, config, row.generation, timers=timers, now=now) + tasks
+
+
+def _store_proposal(
+    s: Session, run: Run, config: RunConfig, row: DesignRow, proposal: dict, *,
+    now: datetime, timers: Timers,
+) -> list[Task]:  # fmt: skip
     row.raw_reply = clip(proposal.get("raw_reply"), 200_000)
     row.reasoning = clip(proposal.get("reasoning"), 50_000)
     row.prompt = proposal.get("prompt")
@@ -78,7 +89,7 @@ def record_proposal(
     if not checked.ok:
         row.status = DesignStatus.INVALID
         row.error_code, row.error_message = checked.error_code, clip(checked.error_message, 5000)
-        return maybe_advance(s, run, row.generation, now=now)
+        return maybe_advance(s, run, row.generation, now=now, timers=timers)
     row.design_id, row.plan = checked.design_id, checked.plan
     row.topology = topology_key(proposal.get("topology"))
     planned = evolution_state.remeasure(run.engine_state, config, row.slot)
@@ -104,7 +115,7 @@ def record_proposal(
             remembered = evolution_state.remembered_fitness(run.engine_state, checked.design_id)
             row.fitness = earlier.fitness if remembered is None else remembered
             row.reused_from = earlier.id
-            return maybe_advance(s, run, row.generation, now=now)
+            return maybe_advance(s, run, row.generation, now=now, timers=timers)
     row.status = DesignStatus.EVALUATING
     s.add(
         Evaluation(

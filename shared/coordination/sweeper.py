@@ -13,8 +13,9 @@ from shared.coordination.barrier import maybe_advance
 from shared.coordination.columns import aware
 from shared.coordination.dispatch import dispatch_evaluations, unclaimed_back_to_backlog
 from shared.coordination.outbox import EvaluateTask, GenerateTask, Task, Timers
-from shared.coordination.runs import finish_cancelling
+from shared.coordination.runs import finish_cancelling, run_config
 from shared.coordination.videos import resend_lost_videos
+from shared.coordination.window import send_proposals
 from shared.db.models import DesignRow, DesignStatus, EvalStatus, Evaluation, Run, RunStatus, Worker
 
 
@@ -67,6 +68,7 @@ def sweep(s: Session, *, now: datetime, timers: Timers) -> list[Task]:
         .join(Run, Run.id == DesignRow.run_id)
         .where(
             DesignRow.status == DesignStatus.PENDING,
+            DesignRow.attempt > 0,  # sent; an unsent row waits for its run's window
             Run.status == RunStatus.RUNNING,
             DesignRow.updated_at < stale,
         )
@@ -78,7 +80,11 @@ def sweep(s: Session, *, now: datetime, timers: Timers) -> list[Task]:
         row.updated_at = now
         tasks.append(GenerateTask(row.id, row.attempt))
     for run in s.scalars(select(Run).where(Run.status == RunStatus.RUNNING)).all():
-        tasks += maybe_advance(s, run, run.current_generation, now=now)
+        # a window left short (a proposal recorded while another transaction held the
+        # rows it would have sent) fills up here
+        config = run_config(run)
+        tasks += send_proposals(s, run, config, run.current_generation, timers=timers, now=now)
+        tasks += maybe_advance(s, run, run.current_generation, now=now, timers=timers)
     for run in s.scalars(select(Run).where(Run.status == RunStatus.CANCELLING)).all():
         finish_cancelling(s, run, now=now)
     return tasks + dispatch_evaluations(s, now=now, timers=timers)
@@ -94,7 +100,11 @@ def resend_undelivered(s: Session, *, now: datetime, older_than_s: float = 0.0) 
     for row in s.scalars(
         select(DesignRow)
         .join(Run, Run.id == DesignRow.run_id)
-        .where(DesignRow.status == DesignStatus.PENDING, Run.status == RunStatus.RUNNING)
+        .where(
+            DesignRow.status == DesignStatus.PENDING,
+            DesignRow.attempt > 0,
+            Run.status == RunStatus.RUNNING,
+        )
     ).all():
         if aware(row.updated_at) <= cutoff:
             row.updated_at = now

@@ -107,6 +107,15 @@ class EvolutionConfig(BaseModel):
         le=1_000_000.0,
         description="Stop sending LLM requests once this much is spent.",
     )
+    proposals_in_flight: int = Field(
+        default=32,
+        ge=1,
+        le=256,
+        description=(
+            "A generation's proposals (LLM calls) in flight at once; the operator's "
+            "ROBOMORPH_PROPOSALS_IN_FLIGHT_MAX caps it. Designs do not depend on it."
+        ),
+    )
     crossover_rate: float = Field(
         default=0.2,
         ge=0.0,

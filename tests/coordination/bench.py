@@ -51,7 +51,7 @@ def add_worker(sessions, clock, name="w1", slots=2):
 def start(sessions, clock, cfg=None):
     def go(s):
         run = runs.create_run(s, cfg or config(), now=clock())
-        return run.id, lifecycle.start_run(s, run, now=clock())
+        return run.id, lifecycle.start_run(s, run, now=clock(), timers=TIMERS)
 
     return tx(sessions, go)
 

@@ -54,7 +54,7 @@ def test_cancel_then_resume_continues(sessions, clock):
     tx(sessions, lambda s: sweeper.sweep(s, now=clock(), timers=TIMERS))
     with sessions() as s:
         assert s.get(Run, run_id).status == "cancelled"
-    resumed = tx(sessions, lambda s: lifecycle.resume_run(s, run_id, now=clock()))
+    resumed = tx(sessions, lambda s: lifecycle.resume_run(s, run_id, now=clock(), timers=TIMERS))
     drive(
         sessions,
         clock,

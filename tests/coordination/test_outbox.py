@@ -12,10 +12,12 @@ def test_timers_come_from_the_settings_the_operator_set():
     settings = Settings(
         ROBOMORPH_LEASE_S=31, ROBOMORPH_DISPATCH_TIMEOUT_S=62,
         ROBOMORPH_GENERATE_LIMIT_S=93, ROBOMORPH_WORKER_OFFLINE_S=44,
+        ROBOMORPH_PROPOSALS_IN_FLIGHT_MAX=5,
     )  # fmt: skip
     assert Timers.from_settings(settings) == Timers(
-        lease_s=31, dispatch_timeout_s=62, generate_timeout_s=93, worker_offline_s=44
-    )
+        lease_s=31, dispatch_timeout_s=62, generate_timeout_s=93, worker_offline_s=44,
+        proposals_in_flight_max=5,
+    )  # fmt: skip
 
 
 def test_the_default_timers_match_the_settings_defaults():
@@ -25,6 +27,7 @@ def test_the_default_timers_match_the_settings_defaults():
         dispatch_timeout_s=fields["dispatch_timeout_s"].default,
         generate_timeout_s=fields["generate_time_limit_s"].default,
         worker_offline_s=fields["worker_offline_s"].default,
+        proposals_in_flight_max=fields["proposals_in_flight_max"].default,
     )
 
 

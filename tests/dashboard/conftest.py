@@ -107,7 +107,7 @@ class Bench:
     def start(self, config: RunConfig) -> tuple[str, list]:
         def go(s):
             run = runs.create_run(s, config, now=self.now())
-            return run.id, lifecycle.start_run(s, run, now=self.now())
+            return run.id, lifecycle.start_run(s, run, now=self.now(), timers=TIMERS)
 
         return self.tx(go)
 
