@@ -39,18 +39,7 @@ def generate_proposal(
     thread of its own for this call)."""
     config = RunConfig.model_validate(payload["config"])
     grammar = load_grammar(config.grammar)
-    shots = tuple(FewShot.model_validate(f) for f in payload["fewshots"])
-    with_fitness = config.evolution.fitness_in_prompt
-    request = GenerationRequest(
-        generation=payload["generation"],
-        slot=payload["slot"],
-        seed=derive_seed(config.seed, payload["generation"], payload["slot"]),
-        fewshots=shots,
-        with_fitness=with_fitness,
-        prompt=build_prompt(
-            grammar, shots, with_fitness=with_fitness, actuation=sim_config(config).actuation
-        ),
-    )
+    request = generation_request(config, payload)
     elite = payload.get("remeasure")
     if elite is not None:
         proposal = Elite.model_validate(elite).as_remeasure(request.slot)
@@ -58,7 +47,10 @@ def generate_proposal(
         if generator is None:
             from shared.evolution import make_generator
 
-            options = {"endpoints": endpoints} if config.evolution.generator == "llm" else {}
+            options = {}
+            if config.evolution.generator == "llm":
+                # what the coordinator reserved of the run's budget for this slot, if any
+                options = {"endpoints": endpoints, "budget_usd": payload.get("llm_budget_usd")}
             generator = make_generator(config.evolution, grammar=grammar, **options)
         try:
             (proposal,) = generator.generate(
@@ -98,6 +90,23 @@ def generate_proposal(
                 if picture is not None:
                     out["picture_b64"] = picture
     return out
+
+
+def generation_request(config: RunConfig, payload: dict) -> GenerationRequest:
+    """A slot's request to its generator: its seed, the generation's few-shots, the prompt."""
+    shots = tuple(FewShot.model_validate(f) for f in payload["fewshots"])
+    with_fitness = config.evolution.fitness_in_prompt
+    return GenerationRequest(
+        generation=payload["generation"],
+        slot=payload["slot"],
+        seed=derive_seed(config.seed, payload["generation"], payload["slot"]),
+        fewshots=shots,
+        with_fitness=with_fitness,
+        prompt=build_prompt(
+            load_grammar(config.grammar), shots, with_fitness=with_fitness,
+            actuation=sim_config(config).actuation,
+        ),
+    )  # fmt: skip
 
 
 def design_picture(text: str, config: RunConfig, renderer: RenderThread) -> str | None:

@@ -6,13 +6,14 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import select, update
+from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from shared.coordination import evolution_state
 from shared.coordination.barrier import maybe_advance
 from shared.coordination.columns import clip, decode_picture
 from shared.coordination.dispatch import dispatch_evaluations, topology_key
+from shared.coordination.generation import generation_request
 from shared.coordination.outbox import Task, Timers
 from shared.coordination.runs import get_run, run_config
 from shared.coordination.window import send_proposals
@@ -26,6 +27,7 @@ from shared.db.models import (
     Run,
     RunStatus,
 )
+from shared.evolution.llm_generator import proposal_cost_bound
 from shared.runconfig import RunConfig
 
 
@@ -43,7 +45,8 @@ def generate_payload(s: Session, design_row: int, attempt: int, *, now: datetime
     row.updated_at = now  # taken: the sweeper resends only long-untouched generate tasks
     if row.taken_at is None:
         row.taken_at = now
-    return {
+    config = run_config(run)
+    payload = {
         "design_row": row.id,
         "attempt": attempt,
         "run_id": run.id,
@@ -51,8 +54,35 @@ def generate_payload(s: Session, design_row: int, attempt: int, *, now: datetime
         "slot": row.slot,
         "config": run.config,
         "fewshots": gen.fewshots,
-        "remeasure": evolution_state.remeasure(run.engine_state, run_config(run), row.slot),
+        "remeasure": evolution_state.remeasure(run.engine_state, config, row.slot),
     }
+    evolution = config.evolution
+    if evolution.budget_usd is not None and evolution.generator == "llm":
+        if payload["remeasure"] is None:
+            payload["llm_budget_usd"] = _reserve_budget(s, run, config, row, payload)
+    return payload
+
+
+def _reserve_budget(
+    s: Session, run: Run, config: RunConfig, row: DesignRow, payload: dict
+) -> float:
+    """What this slot may spend: the most its LLM calls can cost (`proposal_cost_bound`),
+    held on its row until its proposal is recorded, if that fits the run's budget beside
+    what is spent and what its other pending rows hold; else 0 (sent nothing, the slot
+    fails with `llm_budget_exceeded`). A new attempt of the row replaces its hold.
+    Reservations of one run serialise on its row (FOR UPDATE; SQLite has one writer)."""
+    most = proposal_cost_bound(config.evolution, generation_request(config, payload).prompt)
+    spent = s.scalar(select(Run.cost_usd).where(Run.id == run.id).with_for_update())
+    held = s.scalar(
+        select(func.coalesce(func.sum(DesignRow.llm_reserved_usd), 0.0)).where(
+            DesignRow.run_id == run.id,
+            DesignRow.status == DesignStatus.PENDING,
+            DesignRow.id != row.id,
+        )
+    )
+    grant = most if spent + held + most <= config.evolution.budget_usd else 0.0
+    row.llm_reserved_usd = grant
+    return grant
 
 
 def record_proposal(
@@ -75,6 +105,7 @@ def _store_proposal(
     s: Session, run: Run, config: RunConfig, row: DesignRow, proposal: dict, *,
     now: datetime, timers: Timers,
 ) -> list[Task]:  # fmt: skip
+    row.llm_reserved_usd = None  # what it spent is added to the run's cost below, at once
     row.raw_reply = clip(proposal.get("raw_reply"), 200_000)
     row.reasoning = clip(proposal.get("reasoning"), 50_000)
     row.prompt = proposal.get("prompt")

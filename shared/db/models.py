@@ -153,6 +153,8 @@ class DesignRow(Base):
     # starts one design per topology first so the others find its programs cached
     topology: Mapped[str | None] = mapped_column(String(32))
     fitness: Mapped[float | None] = mapped_column(Float)
+    # the most this pending row's LLM calls may still spend of the run's budget (`proposals`)
+    llm_reserved_usd: Mapped[float | None] = mapped_column(Float)
     reused_from: Mapped[int | None] = mapped_column(Integer)
     parents: Mapped[list | None] = mapped_column(JSON)  # few-shot design rows shown
     # Media are loaded only when asked for; lists and the barrier read has_picture/has_video.

@@ -18,9 +18,10 @@ the process that calls; one that is not allowed raises `EndpointNotAllowed`
 slot's failed proposal.
 
 Budget: the generator keeps the run's spend (`spent_usd`, seeded from the state when a
-run is resumed in another process). Once it reaches `budget_usd`, no request is sent and
-every proposal fails with `llm_budget_exceeded`; the client's own budget stops a batch
-that crosses it midway.
+run is resumed in another process), or is given what it may spend (`budget_usd`: the
+share of the run's budget the coordinator reserved for one slot, `proposal_cost_bound`).
+When nothing is left, no request is sent and every proposal fails with
+`llm_budget_exceeded`; the client's exact budget stops a batch that would cross it.
 """
 
 from __future__ import annotations
@@ -36,7 +37,13 @@ from shared.evolution.prompts import Prompt, build_repair_prompt
 from shared.evolution.records import GenerationRequest, Proposal
 from shared.grammar import Grammar, load_grammar
 from shared.llm import LLM_BUDGET_EXCEEDED, ChatClient, ChatResult, LLMConfig, extract_design
-from shared.llm.config import BASE_URL_ENV
+from shared.llm.config import (
+    BASE_URL_ENV,
+    TOKENS_PER_MESSAGE,
+    call_cost_bound,
+    cost_usd,
+    prompt_token_bound,
+)
 from shared.llm.endpoints import LLMEndpoint, default_endpoints, resolve_endpoint
 
 # OpenAI takes a 64-bit seed, but some compatible servers want a 32-bit one.
@@ -76,12 +83,14 @@ class LLMGenerator:
         llm_config: LLMConfig | None = None,
         endpoints: Mapping[str, LLMEndpoint] | None = None,
         spent_usd: float = 0.0,
+        budget_usd: float | None = None,
         limits: Limits = DEFAULT_LIMITS,
     ) -> None:
         self.config = config
         self.grammar = grammar or load_grammar()
         self.limits = limits
         self.spent_usd = spent_usd
+        self._budget = config.budget_usd if budget_usd is None else spent_usd + budget_usd
         self._client = client
         self._llm_config = llm_config
         self._endpoints = endpoints
@@ -110,8 +119,8 @@ class LLMGenerator:
         }
         if endpoint is not None:
             settings["base_url"] = endpoint.base_url
-        if self.config.budget_usd is not None:
-            settings["budget_usd"] = max(0.0, self.config.budget_usd - self.spent_usd)
+        if self._budget is not None:
+            settings["budget_usd"] = max(0.0, self._budget - self.spent_usd)
         return LLMConfig(**settings)
 
     def _backend(self) -> ChatBackend:
@@ -137,14 +146,13 @@ class LLMGenerator:
 
     @property
     def budget_spent(self) -> bool:
-        budget = self.config.budget_usd
-        return budget is not None and self.spent_usd >= budget
+        return self._budget is not None and self.spent_usd >= self._budget
 
     def generate(self, requests: Sequence[GenerationRequest], *, seed: int) -> list[Proposal]:
         if not requests:
             return []
         if self.budget_spent:
-            message = f"budget of ${self.config.budget_usd:g} spent (${self.spent_usd:.4f}); request not sent"
+            message = f"budget of ${self.config.budget_usd:g} spent (${self.spent_usd:.4f}); request not sent"  # fmt: skip
             return [
                 Proposal.failed(r.slot, LLM_BUDGET_EXCEEDED, message, prompt=r.prompt)
                 for r in requests
@@ -207,6 +215,26 @@ class LLMGenerator:
             else:
                 out[i] = second.model_copy(update={**usage, "repaired": True})
         return out
+
+
+# A repair request re-sends the conversation with the reply and the checker's error: its
+# bound counts a reply of max_tokens at this many bytes a token, and the error's bytes.
+_REPAIR_BYTES_PER_TOKEN = 4
+_REPAIR_ERROR_BYTES = 4000
+
+
+def proposal_cost_bound(config: EvolutionConfig, prompt: Prompt) -> float:
+    """The most one proposal's LLM calls can cost (USD): its request's bound, and with
+    `repair_round` a repair request's. What the coordinator reserves of a run's budget
+    for a slot; a repair that would need more than is left of it is not sent."""
+    llm = LLMGenerator(config).llm_config()
+    messages = prompt.as_messages()
+    most = call_cost_bound(llm, messages) or 0.0
+    if config.repair_round:
+        reply = _REPAIR_BYTES_PER_TOKEN * llm.max_tokens + _REPAIR_ERROR_BYTES
+        tokens = prompt_token_bound(messages) + reply + 2 * TOKENS_PER_MESSAGE
+        most += cost_usd(llm.model, tokens, llm.max_tokens, llm.prices) or 0.0
+    return most
 
 
 def _read(slot: int, prompt: Prompt, result: ChatResult) -> Proposal:

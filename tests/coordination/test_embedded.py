@@ -57,3 +57,70 @@ def test_a_completed_run_cannot_be_resumed(db_url):
 def test_slots_must_be_at_least_one(db_url):
     with pytest.raises(ValueError, match="at least 1"):
         EmbeddedRunner(db_url, slots=0)
+
+
+def _llm_run(db_url, server, *, population, in_flight, cap=64, **evolution):
+    """One generation of `population` LLM proposals against `server`; the run's id."""
+    from shared.llm.endpoints import LLMEndpoint
+
+    endpoints = {"loopback": LLMEndpoint(base_url=server.base_url, key_env=None)}
+    runner = EmbeddedRunner(db_url, endpoints=endpoints, proposals_in_flight_max=cap)
+    try:
+        cfg = config(generator="llm", generations=1, population=population,
+                     proposals_in_flight=in_flight, llm_base_url=server.base_url, **evolution)  # fmt: skip
+        (run_id,) = runner.create([cfg])
+        runner.run([run_id])
+    finally:
+        runner.close()
+    return run_id
+
+
+@pytest.mark.parametrize("in_flight,cap,expected", [(8, 64, 8), (8, 3, 3), (2, 64, 2)])
+def test_a_generations_llm_calls_are_in_flight_as_the_run_and_operator_allow(
+    db_url, in_flight, cap, expected
+):
+    from tests.llm.fake_openai import FakeOpenAI, Reply
+
+    with FakeOpenAI(default=Reply(delay_s=0.5)) as server:
+        _llm_run(db_url, server, population=8, in_flight=in_flight, cap=cap)
+    assert len(server.requests) == 8
+    assert server.max_in_flight == expected
+
+
+def test_a_runs_budget_holds_with_every_proposal_in_flight(db_url):
+    """16 proposals asked at once against a budget with room for 5.5 at their most, each
+    costing its most: 5 are sent, the others fail unsent, the run stops on its budget."""
+    from shared.evolution.llm_generator import proposal_cost_bound
+    from shared.llm.config import prompt_token_bound
+    from tests.llm.fake_openai import FakeOpenAI, Reply
+
+    probe = config(generator="llm", population=16, llm_max_tokens=100)
+    prompt = _first_prompt(probe)
+    budget = 5.5 * proposal_cost_bound(probe.evolution, prompt)
+    costly = Reply(prompt_tokens=prompt_token_bound(prompt.as_messages()), completion_tokens=100,
+                   delay_s=0.5)  # fmt: skip
+    with FakeOpenAI(default=costly) as server:
+        run_id = _llm_run(db_url, server, population=16, in_flight=16, budget_usd=budget,
+                          llm_max_tokens=100)  # fmt: skip
+    assert len(server.requests) == 5
+    engine = make_engine(db_url)
+    with make_session_factory(engine)() as s:
+        run = get_run(s, run_id)
+        assert run.cost_usd == pytest.approx(budget * 5 / 5.5) and run.cost_usd <= budget
+        assert run.error and "budget" in run.error
+    engine.dispose()
+
+
+def _first_prompt(cfg):
+    """Generation 1's prompt, as every slot of it is asked (the initial few-shots)."""
+    from shared.coordination import evolution_state
+    from shared.coordination.generation import generation_request
+
+    fewshots = evolution_state.fewshots(evolution_state.initial_state(cfg), cfg)
+    payload = {
+        "config": cfg.model_dump(mode="json"),
+        "generation": 1,
+        "slot": 0,
+        "fewshots": fewshots,
+    }
+    return generation_request(cfg, payload).prompt

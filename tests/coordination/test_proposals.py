@@ -1,10 +1,11 @@
 """Recording proposals: a repeated design is evaluated once and shares its outcome, LLM
 usage recorded concurrently is never lost, a malformed topology key is dropped."""
 
+import pytest
 from sqlalchemy import func, select
 
 from shared.coordination import proposals
-from shared.coordination.generation import generate_proposal
+from shared.coordination.generation import generate_proposal, generation_request
 from shared.db.models import DesignRow, Evaluation, Run
 from tests.coordination.bench import TIMERS, add_worker, config, drive, start, tx
 
@@ -128,3 +129,56 @@ def test_a_malformed_topology_key_is_dropped_not_stored(sessions, clock):
     with sessions() as s:
         (row,) = s.scalars(select(DesignRow).where(DesignRow.run_id == run_id)).all()
         assert row.status == "evaluating" and row.topology is None
+
+
+def test_concurrent_slots_never_reserve_past_the_runs_budget(sessions, clock):
+    """Every slot of a generation takes its payload in its own transaction at once, each
+    held open a while: the reservations granted never add up past the budget, and a
+    recorded proposal's cost takes its reservation's place."""
+    import threading
+    import time
+
+    from shared.evolution.llm_generator import proposal_cost_bound
+
+    cfg = config(generator="llm", population=12, generations=1, llm_max_tokens=100)
+    run_id, tasks = start(sessions, clock, cfg)
+    with sessions() as s:  # every slot of generation 1 is asked the same prompt
+        payload = proposals.generate_payload(s, tasks[0].design_row, 1, now=clock())
+        s.rollback()
+    most = proposal_cost_bound(cfg.evolution, generation_request(cfg, payload).prompt)
+    budget = 4.5 * most
+    with sessions() as s:
+        s.get(Run, run_id).config = cfg.model_copy(
+            update={"evolution": cfg.evolution.model_copy(update={"budget_usd": budget})}
+        ).model_dump(mode="json")
+        s.commit()
+    grants, errors = [], []
+
+    def take(t):
+        try:
+            with sessions() as s:
+                p = proposals.generate_payload(s, t.design_row, 1, now=clock())
+                time.sleep(0.1)  # hold the transaction open while the others run
+                s.commit()
+                grants.append(p["llm_budget_usd"])
+        except Exception as exc:  # pragma: no cover - the failure message
+            errors.append(exc)
+
+    threads = [threading.Thread(target=take, args=(t,)) for t in tasks]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(timeout=60)
+    assert not errors and len(grants) == 12
+    assert sorted(grants, reverse=True)[:5] == [most] * 4 + [0.0] and sum(grants) <= budget
+    # a slot that holds its most spent half of it: that half is free again, and no more
+    with sessions() as s:
+        holder = s.scalars(select(DesignRow.id).where(DesignRow.run_id == run_id,
+                                                      DesignRow.llm_reserved_usd > 0)).first()  # fmt: skip
+    usage = {"model": "gpt-4o", "prompt_tokens": 1, "completion_tokens": 1, "cost_usd": most / 2}
+    failed = {"text": None, "error_code": "x", "error_message": "x", "usage": usage}
+    tx(sessions, lambda s: proposals.record_proposal(s, holder, 1, failed, now=clock(), timers=TIMERS))  # fmt: skip
+    with sessions() as s:
+        held = s.scalars(select(DesignRow.llm_reserved_usd).where(DesignRow.run_id == run_id)).all()
+        assert sum(h or 0.0 for h in held) == pytest.approx(3 * most)
+        assert s.get(Run, run_id).cost_usd == pytest.approx(most / 2)

@@ -127,18 +127,26 @@ def test_a_provider_error_is_an_invalid_proposal_and_is_not_repaired(grammar, se
 
 
 def test_the_budget_stops_the_run_cleanly(grammar, server):
-    server.default = Reply(GOOD)
+    from shared.evolution.llm_generator import proposal_cost_bound
+    from shared.llm.config import prompt_token_bound
+
     cfg = EvolutionConfig(
-        k=2, population=1, generations=5, seed=1, llm_base_url=server.base_url, budget_usd=COST
+        k=2, population=1, generations=5, seed=1, llm_base_url=server.base_url, llm_max_tokens=100
     )
+    evolution = Evolution(cfg, grammar)
+    _, (first,) = evolution.ask(evolution.init())
+    most = proposal_cost_bound(cfg, first.prompt)
+    # a reply that costs the most its request could: room for one and a half of them
+    server.default = Reply(GOOD, prompt_tokens=prompt_token_bound(first.prompt.as_messages()),
+                           completion_tokens=100)  # fmt: skip
+    cfg = cfg.model_copy(update={"budget_usd": 1.5 * most})
     with LLMGenerator(cfg, grammar) as generator:
         result = run_evolution(cfg, generator, CountingEvaluator(), grammar=grammar)
-        assert generator.budget_spent
     assert result.state.stop_reason == "budget_exceeded" and result.state.done
-    assert len(server.requests) == 1  # generation 1's call; nothing once the budget was spent
+    assert len(server.requests) == 1  # generation 1's call; the next one's most did not fit
     assert len(result.generations) == 2 and result.generations[0].records[0].valid
     assert result.generations[1].records[0].error_code == "llm_budget_exceeded"
-    assert result.state.cost_usd == pytest.approx(COST)
+    assert result.state.cost_usd == pytest.approx(most) and result.state.cost_usd <= 1.5 * most
 
 
 def test_a_full_run_with_the_llm_generator(grammar, server):
