@@ -133,9 +133,9 @@ class Stack:
 
     # -- workers and runs -------------------------------------------------------------
 
-    def start_generate(self, concurrency: int = 4) -> None:
+    def start_generate(self, concurrency: int = 4, pool: str = "threads") -> None:
         self._spawn("generate", [sys.executable, "-m", "shared.cli", "worker", "generate",
-                                 "--concurrency", str(concurrency), "--name", "gen"])  # fmt: skip
+                                 "--concurrency", str(concurrency), "--pool", pool, "--name", "gen"])  # fmt: skip
 
     def start_gpu(
         self, name: str, *, device: int = 0, slots: int = 1, env: dict | None = None

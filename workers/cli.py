@@ -6,7 +6,7 @@ import logging
 import os
 import socket
 import threading
-from typing import Annotated
+from typing import Annotated, Literal
 
 import typer
 
@@ -17,9 +17,17 @@ from shared.runconfig import Slots
 log = logging.getLogger(__name__)
 
 
+# A generate worker's tasks wait on the LLM (I/O, ~10 s a call at the paper's model), so
+# it runs them in threads, a whole paper generation (32 proposals) at once by default; a
+# run's own window (`proposals_in_flight`) bounds what the coordinator sends of it.
+GENERATE_CONCURRENCY = 32
+Pool = Literal["threads", "prefork"]
+
+
 def _run_celery(
-    *, queue: str, name: str, kind: str, slots: int, concurrency: int, device: str | None
-) -> None:
+    *, queue: str, name: str, kind: str, slots: int, concurrency: int, device: str | None,
+    pool: Pool = "prefork",
+) -> None:  # fmt: skip
     os.environ["ROBOMORPH_QUEUES"] = queue
     os.environ["ROBOMORPH_WORKER_NAME"] = name
     from celery import signals
@@ -54,15 +62,21 @@ def _run_celery(
             pass
 
     threading.Thread(target=beat, name="worker-heartbeat", daemon=True).start()
+    argv = [
+        "worker", "-Q", queue, "-n", name, "-c", str(concurrency), "-P", pool,
+        "--without-mingle", "--without-gossip", "-E", "-l", "INFO",
+    ]  # fmt: skip
+    if pool == "prefork":
+        # Celery enforces time limits only where it can kill a child process; in a thread
+        # pool a generate task is bounded by its LLM client's timeouts and retries
+        # (`shared.llm.max_call_seconds`), and the sweeper resends it after
+        # ROBOMORPH_GENERATE_LIMIT_S.
+        argv += [
+            "--soft-time-limit", str(settings.eval_soft_time_limit_s if kind == "gpu" else settings.generate_time_limit_s - 30),
+            "--time-limit", str(settings.eval_time_limit_s if kind == "gpu" else settings.generate_time_limit_s),
+        ]  # fmt: skip
     try:
-        app.worker_main(
-            argv=[
-                "worker", "-Q", queue, "-n", name, "-c", str(concurrency), "-P", "prefork",
-                "--without-mingle", "--without-gossip", "-E", "-l", "INFO",
-                "--soft-time-limit", str(settings.eval_soft_time_limit_s if kind == "gpu" else settings.generate_time_limit_s - 30),
-                "--time-limit", str(settings.eval_time_limit_s if kind == "gpu" else settings.generate_time_limit_s),
-            ]
-        )  # fmt: skip
+        app.worker_main(argv=argv)
     finally:
         stop.set()
         try:
@@ -81,7 +95,14 @@ def register(app: typer.Typer) -> None:
     def generate(
         concurrency: Annotated[  # registered as the worker's slots
             int, field_option(model_field(Slots), help="Parallel generate tasks (LLM calls).")
-        ] = 4,
+        ] = GENERATE_CONCURRENCY,
+        pool: Annotated[
+            Pool,
+            typer.Option(
+                help="Celery pool: threads (LLM calls are I/O; one process) or prefork "
+                "(a process a task, with Celery's time limits)."
+            ),
+        ] = "threads",
         name: Annotated[
             str | None, typer.Option(help="Worker name (default generate@HOST).")
         ] = None,
@@ -97,6 +118,7 @@ def register(app: typer.Typer) -> None:
             slots=concurrency,
             concurrency=concurrency,
             device=None,
+            pool=pool,
         )
 
     @worker.command("gpu")

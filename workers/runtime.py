@@ -23,11 +23,12 @@ _clients: dict[int, CoordinatorClient] = {}
 
 def client() -> CoordinatorClient:
     """This process's client. Per process id: a client (its lock, its connection pool)
-    must never cross a fork into a pool child."""
+    must never cross a fork into a pool child; one for all of a thread pool's tasks."""
     pid = os.getpid()
-    if pid not in _clients:
-        s = settings()
-        _clients[pid] = CoordinatorClient(s.coordinator_url, s.worker_token.get_secret_value())
+    with _lock:
+        if pid not in _clients:
+            s = settings()
+            _clients[pid] = CoordinatorClient(s.coordinator_url, s.worker_token.get_secret_value())
     return _clients[pid]
 
 

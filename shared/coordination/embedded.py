@@ -2,11 +2,11 @@
 
 Same schema, same scheduler transactions and same domain functions as the service; only
 the transport differs: tasks go to in-process executors instead of Celery queues. Design
-generation runs in threads, a thread for each proposal a run's window may have in flight
-(`window`; an LLM call is I/O). Evaluations run one at a time in this process with `slots=1`; with `slots=S` up to S at once, each in its own warm
-evaluator process (the GPU worker's: on a GPU, slots keep the card busy while other
-slots compile). JAX is never forked here. The database can be served afterwards with
-`robomorph serve --db FILE`.
+generation runs in a thread for each proposal a run's window may have in flight (`window`;
+an LLM call is I/O). Evaluations run one at a time in this process with `slots=1`; with
+`slots=S` up to S at once, each in its own warm evaluator process (the GPU worker's: on a
+GPU, slots keep the card busy while other slots compile). JAX is never forked here. The
+database can be served afterwards with `robomorph serve --db FILE`.
 
 A runner on a SQLite file holds an exclusive lock on `FILE.lock` while it lives, so a
 second runner on the same file is refused, and `resume` knows that whatever the file
@@ -62,9 +62,8 @@ class EmbeddedEvent:
 
 
 class EmbeddedRunner:
-    """Drives runs to completion: `run(configs)` returns the run ids. `endpoints` are the
-    LLM endpoints its runs may call (default: `LLMGenerator`'s); `proposals_in_flight_max`
-    caps each run's proposals in flight (the operator's `ROBOMORPH_PROPOSALS_IN_FLIGHT_MAX`)."""
+    """Drives runs to completion. `endpoints`: the LLM endpoints its runs may call (default:
+    `LLMGenerator`'s); `proposals_in_flight_max` caps each run's proposals in flight."""
 
     def __init__(
         self,
@@ -104,12 +103,9 @@ class EmbeddedRunner:
             for evaluator in self._evaluators:
                 self._free.put(evaluator)
         # the evaluator is a worker with `slots` slots: the same dispatch rules apply
-        self._timers = outbox.Timers(
-            lease_s=10 * 24 * 3600,
-            dispatch_timeout_s=10 * 24 * 3600,
-            worker_offline_s=10 * 24 * 3600,
-            proposals_in_flight_max=proposals_in_flight_max,
-        )
+        days = 10 * 24 * 3600
+        self._timers = outbox.Timers(lease_s=days, dispatch_timeout_s=days, worker_offline_s=days,
+                                     proposals_in_flight_max=proposals_in_flight_max)  # fmt: skip
 
     def close(self) -> None:
         self._pool.shutdown(wait=True)
@@ -216,7 +212,17 @@ class EmbeddedRunner:
 
         return self._tx(check)
 
-    def _generate(self, task: outbox.GenerateTask) -> list[outbox.Task]:
+    def _generate(self, task: outbox.GenerateTask | None) -> list[outbox.Task]:
+        """Propose, and the next row this frees a place for too, in this thread: the window
+        stays full while the main loop evaluates (`slots=1`)."""
+        out: list[outbox.Task] = []
+        while task is not None:
+            tasks = self._propose(task)
+            task = next((t for t in tasks if isinstance(t, outbox.GenerateTask)), None)
+            out += [t for t in tasks if t is not task]
+        return out
+
+    def _propose(self, task: outbox.GenerateTask) -> list[outbox.Task]:
         payload = self._tx(
             lambda s: proposals.generate_payload(s, task.design_row, task.attempt, now=_now())
         )

@@ -85,3 +85,27 @@ def test_llm_run_records_every_outcome_and_leaks_no_secret(service, postgres_db_
     blob = "\n".join(seen)
     for secret in (SECRET_KEY, OTHER_KEY, API_TOKEN, WORKER_TOKEN, READ_TOKEN):
         assert secret not in blob
+
+
+def test_a_generate_worker_has_as_many_llm_calls_in_flight_as_the_run_allows(service):
+    """The generate worker's default pool (threads) against a slow loopback server: a
+    generation of 10 goes out 6 at a time, its run's window; then 4 more as those end."""
+    with FakeOpenAI(default=Reply(GOOD, delay_s=1.0)) as llm:
+        endpoints = {"fake": {"base_url": llm.base_url, "key_env": None}}
+        service.env.update(ROBOMORPH_LLM_ENDPOINTS=json.dumps(endpoints))
+        service.coordinator()
+        service.start("generate", "worker", "generate", "--name", "gen")  # its defaults
+        service.wait(lambda: len(service.api("GET", "/v1/workers").json()) == 1, 90, "worker")
+        body = {
+            "controller": "mppi", "preset": "smoke", "evaluator": "synthetic", "pictures": False,
+            "evolution": {"generator": "llm", "llm_endpoint": "fake", "generations": 1,
+                          "population": 10, "k": 2, "proposals_in_flight": 6},
+        }  # fmt: skip
+        run = service.api("POST", "/v1/runs", json=body).json()
+        service.wait(lambda: len(llm.requests) == 10, 120, "10 LLM requests")
+        assert llm.max_in_flight == 6
+        service.wait(
+            lambda: all(d["status"] != "pending" for d in
+                        service.api("GET", f"/v1/runs/{run['id']}/designs").json()["items"]),
+            60, "every proposal recorded",
+        )  # fmt: skip
