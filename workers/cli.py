@@ -108,8 +108,15 @@ def register(app: typer.Typer) -> None:
         ] = None,
     ) -> None:
         """Design generation: LLM, mutation and random generators (queue `generate`)."""
+        # what a generate task runs, loaded before the first one (threads share it, prefork
+        # children inherit it): a fresh worker's first generation waits on no imports
+        import shared.coordination.generation  # noqa: F401
         from shared.queues import GENERATE_QUEUE
 
+        try:
+            import mujoco  # noqa: F401  (the proposal's compile check)
+        except ImportError:
+            pass
         name = name or f"generate@{socket.gethostname()}"
         _run_celery(
             queue=GENERATE_QUEUE,

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import logging
 import random
-import threading
 import time
 from typing import Any
 
@@ -31,7 +30,8 @@ class CoordinatorClient:
             base_url=self._base, timeout=timeout_s, headers={"Authorization": f"Bearer {token}"}
         )
         self._give_up = give_up_after_s
-        self._lock = threading.Lock()
+        # no lock: an httpx.Client may be shared between threads, and a thread-pool
+        # generate worker's tasks each fetch a payload and deliver a proposal at once
 
     def close(self) -> None:
         self._http.close()
@@ -45,8 +45,7 @@ class CoordinatorClient:
         delay, start = 0.5, time.monotonic()
         while True:
             try:
-                with self._lock:
-                    resp = self._http.request(method, path, json=json, params=params)
+                resp = self._http.request(method, path, json=json, params=params)
                 if resp.status_code < 500 and resp.status_code != 429:
                     resp.raise_for_status()
                     return resp.json()
