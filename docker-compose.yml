@@ -108,7 +108,8 @@ services:
     build:
       context: .
       dockerfile: docker/Dockerfile.api
-    command: ["robomorph", "worker", "generate", "--concurrency", "8", "--name", "generate"]
+    # threads, 32 LLM calls at once (docs/operations.md, "Proposals in flight")
+    command: ["robomorph", "worker", "generate", "--name", "generate"]
     init: true
     restart: unless-stopped
     environment:
