@@ -210,7 +210,7 @@ def test_the_dashboards_form_reads_the_fields_the_api_publishes(api):
     start = js.index("function runForm")
     form = js[start : js.index("form.addEventListener", start)]
     assert "opts.fields" in form
-    for name in ("generations", "population", "k", "seed", "budget_usd"):
+    for name in ("generations", "population", "k", "seed", "budget_usd", "proposals_in_flight"):
         assert f'evo("{name}")' in form
     for name in bounded("evolution"):
         limit = schema("evolution", name).get("maximum")
@@ -286,3 +286,24 @@ def test_slots_default_to_one_on_the_cpu_and_several_on_a_gpu():
 
     assert default_machine_options(gpu=False)["slots"] == 1
     assert default_machine_options(gpu=True)["slots"] == GPU_SLOTS > 1
+
+
+def test_proposals_in_flight_is_one_option_everywhere(commands, api):
+    """The window of a run: the `run` option, the API's field and its 422, the form's input."""
+    spec = schema("evolution", "proposals_in_flight")
+    (param,) = [p for p in commands["run"].params if p.name == "proposals_in_flight"]
+    assert (param.min, param.max, param.default) == (
+        spec["minimum"],
+        spec["maximum"],
+        spec["default"],
+    )
+    assert spec["default"] >= 16
+    r = _post(api, "evolution", "proposals_in_flight", spec["maximum"] + 1)
+    assert r.status_code == 422
+    assert [e["field"] for e in r.json()["detail"]["errors"]] == ["evolution.proposals_in_flight"]
+    created = _post(api, "evolution", "proposals_in_flight", 7).json()
+    assert created["config"]["evolution"]["proposals_in_flight"] == 7
+    assert (
+        api.get("/dashboard/api/options").json()["fields"]["evolution"]["proposals_in_flight"]
+        == spec
+    )

@@ -587,6 +587,7 @@
         field("LLM model", text("llm_model", e.llm_model)),
         field("LLM endpoint", select("llm_endpoint", opts.llm_endpoints || [], (opts.llm_endpoints || [])[0]), "the endpoints this coordinator allows"),
         field("LLM budget (USD)", evo("budget_usd"), "optional; stops the run when spent"),
+        field("LLM calls at once", evo("proposals_in_flight"), "a generation's proposals in flight; the operator caps it"),
       ),
       el("button", { type: "submit", text: "Start run" }),
       out,
@@ -603,6 +604,7 @@
       const evolution = { generator: v.generator, generations: +v.generations, population: +v.population, k: +v.k, llm_model: v.llm_model };
       if (v.llm_endpoint) evolution.llm_endpoint = v.llm_endpoint;
       if (v.budget_usd) evolution.budget_usd = +v.budget_usd;
+      if (v.proposals_in_flight) evolution.proposals_in_flight = +v.proposals_in_flight;
       const base = { terrain: v.terrain, controller: v.controller, preset: v.preset, evaluator: v.evaluator, sim_overrides: { actuation: v.actuation }, evolution };
       if (v.name) base.name = v.name;
       if (v.experiment) base.experiment = v.experiment;

@@ -39,3 +39,11 @@ def test_tasks_are_values_that_carry_ids_not_rows():
     for value in (task, GenerateTask(1, 1), VideoTask(7)):
         with pytest.raises(dataclasses.FrozenInstanceError):
             value.attempt = 9  # type: ignore[misc]
+
+
+def test_the_operators_cap_on_proposals_in_flight_is_bounded_and_named():
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError) as caught:
+        Settings(ROBOMORPH_PROPOSALS_IN_FLIGHT_MAX=0)
+    assert "ROBOMORPH_PROPOSALS_IN_FLIGHT_MAX" in str(caught.value)
