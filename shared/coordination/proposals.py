@@ -65,13 +65,16 @@ def generate_payload(s: Session, design_row: int, attempt: int, *, now: datetime
 
 def _reserve_budget(
     s: Session, run: Run, config: RunConfig, row: DesignRow, payload: dict
-) -> float:
+) -> float | None:
     """What this slot may spend: the most its LLM calls can cost (`proposal_cost_bound`),
     held on its row until its proposal is recorded, if that fits the run's budget beside
     what is spent and what its other pending rows hold; else 0 (sent nothing, the slot
     fails with `llm_budget_exceeded`). A new attempt of the row replaces its hold.
-    Reservations of one run serialise on its row (FOR UPDATE; SQLite has one writer)."""
+    Reservations of one run serialise on its row (FOR UPDATE; SQLite has one writer).
+    None for a model without a price: its client refuses the budget (`llm_unknown_price`)."""
     most = proposal_cost_bound(config.evolution, generation_request(config, payload).prompt)
+    if most is None:
+        return None
     spent = s.scalar(select(Run.cost_usd).where(Run.id == run.id).with_for_update())
     held = s.scalar(
         select(func.coalesce(func.sum(DesignRow.llm_reserved_usd), 0.0)).where(

@@ -223,13 +223,16 @@ _REPAIR_BYTES_PER_TOKEN = 4
 _REPAIR_ERROR_BYTES = 4000
 
 
-def proposal_cost_bound(config: EvolutionConfig, prompt: Prompt) -> float:
+def proposal_cost_bound(config: EvolutionConfig, prompt: Prompt) -> float | None:
     """The most one proposal's LLM calls can cost (USD): its request's bound, and with
-    `repair_round` a repair request's. What the coordinator reserves of a run's budget
-    for a slot; a repair that would need more than is left of it is not sent."""
+    `repair_round` a repair request's; None for a model without a price. What the
+    coordinator reserves of a run's budget for a slot; a repair that would need more
+    than is left of it is not sent."""
     llm = LLMGenerator(config).llm_config()
     messages = prompt.as_messages()
-    most = call_cost_bound(llm, messages) or 0.0
+    most = call_cost_bound(llm, messages)
+    if most is None:
+        return None
     if config.repair_round:
         reply = _REPAIR_BYTES_PER_TOKEN * llm.max_tokens + _REPAIR_ERROR_BYTES
         tokens = prompt_token_bound(messages) + reply + 2 * TOKENS_PER_MESSAGE

@@ -182,3 +182,16 @@ def test_concurrent_slots_never_reserve_past_the_runs_budget(sessions, clock):
         held = s.scalars(select(DesignRow.llm_reserved_usd).where(DesignRow.run_id == run_id)).all()
         assert sum(h or 0.0 for h in held) == pytest.approx(3 * most)
         assert s.get(Run, run_id).cost_usd == pytest.approx(most / 2)
+
+
+def test_a_model_without_a_price_reserves_nothing_and_its_client_says_why(
+    sessions, clock, monkeypatch
+):
+    monkeypatch.setenv("OPENAI_API_KEY", "sk-test")  # refused before anything is sent
+    cfg = config(generator="llm", population=1, generations=1, llm_model="local-llama",
+                 budget_usd=1.0)  # fmt: skip
+    _, (task,) = start(sessions, clock, cfg)
+    payload = tx(sessions, lambda s: proposals.generate_payload(s, task.design_row, 1, now=clock()))
+    assert payload["llm_budget_usd"] is None
+    proposal = generate_proposal(payload)
+    assert proposal["error_code"] == "llm_unknown_price"
