@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import logging
 import random
-import threading
 import time
 from typing import Any, TypeVar
 
@@ -61,7 +60,8 @@ class CoordinatorClient:
             base_url=self._base, timeout=timeout_s, headers={"Authorization": f"Bearer {token}"}
         )
         self._give_up = give_up_after_s
-        self._lock = threading.Lock()
+        # no lock: an httpx.Client may be shared between threads, and a thread-pool
+        # generate worker's tasks each fetch a payload and deliver a proposal at once
 
     def close(self) -> None:
         self._http.close()
@@ -78,10 +78,9 @@ class CoordinatorClient:
         headers = None if body is None else {"Content-Type": "application/json"}
         while True:
             try:
-                with self._lock:
-                    resp = self._http.request(
-                        method, path, content=content, headers=headers, params=params
-                    )
+                resp = self._http.request(
+                    method, path, content=content, headers=headers, params=params
+                )
                 if resp.status_code < 500 and resp.status_code != 429:
                     _refused(resp, method, path)
                     resp.raise_for_status()

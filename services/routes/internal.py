@@ -21,8 +21,9 @@ from services.deps import (
     WorkerName,
     commit_and_send,
     now,
+    timers,
 )
-from shared.coordination import attempts, dispatch, outbox, proposals, videos, worker_registry
+from shared.coordination import attempts, dispatch, proposals, videos, worker_registry
 from shared.protocol.messages import (
     PROTOCOL,
     Ack,
@@ -54,10 +55,6 @@ Protocol = Annotated[
 ]
 
 
-def _timers(request: Request) -> outbox.Timers:
-    return outbox.Timers.from_settings(request.app.state.settings)
-
-
 def _task(payload):
     return TaskReply.build(stale=payload is None, task=payload)
 
@@ -69,7 +66,7 @@ def register(body: WorkerRegister, s: SessionDep, request: Request) -> Registere
         s, name=body.name, kind=body.kind, queue=queue, slots=body.slots,
         host=body.host, device=body.device, now=now(),
     )  # fmt: skip
-    tasks = dispatch.dispatch_evaluations(s, now=now(), timers=_timers(request))
+    tasks = dispatch.dispatch_evaluations(s, now=now(), timers=timers(request))
     commit_and_send(request, s, tasks)
     return Registered.build(name=w.name, queue=w.queue, slots=w.slots)
 
@@ -80,9 +77,7 @@ def worker_heartbeat(
 ) -> WorkerState:
     w = worker_registry.worker_heartbeat(s, name, now=now(), draining=body.draining)
     tasks = (
-        []
-        if body.draining
-        else dispatch.dispatch_evaluations(s, now=now(), timers=_timers(request))
+        [] if body.draining else dispatch.dispatch_evaluations(s, now=now(), timers=timers(request))
     )
     commit_and_send(request, s, tasks)
     return WorkerState.build(name=w.name, status=w.status)
@@ -91,7 +86,7 @@ def worker_heartbeat(
 @router.post("/workers/{name}/deregister")
 def deregister(name: WorkerName, body: Message, s: SessionDep, request: Request) -> WorkerState:
     commit_and_send(
-        request, s, worker_registry.deregister_worker(s, name, now=now(), timers=_timers(request))
+        request, s, worker_registry.deregister_worker(s, name, now=now(), timers=timers(request))
     )
     return WorkerState.build(name=name, status="offline")
 
@@ -106,7 +101,7 @@ def generate_task(
 @router.post("/designs/{row_id}/proposal")
 def proposal(row_id: RowId, body: ProposalIn, s: SessionDep, request: Request) -> Ack:
     tasks = proposals.record_proposal(
-        s, row_id, body.attempt, body.proposal, now=now(), timers=_timers(request)
+        s, row_id, body.attempt, body.proposal, now=now(), timers=timers(request)
     )
     commit_and_send(request, s, tasks)
     return Ack.build()
@@ -133,7 +128,7 @@ def claim(
         body.worker,
         claim_id=body.claim_id,
         now=now(),
-        timers=_timers(request),
+        timers=timers(request),
     )
     return _task(payload)
 
@@ -141,7 +136,7 @@ def claim(
 @router.post("/evaluations/{eval_id}/heartbeat")
 def heartbeat(eval_id: RowId, body: HeartbeatIn, s: SessionDep, request: Request) -> HeartbeatReply:
     return attempts.heartbeat_evaluation(
-        s, eval_id, body.attempt, body.worker, body.progress, now=now(), timers=_timers(request)
+        s, eval_id, body.attempt, body.worker, body.progress, now=now(), timers=timers(request)
     )
 
 
@@ -149,7 +144,7 @@ def heartbeat(eval_id: RowId, body: HeartbeatIn, s: SessionDep, request: Request
 def complete(eval_id: RowId, body: CompleteIn, s: SessionDep, request: Request) -> Ack:
     recorded: list[str] = []  # the outcome, when this delivery is the one recorded
     tasks = attempts.complete_evaluation(
-        s, eval_id, body.attempt, body.result, now=now(), timers=_timers(request),
+        s, eval_id, body.attempt, body.result, now=now(), timers=timers(request),
         on_recorded=recorded.append,
     )  # fmt: skip
     commit_and_send(request, s, tasks)

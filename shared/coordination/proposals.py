@@ -8,15 +8,17 @@ from collections.abc import Mapping
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import select, update
+from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from shared.coordination import evolution_state
 from shared.coordination.barrier import maybe_advance
 from shared.coordination.columns import clip, decode_picture
 from shared.coordination.dispatch import dispatch_evaluations, topology_key
+from shared.coordination.generation import generation_request
 from shared.coordination.outbox import Task, Timers
 from shared.coordination.runs import get_run, run_config
+from shared.coordination.window import send_proposals
 from shared.db.models import (
     DesignRow,
     DesignStatus,
@@ -27,7 +29,9 @@ from shared.db.models import (
     Run,
     RunStatus,
 )
+from shared.evolution.llm_generator import proposal_cost_bound
 from shared.protocol.messages import DesignProposal, GeneratePayload, Usage
+from shared.runconfig import RunConfig
 
 
 def generate_payload(
@@ -46,7 +50,8 @@ def generate_payload(
     row.updated_at = now  # taken: the sweeper resends only long-untouched generate tasks
     if row.taken_at is None:
         row.taken_at = now
-    return GeneratePayload(
+    config = run_config(run)
+    payload = GeneratePayload(
         design_row=row.id,
         attempt=attempt,
         run_id=run.id,
@@ -54,8 +59,38 @@ def generate_payload(
         slot=row.slot,
         config=run.config,
         fewshots=gen.fewshots,
-        remeasure=evolution_state.remeasure(run.engine_state, run_config(run), row.slot),
+        remeasure=evolution_state.remeasure(run.engine_state, config, row.slot),
     )
+    evolution = config.evolution
+    if evolution.budget_usd is not None and evolution.generator == "llm":
+        if payload.remeasure is None:
+            payload.llm_budget_usd = _reserve_budget(s, run, config, row, payload)
+    return payload
+
+
+def _reserve_budget(
+    s: Session, run: Run, config: RunConfig, row: DesignRow, payload: GeneratePayload
+) -> float | None:
+    """What this slot may spend: the most its LLM calls can cost (`proposal_cost_bound`),
+    held on its row until its proposal is recorded, if that fits the run's budget beside
+    what is spent and what its other pending rows hold; else 0 (sent nothing, the slot
+    fails with `llm_budget_exceeded`). A new attempt of the row replaces its hold.
+    Reservations of one run serialise on its row (FOR UPDATE; SQLite has one writer).
+    None for a model without a price: its client refuses the budget (`llm_unknown_price`)."""
+    most = proposal_cost_bound(config.evolution, generation_request(config, payload).prompt)
+    if most is None:
+        return None
+    spent = s.scalar(select(Run.cost_usd).where(Run.id == run.id).with_for_update())
+    held = s.scalar(
+        select(func.coalesce(func.sum(DesignRow.llm_reserved_usd), 0.0)).where(
+            DesignRow.run_id == run.id,
+            DesignRow.status == DesignStatus.PENDING,
+            DesignRow.id != row.id,
+        )
+    )
+    grant = most if spent + held + most <= config.evolution.budget_usd else 0.0
+    row.llm_reserved_usd = grant
+    return grant
 
 
 def record_proposal(
@@ -64,13 +99,23 @@ def record_proposal(
 ) -> list[Task]:  # fmt: skip
     """Store a generated proposal: invalid ones are recorded with their error and skipped;
     valid ones are evaluated (or reuse an earlier evaluation of the same design, unless
-    the slot re-measures a member of Q)."""
+    the slot re-measures a member of Q). Its place in the run's window goes to the next
+    unsent row of the generation (`window`)."""
     proposal = DesignProposal.model_validate(proposal)
     row = s.get(DesignRow, design_row, with_for_update=True)
     if row is None or row.attempt != attempt or row.status != DesignStatus.PENDING:
         return []  # a duplicate or stale delivery: one effect only
     run = get_run(s, row.run_id)
     config = run_config(run)
+    tasks = _store_proposal(s, run, config, row, proposal, now=now, timers=timers)
+    return send_proposals(s, run, config, row.generation, timers=timers, now=now) + tasks
+
+
+def _store_proposal(
+    s: Session, run: Run, config: RunConfig, row: DesignRow, proposal: DesignProposal, *,
+    now: datetime, timers: Timers,
+) -> list[Task]:  # fmt: skip
+    row.llm_reserved_usd = None  # what it spent is added to the run's cost below, at once
     row.raw_reply = clip(proposal.raw_reply, 200_000)
     row.reasoning = clip(proposal.reasoning, 50_000)
     row.prompt = proposal.prompt
@@ -84,7 +129,7 @@ def record_proposal(
     if not checked.ok:
         row.status = DesignStatus.INVALID
         row.error_code, row.error_message = checked.error_code, clip(checked.error_message, 5000)
-        return maybe_advance(s, run, row.generation, now=now)
+        return maybe_advance(s, run, row.generation, now=now, timers=timers)
     row.design_id, row.plan = checked.design_id, checked.plan
     row.topology = topology_key(proposal.topology)
     planned = evolution_state.remeasure(run.engine_state, config, row.slot)
@@ -110,7 +155,7 @@ def record_proposal(
             remembered = evolution_state.remembered_fitness(run.engine_state, checked.design_id)
             row.fitness = earlier.fitness if remembered is None else remembered
             row.reused_from = earlier.id
-            return maybe_advance(s, run, row.generation, now=now)
+            return maybe_advance(s, run, row.generation, now=now, timers=timers)
     row.status = DesignStatus.EVALUATING
     s.add(
         Evaluation(

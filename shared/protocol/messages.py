@@ -210,6 +210,9 @@ class GeneratePayload(_Strict):
     config: dict[str, Any]  # the run's RunConfig, as stored (the worker validates it)
     fewshots: list[dict[str, Any]]
     remeasure: dict[str, Any] | None = None  # the member of Q this slot re-evaluates
+    # what this slot's LLM calls may spend (USD), reserved on its row against the run's
+    # budget (shared.coordination.proposals); None: the run has no budget or the model no price
+    llm_budget_usd: float | None = Field(None, ge=0)
 
 
 class EvaluatePayload(_Strict):
