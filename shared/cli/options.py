@@ -88,6 +88,7 @@ CONFIG_OPTIONS: dict[str, tuple[str, str]] = {
     "llm_base_url": ("evolution", "llm_base_url"),
     "experiment": ("run", "experiment"),
     "elite_draws": ("evolution", "elite_draws"),
+    "proposals_in_flight": ("evolution", "proposals_in_flight"),
 }
 
 
