@@ -66,6 +66,7 @@ from shared.sim._mjx import mjx  # before brax: keeps mjx's warp notice quiet
 # isort: split
 import jax
 import jax.numpy as jnp
+import numpy as np
 from brax.envs.base import Env, State
 
 from shared.errors import SimulationError
@@ -141,6 +142,23 @@ class LocomotionEnv(Env):
     @property
     def mjx_model(self) -> mjx.Model:
         return self.params.model
+
+    def program_signature(self) -> tuple:
+        """What this env's compiled programs hold as constants: the model's static
+        structure (the pytree definition, which carries MJX's numpy fields, and every
+        array's shape and dtype), the site and body indices, the control step and the
+        env's settings. Two envs with equal signatures run one program, each with its own
+        `params` as an argument (`model_in_state`): they share a topology. MJX's one
+        static number field, the heightfield collision bound, is left out: a batch
+        takes its largest (`with_hfield_bound`)."""
+        (params,) = with_hfield_bound([self.params], bound=0.0)
+        leaves, treedef = jax.tree.flatten(params)
+        arrays = tuple((tuple(x.shape), str(x.dtype)) for x in leaves)
+        return (
+            treedef, arrays, self.dt, self._head, self._root, self._head_on_root,
+            self.n_frames, self.reset_noise_scale, self.min_up_z, self.alive_bonus,
+            self.terminate, self.fall_penalty, self.model_in_state,
+        )  # fmt: skip
 
     # -- brax Env interface ---------------------------------------------------------------
 
@@ -246,6 +264,21 @@ class LocomotionEnv(Env):
                 data.qvel[FREE_QVEL:],
             ]
         )
+
+
+def with_hfield_bound(params: list[EnvParams], bound: float | None = None) -> list[EnvParams]:
+    """`params` with one value of MJX's `geom_rbound_hfield` (`bound` for every geom, or,
+    by default, each geom's largest over `params`), so that designs of one topology
+    stack into one pytree. It is a static numpy field: the radius around each geom
+    within which MJX collides it with a heightfield's cells, read at trace time to size
+    that sub-grid. A larger radius than a geom's own only adds cells that miss it (more
+    work, the same contacts); designs without a heightfield never read it."""
+    fields = [p.model._impl.geom_rbound_hfield for p in params]
+    value = np.max(fields, axis=0) if bound is None else np.full_like(fields[0], bound)
+    return [
+        p._replace(model=p.model.replace(_impl=p.model._impl.replace(geom_rbound_hfield=value)))
+        for p in params
+    ]
 
 
 def state_axes(state: State) -> State:

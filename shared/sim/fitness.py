@@ -102,7 +102,29 @@ def make_policy_fitness(
     record_stride: int = 0,
 ) -> PolicyFitness:
     """`fitness(params, key) -> PolicyRollouts` (returns, lengths, nonfinite, frames) for
-    the deterministic policy `make_policy(params, deterministic=True)`.
+    the deterministic policy `make_policy(params, deterministic=True)`: the jitted
+    `make_policy_rollouts` on this env's design."""
+    rollouts = make_policy_rollouts(
+        env, make_policy, episode_length=episode_length, num_rollouts=num_rollouts,
+        record_stride=record_stride,
+    )  # fmt: skip
+    if env.model_in_state:  # the design is an argument: one program per topology
+        program = jax.jit(rollouts)
+        return lambda params, key: program(params, key, env.params)
+    return jax.jit(lambda params, key: rollouts(params, key, env.params))
+
+
+def make_policy_rollouts(
+    env: LocomotionEnv,
+    make_policy: Callable,
+    *,
+    episode_length: int,
+    num_rollouts: int,
+    record_stride: int = 0,
+) -> Callable[[object, jax.Array, object], PolicyRollouts]:
+    """The fitness program's function, not jitted: `rollouts(params, key, env_params)`
+    for the design `env_params` (an `EnvParams` of `env`'s topology), so that a caller
+    can `vmap` it over a stack of designs and their policies (`_batched_sac`).
 
     With `record_stride` > 0, `frames` holds rollout 0's qpos after 0, s, 2s, ... steps
     (s = record_stride; row 0 is the reset pose), F = episode_length // s + 1 rows, kept
@@ -163,7 +185,4 @@ def make_policy_fitness(
         _, _, _, ret, length, bad, _, frames = jax.lax.while_loop(cond, body, carry)
         return PolicyRollouts(ret, length, bad, frames[:rows])
 
-    if env.model_in_state:  # the design is an argument: one program per topology
-        program = jax.jit(rollouts)
-        return lambda params, key: program(params, key, env.params)
-    return jax.jit(lambda params, key: rollouts(params, key, env.params))
+    return rollouts

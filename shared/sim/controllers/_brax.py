@@ -21,7 +21,7 @@ from brax.envs.wrappers import training as brax_training
 from shared.errors import SimulationError
 from shared.sim import compat
 from shared.sim.env import LocomotionEnv, vmap_env
-from shared.sim.fitness import make_policy_fitness
+from shared.sim.fitness import PolicyRollouts, make_policy_fitness
 from shared.sim.task import ControllerRun, Task
 from shared.sim.trajectory import stride_for, trajectory_from_rows
 
@@ -103,10 +103,12 @@ class CurveRecorder:
 
     @contextlib.contextmanager
     def recording(self) -> Iterator[None]:
-        with compat.policy_sink(self._see):
+        with compat.policy_sink(self.scored):
             yield
 
-    def _see(self, params: object) -> None:
+    def scored(self, params: object) -> None:
+        """The parameters the next point (`__call__`) scores: what brax's evaluator hands
+        the `policy_sink`, or what a trainer with its own evaluator passes here."""
         self._scored = params
 
     def __call__(self, step: int, metrics: dict) -> None:
@@ -156,17 +158,36 @@ def evaluate_policy(
         record_stride=stride,
     )  # fmt: skip
     eval_seed = task.seed + EVAL_SEED_OFFSET
-    returns, lengths, bad, frames = jax.device_get(fitness(params, jax.random.PRNGKey(eval_seed)))
+    rollouts = jax.device_get(fitness(params, jax.random.PRNGKey(eval_seed)))
+    return controller_run(task, eval_env, rollouts, curve=recorder.curve, policy_step=policy_step,
+                          train_s=train_s, eval_s=time.monotonic() - t0)  # fmt: skip
+
+
+def controller_run(
+    task: Task,
+    eval_env: LocomotionEnv,
+    rollouts: PolicyRollouts,
+    *,
+    curve: list[tuple[int, float]],
+    policy_step: int | None,
+    train_s: float,
+    eval_s: float,
+) -> ControllerRun:
+    """The `ControllerRun` of one design's fitness rollouts (host arrays), recorded with
+    stride `stride_for(episode_length)`, and its evaluate progress event."""
+    returns, lengths, bad, frames = rollouts
     steps = int(np.sum(lengths))
     task.report("evaluate", steps, steps, float(np.mean(returns / np.maximum(lengths, 1))))
     return ControllerRun(
         returns=np.asarray(returns, np.float64),
         lengths=np.asarray(lengths, np.int64),
         nonfinite=np.asarray(bad, bool),
-        training_curve=tuple(recorder.curve),
+        training_curve=tuple(curve),
         policy_step=policy_step,
         train_s=train_s,
-        eval_s=time.monotonic() - t0,
-        eval_seed=eval_seed,
-        trajectory=trajectory_from_rows(frames, control_dt=eval_env.dt, stride=stride),
+        eval_s=eval_s,
+        eval_seed=task.seed + EVAL_SEED_OFFSET,
+        trajectory=trajectory_from_rows(
+            frames, control_dt=eval_env.dt, stride=stride_for(task.config.episode_length)
+        ),
     )
