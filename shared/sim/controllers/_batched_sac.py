@@ -35,9 +35,11 @@ another's); the others go on. `train_batch` returns, in the tasks' order, a
 `ControllerRun` or the `SimulationError` of each design. What fails the whole launch
 (device out of memory) raises, for the caller to split the batch.
 
-Numerics (on the CPU, `tests/sim/test_batched_sac.py`): alone (B = 1) a design trains
-bitwise as `sac.run` trains it with the same seed (the same fitness rollouts; only the
-curve's evaluator, on brax's one-device mesh, rounds differently). In a batch of B ≥ 2
+Numerics (on the CPU, `tests/sim/test_batched_sac.py`): alone (B = 1) the tests' design
+trains bitwise as `sac.run` trains it with the same seed (the same fitness rollouts; only
+the curve's evaluator, on brax's one-device mesh, rounds differently); RoboGrammar's
+flat design at the smoke preset did not (fitness 0.012691 against 0.012290, cause not
+found; the env resets are bitwise equal). In a batch of B ≥ 2
 its lane differs from that in float rounding: XLA's batched matrix products sum in
 another order, and the training's chaos grows the difference, which stays far inside
 the spread between seeds.
@@ -302,9 +304,9 @@ class BatchedSAC:
 def mapped(fn, donate: tuple[int, ...] = ()):
     """`fn` over the leading (design) axis of its arguments, jitted: `vmap` for B ≥ 2;
     for B = 1, `fn` itself between taking lane 0 and restoring the axis, which is the
-    program brax runs on its one device: a design alone trains bitwise as `sac.run`
-    trains it (tests/sim/test_batched_sac.py). A `vmap` over one lane would round
-    differently from both (the tests' first curve point: -6.2991400 against -6.2989960)."""
+    program brax runs on its one device (the tests' design alone trains bitwise as
+    `sac.run` trains it). A `vmap` over one lane rounds differently from the unmapped
+    function (the tests' first curve point: -6.2991400 against -6.2989960)."""
     many = jax.jit(jax.vmap(fn), donate_argnums=donate)
     one = jax.jit(lambda *args: _with_axis(fn(*lane(args, 0))), donate_argnums=donate)
 
