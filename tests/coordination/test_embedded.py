@@ -117,7 +117,10 @@ def _first_prompt(cfg):
     from shared.coordination.generation import generation_request
 
     fewshots = evolution_state.fewshots(evolution_state.initial_state(cfg), cfg)
-    payload = {
+    payload = {  # the ids do not reach the prompt
+        "design_row": 1,
+        "attempt": 1,
+        "run_id": "r",
         "config": cfg.model_dump(mode="json"),
         "generation": 1,
         "slot": 0,

@@ -160,7 +160,7 @@ def test_concurrent_slots_never_reserve_past_the_runs_budget(sessions, clock):
                 p = proposals.generate_payload(s, t.design_row, 1, now=clock())
                 time.sleep(0.1)  # hold the transaction open while the others run
                 s.commit()
-                grants.append(p["llm_budget_usd"])
+                grants.append(p.llm_budget_usd)
         except Exception as exc:  # pragma: no cover - the failure message
             errors.append(exc)
 
@@ -192,6 +192,6 @@ def test_a_model_without_a_price_reserves_nothing_and_its_client_says_why(
                  budget_usd=1.0)  # fmt: skip
     _, (task,) = start(sessions, clock, cfg)
     payload = tx(sessions, lambda s: proposals.generate_payload(s, task.design_row, 1, now=clock()))
-    assert payload["llm_budget_usd"] is None
+    assert payload.llm_budget_usd is None
     proposal = generate_proposal(payload)
-    assert proposal["error_code"] == "llm_unknown_price"
+    assert proposal.error_code == "llm_unknown_price"
