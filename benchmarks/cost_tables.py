@@ -13,12 +13,14 @@ tests/benchmarks checks that the tables in docs/benchmarks.md are this script's 
 from __future__ import annotations
 
 import json
+import re
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.gpu_design import calls_total  # noqa: E402
 from benchmarks.tables import Block, TableError, cli  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
@@ -77,24 +79,25 @@ def _spread(values: list[float]) -> str:
 
 
 def row(label: str, name: str) -> str:
-    """One file's row: slots, wall and GPU-s/design over its calls, compile and train spreads."""
+    """One file's row: slots, wall and GPU-s/design over its calls (`gpu_design.calls_total`),
+    its jobs' compile and train spreads."""
     path = RESULTS / name
     try:
         data = json.loads(path.read_text())
         calls, results = data["calls"], data["results"]
         slots = sorted({int(c["slots"]) for c in calls})
-        wall = sum(float(c["wall_s"]) for c in calls)
-        card_s = sum(float(c["wall_s"]) * int(c.get("gpus", 1)) for c in calls)
-        jobs = sum(int(c["jobs"]) for c in calls)
+        total = calls_total(calls)
         compile_s = [float(r["compile_s"]) for r in results if r.get("compile_s") is not None]
         train_s = [float(r["train_s"]) for r in results if r.get("train_s") is not None]
     except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
         raise TableError(f"{path}: not a gpu_design.py batch file ({type(e).__name__}: {e})") from e
-    if not jobs:
+    if not total["jobs"]:
         raise TableError(f"{path}: its calls ran no jobs")
-    short = name.removeprefix("2026-12-23-").removesuffix(".json")
+    # the link names the file without its date (the section heading has it)
+    short = re.sub(r"^\d{4}-\d\d-\d\d-", "", name).removesuffix(".json")
     return (
-        f"| {label} | {', '.join(map(str, slots))} | {wall:.1f} s | {card_s / jobs:.1f} | "
+        f"| {label} | {', '.join(map(str, slots))} | {total['wall_s']:.1f} s | "
+        f"{total['gpu_s_per_design']:.1f} | "
         f"{_spread(compile_s)} | {_spread(train_s)} | [`{short}`](../benchmarks/results/{name}) |"
     )
 
