@@ -32,16 +32,6 @@ FITNESS_HELP = (
 )
 
 
-def fitness_per(value: str) -> str:
-    """The `--fitness` option's value, checked: `SimConfig.fitness_per`."""
-    from shared.sim.config import FITNESS_PER
-
-    if value not in FITNESS_PER:
-        choices = " or ".join(repr(c) for c in FITNESS_PER)
-        raise RoboMorphError(f"--fitness must be {choices}, not {value!r}", code="bad_arguments")
-    return value
-
-
 DETERMINISTIC_HELP = (
     "Repeatable GPU trainings (XLA's deterministic ops): one design and seed train to the "
     "same fitness every time, at ~15 % more training time. CPU trainings repeat anyway."
@@ -125,8 +115,10 @@ def main(argv: list[str] | None = None) -> int:
             click_errors += (TyperClickException,)
         except ImportError:
             pass
-        if isinstance(exc, click_errors):
-            exc.show()
+        if isinstance(exc, click_errors):  # a usage error: one line, like every other error
+            ctx = getattr(exc, "ctx", None)
+            hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+            typer.echo(f"error: {exc.format_message()}{hint}", err=True)
             return exc.exit_code
         if os.environ.get("ROBOMORPH_DEBUG"):
             raise

@@ -10,10 +10,10 @@ from typing import Annotated
 
 import typer
 
-from shared.cli import DETERMINISTIC_HELP, FITNESS_HELP, SIM_HELP, app, fitness_per, sim_settings
+from shared.cli import DETERMINISTIC_HELP, FITNESS_HELP, SIM_HELP, app, sim_settings
 from shared.compiler.terrains import terrain_names
 from shared.errors import RoboMorphError
-from shared.simconfig import controller_names, preset_names
+from shared.simconfig import FitnessPer, controller_names, preset_names
 
 
 @app.command("evaluate")
@@ -49,7 +49,7 @@ def evaluate(
             help="Write the whole result as JSON (with --seeds: every seed's and the summary).",
         ),
     ] = None,
-    fitness: Annotated[str, typer.Option(help=FITNESS_HELP)] = "rollout",
+    fitness: Annotated[FitnessPer, typer.Option(help=FITNESS_HELP)] = "rollout",
     sim: Annotated[
         list[str] | None, typer.Option("--sim", metavar="KEY=VALUE", help=SIM_HELP)
     ] = None,
@@ -66,7 +66,7 @@ def evaluate(
     from shared.sim.config import checked_preset
 
     config = checked_preset(
-        preset, controller=controller, fitness_per=fitness_per(fitness), **sim_settings(sim)
+        preset, controller=controller, fitness_per=fitness, **sim_settings(sim)
     )  # before the design is read: a bad setting is the first error
     if (path is None) == (rules is None):
         raise RoboMorphError("give either a design FILE or --rules", code="bad_arguments")

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from shared.cli import DETERMINISTIC_HELP, FITNESS_HELP, SIM_HELP, app, fitness_per, sim_settings
+from shared.cli import DETERMINISTIC_HELP, FITNESS_HELP, SIM_HELP, app, sim_settings
 from shared.cli.options import field_option, model_field
 from shared.errors import RoboMorphError
 from shared.evolution.config import EvolutionConfig, GeneratorName
@@ -32,6 +32,7 @@ from shared.runconfig import (
     default_machine_options,
 )
 from shared.settings import get_settings
+from shared.simconfig import FitnessPer
 
 if TYPE_CHECKING:
     from shared.llm.endpoints import LLMEndpoint
@@ -90,7 +91,7 @@ def run(
             help=f"{RUN['experiment'].description} Default with --seeds above 1: run-TIME.",
         ),
     ] = None,
-    fitness: Annotated[str, typer.Option(help=FITNESS_HELP)] = "rollout",
+    fitness: Annotated[FitnessPer, typer.Option(help=FITNESS_HELP)] = "rollout",
     sim: Annotated[
         list[str] | None, typer.Option("--sim", metavar="KEY=VALUE", help=SIM_HELP)
     ] = None,
@@ -138,7 +139,6 @@ def run(
             "a local server)",
             code="no_api_key",
         )
-    fitness = fitness_per(fitness)  # checked once, before anything starts
     overrides = sim_settings(sim)
     if fitness != "rollout":
         overrides["fitness_per"] = fitness
