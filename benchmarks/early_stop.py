@@ -35,17 +35,21 @@ def spearman(a, b) -> float:
 
 def jobs_from(paths: list[Path]) -> list[dict]:
     """ok jobs with a full training curve, one per design (by text when known)."""
+    return unique_jobs([r for path in paths for r in json.loads(path.read_text())["results"]])
+
+
+def unique_jobs(results: list[dict]) -> list[dict]:
+    """`jobs_from` over job results already read (in their order)."""
     from benchmarks.panel import load_panel
 
     texts = {d.name: d.text for d in load_panel()}
     seen, out = set(), []
-    for path in paths:
-        for r in json.loads(path.read_text())["results"]:
-            key = texts.get(r["design"], r["design"])
-            if r.get("status") != "ok" or not r.get("training_curve") or key in seen:
-                continue
-            seen.add(key)
-            out.append(r)
+    for r in results:
+        key = texts.get(r["design"], r["design"])
+        if r.get("status") != "ok" or not r.get("training_curve") or key in seen:
+            continue
+        seen.add(key)
+        out.append(r)
     lengths = {len(r["training_curve"]) for r in out}
     if len(lengths) > 1:
         raise SystemExit(f"jobs have training curves of different lengths {sorted(lengths)}")
