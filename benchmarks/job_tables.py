@@ -33,7 +33,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.tables import Block, TableError, cli, generated_by, num, read_json  # noqa: E402
+from benchmarks.tables import (  # noqa: E402
+    Block,
+    TableError,
+    cli,
+    generated_by,
+    num,
+    read_json,
+    table,
+)
 
 RESULTS = ROOT / "benchmarks" / "results"
 COMMAND = "python benchmarks/job_tables.py --write docs/benchmarks.md"
@@ -70,12 +78,6 @@ def _get(path: Path, job: dict, key: str) -> float:
     return float(value)
 
 
-def _table(header: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
-
-
 # --- one design end to end (2026-12-12) ---------------------------------------------------
 
 FLAT = "2026-12-12-flat-h100.json"
@@ -103,7 +105,7 @@ def flat() -> str:
                      f"{eval_s} ({rollouts})", total_s, fit])  # fmt: skip
     header = ["preset", "env steps", "XLA compile", "training (incl. its compile)",
               "evaluation (its rollouts)", "total", "fitness ± std"]  # fmt: skip
-    return generated_by(COMMAND, [FLAT]) + _table(header, rows)
+    return generated_by(COMMAND, [FLAT]) + table(header, rows)
 
 
 def throughput() -> str:
@@ -119,7 +121,7 @@ def throughput() -> str:
     if not rows:
         raise TableError(f"{path}: no throughput rows")
     header = ["envs", "env steps/s (physics only)", "compile"]
-    return generated_by(COMMAND, [FLAT]) + _table(header, rows)
+    return generated_by(COMMAND, [FLAT]) + table(header, rows)
 
 
 # --- compile levers (2026-12-12) ----------------------------------------------------------
@@ -172,7 +174,7 @@ def compile_ab() -> str:
     header = ["XLA_FLAGS", "XLA compile",
               *(col.format(n=counts[p].pop()) for p, col in PROGRAMS),
               "training incl. compile", "evaluation", "total"]  # fmt: skip
-    return generated_by(COMMAND, [COMPILE_AB]) + _table(header, rows)
+    return generated_by(COMMAND, [COMPILE_AB]) + table(header, rows)
 
 
 # --- stopping early (2026-12-12) ----------------------------------------------------------
@@ -232,7 +234,7 @@ def early_stop() -> str:
     header = ["stop at env step", "Spearman ρ (return there vs final fitness)",
               f"final top-{len(top)} stopped by keeping the best {keep}",
               "training steps saved"]  # fmt: skip
-    return generated_by(COMMAND, [EARLY_STOP, EARLY_BATCH]) + _table(header, rows)
+    return generated_by(COMMAND, [EARLY_STOP, EARLY_BATCH]) + table(header, rows)
 
 
 # --- A/B pairs of variants, two phases (2026-12-13) ---------------------------------------
@@ -272,7 +274,7 @@ def ab(name: str, header: list[str]) -> str:
             rows.append([str(number), design, _pair(path, a, b, "compile_s", later),
                          _pair(path, a, b, "train_s"), _pair(path, a, b, "eval_s"),
                          _pair(path, a, b, "total_s", later), fit])  # fmt: skip
-    return generated_by(COMMAND, [name]) + _table(header, rows)
+    return generated_by(COMMAND, [name]) + table(header, rows)
 
 
 def model_in_state() -> str:
@@ -316,7 +318,7 @@ def frozen_8slots() -> str:
                      f"not finished when the call's time ran out ({wall:.1f} s)", "", "", "", ""])  # fmt: skip
     header = ["seed", "fitness", "rollouts to the end", "compile", "train (compile included)",
               "evaluation"]  # fmt: skip
-    return generated_by(COMMAND, [FROZEN_8]) + _table(header, rows)
+    return generated_by(COMMAND, [FROZEN_8]) + table(header, rows)
 
 
 # --- deterministic trainings (2026-12-21, 2026-12-22) -------------------------------------
@@ -368,7 +370,7 @@ def deterministic() -> str:
                          f"[json](../benchmarks/results/{name})" if i == 0 else ""])  # fmt: skip
     header = ["card, date", "design", "XLA flags", "fitness of the two trainings",
               "rollouts to the end (of 32)", "compile per job", "train per job", "data"]  # fmt: skip
-    return generated_by(COMMAND, [name for _, name, _ in DETERMINISTIC]) + _table(header, rows)
+    return generated_by(COMMAND, [name for _, name, _ in DETERMINISTIC]) + table(header, rows)
 
 
 TABLES: dict[str, Callable[[], str]] = {

@@ -52,6 +52,13 @@ def num(x: float | None, digits: int) -> str:
     return "—" if x is None else f"{x:.{digits}f}".replace("-", "−")
 
 
+def table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A markdown table: its header line, the rule, a line a row."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
 def cli(description: str, blocks: Callable[[], Sequence[Block]]) -> None:
     """The table script's `main`: print its blocks, or write them with `--write FILE`."""
     ap = argparse.ArgumentParser(description=description.split("\n\n")[0])
