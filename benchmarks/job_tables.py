@@ -38,6 +38,7 @@ from benchmarks.tables import (  # noqa: E402
     TableError,
     cli,
     generated_by,
+    marked,
     num,
     read_json,
     table,
@@ -46,10 +47,6 @@ from benchmarks.tables import (  # noqa: E402
 RESULTS = ROOT / "benchmarks" / "results"
 COMMAND = "python benchmarks/job_tables.py --write docs/benchmarks.md"
 BATCH = "a gpu_design.py file"
-
-
-def markers(name: str) -> tuple[str, str]:
-    return f"<!-- jobs-{name}:begin -->", f"<!-- jobs-{name}:end -->"
 
 
 def _s(x: float) -> str:
@@ -386,7 +383,7 @@ TABLES: dict[str, Callable[[], str]] = {
 
 
 def blocks() -> list[Block]:
-    return [Block(build(), *markers(name)) for name, build in TABLES.items()]
+    return marked("jobs", TABLES)
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ from benchmarks.tables import (  # noqa: E402
     TableError,
     cli,
     generated_by,
+    marked,
     num,
     read_json,
     table,
@@ -35,10 +36,6 @@ from benchmarks.tables import (  # noqa: E402
 RESULTS = ROOT / "benchmarks" / "results"
 COMMAND = "python benchmarks/service_tables.py --write docs/benchmarks.md"
 GENERATION = "a generation.py output"
-
-
-def markers(name: str) -> tuple[str, str]:
-    return f"<!-- service-{name}:begin -->", f"<!-- service-{name}:end -->"
 
 
 def _row(path: Path) -> dict:
@@ -233,7 +230,7 @@ TABLES: dict[str, Callable[[], str]] = {
 
 
 def blocks() -> list[Block]:
-    return [Block(build(), *markers(name)) for name, build in TABLES.items()]
+    return marked("service", TABLES)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
@@ -26,6 +26,22 @@ class Block(NamedTuple):
     text: str
     begin: str
     end: str
+
+
+def marked(prefix: str, tables: Mapping[str, Callable[[], str]]) -> list[Block]:
+    """Each table built, between the markers `<!-- PREFIX-NAME:begin/end -->`."""
+    return [
+        Block(build(), f"<!-- {prefix}-{name}:begin -->", f"<!-- {prefix}-{name}:end -->")
+        for name, build in tables.items()
+    ]
+
+
+def committed(doc: str, block: Block) -> str | None:
+    """What `doc` holds between `block`'s markers (None without them): the test that a
+    committed table is its script's output compares this with `block.text`."""
+    if block.begin not in doc or block.end not in doc:
+        return None
+    return doc.partition(block.begin)[2].partition(block.end)[0].lstrip("\n")
 
 
 def read_json(path: Path, what: str) -> dict:

@@ -6,19 +6,17 @@ from pathlib import Path
 import pytest
 
 from benchmarks import job_tables
-from benchmarks.job_tables import TABLES, TableError, markers
+from benchmarks.job_tables import TableError
+from benchmarks.tables import committed
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_the_committed_tables_are_built_from_their_files():
     doc = (ROOT / "docs" / "benchmarks.md").read_text()
-    for name, build in TABLES.items():
-        begin, end = markers(name)
-        assert begin in doc and end in doc, name
-        committed = doc.partition(begin)[2].partition(end)[0].lstrip("\n")
-        assert committed == build(), (
-            "run: python benchmarks/job_tables.py --write docs/benchmarks.md"
+    for block in job_tables.blocks():
+        assert committed(doc, block) == block.text, (
+            f"{block.begin}: run python benchmarks/job_tables.py --write docs/benchmarks.md"
         )
 
 
