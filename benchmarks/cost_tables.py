@@ -1,8 +1,10 @@
-"""The training-cost tables of docs/benchmarks.md's "Joint actuation" section, built from
-their `benchmarks/gpu_design.py` batch files.
+"""The training-cost tables of docs/benchmarks.md, built from their `benchmarks/gpu_design.py`
+batch files.
 
-One row a file: its slots, wall time and GPU-seconds per design over its calls, and the
-range of its jobs' XLA compile and training times.
+The "Joint actuation" section's (`TABLES`): one row a file, its slots, wall time and
+GPU-seconds per design over its calls, and the range of its jobs' XLA compile and training
+times. The per-call tables (`CALL_TABLES`): one row a device call, its wall time, designs
+an hour and GPU-seconds per job, and its jobs' compile, training and evaluation times.
 
     python benchmarks/cost_tables.py                             # the tables, on stdout
     python benchmarks/cost_tables.py --write docs/benchmarks.md  # between their markers
@@ -14,16 +16,18 @@ from __future__ import annotations
 
 import json
 import re
+import statistics
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.gpu_design import calls_total  # noqa: E402
-from benchmarks.tables import Block, TableError, cli  # noqa: E402
+from benchmarks.gpu_design import calls_results, calls_total  # noqa: E402
+from benchmarks.tables import Block, TableError, cli, generated_by, table  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
+COMMAND = "python benchmarks/cost_tables.py --write docs/benchmarks.md"
 
 # table name (its markers are `<!-- cost-NAME:begin/end -->`) → (row label, data file)
 TABLES: dict[str, tuple[tuple[str, str], ...]] = {
@@ -102,7 +106,7 @@ def row(label: str, name: str) -> str:
     )
 
 
-def table(name: str) -> str:
+def table_of(name: str) -> str:
     lines = [
         "| settings, designs, seeds | slots | wall | GPU-s/design | XLA compile per job "
         "| train per job | data |",
@@ -112,8 +116,98 @@ def table(name: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def file_calls(name: str) -> list[tuple[dict, list[dict]]]:
+    """Each device call in a batch file with the jobs it ran (`gpu_design.calls_results`);
+    a file whose `calls` are whole batch reports (one per call) gives each report's."""
+    path = RESULTS / name
+    try:
+        data = json.loads(path.read_text())
+        reports = data["calls"] if data["calls"] and "results" in data["calls"][0] else [data]
+        return [c for report in reports for c in calls_results(report)]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, IndexError) as e:
+        raise TableError(f"{path}: not a gpu_design.py batch file ({type(e).__name__}: {e})") from e
+    except ValueError as e:
+        raise TableError(f"{path}: {e}") from e
+
+
+def _times(path: Path, jobs: list[dict], key: str) -> list[float]:
+    values = [float(j[key]) for j in jobs if isinstance(j.get(key), (int, float))]
+    if len(values) != len(jobs) or not values:
+        raise TableError(f"{path}: a call's jobs lack {key}")
+    return values
+
+
+def _call_cells(path: Path, call: dict) -> list[str]:
+    return [f"{float(call['wall_s']):,.1f} s", f"{float(call['designs_per_hour']):.1f}",
+            f"{float(call['gpu_s_per_design']):.1f}"]  # fmt: skip
+
+
+# The `fast` panel over two calls of one file: (call's jobs) per call, in order.
+FAST32 = "2026-12-13-fast32-h100.json"
+FAST32_JOBS = ("31 (the panel but sampled-27)", "sampled-27 + RoboGrammar's four, seeds 1 and 2")
+
+
+def fast32() -> str:
+    """Per call: compile min (which design) / median / max, the median training net of
+    compile and evaluation; then the file's total."""
+    path = RESULTS / FAST32
+    calls = file_calls(FAST32)
+    if len(calls) != len(FAST32_JOBS):
+        raise TableError(f"{path}: {len(calls)} calls, not {len(FAST32_JOBS)}")
+    rows = []
+    for number, ((call, jobs), label) in enumerate(zip(calls, FAST32_JOBS, strict=True), 1):
+        compile_s = _times(path, jobs, "compile_s")
+        first = min(jobs, key=lambda j: j["compile_s"])["design"]
+        net = [t - c for t, c in zip(_times(path, jobs, "train_s"), compile_s, strict=True)]
+        wall, per_hour, gpu_s = _call_cells(path, call)
+        rows.append([str(number), label, wall, per_hour, gpu_s,
+                     f"{min(compile_s):.1f} ({first}) / {statistics.median(compile_s):.0f} / "
+                     f"{max(compile_s):.0f} s",
+                     f"{statistics.median(net):.0f} s",
+                     f"{statistics.median(_times(path, jobs, 'eval_s')):.0f} s"])  # fmt: skip
+    total = calls_total([call for call, _ in calls])
+    rows.append(["all", str(total["jobs"]), f"{total['wall_s']:,.1f} s", "",
+                 f"**{total['gpu_s_per_design']:.1f}**", "", "", ""])  # fmt: skip
+    header = ["call", "jobs", "wall", "designs/h", "GPU-s/job",
+              "XLA compile per job (min / median / max)", "training net of compile (median)",
+              "evaluation (median)"]  # fmt: skip
+    return generated_by(COMMAND, [FAST32]) + table(header, rows)
+
+
+# More `paper` trainings, a row a call: (jobs, cache, file, call in the file)
+PAPER_SEEDS = (
+    ("ridged, gap, frozen × seeds 2, 3, 4, and ridged seed 5 (10 slots)", "empty",
+     "2026-12-13-robogrammar-seeds-h100.json", 0),
+    ("gap, frozen × seeds 5, 6, and ridged seed 6 (5 slots)", "call 1's",
+     "2026-12-13-robogrammar-seeds-h100.json", 1),
+    ("`benchmarks/evolved.json`, seeds 0 and 1 (6 slots)", "new topologies",
+     "2026-12-13-evolved-h100.json", 0),
+)  # fmt: skip
+
+
+def paper_seeds() -> str:
+    rows = []
+    for number, (jobs_label, cache, name, index) in enumerate(PAPER_SEEDS, 1):
+        path = RESULTS / name
+        calls = file_calls(name)
+        if index >= len(calls):
+            raise TableError(f"{path}: no call {index + 1}")
+        call, jobs = calls[index]
+        rows.append([str(number), jobs_label, cache, _spread(_times(path, jobs, "compile_s")),
+                     _spread(_times(path, jobs, "train_s")), *_call_cells(path, call)])  # fmt: skip
+    header = ["call", "jobs", "cache", "XLA compile per job", "training incl. compile", "wall",
+              "designs/h", "GPU-s/job"]  # fmt: skip
+    names = list(dict.fromkeys(name for *_, name, _ in PAPER_SEEDS))
+    return generated_by(COMMAND, names) + table(header, rows)
+
+
+CALL_TABLES = {"fast32": fast32, "paper-seeds": paper_seeds}
+
+
 def blocks() -> list[Block]:
-    return [Block(table(name), *markers(name)) for name in TABLES]
+    return [Block(table_of(name), *markers(name)) for name in TABLES] + [
+        Block(build(), *markers(name)) for name, build in CALL_TABLES.items()
+    ]
 
 
 if __name__ == "__main__":

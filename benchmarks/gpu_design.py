@@ -264,6 +264,19 @@ def batch(args, designs: list[PanelDesign], report: dict) -> None:
         print(f"all calls: {report['batch_total']}", flush=True)
 
 
+def calls_results(report: dict) -> list[tuple[dict, list[dict]]]:
+    """Each device call of a batch (`report["calls"]`) with the job results it added
+    (`report["results"]` are appended call by call). A `ValueError` where the calls' jobs do
+    not add up to the results."""
+    out, start = [], 0
+    for call in report["calls"]:
+        out.append((call, report["results"][start : start + int(call["jobs"])]))
+        start += int(call["jobs"])
+    if start != len(report["results"]):
+        raise ValueError(f"its calls' jobs do not add up to its {len(report['results'])} results")
+    return out
+
+
 def calls_total(calls: list[dict]) -> dict:
     """A batch's figures summed over its calls (`report["calls"]`): jobs, wall time, card
     time (each call's wall × its GPUs), designs per hour and GPU-seconds per design."""

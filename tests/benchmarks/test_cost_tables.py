@@ -6,7 +6,8 @@ from pathlib import Path
 import pytest
 
 from benchmarks import cost_tables
-from benchmarks.cost_tables import TABLES, TableError, markers, row, table
+from benchmarks.cost_tables import TABLES, TableError, file_calls, markers, row, table_of
+from benchmarks.tables import committed
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -16,12 +17,14 @@ def test_the_committed_tables_are_built_from_their_files():
     for name, rows in TABLES.items():
         begin, end = markers(name)
         assert begin in doc and end in doc, name
-        committed = doc.partition(begin)[2].partition(end)[0].lstrip("\n")
-        assert committed == table(name), (
+        text = committed(doc, cost_tables.Block("", begin, end))
+        assert text == table_of(name), (
             "run: python benchmarks/cost_tables.py --write docs/benchmarks.md"
         )
         for _, file in rows:
-            assert f"../benchmarks/results/{file}" in committed
+            assert f"../benchmarks/results/{file}" in text
+    for block in cost_tables.blocks():  # the per-call tables too
+        assert committed(doc, block) == block.text, block.begin
 
 
 def test_a_row_sums_its_calls_and_spans_its_jobs(tmp_path, monkeypatch):
@@ -40,3 +43,21 @@ def test_a_row_sums_its_calls_and_spans_its_jobs(tmp_path, monkeypatch):
     (tmp_path / "c.json").write_text("[]")
     with pytest.raises(TableError, match="c.json: not a gpu_design.py batch file"):
         row("x", "c.json")
+
+
+def test_a_files_calls_are_its_reports_calls_with_their_jobs(tmp_path, monkeypatch):
+    def report(*jobs):
+        return {"calls": [{"jobs": n, "wall_s": 1.0} for n in jobs],
+                "results": [{"design": f"d{i}"} for i in range(sum(jobs))]}  # fmt: skip
+
+    (tmp_path / "one.json").write_text(json.dumps(report(2, 1)))
+    (tmp_path / "many.json").write_text(json.dumps({"calls": [report(1), report(2)]}))
+    (tmp_path / "bad.json").write_text(json.dumps(report(2) | {"results": [{}]}))
+    monkeypatch.setattr(cost_tables, "RESULTS", tmp_path)
+    assert [len(jobs) for _, jobs in file_calls("one.json")] == [2, 1]
+    assert [jobs[-1]["design"] for _, jobs in file_calls("one.json")] == ["d1", "d2"]
+    assert [len(jobs) for _, jobs in file_calls("many.json")] == [1, 2]
+    with pytest.raises(TableError, match="bad.json: its calls' jobs do not add up"):
+        file_calls("bad.json")
+    with pytest.raises(TableError, match="gone.json: not a gpu_design.py batch file"):
+        file_calls("gone.json")
