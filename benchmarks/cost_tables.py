@@ -201,7 +201,57 @@ def paper_seeds() -> str:
     return generated_by(COMMAND, names) + table(header, rows)
 
 
-CALL_TABLES = {"fast32": fast32, "paper-seeds": paper_seeds}
+# Calls of several benchmark processes at once, a row a call: (jobs, cache) of its batch
+# (the process with the most jobs); the other processes' `paper` jobs count in the call's
+# GPU-seconds per job too.
+RELEASE = "2026-12-13-release-fix-paper-trainings-h100.json"
+RELEASE_CALLS = (
+    ("10: our evolved designs (3 MPC winners × seeds 2, 3; 2 RL winners × seeds 0, 1), 10 "
+     "slots, beside robogrammar-flat seed 4 (1 slot) and the release check",
+     "empty (one per process; six topologies cold, 13 processes on 16 cores)"),
+    ("4: the RL winners × seeds 2, 3 (4 slots)", "call 1's"),
+)  # fmt: skip
+
+
+def release() -> str:
+    """Per call: its batch's compile and training spread, the batch's and the call's wall,
+    GPU-s per job (the lowest bold) and the card's busy share."""
+    path = RESULTS / RELEASE
+    try:
+        calls = json.loads(path.read_text())["calls"]
+        if len(calls) != len(RELEASE_CALLS):
+            raise ValueError(f"{len(calls)} calls, not {len(RELEASE_CALLS)}")
+        figures = []
+        for call in calls:
+            reports = [p["report"] for p in call["processes"]]
+            batch = max(reports, key=lambda r: len(r["results"]))
+            figures.append({
+                "jobs": batch["results"],
+                "paper": sum(len(r["results"]) for r in reports if r["presets"] == ["paper"]),
+                "own": float(batch["batch"]["gpu_s_per_design"]),
+                "batch_wall": float(batch["batch"]["wall_s"]),
+                "wall": float(call["wall_s"]),
+                "busy": float(call["gpu_utilization"]["share_ge_90pct"]),
+            })  # fmt: skip
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        raise TableError(f"{path}: not a file of calls of benchmark processes ({e})") from e
+    lowest = min(f["own"] for f in figures)
+    rows = []
+    for number, (f, (jobs, cache)) in enumerate(zip(figures, RELEASE_CALLS, strict=True), 1):
+        cost = f"**{f['own']:.1f}**" if f["own"] == lowest else f"{f['own']:.1f}"
+        if f["paper"] > len(f["jobs"]):
+            cost += (f" for the {len(f['jobs'])}; {f['wall'] / f['paper']:.1f} counting all "
+                     f"{f['paper']} `paper` jobs over the call")  # fmt: skip
+        rows.append([str(number), jobs, cache, _spread(_times(path, f["jobs"], "compile_s")),
+                     _spread(_times(path, f["jobs"], "train_s")),
+                     f"{f['batch_wall']:.1f} s (batch), {f['wall']:.1f} s (call)", cost,
+                     f"{100 * f['busy']:.1f} %"])  # fmt: skip
+    header = ["call", "jobs", "cache", "XLA compile per job", "training incl. compile", "wall",
+              "GPU-s/job", "GPU ≥ 90 % busy (5 s samples)"]  # fmt: skip
+    return generated_by(COMMAND, [RELEASE]) + table(header, rows)
+
+
+CALL_TABLES = {"fast32": fast32, "paper-seeds": paper_seeds, "release": release}
 
 
 def blocks() -> list[Block]:

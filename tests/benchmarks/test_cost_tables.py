@@ -61,3 +61,12 @@ def test_a_files_calls_are_its_reports_calls_with_their_jobs(tmp_path, monkeypat
         file_calls("bad.json")
     with pytest.raises(TableError, match="gone.json: not a gpu_design.py batch file"):
         file_calls("gone.json")
+
+
+def test_a_call_of_several_processes_needs_each_ones_report(tmp_path, monkeypatch):
+    monkeypatch.setattr(cost_tables, "RESULTS", tmp_path)
+    with pytest.raises(TableError, match="release-fix-paper-trainings-h100.json: not a file of"):
+        cost_tables.release()  # missing
+    (tmp_path / cost_tables.RELEASE).write_text(json.dumps({"calls": [{"processes": [{}]}] * 2}))
+    with pytest.raises(TableError, match="release-fix-paper-trainings-h100.json: not a file of"):
+        cost_tables.release()
