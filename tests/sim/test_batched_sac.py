@@ -17,7 +17,7 @@ from shared.compiler import compile_for_evaluation
 from shared.design import parse_design
 from shared.sim.config import SimConfig, preset
 from shared.sim.controllers import _batched_sac, sac
-from shared.sim.controllers._batched_sac import BatchError, train_batch
+from shared.sim.controllers._batched_sac import BatchError, ProgramCache, train_batch
 from shared.sim.controllers._brax import CurveRecorder
 from shared.sim.env import with_hfield_bound
 from shared.sim.model import load_model
@@ -64,20 +64,26 @@ def _close_runs(a: ControllerRun, b: ControllerRun, other_seed: ControllerRun) -
 
 
 @pytest.fixture(scope="module")
-def alone() -> list[ControllerRun]:
+def programs() -> ProgramCache:
+    """The module's compiled programs: each batch size compiles once for every test."""
+    return ProgramCache()
+
+
+@pytest.fixture(scope="module")
+def alone(programs) -> list[ControllerRun]:
     """Each design trained alone (B = 1: one program, compiled once), and the first
     design again with another seed (the spread the comparisons are measured against)."""
-    return [train_batch([_task(LONG, 0)])[0], train_batch([_task(SHORT, 1)])[0],
-            train_batch([_task(LONG, 7)])[0]]  # fmt: skip
+    return [train_batch([_task(t, seed)], programs=programs)[0]
+            for t, seed in ((LONG, 0), (SHORT, 1), (LONG, 7))]  # fmt: skip
 
 
 @pytest.mark.slow
-def test_a_design_trained_in_a_batch_gets_what_it_gets_alone(alone):
+def test_a_design_trained_in_a_batch_gets_what_it_gets_alone(alone, programs):
     """Within float rounding: XLA's batched matrix products (a `vmap`ped network) sum in
     another order than one design's, so a lane's training drifts from the unmapped one
     in the last bits; the untrained policy's curve point (same keys, same initial
     parameters, no product of B) is bitwise the same."""
-    batch = train_batch([_task(LONG, 0), _task(SHORT, 1)])
+    batch = train_batch([_task(LONG, 0), _task(SHORT, 1)], programs=programs)
     assert all(isinstance(r, ControllerRun) for r in batch + alone)
     for in_batch, by_itself in zip(batch, alone[:2], strict=True):
         assert in_batch.training_curve[0] == by_itself.training_curve[0]
@@ -114,6 +120,8 @@ def test_designs_of_other_topologies_do_not_batch():
     with pytest.raises(BatchError) as e:
         train_batch([_task(LONG, 0), foreign])
     assert e.value.code == "topology_mismatch" and "task 1" in e.value.message
+    # ... and `program_groups` sorts such a mix into batches that do
+    assert _batched_sac.program_groups([_task(LONG, 0), foreign, _task(SHORT, 1)]) == [[0, 2], [1]]
 
 
 def test_tasks_of_other_settings_do_not_batch():
@@ -146,12 +154,12 @@ def test_a_non_finite_curve_point_fails_its_design_alone():
 
 
 @pytest.mark.slow
-def test_nan_parameters_in_one_design_leave_the_others_bitwise_alone():
+def test_nan_parameters_in_one_design_leave_the_others_bitwise_alone(programs):
     """Through the real programs: one epoch from the same start, once with design 0's
     policy parameters NaN; design 1 ends bitwise where it ends without that."""
     tasks = [_task(LONG, 0), _task(SHORT, 1)]
     envs = [_batched_sac.make_envs(t) for t in tasks]
-    p = _batched_sac.programs_for(*envs[0], CONFIG)
+    p = programs.get(*envs[0], CONFIG)
     designs = _batched_sac.stack(with_hfield_bound([e.params for e, _ in envs]))
     keys = jnp.stack([jax.random.PRNGKey(t.seed) for t in tasks])
 

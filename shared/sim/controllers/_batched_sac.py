@@ -24,9 +24,10 @@ updates. It is brax's trainer taken apart and put back around that axis:
 
 The design travels as an argument (`SimConfig.model_in_state`): designs whose envs have
 equal `LocomotionEnv.program_signature`s (one topology, see `benchmarks/topology.py`)
-and equal settings share the programs, which are kept per (topology, settings, B).
-Designs of other topologies, or other settings, raise `BatchError` before anything
-compiles.
+and equal settings share the programs, kept per (topology, settings) in the caller's
+`ProgramCache` (one executable per B). Designs of other topologies, or other settings,
+raise `BatchError` before anything compiles; `program_groups` sorts a mixed set into
+batches.
 
 Each design fails alone. A design MJX rejects is left out of the batch; a non-finite
 training-curve reward or a deadline passed fails that design (its lane keeps running,
@@ -320,21 +321,30 @@ def _with_axis(tree: Any) -> Any:
     return jax.tree.map(lambda x: jnp.asarray(x)[None], tree)
 
 
-_programs: OrderedDict[tuple, BatchedSAC] = OrderedDict()
+class ProgramCache:
+    """The `BatchedSAC` program sets of the last `capacity` (topology, settings) keys,
+    least recently used dropped first: a later batch of a kept topology neither traces
+    nor compiles again (jit keeps one executable per batch size). Its owner decides how
+    long programs live: the warm evaluator process holds one for its lifetime
+    (`shared.coordination.evaluator_process`); `train_batch` without one builds the
+    programs for that call alone. A dropped set's executables go with its jit objects."""
 
+    def __init__(self, capacity: int = PROGRAMS_KEPT) -> None:
+        if capacity < 1:
+            raise ValueError(f"a ProgramCache keeps at least one program set, not {capacity}")
+        self.capacity = capacity
+        self._sets: OrderedDict[tuple, BatchedSAC] = OrderedDict()
 
-def programs_for(env: LocomotionEnv, eval_env: LocomotionEnv, config: SimConfig) -> BatchedSAC:
-    """The `BatchedSAC` of this topology and these settings: built once, then kept (the
-    last `PROGRAMS_KEPT`), so a later batch of the topology neither traces nor compiles
-    again (jit keeps one executable per batch size)."""
-    key = (env.program_signature(), eval_env.program_signature(), config)
-    if key in _programs:
-        _programs.move_to_end(key)
-        return _programs[key]
-    programs = _programs[key] = BatchedSAC(env, eval_env, config)
-    while len(_programs) > PROGRAMS_KEPT:
-        _programs.popitem(last=False)
-    return programs
+    def get(self, env: LocomotionEnv, eval_env: LocomotionEnv, config: SimConfig) -> BatchedSAC:
+        """The `BatchedSAC` of this topology and these settings: built once, then kept."""
+        key = (env.program_signature(), eval_env.program_signature(), config)
+        if key in self._sets:
+            self._sets.move_to_end(key)
+            return self._sets[key]
+        programs = self._sets[key] = BatchedSAC(env, eval_env, config)
+        while len(self._sets) > self.capacity:
+            self._sets.popitem(last=False)
+        return programs
 
 
 def stack(trees: Sequence[Any]) -> Any:
@@ -386,11 +396,31 @@ def _check_topology(envs: Sequence[tuple[int, LocomotionEnv, LocomotionEnv]]) ->
             )
 
 
-def train_batch(tasks: Sequence[Task]) -> list[ControllerRun | SimulationError]:
+def program_groups(tasks: Sequence[Task]) -> list[list[int]]:
+    """The tasks' indices grouped by the programs they train in (equal
+    `program_signature`s of both envs; the settings are the caller's to match), in
+    order, each group a batch for `train_batch`. A task whose model MJX rejects is a
+    group of its own, whose `train_batch` reports why."""
+    groups: dict[object, list[int]] = {}
+    for i, task in enumerate(tasks):
+        try:
+            env, eval_env = make_envs(task)
+            key: object = (env.program_signature(), eval_env.program_signature())
+        except SimulationError:
+            key = ("alone", i)
+        groups.setdefault(key, []).append(i)
+    return list(groups.values())
+
+
+def train_batch(
+    tasks: Sequence[Task], *, programs: ProgramCache | None = None
+) -> list[ControllerRun | SimulationError]:
     """Train and score B designs of one topology with one settings (`task.config`, seeds
     apart) in one set of programs; per task, in order, its `ControllerRun` or the
     `SimulationError` that failed it alone. Raises `BatchError` for tasks that cannot
-    share the programs; what fails every design at once (out of memory) raises too."""
+    share the programs; what fails every design at once (out of memory) raises too.
+    `programs`: where the compiled programs are looked up and kept (None: built for
+    this call only)."""
     tasks = list(tasks)
     config = check_batchable(tasks)
     schedule = schedule_for(config)
@@ -404,7 +434,8 @@ def train_batch(tasks: Sequence[Task]) -> list[ControllerRun | SimulationError]:
     if not live:
         return out  # type: ignore[return-value]
     _check_topology(live)
-    p = programs_for(live[0][1], live[0][2], config)
+    programs = programs if programs is not None else ProgramCache(1)
+    p = programs.get(live[0][1], live[0][2], config)
     live_tasks = [tasks[i] for i, _, _ in live]
     recorders = [CurveRecorder(t) for t in live_tasks]
     failed: dict[int, SimulationError] = {}  # lane -> what failed it
