@@ -38,9 +38,9 @@ def test_model_mujoco_rejects_fails():
     assert "MuJoCo" in f.message
 
 
-def test_model_mjx_rejects_fails():
-    """MJX-JAX cannot collide a cylinder with a box (MJX_BRAX.md §2.1)."""
-    xml = (
+def mjx_rejected() -> str:
+    """A model MJX-JAX cannot collide: a cylinder on a box (MJX_BRAX.md §2.1)."""
+    return (
         minimal()
         .replace(
             '<geom name="terrain_floor" type="plane" size="0 0 .1" contype="0" conaffinity="1"/>',
@@ -52,6 +52,10 @@ def test_model_mjx_rejects_fails():
             1,
         )
     )
+
+
+def test_model_mjx_rejects_fails():
+    xml = mjx_rejected()
     f = failed(evaluate_xml(xml, xml, preset("smoke", controller="sac"), seed=0), "mjx_unsupported")
     assert "MJX" in f.message
 
@@ -134,3 +138,62 @@ def test_results_stored_before_the_host_and_extra_versions_still_load():
         old["versions"].pop(key)
     back = EvaluationResult.model_validate(old)
     assert back.host is None and back.versions.flax is None and back.versions.mujoco
+
+
+def _trained_alone(tasks, *, programs=None):
+    """`train_batch` without training: a `ControllerRun` per design whose envs build (a
+    design MJX rejects gets its error, as the real one returns it)."""
+    from shared.errors import SimulationError
+
+    out = []
+    for task in tasks:
+        try:
+            _brax.make_envs(task)
+        except SimulationError as e:
+            out.append(e)
+            continue
+        rewards = np.array([1.0, 2.0]) * (1 + task.seed)  # each its own numbers
+        out.append(ControllerRun(returns=rewards, lengths=np.array([10, 10]),
+                                 nonfinite=np.array([False, False])))  # fmt: skip
+    return out
+
+
+def test_in_a_batch_a_design_that_fails_fails_alone(reference_xmls, monkeypatch):
+    """A design that diverges at rest or that MJX rejects fails with its own code; the
+    others of the batch train together (one call) and keep their own results."""
+    from shared.sim.controllers import _batched_sac
+    from shared.sim.evaluate import BatchJob, evaluate_xml_batch
+
+    exploding = minimal(gear="1e9").replace('timestep="0.005"', 'timestep="0.05"')
+    rejected = mjx_rejected()
+    batches: list[int] = []
+
+    def train_batch(tasks, *, programs=None):
+        batches.append(len(tasks))
+        return _trained_alone(tasks)
+
+    monkeypatch.setattr(_batched_sac, "train_batch", train_batch)
+    jobs = [BatchJob(*reference_xmls, seed=0), BatchJob(exploding, exploding, seed=1),
+            BatchJob(*reference_xmls, seed=2), BatchJob(rejected, rejected, seed=3)]  # fmt: skip
+    results = evaluate_xml_batch(jobs, preset("smoke", controller="sac"))
+    assert [r.status for r in results] == ["ok", "failed", "ok", "failed"]
+    failed(results[1], "nan_state", "preflight")
+    failed(results[3], "mjx_unsupported")
+    assert results[0].fitness == pytest.approx(0.15) and results[2].fitness == pytest.approx(0.45)
+    assert [r.seeds["train"] for r in results] == [0, 1, 2, 3]
+    assert batches == [2, 1]  # the two that train in one batch; the rejected one alone
+
+
+def test_a_batch_launch_that_fails_as_a_whole_raises_for_the_caller_to_split(
+    reference_xmls, monkeypatch
+):
+    from shared.sim.controllers import _batched_sac
+    from shared.sim.evaluate import BatchJob, BatchLaunchError, evaluate_xml_batch
+
+    def oom(tasks, *, programs=None):
+        raise RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 80.00GiB")
+
+    monkeypatch.setattr(_batched_sac, "train_batch", oom)
+    with pytest.raises(BatchLaunchError) as e:
+        evaluate_xml_batch([BatchJob(*reference_xmls, seed=s) for s in (0, 1)], preset("smoke"))
+    assert e.value.code == "out_of_memory" and "RESOURCE_EXHAUSTED" in e.value.message
