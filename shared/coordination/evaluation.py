@@ -6,14 +6,19 @@ paper does), then `shared.sim.evaluate_xml` trains a controller and scores it (e
 A `synthetic` run config swaps the simulator for a cheap deterministic function of the
 body plan, so the service's machinery can be tested and load-tested without physics.
 Never raises: every failure is a result with a code.
+
+`evaluate_payloads` is the same for a batch (issue 41): designs of one topology whose
+runs share a `batch_key` train in one batched SAC program, each failing alone; only a
+whole launch's failure raises (`BatchLaunchError`), for the caller to split the batch.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from shared.design import body_plan, parse_design, validate_design
@@ -34,6 +39,24 @@ def sim_config(config: RunConfig):
 def compile_options(config: RunConfig, **options):
     """The compiler's options for a run's models (its actuation), `options` on top."""
     return sim_config(config).compile_options(**options)
+
+
+def batch_key(config: RunConfig) -> str | None:
+    """What evaluations must share to train in one batch: the terrain and every
+    simulation setting (a batch trains with one `SimConfig`; the designs' topology is
+    matched apart), or None where a run's evaluations train one at a time: a controller
+    other than SAC, or `model_in_state` off. Synthetic runs batch as SAC runs would
+    (their stand-in evaluates a batch one design after another), so the batch path of
+    the service can be tested without physics; they never share a batch with real ones.
+    A string, so that the coordinator compares keys without building a `SimConfig`."""
+    if config.controller != "sac":
+        return None
+    sim = sim_config(config)
+    if not sim.model_in_state:
+        return None
+    key = {"evaluator": config.evaluator, "terrain": config.terrain,
+           "sim": sim.model_dump(mode="json")}  # fmt: skip
+    return json.dumps(key, sort_keys=True)
 
 
 def synthetic_fitness(plan, seed: int) -> float:
@@ -79,6 +102,60 @@ def evaluate_payload(
     except RoboMorphError as exc:
         return _failed(exc.code, exc.one_line())
     return result
+
+
+def evaluate_payloads(
+    payloads: Sequence[EvaluatePayload | Mapping[str, Any]],
+    *,
+    progress_fn: Callable[[int, dict], None] | None = None,
+    programs: Callable[[], Any] | None = None,
+) -> list[EvaluationResult]:
+    """Evaluate several payloads as one batch: per payload, in order, its own result.
+
+    Each design is read, checked and compiled alone (a bad one fails alone); those of
+    runs with one `batch_key` train together (`shared.sim.evaluate_xml_batch`), a
+    payload of another key in a batch of its own, and a synthetic one by itself.
+    `progress_fn(i, event)`: payload i's progress. `programs()`: the caller's
+    `ProgramCache` (asked for only where a batch trains), which keeps the compiled
+    programs for the next batch; None: built for each batch. Raises
+    `shared.sim.evaluate.BatchLaunchError` where a launch failed as a whole."""
+    out: list[EvaluationResult | None] = [None] * len(payloads)
+    batches: dict[str, list[tuple[int, Any, Any]]] = {}  # batch key -> (i, sim, job)
+
+    def progress(i: int) -> Callable[[dict], None] | None:
+        return None if progress_fn is None else (lambda event: progress_fn(i, event))
+
+    for i, data in enumerate(payloads):
+        try:
+            payload = EvaluatePayload.model_validate(data)
+            config = RunConfig.model_validate(payload.config)
+            grammar = load_grammar(config.grammar)
+            design = parse_design(payload.design_text)
+            validate_design(design, grammar)
+            key = batch_key(config)
+            if config.evaluator == "synthetic" or key is None:
+                out[i] = evaluate_payload(payload, progress_fn=progress(i))
+                continue
+            from shared.compiler.design import compile_for_evaluation
+            from shared.sim.evaluate import BatchJob
+
+            sim = sim_config(config)
+            xmls = compile_for_evaluation(design, config.terrain, sim.compile_options())
+        except RoboMorphError as exc:
+            out[i] = _failed(exc.code, exc.one_line())
+            continue
+        except Exception as exc:  # a malformed payload (ValidationError)
+            out[i] = _failed("bad_payload", f"{type(exc).__name__}: {exc}")
+            continue
+        batches.setdefault(key, []).append((i, sim, BatchJob(*xmls, payload.seed, progress(i))))
+    for members in batches.values():
+        from shared.sim.evaluate import evaluate_xml_batch
+
+        cache = None if programs is None else programs()
+        results = evaluate_xml_batch([job for _, _, job in members], members[0][1], programs=cache)
+        for (i, _, _), result in zip(members, results, strict=True):
+            out[i] = result
+    return out  # type: ignore[return-value]
 
 
 def _synthetic(config: RunConfig, plan, seed: int, progress_fn, started: float) -> EvaluationResult:

@@ -7,18 +7,27 @@ alive between designs so JAX stays initialised and its compilation cache warm, a
 talks to it with JSON lines over pipes. Cancelling kills it (its process group, so its
 threads and children go too); the next evaluation starts a new one. It dies with its
 parent (PR_SET_PDEATHSIG), so a killed worker leaves no orphan on the GPU.
+
+`run_batch` evaluates several designs of one topology in one request (issue 41: one
+batched SAC training, `evaluate_payloads`), each answered with its own result. A batch
+whose launch fails as a whole (out of memory) or whose process dies is split in halves
+and each half tried again, down to single designs, so a design that cannot train (or
+kills its process) fails alone. The compiled batched programs belong to the process:
+a `ProgramCache` it keeps for its lifetime, so the next batch of a topology compiles
+nothing.
 """
 
 from __future__ import annotations
 
 import ctypes
+import functools
 import json
 import os
 import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
@@ -26,7 +35,7 @@ from pydantic import BaseModel, ValidationError
 from shared.protocol.messages import EvaluatePayload
 from shared.protocol.result import EvaluationResult
 
-PROTOCOL = 1  # of the pipe between the owner and this program (not the worker protocol's)
+PROTOCOL = 2  # of the pipe between the owner and this program (not the worker protocol's)
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -40,6 +49,7 @@ class EvaluatorProcess:
     def __init__(self) -> None:
         self._proc: subprocess.Popen | None = None
         self._lock = threading.Lock()
+        self._cancels = 0  # cancel() calls so far: a batch cut short by one is not retried
 
     def _ensure(self) -> subprocess.Popen:
         if self._proc is None or self._proc.poll() is not None:
@@ -58,28 +68,92 @@ class EvaluatorProcess:
     ) -> EvaluationResult:
         """Evaluate `payload` in the process; a result it sends that is not an
         `EvaluationResult` is a failed one (`invalid_result`), never passed on."""
+        answer = self._ask({"payload": _jsonable(payload)},
+                           lambda msg: on_progress and on_progress(msg["progress"]))  # fmt: skip
+        if isinstance(answer, EvaluationResult):
+            return answer
+        return _result(answer["result"])
+
+    def run_batch(
+        self,
+        payloads: Sequence[EvaluatePayload | Mapping[str, Any]],
+        *,
+        on_progress: Callable[[int, dict], None] | None = None,
+    ) -> list[EvaluationResult]:
+        """Evaluate `payloads` as one batch (`evaluate_payloads`): per payload, in order,
+        its result. `on_progress(i, event)`: payload i's progress. A launch that fails
+        as a whole, or a process that dies, splits the batch in halves, tried one after
+        the other, down to single designs, which fail alone with that failure; after a
+        `cancel` nothing is tried again."""
+        data = [_jsonable(p) for p in payloads]
+        return self._batch(list(range(len(data))), data, on_progress, self._cancels)
+
+    def _batch(self, index, data, on_progress, cancels) -> list[EvaluationResult]:
+        def progress(msg: dict) -> None:
+            if on_progress is not None and msg.get("design") in range(len(index)):
+                on_progress(index[msg["design"]], msg["progress"])
+
+        answer = self._ask({"payloads": [data[i] for i in index]}, progress)
+        if not isinstance(answer, EvaluationResult) and "results" in answer:
+            results = [_result(r) for r in answer["results"]]
+            if len(results) == len(index):
+                return results
+            answer = EvaluationResult.failed(
+                "invalid_result", f"the evaluator answered {len(results)} results for a "
+                f"batch of {len(index)}",
+            )  # fmt: skip
+        if not isinstance(answer, EvaluationResult):  # the launch failed as a whole
+            failure = answer.get("launch_failed") or {}
+            answer = EvaluationResult.failed(
+                str(failure.get("code", "internal_error")),
+                str(failure.get("message", "the batch's launch failed")),
+                phase="train",
+            )  # fmt: skip
+        if len(index) == 1 or self._cancels != cancels:
+            return [answer] * len(index)
+        half = len(index) // 2
+        return self._batch(index[:half], data, on_progress, cancels) + self._batch(
+            index[half:], data, on_progress, cancels
+        )
+
+    def _ask(self, request: dict, on_progress: Callable[[dict], None]) -> dict | EvaluationResult:
+        """Send one request; its answer (the first line that is no progress), or the
+        failed result of a process that died before answering."""
         with self._lock:
             proc = self._ensure()
         try:
-            data = payload.model_dump(mode="json") if isinstance(payload, BaseModel) else payload
-            request = {"v": PROTOCOL, "payload": data}
-            proc.stdin.write(json.dumps(request) + "\n")
+            proc.stdin.write(json.dumps({"v": PROTOCOL, **request}) + "\n")
             proc.stdin.flush()
             for line in proc.stdout:
                 msg = json.loads(line)
-                if "progress" in msg and on_progress is not None:
-                    on_progress(msg["progress"])
-                elif "result" in msg:
-                    return _result(msg["result"])
+                if "progress" in msg:
+                    on_progress(msg)
+                else:
+                    return msg
         except (BrokenPipeError, ValueError, OSError):
             pass
-        code = proc.poll()
+        # its pipe closed without an answer: make sure it is gone (and reaped), so the
+        # next request starts a new one rather than write to a dying one
+        with self._lock:
+            if self._proc is proc:
+                self._proc = None
+        if proc.poll() is None:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        try:
+            code = proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            code = None
         return EvaluationResult.failed(
             "evaluator_died", f"the evaluator process exited (code {code})"
         )
 
     def cancel(self) -> None:
+        """Kill the process (and what it runs); the next evaluation starts a new one."""
         with self._lock:
+            self._cancels += 1
             proc, self._proc = self._proc, None
         if proc is not None and proc.poll() is None:
             try:
@@ -89,6 +163,10 @@ class EvaluatorProcess:
             proc.wait(timeout=10)
 
     close = cancel
+
+
+def _jsonable(payload: EvaluatePayload | Mapping[str, Any]) -> Any:
+    return payload.model_dump(mode="json") if isinstance(payload, BaseModel) else payload
 
 
 def _result(data: dict) -> EvaluationResult:
@@ -106,19 +184,47 @@ def main() -> None:
     sys.stdout = sys.stderr  # library prints go to stderr, never into the protocol
     from shared.coordination.evaluation import evaluate_payload
 
+    @functools.cache
+    def programs():
+        """This process's batched programs, kept while it lives (JAX loads on first use)."""
+        from shared.sim.controllers._batched_sac import ProgramCache
+
+        return ProgramCache()
+
+    def send(msg: dict) -> None:
+        out.write(json.dumps(msg, default=float) + "\n")
+        out.flush()
+
     for line in sys.stdin:
         request = json.loads(line)
-
-        def progress(p: dict) -> None:
-            out.write(json.dumps({"progress": p}, default=float) + "\n")
-            out.flush()
-
+        if "payloads" in request:
+            send(_batch_answer(request["payloads"], send, programs))
+            continue
         try:
-            result = evaluate_payload(request["payload"], progress_fn=progress)
+            result = evaluate_payload(
+                request["payload"], progress_fn=lambda p: send({"progress": p})
+            )
         except Exception as exc:  # evaluate_payload returns failures; this is a bug guard
             result = EvaluationResult.failed("internal", f"{type(exc).__name__}: {exc}")
         out.write('{"result": ' + result.model_dump_json() + "}\n")
         out.flush()
+
+
+def _batch_answer(payloads: list, send: Callable[[dict], None], programs) -> dict:
+    """A batch request's answer: every design's result, or why its launch failed."""
+    from shared.coordination.evaluation import evaluate_payloads
+    from shared.errors import RoboMorphError
+
+    def progress(i: int, p: dict) -> None:
+        send({"progress": p, "design": i})
+
+    try:
+        results = evaluate_payloads(payloads, progress_fn=progress, programs=programs)
+    except RoboMorphError as exc:  # BatchLaunchError: the caller splits the batch
+        return {"launch_failed": {"code": exc.code, "message": exc.message}}
+    except Exception as exc:  # a bug guard, as for one design: split, too
+        return {"launch_failed": {"code": "internal", "message": f"{type(exc).__name__}: {exc}"}}
+    return {"results": [r.model_dump(mode="json") for r in results]}
 
 
 if __name__ == "__main__":
