@@ -29,10 +29,22 @@ Evaluator = Literal["simulation", "synthetic"]
 
 # Options of the machine that runs a run, not stored with it: `robomorph run --slots`,
 # `robomorph worker gpu --slots` and the slots a worker registers with (`POST
-# /v1/internal/workers/register`); `--seeds` of `robomorph run` and the dashboard's form.
+# /v1/internal/workers/register`); `robomorph worker gpu --batch` (how many queued designs
+# of one topology a slot claims and trains together, `POST
+# /v1/internal/evaluations/{id}/claim-batch`); `--seeds` of `robomorph run` and the
+# dashboard's form.
 Slots = Annotated[
     int, Field(ge=1, le=64, description="Designs evaluated at once, each in its own process.")
 ]
+BATCH_MAX = 64
+Batch = Annotated[
+    int,
+    Field(
+        default=1, ge=1, le=BATCH_MAX,
+        description="Designs of one topology a slot trains at once, in one batched SAC "
+        "program (1: one at a time). Runs of other controllers train one at a time.",
+    ),
+]  # fmt: skip
 Seeds = Annotated[
     int,
     Field(

@@ -19,6 +19,8 @@ from shared.errors import ProtocolError
 from shared.protocol.messages import (
     PROTOCOL,
     Ack,
+    BatchClaimed,
+    BatchClaimIn,
     ClaimIn,
     CompleteIn,
     DesignProposal,
@@ -151,6 +153,21 @@ class CoordinatorClient:
         out = self._send(TaskReply[EvaluatePayload], "POST",
                          f"/v1/internal/evaluations/{evaluation}/claim", body=body)  # fmt: skip
         return None if out.stale else out.task
+
+    def claim_batch(
+        self, evaluation: int, attempt: int, worker: str, claim_id: str, more: int
+    ) -> list[EvaluatePayload]:
+        """Up to `more` queued evaluations that train in one batch with the attempt
+        `claim_id` holds; none from a coordinator without batch claims (a 404)."""
+        body = BatchClaimIn.build(attempt=attempt, worker=worker, claim_id=claim_id, more=more)
+        path = f"/v1/internal/evaluations/{evaluation}/claim-batch"
+        try:
+            return self._send(BatchClaimed, "POST", path, body=body).tasks
+        except httpx.HTTPStatusError as exc:
+            if exc.response.status_code != 404:
+                raise
+            log.warning("the coordinator has no batch claims (POST %s: 404): one design", path)
+            return []
 
     def heartbeat(
         self, evaluation: int, attempt: int, worker: str, progress: Progress | None

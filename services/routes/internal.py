@@ -27,6 +27,8 @@ from shared.coordination import attempts, dispatch, proposals, videos, worker_re
 from shared.protocol.messages import (
     PROTOCOL,
     Ack,
+    BatchClaimed,
+    BatchClaimIn,
     ClaimIn,
     CompleteIn,
     EvaluatePayload,
@@ -131,6 +133,18 @@ def claim(
         timers=timers(request),
     )
     return _task(payload)
+
+
+@router.post("/evaluations/{eval_id}/claim-batch")
+def claim_batch(
+    eval_id: RowId, body: BatchClaimIn, s: SessionDep, request: Request
+) -> BatchClaimed:
+    """Up to `more` queued evaluations that train in one batch with this claimed one."""
+    tasks = attempts.claim_batch(
+        s, eval_id, body.attempt, body.worker, claim_id=body.claim_id, more=body.more,
+        now=now(), timers=timers(request),
+    )  # fmt: skip
+    return BatchClaimed.build(tasks=tasks)
 
 
 @router.post("/evaluations/{eval_id}/heartbeat")

@@ -8,7 +8,8 @@ Three channels carry them (docs/architecture.md, "The worker protocol"):
   `...In` models, a GET names the protocol as its `protocol` query parameter;
 - HTTP replies, coordinator -> worker: `Registered`, `WorkerState`, `TaskReply[...]`
   (whose task is a `GeneratePayload`, `EvaluatePayload` or `VideoPayload`),
-  `HeartbeatReply`, `Ack`, `VideoStored`.
+  `BatchClaimed` (more `EvaluatePayload`s, for a batch), `HeartbeatReply`, `Ack`,
+  `VideoStored`.
 
 Every message names `PROTOCOL`, the version both sides must speak: a message of another
 version (or of none: a worker from before versioning) is refused by its reader, the
@@ -27,7 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from shared.errors import ProtocolError
 from shared.protocol.result import EvaluationResult, Trajectory
-from shared.runconfig import Slots
+from shared.runconfig import BATCH_MAX, Slots
 
 PROTOCOL = 1
 
@@ -136,6 +137,15 @@ class AttemptIn(Message):
 
 class ClaimIn(AttemptIn):
     claim_id: str = Field(default="", max_length=64)
+
+
+class BatchClaimIn(ClaimIn):
+    """Claim, beside the attempt this execution holds (`claim_id`), up to `more` queued
+    evaluations that train in one batch with it: of its design's topology, in runs with
+    its batch settings (`shared.coordination.evaluation.batch_key`). Each is then an
+    attempt of its own (its number, lease, heartbeats and result), held by `claim_id`."""
+
+    more: int = Field(ge=1, le=BATCH_MAX - 1)
 
 
 class Progress(_Strict):
@@ -258,6 +268,12 @@ class TaskReply(Message, Generic[P]):
 
     stale: bool
     task: P | None = None
+
+
+class BatchClaimed(Message):
+    """The evaluations a `BatchClaimIn` claimed (none: nothing queued can join)."""
+
+    tasks: list[EvaluatePayload] = Field(default_factory=list, max_length=BATCH_MAX - 1)
 
 
 class HeartbeatReply(Message):
