@@ -1,5 +1,5 @@
 """Every run option is defined once, by its pydantic field (`RunConfig`, `EvolutionConfig`,
-`shared.runconfig.Slots`/`Seeds`): the CLI's options (`robomorph run`, `robomorph worker`),
+`shared.runconfig.Slots`/`Seeds`/`Batch`): the CLI's options (`robomorph run`, `robomorph worker`),
 the API's 422 and the dashboard form's source (`/dashboard/api/options`) agree with it.
 
 Nothing here states a bound, a default or a choice: each is read from the models' JSON
@@ -26,7 +26,7 @@ from shared.cli.options import CONFIG_OPTIONS
 from shared.compiler.terrains import terrain_names
 from shared.evolution.config import EvolutionConfig
 from shared.protocol import PROTOCOL
-from shared.runconfig import RunConfig, Seeds, Slots, default_machine_options
+from shared.runconfig import Batch, RunConfig, Seeds, Slots, default_machine_options
 from shared.simconfig import controller_names, preset_names
 from tests.db.conftest import sqlite_db_url  # noqa: F401
 from tests.services.test_api import TOKEN, WORKER, Recorder, small_run
@@ -34,7 +34,7 @@ from tests.services.test_api import TOKEN, WORKER, Recorder, small_run
 REPO = Path(__file__).resolve().parents[1]
 MODELS = {"run": RunConfig, "evolution": EvolutionConfig}
 CLI_NAMES = {"model": "llm_model"}  # CLI options named otherwise than their field
-ANNOTATED = {"seeds": Seeds, "slots": Slots, "concurrency": Slots}  # options of no model
+ANNOTATED = {"seeds": Seeds, "slots": Slots, "concurrency": Slots, "batch": Batch}  # of no model
 # --llm-base-url also allows the endpoint it names (the field takes only allowed ones): its
 # help is the command's own
 OWN = {"llm_base_url"}

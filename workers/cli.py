@@ -1,4 +1,4 @@
-"""`robomorph worker generate` and `robomorph worker gpu --device N [--slots S]`."""
+"""`robomorph worker generate` and `robomorph worker gpu --device N [--slots S] [--batch B]`."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import typer
 
 from shared.cli import DETERMINISTIC_HELP
 from shared.cli.options import field_option, model_field
-from shared.runconfig import Slots
+from shared.runconfig import Batch, Slots
 
 log = logging.getLogger(__name__)
 
@@ -26,10 +26,13 @@ Pool = Literal["threads", "prefork"]
 
 def _run_celery(
     *, queue: str, name: str, kind: str, slots: int, concurrency: int, device: str | None,
-    pool: Pool = "prefork",
+    pool: Pool = "prefork", batch: int = 1,
 ) -> None:  # fmt: skip
     os.environ["ROBOMORPH_QUEUES"] = queue
     os.environ["ROBOMORPH_WORKER_NAME"] = name
+    from workers.runtime import BATCH_ENV
+
+    os.environ[BATCH_ENV] = str(batch)  # read by the pool children's evaluate tasks
     from celery import signals
 
     from shared.settings import get_settings
@@ -39,7 +42,8 @@ def _run_celery(
     settings = get_settings()
     client = runtime.client()
     typer.echo(
-        f"registering {kind} worker {name} (queue {queue}, {slots} slot(s)) with {settings.coordinator_url}",
+        f"registering {kind} worker {name} (queue {queue}, {slots} slot(s)"
+        f"{f', batches of up to {batch}' if batch > 1 else ''}) with {settings.coordinator_url}",
         err=True,
     )
     client.register(name=name, kind=kind, slots=slots, host=socket.gethostname(), device=device)
@@ -142,6 +146,16 @@ def register(app: typer.Typer) -> None:
                 "the evaluators' JAX sees none.",
             ),
         ] = None,
+        batch: Annotated[
+            int,
+            field_option(
+                model_field(Batch),
+                help=f"{model_field(Batch).description} A slot that claims a SAC design "
+                "claims up to this many minus one more queued ones of its topology and "
+                "settings from the coordinator, and trains them in one program; each "
+                "keeps its own lease, heartbeats and result.",
+            ),
+        ] = model_field(Batch).default,
         name: Annotated[
             str | None,
             typer.Option(help="Worker name (default gpuN@HOST); its queue is gpu.<name>."),
@@ -180,6 +194,7 @@ def register(app: typer.Typer) -> None:
             slots=slots,
             concurrency=slots,
             device=f"cuda:{device}",
+            batch=batch,
         )
 
     @app.command("workers")

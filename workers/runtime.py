@@ -36,6 +36,18 @@ def worker_name() -> str:
     return os.environ.get("ROBOMORPH_WORKER_NAME", "worker")
 
 
+BATCH_ENV = "ROBOMORPH_WORKER_BATCH"  # `robomorph worker gpu --batch`, to the pool children
+
+
+def batch_size() -> int:
+    """Designs one evaluate task trains together (`shared.runconfig.Batch`; 1: alone)."""
+    from pydantic import TypeAdapter
+
+    from shared.runconfig import Batch
+
+    return TypeAdapter(Batch).validate_python(os.environ.get(BATCH_ENV, 1))
+
+
 _evaluators: dict[int, object] = {}
 
 

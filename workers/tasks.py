@@ -1,8 +1,10 @@
 """Celery tasks: load ids, call one domain function, report to the coordinator.
 
 Like web views (Celery's guide): no logic lives here. `generate_design` runs the run's
-design generator for one slot; `evaluate_design` claims an attempt, runs it in the warm
-evaluator process with heartbeats (which also carry cancellation), and reports.
+design generator for one slot; `evaluate_design` claims an attempt (and, on a worker
+started with `--batch N`, up to N - 1 queued ones that train in one batch with it), runs
+it in the warm evaluator process with heartbeats per attempt (which also carry
+cancellation, of that attempt alone: `workers.attempts`), and reports each.
 
 Each task's one argument is a queue message of the worker protocol
 (`shared.protocol.messages`); a message of another version (or none: positional ids)
@@ -13,23 +15,22 @@ from __future__ import annotations
 
 import logging
 import os
-import threading
 import uuid
 
 from celery import shared_task
 from celery.exceptions import SoftTimeLimitExceeded
-from pydantic import ValidationError
 
 from shared.protocol.messages import (
     EvaluateMessage,
+    EvaluatePayload,
     GenerateMessage,
-    Progress,
     VideoMessage,
     read_task,
 )
 from shared.protocol.result import EvaluationResult
 from shared.queues import TASK_EVALUATE, TASK_GENERATE, TASK_VIDEO
 from workers import runtime
+from workers.attempts import HeldAttempts
 
 log = logging.getLogger(__name__)
 
@@ -80,41 +81,43 @@ def evaluate_design(*args, **kwargs) -> None:
     if payload is None:
         log.info("evaluation %s/%s is stale or already claimed; skipped", evaluation, attempt)
         return
-    runtime.set_busy(+1)
-    stop = threading.Event()
-    latest: dict = {}
-    cancelled = threading.Event()
-
-    def beat() -> None:
-        interval = runtime.settings().heartbeat_s
-        while not stop.wait(interval):
-            try:
-                progress = Progress.model_validate(dict(latest)) if latest else None
-            except ValidationError:  # a report the protocol lacks: renew the lease anyway
-                progress = None
-            try:
-                reply = client.heartbeat(evaluation, attempt, worker, progress)
-            except Exception as exc:  # the coordinator may be restarting
-                log.warning("heartbeat failed: %s", exc)
-                continue
-            if reply.cancel:
-                cancelled.set()
-                runtime.evaluator().cancel()
-                return
-
-    thread = threading.Thread(target=beat, name=f"heartbeat-{evaluation}", daemon=True)
-    thread.start()
+    payloads = [payload]
+    batch = runtime.batch_size()
+    if batch > 1 and _batches(payload):
+        payloads += client.claim_batch(evaluation, attempt, worker, claim_id, batch - 1)
+    evaluator = runtime.evaluator()
+    runtime.set_busy(+len(payloads))
+    held = HeldAttempts(client, worker, payloads, interval_s=runtime.settings().heartbeat_s,
+                        on_all_dropped=evaluator.cancel)  # fmt: skip
     try:
-        result = runtime.evaluator().run(payload, on_progress=latest.update)
+        with held:
+            if len(payloads) == 1:
+                results = [evaluator.run(payload, on_progress=held.progress(0))]
+            else:
+                log.info("evaluations %s trained as one batch",
+                         [p.evaluation for p in payloads])  # fmt: skip
+                results = evaluator.run_batch(payloads, on_progress=held.on_progress)
     except SoftTimeLimitExceeded:
-        runtime.evaluator().cancel()
-        result = EvaluationResult.failed("time_limit", "the evaluation exceeded its time limit")
+        evaluator.cancel()
+        out = EvaluationResult.failed("time_limit", "the evaluation exceeded its time limit")
+        results = [out] * len(payloads)
     finally:
-        stop.set()
-        thread.join(timeout=5)
-        runtime.set_busy(-1)
-    if cancelled.is_set():
-        log.info("evaluation %s/%s cancelled by the coordinator", evaluation, attempt)
-        return
-    provenance = {"worker": result.worker or worker, "pid": result.pid or os.getpid()}
-    client.complete(evaluation, attempt, worker, result.model_copy(update=provenance))
+        runtime.set_busy(-len(payloads))
+    for i, (p, result) in enumerate(zip(payloads, results, strict=True)):
+        if held.dropped(i):
+            log.info("evaluation %s/%s cancelled by the coordinator", p.evaluation, p.attempt)
+            continue
+        provenance = {"worker": result.worker or worker, "pid": result.pid or os.getpid()}
+        client.complete(p.evaluation, p.attempt, worker, result.model_copy(update=provenance))
+
+
+def _batches(payload: EvaluatePayload) -> bool:
+    """Whether the payload's run trains in batches (`batch_key`); a config this worker
+    cannot read trains alone, and its evaluation reports why."""
+    from shared.coordination.evaluation import batch_key
+    from shared.runconfig import RunConfig
+
+    try:
+        return batch_key(RunConfig.model_validate(payload.config)) is not None
+    except Exception:
+        return False
