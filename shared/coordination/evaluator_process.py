@@ -72,7 +72,7 @@ class EvaluatorProcess:
                            lambda msg: on_progress and on_progress(msg["progress"]))  # fmt: skip
         if isinstance(answer, EvaluationResult):
             return answer
-        return _result(answer["result"])
+        return _result(answer.get("result"))
 
     def run_batch(
         self,
