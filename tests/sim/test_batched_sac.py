@@ -178,3 +178,31 @@ def test_nan_parameters_in_one_design_leave_the_others_bitwise_alone(programs):
         np.testing.assert_array_equal(a, b)
     lane0 = jax.tree.leaves(_batched_sac.lane(poisoned.q_params, 0))
     assert any(np.isnan(leaf).any() for leaf in lane0)  # the poison did spread in its lane
+
+
+def test_the_cache_keeps_the_last_program_sets_and_a_dropped_one_leaves_no_executables(
+    monkeypatch,
+):
+    """Least recently used first; dropping one clears JAX's in-memory executables (its
+    own caches would keep the dropped set's); a kept set is not built again."""
+    built, released = [], []
+    monkeypatch.setattr(_batched_sac, "BatchedSAC", lambda env, *_: built.append(env) or object())
+    monkeypatch.setattr(_batched_sac.runtime, "release_programs", lambda: released.append(built[:]))
+
+    class Env:  # what the cache reads of an env: its program signature
+        def __init__(self, signature: str) -> None:
+            self.signature = signature
+
+        def program_signature(self) -> str:
+            return self.signature
+
+    a, b, c = Env("a"), Env("b"), Env("c")
+    cache = ProgramCache(capacity=2)
+    first = cache.get(a, a, CONFIG)
+    assert cache.get(a, a, CONFIG) is first
+    cache.get(b, b, CONFIG)
+    cache.get(a, a, CONFIG)  # a used last: b goes first
+    cache.get(c, c, CONFIG)
+    assert [(e, e, CONFIG) in cache for e in (a, b, c)] == [True, False, True]
+    assert built == [a, b, c] and released == [[a, b]]  # cleared before c was built
+    assert (a, a, CONFIG.model_copy(update={"learning_rate": 1e-3})) not in cache

@@ -69,6 +69,7 @@ from brax.training.agents.sac import networks as sac_networks
 from brax.training.agents.sac.train import TrainingState
 
 from shared.errors import SimulationError
+from shared.sim import runtime
 from shared.sim.config import SimConfig
 from shared.sim.controllers._brax import (
     EVAL_SEED_OFFSET,
@@ -327,7 +328,13 @@ class ProgramCache:
     nor compiles again (jit keeps one executable per batch size). Its owner decides how
     long programs live: the warm evaluator process holds one for its lifetime
     (`shared.coordination.evaluator_process`); `train_batch` without one builds the
-    programs for that call alone. A dropped set's executables go with its jit objects."""
+    programs for that call alone.
+
+    Dropping a set also drops every executable JAX holds in memory
+    (`runtime.release_programs`: JAX's own caches would keep the dropped set's, and a
+    process that trains topology after topology would grow until the kernel's map
+    limit, docs/reliability.md); the kept sets then trace again on their next use,
+    loading their executables from the persistent compilation cache where it is on."""
 
     def __init__(self, capacity: int = PROGRAMS_KEPT) -> None:
         if capacity < 1:
@@ -341,10 +348,16 @@ class ProgramCache:
         if key in self._sets:
             self._sets.move_to_end(key)
             return self._sets[key]
+        if len(self._sets) >= self.capacity:
+            while len(self._sets) >= self.capacity:
+                self._sets.popitem(last=False)
+            runtime.release_programs()
         programs = self._sets[key] = BatchedSAC(env, eval_env, config)
-        while len(self._sets) > self.capacity:
-            self._sets.popitem(last=False)
         return programs
+
+    def __contains__(self, envs_and_config: tuple) -> bool:
+        env, eval_env, config = envs_and_config
+        return (env.program_signature(), eval_env.program_signature(), config) in self._sets
 
 
 def stack(trees: Sequence[Any]) -> Any:
