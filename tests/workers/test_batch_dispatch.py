@@ -169,3 +169,30 @@ def test_a_batch_claim_of_another_protocol_version_is_refused_both_ways(app_clie
     assert _answering({"detail": "Not Found"}, status=404).claim_batch(1, 1, "w", "c", 3) == []
     with pytest.raises(httpx.HTTPStatusError):
         _answering({"detail": "no"}, status=403).claim_batch(1, 1, "w", "c", 3)
+
+
+def test_the_batch_option_reaches_the_evaluate_tasks_of_the_pool(monkeypatch):
+    """`robomorph worker gpu --batch 3` hands its pool children (through the
+    environment they inherit) the batch size their evaluate tasks read."""
+    from typer.testing import CliRunner
+
+    from shared.cli import _register, app
+    from workers import celery_app
+
+    for name in (runtime.BATCH_ENV, "ROBOMORPH_QUEUES", "ROBOMORPH_WORKER_NAME",
+                 "CUDA_VISIBLE_DEVICES", "CUDA_DEVICE_ORDER"):  # fmt: skip
+        monkeypatch.setenv(name, "unset")  # restored after the command set it
+
+    class Coordinator:  # the command registers, beats and deregisters
+        def __getattr__(self, _name):
+            return lambda *a, **k: None
+
+    seen = {}
+    monkeypatch.setattr(runtime, "client", lambda: Coordinator())
+    monkeypatch.setattr(celery_app.app, "worker_main",
+                        lambda argv: seen.update(batch=runtime.batch_size()))  # fmt: skip
+    _register()
+    out = CliRunner().invoke(app, ["worker", "gpu", "--slots", "1", "--batch", "3", "--name", "w"])
+    assert out.exit_code == 0, out.output
+    assert seen == {"batch": 3} and "batches of up to 3" in out.output
+    assert CliRunner().invoke(app, ["worker", "gpu", "--batch", "0"]).exit_code == 2  # bounded
