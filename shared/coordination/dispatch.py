@@ -9,7 +9,7 @@ from collections import Counter
 from datetime import datetime, timedelta
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from shared.coordination.columns import aware
@@ -80,6 +80,26 @@ def unclaimed_back_to_backlog(s: Session, workers, *, outcome: str | None = None
         ev.lease_expires_at = None
 
 
+def slots_in_use(s: Session) -> Counter:
+    """Per worker, the slots its evaluations hold: one for each sent and not yet claimed,
+    one for each task execution that claimed some (its `claim_id`). A batch (a slot that
+    claimed more beside its own, `attempts.claim_batch`) holds one slot however many
+    designs it trains, so a worker's other slots still get work meanwhile."""
+    used: Counter = Counter()
+    executions: set[tuple[str, str]] = set()
+    for worker, status, claim_id in s.execute(
+        select(Evaluation.worker, Evaluation.status, Evaluation.claim_id).where(
+            Evaluation.status.in_((EvalStatus.DISPATCHED, EvalStatus.RUNNING))
+        )
+    ):
+        if status == EvalStatus.RUNNING and claim_id:
+            if (worker, claim_id) in executions:
+                continue
+            executions.add((worker, claim_id))
+        used[worker] += 1
+    return used
+
+
 def dispatch_evaluations(s: Session, *, now: datetime, timers: Timers) -> list[Task]:
     """Send queued evaluations to workers with free slots (least loaded first), one
     design per topology ahead of the rest (`topology_order`).
@@ -95,13 +115,7 @@ def dispatch_evaluations(s: Session, *, now: datetime, timers: Timers) -> list[T
     if not workers:
         return []
     active = (EvalStatus.DISPATCHED, EvalStatus.RUNNING)
-    busy = dict(
-        s.execute(
-            select(Evaluation.worker, func.count())
-            .where(Evaluation.status.in_(active))
-            .group_by(Evaluation.worker)
-        ).all()
-    )
+    busy = slots_in_use(s)
     free = {w.name: w.slots - busy.get(w.name, 0) for w in workers}
     n_free = sum(max(0, f) for f in free.values())
     if n_free <= 0:

@@ -171,3 +171,30 @@ def test_each_attempt_of_a_batch_keeps_its_own_lease_cancel_and_result(sessions,
         done, late = s.get(Evaluation, a1), s.get(Evaluation, a2)
         assert done.status == "done" and done.fitness == evaluate_payload(extra[a1]).fitness
         assert late.status == "queued" and late.result is None
+
+
+def test_a_batch_holds_one_slot_so_the_workers_other_slots_still_get_work(sessions, clock):
+    _, (a0, a1, a2, b0, b1) = queued_run(sessions, clock, sac_config(), "aaabb")
+    add_worker(sessions, clock, slots=2)
+    sent = tx(sessions, lambda s: dispatch.dispatch_evaluations(s, now=clock(), timers=TIMERS))
+    assert sorted(t.evaluation for t in sent) == [a0, b0]  # one per topology first
+    task = next(t for t in sent if t.evaluation == a0)
+    assert tx(sessions, lambda s: attempts.claim_evaluation(
+        s, a0, task.attempt, "w1", claim_id="c", now=clock(), timers=TIMERS
+    ))  # fmt: skip
+    assert [p.evaluation for p in claim_batch(sessions, clock, task, more=4)] == [a1, a2]
+    # slot 1 trains three designs, slot 2 waits for b0: no slot is free, nothing is sent
+    assert (
+        tx(sessions, lambda s: dispatch.dispatch_evaluations(s, now=clock(), timers=TIMERS)) == []
+    )
+    with sessions() as s:
+        assert dispatch.slots_in_use(s)["w1"] == 2
+    # b0 done: its slot is free again, and b1 goes to it while the batch still trains
+    other = next(t for t in sent if t.evaluation == b0)
+    payload = tx(sessions, lambda s: attempts.claim_evaluation(
+        s, b0, other.attempt, "w1", claim_id="d", now=clock(), timers=TIMERS
+    ))  # fmt: skip
+    after = tx(sessions, lambda s: attempts.complete_evaluation(
+        s, b0, other.attempt, evaluate_payload(payload), now=clock(), timers=TIMERS
+    ))  # fmt: skip
+    assert [t.evaluation for t in after] == [b1]
