@@ -5,9 +5,18 @@ the coordinator over HTTP.
 """
 
 from shared.db.engine import make_engine, make_session_factory, migrate
-from shared.db.models import Base, DesignRow, Evaluation, Generation, LLMCall, Run, Worker
+from shared.db.models import (
+    Base,
+    DesignRow,
+    Evaluation,
+    Generation,
+    LLMCall,
+    Recheck,
+    Run,
+    Worker,
+)
 
 __all__ = [
-    "Base", "DesignRow", "Evaluation", "Generation", "LLMCall", "Run", "Worker",
+    "Base", "DesignRow", "Evaluation", "Generation", "LLMCall", "Recheck", "Run", "Worker",
     "make_engine", "make_session_factory", "migrate",
 ]  # fmt: skip

@@ -1,4 +1,5 @@
-"""The relational schema: runs, generations, designs, evaluations, workers, LLM calls.
+"""The relational schema: runs, generations, designs, evaluations, workers, LLM calls,
+rechecks.
 
 The database is the source of truth (ARCHITECTURE.md): the broker only carries ids.
 Natural keys make every effect idempotent: a design is (run, generation, slot), an
@@ -225,4 +226,53 @@ class LLMCall(Base):
     latency_s: Mapped[float | None] = mapped_column(Float)
     attempts: Mapped[int] = mapped_column(Integer, default=1)
     error_code: Mapped[str | None] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+
+
+class RecheckStatus:
+    OK = "ok"
+    FAILED = "failed"  # the evaluation failed, or the recheck was interrupted during it
+
+
+class Recheck(Base):
+    """One seed of `robomorph recheck`: a design measured again, after (or during) a run,
+    under the run's settings. A design comes from the run (`source` "run", with its
+    search rank, fitness, generation and slot) or from a file (`source` "file", e.g.
+    RoboGrammar's, named by `source_name`). Rows are only added: a run's own rows are
+    never changed by a recheck, and a seed measured twice has two rows (the report takes
+    the later)."""
+
+    __tablename__ = "rechecks"
+    __table_args__ = (Index("ix_rechecks_run_design_id", "run_id", "design_id"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    run_id: Mapped[str] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), index=True)
+    batch: Mapped[str] = mapped_column(String(32))  # one `recheck` command's rows
+    design_id: Mapped[str] = mapped_column(String(32))
+    label: Mapped[str] = mapped_column(String(200))
+    source: Mapped[str] = mapped_column(String(8))  # "run" or "file"
+    source_name: Mapped[str | None] = mapped_column(String(200))  # the file's name
+    search_rank: Mapped[int | None] = mapped_column(Integer)
+    search_fitness: Mapped[float | None] = mapped_column(Float)
+    generation: Mapped[int | None] = mapped_column(Integer)
+    slot: Mapped[int | None] = mapped_column(Integer)
+    text: Mapped[str | None] = mapped_column(Text)  # the design measured
+    terrain: Mapped[str] = mapped_column(String(32))
+    controller: Mapped[str] = mapped_column(String(16))
+    preset: Mapped[str] = mapped_column(String(32))
+    fitness_per: Mapped[str] = mapped_column(String(16))
+    settings: Mapped[dict] = mapped_column(JSON)  # SimConfig.model_dump(): every value used
+    settings_hash: Mapped[str] = mapped_column(String(16))
+    sim_changed: Mapped[dict] = mapped_column(JSON, default=dict)  # --sim on top of the run's
+    seed: Mapped[int] = mapped_column(Integer)
+    status: Mapped[str] = mapped_column(String(16))  # RecheckStatus
+    fitness: Mapped[float | None] = mapped_column(Float)
+    rollouts: Mapped[int | None] = mapped_column(Integer)
+    full_rollouts: Mapped[int | None] = mapped_column(Integer)  # ran the whole episode
+    median_length: Mapped[float | None] = mapped_column(Float)
+    error_code: Mapped[str | None] = mapped_column(String(64))
+    error_message: Mapped[str | None] = mapped_column(Text)
+    device: Mapped[str | None] = mapped_column(String(128))
+    # the EvaluationResult without its recorded trajectory
+    result: Mapped[dict | None] = mapped_column(JSON, deferred=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))

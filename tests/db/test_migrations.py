@@ -6,7 +6,9 @@ from sqlalchemy import inspect
 
 from shared.db.engine import alembic_config, downgrade, make_engine, migrate
 
-TABLES = {"runs", "generations", "designs", "evaluations", "workers", "llm_calls"}
+TABLES = {
+    "runs", "generations", "designs", "evaluations", "workers", "llm_calls", "rechecks",
+}  # fmt: skip
 
 
 def _tables(url):
@@ -111,3 +113,59 @@ def test_runs_created_before_128_mppi_samples_plan_with_64(db_url):
     assert configs["smoke"].sim_overrides == {}
     assert preset(configs["old"].preset, **configs["old"].sim_overrides).mppi.samples == 64
     assert preset("smoke").mppi.samples == 32 and preset("paper").mppi.samples == 128
+
+
+def test_rechecks_arrive_in_a_database_that_has_runs_and_lose_nothing(db_url):
+    """Revision 0008 adds the rechecks table to a database with runs, designs and
+    evaluations: every row is still there, unchanged, and a recheck row can refer to a
+    run (and goes with it when the run is deleted)."""
+    from datetime import UTC, datetime
+
+    from sqlalchemy import text
+
+    migrate(db_url, "0007")
+    engine = make_engine(db_url)
+    now = datetime.now(UTC)
+    with engine.begin() as conn:
+        conn.execute(text(
+            "INSERT INTO runs (id, status, config, seed, generations_total, current_generation, "
+            "cost_usd, prompt_tokens, completion_tokens, best_fitness, created_at, updated_at) "
+            "VALUES ('r1', 'completed', '{\"terrain\": \"flat\"}', 3, 2, 2, 0, 0, 0, 0.25, "
+            ":now, :now)"
+        ), {"now": now})  # fmt: skip
+        conn.execute(text(
+            "INSERT INTO designs (run_id, generation, slot, status, attempt, design_id, text, "
+            "fitness, video_attempts, created_at, updated_at) VALUES "
+            "('r1', 1, 0, 'evaluated', 1, 'd1', 'title: x', 0.25, 0, :now, :now)"
+        ), {"now": now})  # fmt: skip
+        conn.execute(text(
+            "INSERT INTO evaluations (design_row, run_id, generation, status, attempt, "
+            "max_attempts, fitness, history, created_at) SELECT id, 'r1', 1, 'done', 1, 3, "
+            "0.25, '[]', :now FROM designs"
+        ), {"now": now})  # fmt: skip
+    queries = {
+        "runs": "SELECT id, status, seed, best_fitness FROM runs",
+        "designs": "SELECT run_id, generation, slot, design_id, text, fitness FROM designs",
+        "evaluations": "SELECT run_id, status, fitness FROM evaluations",
+    }
+
+    def read():
+        with engine.connect() as conn:
+            return {k: [tuple(r) for r in conn.execute(text(q))] for k, q in queries.items()}
+
+    before = read()
+    migrate(db_url)
+    assert read() == before and before["designs"] == [("r1", 1, 0, "d1", "title: x", 0.25)]
+    assert "rechecks" in _tables(db_url)
+    with engine.begin() as conn:
+        conn.execute(text(
+            "INSERT INTO rechecks (run_id, batch, design_id, label, source, terrain, controller, "
+            "preset, fitness_per, settings, settings_hash, sim_changed, seed, status, fitness, "
+            "created_at) VALUES ('r1', 'b', 'd1', 'd1', 'run', 'flat', 'mppi', 'smoke', "
+            "'rollout', '{}', 'h', '{}', 0, 'ok', 0.2, :now)"
+        ), {"now": now})  # fmt: skip
+    with engine.begin() as conn:  # (make_engine turns SQLite's foreign keys on)
+        conn.execute(text("DELETE FROM runs"))
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT count(*) FROM rechecks")).scalar() == 0
+    engine.dispose()
