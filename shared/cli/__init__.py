@@ -96,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     choose_gl_backend()  # before anything imports mujoco; child processes inherit it
     _register()
     try:
-        app(args=argv, standalone_mode=False)
+        # the exit status typer returns where a command ends early (130: Ctrl-C)
+        rc = app(args=argv, standalone_mode=False)
     except RoboMorphError as exc:
         typer.echo(f"error: {exc.one_line()}", err=True)
         return 2
@@ -127,7 +128,9 @@ def main(argv: list[str] | None = None) -> int:
             err=True,
         )
         return 1
-    return 0
+    if rc == 130:
+        typer.echo("interrupted", err=True)
+    return rc if isinstance(rc, int) else 0
 
 
 def console() -> None:

@@ -114,14 +114,19 @@ def evaluate(
         )
 
 
-def evaluate_seeds(train_xml: str, eval_xml: str, config, seeds: range, prefix: str = "") -> list:
+def evaluate_seeds(
+    train_xml: str, eval_xml: str, config, seeds: range, prefix: str = "", on_result=None
+) -> list:
     """One training and evaluation per seed, each with a progress bar; over several seeds
-    each seed's line is printed as it ends."""
+    each seed's line is printed as it ends. `on_result(seed, result)` is called as each
+    seed ends (`recheck` stores it)."""
     results = []
     for each in seeds:
         label = f"{prefix}seed {each}: " if len(seeds) > 1 else prefix
         result = _evaluate_one(train_xml, eval_xml, config, each, label=label)
         results.append(result)
+        if on_result is not None:
+            on_result(each, result)
         if len(seeds) > 1:
             typer.echo(label + fitness_line(result))
     return results

@@ -5,8 +5,14 @@ so its best design is often its luckiest draw (the winner's curse, measured in
 docs/results.md). This command takes a run's top designs by that search fitness, trains
 and scores each over several other seeds under the run's own settings (terrain,
 controller, preset, simulation settings, fitness), optionally beside designs from files
-(RoboGrammar's, say), and ranks them again by the mean over those seeds. Nothing is
-written to the database.
+(RoboGrammar's, say), and ranks them again by the mean over those seeds.
+
+Each seed's result is stored as it ends in the `rechecks` table of the database the run
+was read from (`shared.db.models.Recheck`: the run, the design and where it came from,
+the settings, the seed and its fitness or failure), so an interrupted recheck keeps what
+it measured (the seed it was measuring is stored as failed, code `interrupted`) and
+`robomorph report` draws the run's best beside the file designs (`versus`). The run's
+own rows are never changed.
 """
 
 from __future__ import annotations
@@ -89,7 +95,8 @@ def recheck(
     from shared.sim.config import checked_preset
 
     extra = sim_settings(sim)
-    run, entries = _run_and_top(database_url(db, db_url), run_id, top)
+    url = database_url(db, db_url)
+    run, entries = _run_and_top(url, run_id, top)
     config = RunConfig.model_validate(run.config)
     if config.evaluator != "simulation":
         raise RoboMorphError(
@@ -114,23 +121,34 @@ def recheck(
             else ""
         )
     )
-    from shared.cli.evaluate import evaluate_seeds, seed_summary, summary_line
+    from shared.cli.evaluate import seed_summary, summary_line
 
-    measured = []
-    for i, entry in enumerate(entries, start=1):
+    designs = []
+    for entry in entries:  # every design checked before the first training
         design = parse_design(entry.text)
         validate_design(design, grammar)
-        typer.echo(f"[{i}/{len(entries)}] {_describe(entry)}")
-        train_xml, eval_xml = compile_for_evaluation(
-            design, config.terrain, sim_config.compile_options()
-        )
-        results = evaluate_seeds(train_xml, eval_xml, sim_config, seed_range, prefix="  ")
-        summary = seed_summary(results, seed_range)
-        typer.echo("  " + summary_line(summary))
-        measured.append((entry, summary, results))
+        designs.append(design)
+    store = RecheckStore(url, run.id, config, sim_config, extra)
+    measured = []
+    try:
+        for i, (entry, design) in enumerate(zip(entries, designs, strict=True), start=1):
+            typer.echo(f"[{i}/{len(entries)}] {_describe(entry)}")
+            train_xml, eval_xml = compile_for_evaluation(
+                design, config.terrain, sim_config.compile_options()
+            )
+            results = store.measure(entry, train_xml, eval_xml, seed_range)
+            summary = seed_summary(results, seed_range)
+            typer.echo("  " + summary_line(summary))
+            measured.append((entry, summary, results))
+    finally:
+        store.close()
     ranked = rank_by_mean([(e, s) for e, s, _ in measured])
     typer.echo("")
     typer.echo(ranking_text(ranked, len(seed_range)))
+    typer.echo(
+        f"stored {store.stored} seed result(s) in the run's database (rechecks, batch "
+        f"{store.batch}): `robomorph report {run.id[:8]} -o DIR` draws them (versus.png)"
+    )
     if json_out is not None:
         data = {
             "run_id": run.id,
@@ -164,11 +182,117 @@ def recheck(
         )
 
 
-def _run_and_top(url: str, run_id: str | None, top: int):
-    """The run (its record) and its `top` distinct designs by search fitness."""
-    from sqlalchemy import func, select
+def settings_hash(settings: dict) -> str:
+    """16 hex digits naming a SimConfig dump: rechecks with the same hash were measured
+    under the same settings."""
+    import hashlib
 
-    from shared.db.engine import make_engine, make_session_factory
+    blob = json.dumps(settings, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+class RecheckStore:
+    """Writes each seed's result to the `rechecks` table as it ends, one short transaction
+    a seed, in the database the run was read from (`_run_and_top` migrated it)."""
+
+    def __init__(self, url: str, run_id: str, config, sim_config, extra: dict) -> None:
+        import uuid
+
+        from shared.db.engine import make_engine, make_session_factory
+
+        self._engine = make_engine(url)
+        self._sessions = make_session_factory(self._engine)
+        self.run_id = run_id
+        self.batch = uuid.uuid4().hex
+        self.settings = sim_config.model_dump(mode="json")
+        self.common = dict(
+            terrain=config.terrain, controller=config.controller, preset=config.preset,
+            fitness_per=sim_config.fitness_per, settings=self.settings,
+            settings_hash=settings_hash(self.settings), sim_changed=dict(extra),
+        )  # fmt: skip
+        self.sim_config = sim_config
+        self.stored = 0
+
+    def measure(self, entry: Entry, train_xml: str, eval_xml: str, seeds: range) -> list:
+        """`evaluate_seeds` over `seeds`, storing each seed as it ends; on an interrupt
+        (Ctrl-C) the seed being measured is stored as failed (`interrupted`) first."""
+        from shared.cli.evaluate import evaluate_seeds
+
+        done: list[int] = []
+
+        def on_result(seed: int, result) -> None:
+            self.add(entry, seed, result)
+            done.append(seed)
+
+        try:
+            return evaluate_seeds(
+                train_xml, eval_xml, self.sim_config, seeds, prefix="  ", on_result=on_result
+            )
+        except KeyboardInterrupt:
+            measured = self.stored
+            pending = next((s for s in seeds if s not in done), None)
+            if pending is not None:
+                self.add(entry, pending, None)
+            typer.echo(
+                f"the {measured} seed result(s) measured so far are stored"
+                + ("" if pending is None else f", and seed {pending} as interrupted"),
+                err=True,
+            )
+            raise
+
+    def add(self, entry: Entry, seed: int, result) -> None:
+        """One seed's row; `result` None: the recheck was interrupted during it."""
+        from datetime import UTC, datetime
+
+        from shared.db.models import Recheck, RecheckStatus
+        from shared.report.load import guarded
+        from shared.sim.result import rollout_lengths
+
+        if result is None:
+            outcome = dict(
+                status=RecheckStatus.FAILED, error_code="interrupted",
+                error_message="the recheck was interrupted during this seed",
+            )  # fmt: skip
+        else:
+            data = result.model_dump(mode="json", exclude={"trajectory", "picture_b64"})
+            lengths = rollout_lengths(data) or {}
+            failure = result.failure
+            outcome = dict(
+                status=RecheckStatus.OK if result.status == "ok" else RecheckStatus.FAILED,
+                fitness=result.fitness, rollouts=lengths.get("rollouts"),
+                full_rollouts=lengths.get("full_length"),
+                median_length=lengths.get("median_length"),
+                error_code=failure.code if failure else None,
+                error_message=failure.message if failure else None,
+                device=(result.device or "")[:128] or None, result=data,
+            )  # fmt: skip
+        row = Recheck(
+            run_id=self.run_id, batch=self.batch, design_id=entry.design_id,
+            label=entry.label[:200], source="file" if entry.search_rank is None else "run",
+            source_name=entry.label[:200] if entry.search_rank is None else None,
+            search_rank=entry.search_rank, search_fitness=entry.search_fitness,
+            generation=entry.generation, slot=entry.slot, text=entry.text, seed=seed,
+            created_at=datetime.now(UTC), **self.common, **outcome,
+        )  # fmt: skip
+
+        def write() -> None:
+            with self._sessions() as s, s.begin():
+                s.add(row)
+
+        guarded(write)
+        self.stored += 1
+
+    def close(self) -> None:
+        self._engine.dispose()
+
+
+def _run_and_top(url: str, run_id: str | None, top: int):
+    """The run (its record) and its `top` distinct designs by search fitness. A RoboMorph
+    database is migrated first: it gets the rechecks table, and a run stored before a
+    revision that pins its settings is read with them pinned, as a resumed run is."""
+    from sqlalchemy import func, inspect, select
+
+    from shared.db.engine import make_engine, make_session_factory, migrate
     from shared.db.models import Run
     from shared.report.data import top_designs
     from shared.report.load import check_database, guarded, load_records, resolve_runs
@@ -176,6 +300,8 @@ def _run_and_top(url: str, run_id: str | None, top: int):
     check_database(url)
     engine = make_engine(url)
     try:
+        if guarded(lambda: inspect(engine).has_table(Run.__tablename__)):
+            guarded(lambda: migrate(url))  # (else the read below says what is wrong)
         with make_session_factory(engine)() as s:
 
             def read():
