@@ -71,8 +71,9 @@ def report(
     ] = 0.95,
     title: Annotated[str | None, typer.Option(help="Title of the page.")] = None,
 ) -> None:
-    """Write the paper's figures (main, best seed, top designs, ablation, RL vs MPC) for
-    RUN_IDs, each with its data as CSV, and one self-contained report.html."""
+    """Write the paper's figures (main, best seed, top designs, ablation, RL vs MPC, the
+    rechecked best against reference designs) for RUN_IDs, each with its data as CSV,
+    and one self-contained report.html."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 

@@ -7,6 +7,8 @@
     top_designs.png / top_designs.csv   the top designs per terrain
     ablation.png / ablation.csv         final best fitness per group of runs, with CI
     controllers.png / controllers.csv   designs under RL and MPC (skipped without data)
+    versus.png / versus.csv             rechecked designs: each run's best against the
+                                        designs from files (skipped without rechecks)
     report.html                         all of the above in one self-contained page
 
 and returns what it wrote. `on_step(description)` is called before each step (STEPS).
@@ -30,6 +32,7 @@ STEPS = (
     "top designs",
     "ablation",
     "controllers",
+    "versus",
     "writing the page",
 )
 HTML_NAME = "report.html"
@@ -167,6 +170,16 @@ def build_report(
     ), t5, lambda: F.controllers_figure(t5), skipped=None if has else D.NO_CONTROLLER_DATA)  # fmt: skip
 
     step(STEPS[6])
+    t6 = D.versus_table(runs, records.rechecks, confidence)
+    has = D.versus_table_has_data(t6)
+    section("versus", "Rechecked designs against reference designs", (
+        "Per terrain and controller: each run's best design by the mean over the fresh "
+        "seeds of `robomorph recheck`, beside each design measured from a file (RoboGrammar's) "
+        f"under the same settings: the mean with its {pct} confidence interval, each seed a "
+        "dot, n seeds and the share of rollouts that ran the whole episode."
+    ), t6, lambda: F.versus_figure(t6, confidence), skipped=None if has else D.NO_RECHECKS)  # fmt: skip
+
+    step(STEPS[7])
     unfinished = [r.short for r in runs if r.status != "completed"]
     if unfinished:
         result.notes.append(

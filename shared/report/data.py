@@ -18,8 +18,12 @@ Tables (paper §Experiments):
 - `ablation_table`: per group of runs, the mean final best fitness with its interval
   (Figure "ablation").
 - `controller_table`: designs evaluated under more than one controller (RL: sac, ppo;
-  MPC: mppi), the RoboMorph-vs-RoboGrammar comparison; empty (with a note) when no design
-  id was evaluated under two controllers on one terrain.
+  MPC: mppi); empty (with a note) when no design id was evaluated under two controllers
+  on one terrain.
+- `versus_table`: per terrain, controller and settings, the designs `robomorph recheck`
+  measured again over fresh seeds: each run's best by the recheck mean against each
+  design from a file (RoboGrammar's), the RoboMorph-vs-RoboGrammar comparison; empty
+  (with a note) when the runs have no rechecks.
 
 Runs are grouped by a label (`group_labels`): "auto" names the configuration fields in
 which the runs differ (seeds, names and experiment labels aside), or a run's name, its
@@ -152,11 +156,16 @@ class DesignRecord:
 
     @property
     def title(self) -> str | None:
-        for line in (self.text or "").splitlines():
-            key, sep, value = line.partition(":")
-            if sep and key.strip().lower() == "title" and value.strip():
-                return value.strip()
-        return None
+        return design_title(self.text)
+
+
+def design_title(text: str | None) -> str | None:
+    """A design's `title:` line, if it has one."""
+    for line in (text or "").splitlines():
+        key, sep, value = line.partition(":")
+        if sep and key.strip().lower() == "title" and value.strip():
+            return value.strip()
+    return None
 
 
 @dataclass(frozen=True)
@@ -168,6 +177,33 @@ class EvaluationRecord:
     status: str
     fitness: float | None
     controller: str  # the result's config.controller, else the run's
+
+
+@dataclass(frozen=True)
+class RecheckRecord:
+    """One seed of a recheck (`shared.db.models.Recheck`)."""
+
+    id: int
+    run_id: str
+    design_id: str
+    label: str
+    source: str  # "run" or "file"
+    terrain: str
+    controller: str
+    preset: str
+    fitness_per: str
+    settings_hash: str
+    seed: int
+    status: str
+    fitness: float | None = None
+    search_rank: int | None = None
+    search_fitness: float | None = None
+    generation: int | None = None
+    rollouts: int | None = None
+    full_rollouts: int | None = None
+    error_code: str | None = None
+    sim_changed: Mapping[str, Any] = field(default_factory=dict)
+    text: str | None = None
 
 
 def evaluation_controller(result: Mapping[str, Any] | None, run_config: Mapping[str, Any]) -> str:
@@ -602,6 +638,116 @@ def controller_table(
 
 
 def controller_table_has_data(table: Table) -> bool:
+    return any(r.get("design_id") for r in table.records())
+
+
+# --- 6. rechecked designs against reference designs ---------------------------------
+
+VERSUS_COLUMNS = (
+    "terrain", "controller", "family", "preset", "fitness_per", "settings", "sim_changed",
+    "role", "source", "design_id", "label", "title", "runs", "search_rank", "search_fitness",
+    "n", "failed", "interrupted", "mean_fitness", "ci_low", "ci_high", "std", "fitness",
+    "seeds", "rollouts", "full_rollouts", "full_share", "note",
+)  # fmt: skip
+VERSUS_ROLES = ("best", "file", "other")  # a run's best by the recheck mean, a file's, the rest
+NO_RECHECKS = (
+    "no recheck is stored for these runs (`robomorph recheck RUN --with DESIGN_FILE` "
+    "measures a run's best designs beside a reference design)"
+)
+
+
+def _versus_row(rows: Sequence[RecheckRecord], confidence: float) -> dict[str, Any]:
+    """The numbers of one design's seeds (the latest row of each seed)."""
+    ok = [r for r in rows if r.status == "ok" and r.fitness is not None]
+    values = [r.fitness for r in ok]
+    out: dict[str, Any] = {
+        "n": len(values),
+        "failed": sum(1 for r in rows if r.status != "ok" and r.error_code != "interrupted"),
+        "interrupted": sum(1 for r in rows if r.status != "ok" and r.error_code == "interrupted"),
+        "fitness": tuple(values), "seeds": tuple(r.seed for r in ok),
+        "mean_fitness": None, "ci_low": None, "ci_high": None, "std": None,
+        "rollouts": None, "full_rollouts": None, "full_share": None,
+    }  # fmt: skip
+    if values:
+        import statistics
+
+        mean, low, high = mean_confidence_interval(values, confidence)
+        out.update(mean_fitness=mean, ci_low=low, ci_high=high,
+                   std=statistics.stdev(values) if len(values) > 1 else None)  # fmt: skip
+    counted = [r for r in ok if r.rollouts and r.full_rollouts is not None]
+    if counted:
+        total = sum(r.rollouts or 0 for r in counted)
+        full = sum(r.full_rollouts or 0 for r in counted)
+        out.update(rollouts=total, full_rollouts=full, full_share=full / total)
+    return out
+
+
+def versus_table(
+    runs: Sequence[RunRecord], rechecks: Sequence[RecheckRecord], confidence: float = 0.95
+) -> Table:
+    """Per terrain, controller and settings (their hash: rechecks under other settings
+    answer another question), the rechecked designs with the mean fitness over their seeds
+    and its `confidence` interval. A design measured again on a seed counts that seed once,
+    at its latest row. Each run's designs are its own rows; the one with the highest mean
+    is the run's `best`, the others `other`; a design from a file (`file`) is one row
+    however many runs' rechecks measured it. Order: terrain, controller, then the runs'
+    best, the files' and the others, each by mean. Without rechecks the table holds one row
+    with a note."""
+    run_of = {r.id: r for r in runs}
+    latest: dict[tuple, RecheckRecord] = {}
+    for r in sorted(rechecks, key=lambda r: r.id):
+        if r.run_id not in run_of:
+            continue
+        owner = r.run_id if r.source == "run" else "file"
+        latest[(r.terrain, r.controller, r.settings_hash, owner, r.design_id, r.seed)] = r
+    designs: dict[tuple, list[RecheckRecord]] = {}
+    for key, r in latest.items():
+        designs.setdefault(key[:5], []).append(r)
+    measured = {k: _versus_row(sorted(v, key=lambda r: r.seed), confidence)
+                for k, v in designs.items()}  # fmt: skip
+    best: dict[tuple, tuple] = {}  # (group, run) -> its design key with the highest mean
+    for key, m in measured.items():
+        if key[3] != "file" and m["n"]:
+            held = best.get(key[:4])
+            if held is None or m["mean_fitness"] > measured[held]["mean_fitness"]:
+                best[key[:4]] = key
+
+    def role(key) -> str:
+        return "file" if key[3] == "file" else "best" if best.get(key[:4]) == key else "other"
+
+    known = terrain_names()
+    ctl = {c: i for i, c in enumerate(CONTROLLER_ORDER)}
+    hashes = list(dict.fromkeys(r.settings_hash for r in latest.values()))
+
+    def order(key):
+        m = measured[key]
+        return (
+            known.index(key[0]) if key[0] in known else len(known), key[0],
+            ctl.get(key[1], 99), key[1], hashes.index(key[2]), VERSUS_ROLES.index(role(key)),
+            m["mean_fitness"] is None, -(m["mean_fitness"] or 0.0), key[3], key[4],
+        )  # fmt: skip
+
+    table = Table("versus", VERSUS_COLUMNS)
+    for key in sorted(measured, key=order):
+        rows = designs[key]
+        last = max(rows, key=lambda r: r.id)
+        runs_of = tuple(dict.fromkeys(r.run_id for r in sorted(rows, key=lambda r: r.id)))
+        changed = ", ".join(f"{k}={v}" for k, v in sorted(last.sim_changed.items()))
+        table.add(
+            terrain=key[0], controller=key[1], family=CONTROLLER_FAMILY.get(key[1], "other"),
+            preset=last.preset, fitness_per=last.fitness_per, settings=key[2],
+            sim_changed=changed or None, role=role(key), source=last.source,
+            design_id=key[4], label=last.label, title=design_title(last.text), runs=runs_of,
+            search_rank=last.search_rank, search_fitness=last.search_fitness,
+            **measured[key],
+        )  # fmt: skip
+    if not table.rows:
+        table.note = NO_RECHECKS
+        table.add(note=NO_RECHECKS)
+    return table
+
+
+def versus_table_has_data(table: Table) -> bool:
     return any(r.get("design_id") for r in table.records())
 
 

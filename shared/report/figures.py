@@ -12,7 +12,12 @@ import math
 from collections.abc import Mapping, Sequence
 
 from shared.errors import RoboMorphError
-from shared.report.data import CONTROLLER_FAMILY, Table, controller_table_has_data
+from shared.report.data import (
+    CONTROLLER_FAMILY,
+    Table,
+    controller_table_has_data,
+    versus_table_has_data,
+)
 
 try:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -310,4 +315,65 @@ def controllers_figure(table: Table) -> bytes:
         else (f" (first {len(designs)})")
     )
     ax.set_title(f"Designs under RL and MPC controllers{shown}: mean with CI")
+    return _png(fig)
+
+
+def _versus_label(r: dict) -> str:
+    if r["role"] == "file":
+        label = str(r["label"])
+        return label if len(label) <= 30 else label[:29] + "…"
+    runs = str(r["runs"][0] if r["runs"] else "")[:8]
+    return f"run {runs}\nbest {str(r['design_id'])[:10]}"
+
+
+def versus_figure(table: Table, confidence: float = 0.95) -> bytes:
+    """One panel per terrain and controller (and settings, where they differ): each run's
+    best design by the recheck mean beside each design from a file, as bars of the mean
+    over seeds with the confidence interval, each seed a dot, n and the share of rollouts
+    that ran the whole episode above."""
+    if not versus_table_has_data(table):
+        return _empty("Rechecked designs", table.note or "no data")
+    rows = [r for r in table.records() if r["design_id"] and r["role"] in ("best", "file")]
+    if not rows:
+        return _empty("Rechecked designs", "no design has a successful seed")
+    panels = _ordered((r["terrain"], r["controller"], r["settings"]) for r in rows)
+    several = {(t, c) for t, c, _ in panels if sum(1 for p in panels if p[:2] == (t, c)) > 1}
+    most = max(sum(1 for r in rows if (r["terrain"], r["controller"], r["settings"]) == p)
+               for p in panels)  # fmt: skip
+    fig, axes = _panels(len(panels), width=max(6.4, 1.4 * most + 2.0), height=4.4)
+    pct = f"{confidence:.0%}"
+    for ax, (terrain, controller, settings) in zip(axes, panels, strict=True):
+        g = [r for r in rows if (r["terrain"], r["controller"], r["settings"]) ==
+             (terrain, controller, settings)]  # fmt: skip
+        x = list(range(len(g)))
+        means = [_nan(r["mean_fitness"]) for r in g]
+        for i, r in enumerate(g):
+            file = r["role"] == "file"
+            ax.bar(i, 0.0 if math.isnan(means[i]) else means[i], width=0.7, alpha=0.8,
+                   color=COLORS[1] if file else COLORS[0], hatch="//" if file else None,
+                   label=("design from a file" if file else "a run's best by the recheck mean"))  # fmt: skip
+            values = list(r["fitness"] or ())
+            spread = [i + 0.3 * (j / max(1, len(values) - 1) - 0.5) if len(values) > 1 else i
+                      for j in range(len(values))]  # fmt: skip
+            ax.scatter(spread, values, color="black", s=10, zorder=5)
+            note = f"n={r['n']}" + (f", {r['failed']} failed" if r["failed"] else "")
+            if r["full_share"] is not None:
+                note += f"\n{r['full_share']:.0%} full-length"
+            top = max([0.0, *(v for v in (means[i], r["ci_high"], *values)
+                              if v is not None and not math.isnan(v))])  # fmt: skip
+            ax.annotate(note, (i, top), textcoords="offset points", xytext=(0, 4),
+                        ha="center", fontsize=7)  # fmt: skip
+        _errorbars(ax, x, means, [r["ci_low"] for r in g], [r["ci_high"] for r in g])
+        ax.set_xticks(x, [_versus_label(r) for r in g], fontsize=7)
+        ax.axhline(0.0, color="#999", linewidth=0.8)
+        ax.margins(y=0.18)
+        family = CONTROLLER_FAMILY.get(controller, "other")
+        which = f" [settings {str(settings)[:6]}]" if (terrain, controller) in several else ""
+        ax.set_title(f"{terrain}, {controller} ({family}){which}", fontsize=10)
+        _style(ax, "", "fitness over fresh seeds")
+        ax.grid(False, axis="x")
+        handles, labels = ax.get_legend_handles_labels()
+        unique = dict(zip(labels, handles, strict=True))
+        ax.legend(unique.values(), unique.keys(), fontsize=7, loc="best")
+    fig.suptitle(f"Rechecked designs: mean over fresh seeds, {pct} CI (dots: seeds)")
     return _png(fig)

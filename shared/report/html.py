@@ -13,13 +13,7 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from html import escape
 
-from shared.report.data import (
-    RunRecord,
-    Table,
-    TopDesign,
-    controller_table_has_data,
-    csv_text,
-)
+from shared.report.data import RunRecord, Table, TopDesign, csv_text
 from shared.sim.result import mostly_fell
 
 STYLE = """
@@ -155,6 +149,19 @@ SUMMARY_COLUMNS = {
         "ci_high",
         "runs",
     ),
+    "versus": (
+        "terrain",
+        "controller",
+        "role",
+        "label",
+        "runs",
+        "n",
+        "failed",
+        "mean_fitness",
+        "ci_low",
+        "ci_high",
+        "full_share",
+    ),
 }
 
 
@@ -177,7 +184,7 @@ def _section_html(section: Section, extra: str = "") -> str:
     elif section.table.note:
         parts.append(f'<div class="note">{escape(section.table.note)}</div>')
     parts.append(f"<p>Data: {_csv_link(section)} (also written beside this page).</p>")
-    if section.key != "controllers" or controller_table_has_data(section.table):
+    if not section.skipped:  # a skipped figure's table is its note
         parts.append(
             f"<details><summary>Table ({len(section.table)} rows)</summary>"
             f"{_table_html(section.table, SUMMARY_COLUMNS.get(section.key))}</details>"

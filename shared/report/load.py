@@ -2,7 +2,9 @@
 
 `resolve_runs` turns run ids (or unique prefixes) and experiment labels into runs, in
 the order given; `load_records` reads their generations, designs (pictures only as a
-flag: `load_pictures` fetches the few that a report shows) and finished evaluations.
+flag: `load_pictures` fetches the few that a report shows), finished evaluations and
+rechecks (none in a database migrated before the rechecks table: a report does not
+migrate).
 Database failures become one-line `RoboMorphError`s that never repeat the URL.
 """
 
@@ -12,17 +14,18 @@ import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from sqlalchemy import select
+from sqlalchemy import inspect, select
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
 from shared.db.engine import sqlite_path
-from shared.db.models import DesignRow, Evaluation, Generation, Run
+from shared.db.models import DesignRow, Evaluation, Generation, Recheck, Run
 from shared.errors import NotFoundError, RoboMorphError
 from shared.report.data import (
     DesignRecord,
     EvaluationRecord,
     GenerationPoint,
+    RecheckRecord,
     RunRecord,
     evaluation_controller,
 )
@@ -63,6 +66,7 @@ class Records:
     runs: tuple[RunRecord, ...]
     designs: tuple[DesignRecord, ...]
     evaluations: tuple[EvaluationRecord, ...]
+    rechecks: tuple[RecheckRecord, ...] = ()
 
 
 def resolve_runs(s: Session, run_ids: Sequence[str], experiments: Sequence[str] = ()) -> list[str]:
@@ -189,7 +193,25 @@ def load_records(s: Session, run_ids: Sequence[str]) -> Records:
         )  # fmt: skip
         for e in evs
     ]
-    return Records(tuple(runs), tuple(designs), tuple(evaluations))
+    return Records(tuple(runs), tuple(designs), tuple(evaluations), load_rechecks(s, ids))
+
+
+def load_rechecks(s: Session, run_ids: Sequence[str]) -> tuple[RecheckRecord, ...]:
+    """The runs' recheck rows in the order stored; none where the table does not exist."""
+    if not inspect(s.connection()).has_table(Recheck.__tablename__):
+        return ()
+    R = Recheck
+    rows = s.execute(
+        select(
+            R.id, R.run_id, R.design_id, R.label, R.source, R.terrain, R.controller, R.preset,
+            R.fitness_per, R.settings_hash, R.seed, R.status, R.fitness, R.search_rank,
+            R.search_fitness, R.generation, R.rollouts, R.full_rollouts, R.error_code,
+            R.sim_changed, R.text,
+        )
+        .where(R.run_id.in_(list(run_ids)))
+        .order_by(R.id)
+    ).all()  # fmt: skip
+    return tuple(RecheckRecord(**{**r._asdict(), "sim_changed": r.sim_changed or {}}) for r in rows)
 
 
 def load_pictures(s: Session, rows: Iterable[int]) -> dict[int, bytes]:
