@@ -363,6 +363,43 @@ def test_recheck_measures_a_runs_top_designs_again_under_its_settings(tmp_path):
     assert means == sorted(means, reverse=True)
     text = out.stdout.decode()
     assert "by the mean over 2 seeds:" in text and "the search's best is" in text
+    # each seed's result is stored in the run's database, one row a design and seed ...
+    stored = _db_rows(db, "SELECT design_id, label, source, search_rank, seed, status, fitness, "
+                          "rollouts, full_rollouts FROM rechecks ORDER BY id")  # fmt: skip
+    assert [(r.design_id, r.seed) for r in stored] == [
+        (d["design_id"], s) for d in top for s in (seed, seed + 1)
+    ]
+    results = [(d, r) for d in top for r in d["results"]]
+    for row, (d, result) in zip(stored, results, strict=True):
+        lengths, episode = result["rollouts"]["lengths"], result["config"]["episode_length"]
+        assert (row.status, row.fitness, row.search_rank) == (
+            "ok",
+            result["fitness"],
+            d["search_rank"],
+        )
+        assert (row.rollouts, row.full_rollouts) == (
+            len(lengths),
+            sum(n >= episode for n in lengths),
+        )
+        assert row.source == ("file" if d["search_rank"] is None else "run")
+    assert f"stored {len(stored)} seed result(s) in the run's database" in text
+    # ... and the report draws the run's best by the mean beside the file's design
+    report = tmp_path / "report"
+    out = robomorph(
+        "report", "--db", str(db), "-o", str(report), *_db_rows(db, "SELECT id FROM runs")[0]
+    )
+    assert out.returncode == 0, out.stderr
+    import csv
+
+    with open(report / "versus.csv", newline="") as f:
+        drawn = list(csv.DictReader(f))
+    ours = max((d for d in top if d["search_rank"]), key=lambda d: d["summary"]["mean"])
+    for row, d in zip(drawn[:2], (ours, top[-1]), strict=True):
+        assert (row["design_id"], int(row["n"])) == (d["design_id"], 2)
+        assert float(row["mean_fitness"]) == pytest.approx(d["summary"]["mean"], rel=1e-12)
+        assert float(row["ci_low"]) == pytest.approx(d["summary"]["ci_low"], rel=1e-12)
+    assert [r["role"] for r in drawn] == ["best", "file"] + ["other"] * (len(drawn) - 2)
+    assert (report / "versus.png").is_file()
 
 
 def test_recheck_ranking_puts_failed_designs_last_and_names_the_winners_place():

@@ -193,3 +193,55 @@ def test_top_designs_rank_a_design_evaluated_again_by_the_mean_of_its_evaluation
         ("x", 2, 3.0, 1),
         ("z", 1, 2.0, 3),
     ]
+
+
+def recheck(i, run_id, design_id, seed, fitness, *, source="run", settings="h1", **fields):
+    return D.RecheckRecord(
+        id=i, run_id=run_id, design_id=design_id, label=fields.pop("label", design_id),
+        source=source, terrain=fields.pop("terrain", "flat"),
+        controller=fields.pop("controller", "mppi"), preset="smoke", fitness_per="rollout",
+        settings_hash=settings, seed=seed, status="ok" if fitness is not None else "failed",
+        fitness=fitness, **fields,
+    )  # fmt: skip
+
+
+def test_versus_puts_each_runs_best_by_the_recheck_mean_against_the_file_designs():
+    runs = [run("a"), run("b", 1)]
+    rg = {"source": "file", "label": "robogrammar-flat.design"}
+    rechecks = [
+        recheck(1, "a", "x", 0, 0.1), recheck(2, "a", "x", 1, 0.3),
+        recheck(3, "a", "y", 0, 0.5), recheck(4, "a", "y", 1, 0.1),
+        recheck(5, "a", "y", 1, 0.4, rollouts=4, full_rollouts=1),  # seed 1 again: the later counts
+        recheck(6, "a", "y", 2, None, error_code="nan_state"),
+        recheck(7, "a", "y", 3, None, error_code="interrupted"),
+        recheck(8, "a", "rg", 0, 0.2, **rg), recheck(9, "b", "rg", 1, 0.6, **rg),  # one file row
+        recheck(10, "b", "z", 0, 0.05),
+        recheck(11, "a", "rg", 0, 0.9, settings="h2", **rg),  # other settings: another panel
+        recheck(12, "a", "rg", 0, 0.7, controller="sac", **rg),
+        recheck(13, "gone", "rg", 0, 9.0, **rg),  # a run not in the report
+    ]  # fmt: skip
+    rows = D.versus_table(runs, rechecks).records()
+    got = [(r["controller"], r["settings"], r["role"], r["design_id"], r["runs"]) for r in rows]
+    assert got == [
+        ("sac", "h1", "file", "rg", ("a",)),
+        ("mppi", "h1", "best", "y", ("a",)),
+        ("mppi", "h1", "best", "z", ("b",)),
+        ("mppi", "h1", "file", "rg", ("a", "b")),
+        ("mppi", "h1", "other", "x", ("a",)),
+        ("mppi", "h2", "file", "rg", ("a",)),
+    ]
+    y = rows[1]
+    mean, low, high = mean_confidence_interval([0.5, 0.4])
+    assert (y["n"], y["failed"], y["interrupted"], y["seeds"]) == (2, 1, 1, (0, 1))
+    assert (y["mean_fitness"], y["ci_low"], y["ci_high"]) == (mean, low, high)
+    assert (y["rollouts"], y["full_rollouts"], y["full_share"]) == (4, 1, 0.25)
+    assert rows[2]["ci_low"] is None and rows[2]["full_share"] is None  # one seed: no interval
+    assert rows[3]["fitness"] == (0.2, 0.6) and rows[3]["label"] == "robogrammar-flat.design"
+    assert rows[1]["family"] == "MPC" and rows[0]["family"] == "RL"
+    empty = D.versus_table(runs, [])
+    assert not D.versus_table_has_data(empty) and empty.records()[0]["note"] == D.NO_RECHECKS
+
+    from shared.report import figures as F
+
+    for table in (D.versus_table(runs, rechecks), empty):
+        assert F.versus_figure(table).startswith(b"\x89PNG\r\n\x1a\n")

@@ -174,7 +174,13 @@ def test_without_controller_data_the_figure_is_skipped(experiment, tmp_path, cap
     assert row["design_id"] == "" and "more than one controller" in row["note"]
     page = (out / "report.html").read_text()
     assert "Figure skipped" in page and "more than one controller" in page
-    assert "controllers figure skipped" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "controllers figure skipped" in err
+    # nor any recheck: no versus figure, a note in its CSV and on the page
+    assert "versus figure skipped" in err and not (out / "versus.png").exists()
+    (row,) = read_csv(out / "versus.csv")
+    assert row["design_id"] == "" and "no recheck is stored" in row["note"]
+    assert "no recheck is stored" in page
     # one group: the ablation has a single bar, the main figure a single band
     assert len(read_csv(out / "ablation.csv")) == 1
     assert {r["group"] for r in read_csv(out / "main.csv")} == {"main"}
