@@ -5,8 +5,9 @@ is often its luckiest draw: several seeds tell how sure a figure is)."""
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -115,14 +116,25 @@ def evaluate(
 
 
 def evaluate_seeds(
-    train_xml: str, eval_xml: str, config, seeds: range, prefix: str = "", on_result=None
+    train_xml: str,
+    eval_xml: str,
+    config,
+    seeds: range,
+    prefix: str = "",
+    on_result=None,
+    known: Mapping[int, Any] | None = None,
 ) -> list:
     """One training and evaluation per seed, each with a progress bar; over several seeds
     each seed's line is printed as it ends. `on_result(seed, result)` is called as each
-    seed ends (`recheck` stores it)."""
+    seed ends (`recheck` stores it); a seed in `known` (seed -> result) is not measured
+    again, its line says so."""
     results = []
     for each in seeds:
         label = f"{prefix}seed {each}: " if len(seeds) > 1 else prefix
+        if known is not None and each in known:
+            results.append(known[each])
+            typer.echo(label + "stored: " + fitness_line(known[each]))
+            continue
         result = _evaluate_one(train_xml, eval_xml, config, each, label=label)
         results.append(result)
         if on_result is not None:

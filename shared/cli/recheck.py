@@ -82,8 +82,18 @@ def recheck(
         typer.Option("--json", help="Write every design's seeds, results and summary as JSON."),
     ] = None,
     deterministic: Annotated[bool, typer.Option(help=DETERMINISTIC_HELP)] = False,
+    resume: Annotated[
+        bool,
+        typer.Option(
+            "--resume",
+            help="Go on with an earlier recheck of this run: a design's seeds already stored "
+            "under the same settings are read back, not measured again (an interrupted "
+            "seed is measured again; a failed one stays failed).",
+        ),
+    ] = False,
 ) -> None:
-    """Measure a run's top designs again over fresh seeds and rank them by the mean."""
+    """Measure a run's top designs again over fresh seeds and rank them by the mean;
+    each seed's result is stored in the run's database as it ends."""
     if deterministic:  # before anything starts JAX
         from shared.sim import deterministic_gpu_ops
 
@@ -128,7 +138,7 @@ def recheck(
         design = parse_design(entry.text)
         validate_design(design, grammar)
         designs.append(design)
-    store = RecheckStore(url, run.id, config, sim_config, extra)
+    store = RecheckStore(url, run.id, config, sim_config, extra, resume=resume)
     measured = []
     try:
         for i, (entry, design) in enumerate(zip(entries, designs, strict=True), start=1):
@@ -195,7 +205,9 @@ class RecheckStore:
     """Writes each seed's result to the `rechecks` table as it ends, one short transaction
     a seed, in the database the run was read from (`_run_and_top` migrated it)."""
 
-    def __init__(self, url: str, run_id: str, config, sim_config, extra: dict) -> None:
+    def __init__(
+        self, url: str, run_id: str, config, sim_config, extra: dict, *, resume: bool = False
+    ) -> None:
         import uuid
 
         from shared.db.engine import make_engine, make_session_factory
@@ -211,6 +223,7 @@ class RecheckStore:
             settings_hash=settings_hash(self.settings), sim_changed=dict(extra),
         )  # fmt: skip
         self.sim_config = sim_config
+        self.resume = resume
         self.stored = 0
 
     def measure(self, entry: Entry, train_xml: str, eval_xml: str, seeds: range) -> list:
@@ -218,7 +231,8 @@ class RecheckStore:
         (Ctrl-C) the seed being measured is stored as failed (`interrupted`) first."""
         from shared.cli.evaluate import evaluate_seeds
 
-        done: list[int] = []
+        known = self.known(entry, seeds) if self.resume else {}
+        done: list[int] = list(known)
 
         def on_result(seed: int, result) -> None:
             self.add(entry, seed, result)
@@ -226,8 +240,9 @@ class RecheckStore:
 
         try:
             return evaluate_seeds(
-                train_xml, eval_xml, self.sim_config, seeds, prefix="  ", on_result=on_result
-            )
+                train_xml, eval_xml, self.sim_config, seeds, prefix="  ", on_result=on_result,
+                known=known,
+            )  # fmt: skip
         except KeyboardInterrupt:
             measured = self.stored
             pending = next((s for s in seeds if s not in done), None)
@@ -240,11 +255,41 @@ class RecheckStore:
             )
             raise
 
+    def known(self, entry: Entry, seeds: range) -> dict:
+        """Seed -> the stored result of this design's latest row on that seed under these
+        settings (`--resume`); an interrupted seed's row holds none."""
+        from sqlalchemy import select
+
+        from shared.db.models import Recheck
+        from shared.protocol.result import EvaluationResult
+        from shared.report.load import guarded
+
+        R = Recheck
+        query = (
+            select(R.seed, R.error_code, R.result)
+            .where(R.run_id == self.run_id, R.design_id == entry.design_id,
+                   R.source == _source(entry), R.settings_hash == self.common["settings_hash"],
+                   R.seed.in_(list(seeds)))
+            .order_by(R.id)
+        )  # fmt: skip
+
+        def read():
+            with self._sessions() as s:
+                return s.execute(query).all()
+
+        latest = {seed: (code, result) for seed, code, result in guarded(read)}
+        return {
+            seed: EvaluationResult.model_validate(result)
+            for seed, (code, result) in latest.items()
+            if code != "interrupted" and result
+        }
+
     def add(self, entry: Entry, seed: int, result) -> None:
         """One seed's row; `result` None: the recheck was interrupted during it."""
         from datetime import UTC, datetime
 
         from shared.db.models import Recheck, RecheckStatus
+        from shared.protocol.messages import jsonable
         from shared.report.load import guarded
         from shared.sim.result import rollout_lengths
 
@@ -254,7 +299,8 @@ class RecheckStore:
                 error_message="the recheck was interrupted during this seed",
             )  # fmt: skip
         else:
-            data = result.model_dump(mode="json", exclude={"trajectory", "picture_b64"})
+            # JSON's values, non-finite floats as strings (Postgres refuses NaN in JSON)
+            data = jsonable(result, exclude={"trajectory", "picture_b64"})
             lengths = rollout_lengths(data) or {}
             failure = result.failure
             outcome = dict(
@@ -268,7 +314,7 @@ class RecheckStore:
             )  # fmt: skip
         row = Recheck(
             run_id=self.run_id, batch=self.batch, design_id=entry.design_id,
-            label=entry.label[:200], source="file" if entry.search_rank is None else "run",
+            label=entry.label[:200], source=_source(entry),
             source_name=entry.label[:200] if entry.search_rank is None else None,
             search_rank=entry.search_rank, search_fitness=entry.search_fitness,
             generation=entry.generation, slot=entry.slot, text=entry.text, seed=seed,
@@ -284,6 +330,10 @@ class RecheckStore:
 
     def close(self) -> None:
         self._engine.dispose()
+
+
+def _source(entry: Entry) -> str:
+    return "file" if entry.search_rank is None else "run"
 
 
 def _run_and_top(url: str, run_id: str | None, top: int):

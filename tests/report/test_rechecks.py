@@ -4,6 +4,7 @@ stood in for (each seed's result is given), so that these tests check what is st
 drawn, not the simulator: `tests/cli/test_cli.py` rechecks a real MPPI run."""
 
 import csv
+import json
 from datetime import UTC, datetime
 
 import pytest
@@ -58,7 +59,8 @@ def run_db(db_url, tmp_path):  # noqa: F811
 
 def given_results(monkeypatch, outcomes):
     """Each training in turn gives the next of `outcomes`: a fitness, "failed", or
-    "interrupt" (Ctrl-C during it). Every ok result has two rollouts, one to the end."""
+    "interrupt" (Ctrl-C during it). Every ok result has three rollouts, one to the end,
+    one diverged (a NaN average: JSON has none, Postgres refuses one)."""
     calls = iter(outcomes)
 
     def evaluate_one(train_xml, eval_xml, config, seed, label):
@@ -71,8 +73,9 @@ def given_results(monkeypatch, outcomes):
         return EvaluationResult(
             status="ok", fitness=outcome, device="cpu", config=config.model_dump(mode="json"),
             timings=Timings(xla_compile_s=0.0, train_s=0.0, eval_s=0.0, total_s=0.0),
-            rollouts=Rollouts(lengths=(episode, episode // 3), averages=(outcome, outcome),
-                              std=0.0, min=outcome, max=outcome, nonfinite=0),
+            rollouts=Rollouts(lengths=(episode, episode // 3, 2),
+                              averages=(outcome, outcome, float("nan")),
+                              std=0.0, min=outcome, max=outcome, nonfinite=1),
         )  # fmt: skip
 
     monkeypatch.setattr(shared.cli.evaluate, "_evaluate_one", evaluate_one)
@@ -105,7 +108,7 @@ def recheck(run_db, *args):
 
 
 def test_recheck_stores_each_seed_as_it_ends_and_an_interrupted_one_as_failed(
-    run_db, monkeypatch, capsys
+    run_db, monkeypatch, capsys, tmp_path
 ):
     before = own_rows(run_db["url"])
     given_results(monkeypatch, [0.25, "failed", "interrupt"])
@@ -123,12 +126,28 @@ def test_recheck_stores_each_seed_as_it_ends_and_an_interrupted_one_as_failed(
     assert (ok.terrain, ok.controller, ok.preset, ok.fitness_per) == (
         "flat", "mppi", "smoke", "rollout"
     )  # fmt: skip
-    assert (ok.fitness, ok.rollouts, ok.full_rollouts, ok.device) == (0.25, 2, 1, "cpu")
+    assert (ok.fitness, ok.rollouts, ok.full_rollouts, ok.device) == (0.25, 3, 1, "cpu")
+    assert ok.result["rollouts"]["averages"][2] == "NaN"
     assert ok.settings["controller"] == "mppi" and len(ok.settings_hash) == 16
     assert ok.result["fitness"] == 0.25 and ok.result.get("trajectory") is None
     assert len({r.batch for r in rows}) == 1 and len({r.settings_hash for r in rows}) == 1
     assert rows[1].fitness is None and rows[1].error_message == "diverged"
     assert own_rows(run_db["url"]) == before  # the run's own rows are untouched
+
+    # --resume: the stored seeds are read back, the interrupted one is measured again
+    given_results(monkeypatch, [0.35, 0.1, 0.2, 0.3])
+    out = tmp_path / "resumed.json"
+    assert recheck(run_db, "--seed", "4", "--seeds", "3", "--resume", "--json", str(out)) == 2
+    text = capsys.readouterr().out
+    assert "seed 4: stored: fitness 0.2500" in text and "seed 5: stored: failed: nan_state" in text
+    rows = stored(run_db["url"])
+    assert [(r.seed, r.source, r.fitness) for r in rows[3:]] == [
+        (6, "run", 0.35), (4, "file", 0.1), (5, "file", 0.2), (6, "file", 0.3),
+    ]  # fmt: skip
+    [ours, _] = json.loads(out.read_text())["designs"]
+    assert [r["fitness"] for r in ours["results"]] == [0.25, None, 0.35]
+    assert ours["summary"]["n"] == 2 and ours["summary"]["failed"][0]["seed"] == 5
+    assert own_rows(run_db["url"]) == before
 
 
 def read_csv(path):
@@ -167,7 +186,7 @@ def test_report_draws_the_runs_best_against_the_file_design_from_stored_seeds(
         assert float(r["ci_low"]) == pytest.approx(low, rel=1e-12)
         assert float(r["ci_high"]) == pytest.approx(high, rel=1e-12)
         assert [float(v) for v in r["fitness"].split()] == values
-        assert float(r["full_share"]) == 0.5  # one of each seed's two rollouts ran to the end
+        assert float(r["full_share"]) == 1 / 3  # one of each seed's three ran to the end
         assert (r["terrain"], r["controller"], r["family"]) == ("flat", "mppi", "MPC")
         assert r["runs"] == run_db["run"]
     assert rows[0]["search_rank"] == "1" and rows[1]["search_rank"] == ""
