@@ -10,9 +10,10 @@ controller, preset, simulation settings, fitness), optionally beside designs fro
 Each seed's result is stored as it ends in the `rechecks` table of the database the run
 was read from (`shared.db.models.Recheck`: the run, the design and where it came from,
 the settings, the seed and its fitness or failure), so an interrupted recheck keeps what
-it measured (the seed it was measuring is stored as failed, code `interrupted`) and
-`robomorph report` draws the run's best beside the file designs (`versus`). The run's
-own rows are never changed.
+it measured (the seed it was measuring is stored as failed, code `interrupted`;
+`--resume` reads the stored seeds back and measures the rest), and `robomorph report`
+draws the run's best beside the file designs (`versus`). The run's own rows are never
+changed.
 """
 
 from __future__ import annotations
