@@ -30,7 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.tables import Block, TableError, cli, generated_by  # noqa: E402
+from benchmarks.tables import Block, TableError, cli, generated_by, read_json, table  # noqa: E402
 from benchmarks.tables import num as _f  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
@@ -41,17 +41,24 @@ RUNS = {
     "paper-eq2": "2026-12-13-evolution-paper-flat-seed0-h200.db",
     "paper-episode": "2026-12-21-evolution-paper-flat-seed0-episode-h200.db",
     "frozen-draws3": "2026-12-23-mpc-evolution-frozen-episode4-draws3-cpu.db",
+    "mpc-servo-flat": "2026-12-24-mpc-evolution-flat-servo-smoke-cpu.db",
+    "mpc-servo-frozen": "2026-12-24-mpc-evolution-frozen-servo-smoke-cpu.db",
 }
+# The `paper`-budget MPPI episodes of the servo runs' best designs, and of RoboGrammar's
+# designs at the same settings (the default: 128 samples, plans that fall get no weight).
+PAPER_CHECK = "2026-12-24-mpc-servo-winners-paper-cpu.json"
+PAPER_ROBOGRAMMAR = "2026-12-23-mppi-samples128-paper-cpu.json"
 
 
 def markers(name: str) -> tuple[str, str]:
     return f"<!-- run-table-{name}:begin -->", f"<!-- run-table-{name}:end -->"
 
 
-def load_run(name: str) -> dict:
-    """The one run in `RUNS[name]`: its record (`shared.report.data.RunRecord`), its design
-    records, per design row the stored result of its finished evaluation, and per
-    generation its stored statistics (`shared.evolution.metrics.GenerationStats`' fields)."""
+def load_runs(name: str) -> dict:
+    """Every run in `RUNS[name]`, oldest first: the records `robomorph report` reads
+    (`shared.report.load.Records`: runs, designs, evaluations, rechecks), per design row
+    the stored result of its finished evaluation, and per generation number its stored
+    statistics (`shared.evolution.metrics.GenerationStats`' fields; for one-run files)."""
     from sqlalchemy import select
 
     from shared.db.engine import make_engine, make_session_factory, sqlite_url
@@ -67,9 +74,9 @@ def load_run(name: str) -> dict:
         engine = make_engine(sqlite_url(copy))
         try:
             with make_session_factory(engine)() as s:
-                ids = s.scalars(select(Run.id)).all()
-                if len(ids) != 1:
-                    raise TableError(f"{path}: holds {len(ids)} runs, not one")
+                ids = s.scalars(select(Run.id).order_by(Run.created_at)).all()
+                if not ids:
+                    raise TableError(f"{path}: holds no run")
                 records = load_records(s, ids)
                 stats = {
                     number: st or {}
@@ -85,7 +92,17 @@ def load_run(name: str) -> dict:
                 }
         finally:
             engine.dispose()
-    return {"run": records.runs[0], "designs": records.designs, "results": results, "stats": stats}
+    return {"records": records, "results": results, "stats": stats}
+
+
+def load_run(name: str) -> dict:
+    """The one run in `RUNS[name]` (`load_runs`): its record (`shared.report.data.RunRecord`),
+    its design records, its finished evaluations' results and its generations' statistics."""
+    data = load_runs(name)
+    records = data["records"]
+    if len(records.runs) != 1:
+        raise TableError(f"{RESULTS / RUNS[name]}: holds {len(records.runs)} runs, not one")
+    return {"run": records.runs[0], "designs": records.designs, **data}
 
 
 def _n(x: int) -> str:
@@ -212,10 +229,75 @@ def frozen_draws3() -> str:
     return source_line("frozen-draws3") + "\n".join(lines) + "\n" + tail
 
 
+def _interval(mean: float | None, low: float | None, high: float | None, n: int) -> str:
+    if mean is None:
+        return "—"
+    half = "" if low is None or high is None else f" ± {_f((high - low) / 2, 3)}"
+    return f"{_f(mean, 3)}{half} ({n})"
+
+
+def _paper_cell(values: list[float]) -> str:
+    from shared.evolution.metrics import mean_confidence_interval
+
+    if not values:
+        return "—"
+    return _interval(*mean_confidence_interval(values), len(values))
+
+
+def mpc_servo() -> str:
+    """Per terrain and run of the servo MPPI evolutions: the search's best so far per
+    generation, its best design by the mean of `robomorph recheck`'s 8 fresh seeds beside
+    RoboGrammar's design on the same seeds (both from the database's rechecks, as
+    `robomorph report`'s versus figure), and both at the `paper` budget (3 seeds)."""
+    from shared.report.data import versus_table
+
+    paper = read_json(RESULTS / PAPER_CHECK, "a paper-budget MPPI check")
+    ours_paper = {d["design_id"]: [r["fitness"] for r in d["results"]] for d in paper["designs"]}
+    reference = read_json(RESULTS / PAPER_ROBOGRAMMAR, "a gpu_design.py batch file")
+    rows = []
+    for name in ("mpc-servo-flat", "mpc-servo-frozen"):
+        records = load_runs(name)["records"]
+        terrain = records.runs[0].terrain
+        versus = versus_table(records.runs, records.rechecks).records()
+        files = [v for v in versus if v.get("role") == "file"]
+        if len(files) != 1:
+            raise TableError(f"{RUNS[name]}: {len(files)} file designs rechecked, not one")
+        theirs = files[0]
+        rg_paper = [
+            r["fitness"]
+            for r in reference["results"]
+            if r["design"] == f"robogrammar-{terrain}" and r["status"] == "ok"
+        ]
+        for run in records.runs:
+            best = [v for v in versus if v.get("role") == "best" and run.id in v["runs"]]
+            if len(best) != 1:
+                raise TableError(f"{RUNS[name]}: run {run.short} has no rechecked best design")
+            ours = best[0]
+            curve = " → ".join(_f(x, 3) for x in run.best_curve())
+            rows.append([
+                terrain, f"{run.seed} (`{run.short}`)", curve, f"`{ours['design_id']}`",
+                _interval(ours["mean_fitness"], ours["ci_low"], ours["ci_high"], ours["n"]),
+                _interval(theirs["mean_fitness"], theirs["ci_low"], theirs["ci_high"],
+                          theirs["n"]),
+                _paper_cell(ours_paper.get(ours["design_id"], [])), _paper_cell(rg_paper),
+            ])  # fmt: skip
+    header = (
+        "terrain", "run seed", "best so far, generations 1 → 8 (search)", "its best design",
+        "recheck, 8 fresh seeds (smoke)", "RoboGrammar's, same seeds",
+        "`paper` budget, seeds 0–2", "RoboGrammar's at `paper`",
+    )  # fmt: skip
+    return (
+        generated_by(COMMAND, [RUNS["mpc-servo-flat"], RUNS["mpc-servo-frozen"], PAPER_CHECK,
+                               PAPER_ROBOGRAMMAR])  # fmt: skip
+        + table(header, rows)
+    )
+
+
 TABLES: dict[str, Callable[[], str]] = {
     "paper-eq2": paper_eq2,
     "paper-episode": paper_episode,
     "frozen-draws3": frozen_draws3,
+    "mpc-servo": mpc_servo,
 }
 
 

@@ -45,7 +45,12 @@ def test_data_files_are_named_by_date_what_and_card():
 
 
 def test_no_data_file_is_left_under_docs():
-    left = [p.name for p in (ROOT / "docs").iterdir() if p.suffix not in (".md", ".png", ".svg")]
+    docs = ROOT / "docs"
+    left = [
+        str(p.relative_to(docs))
+        for p in docs.rglob("*")
+        if p.is_file() and p.suffix not in (".md", ".png", ".svg")
+    ]
     assert not left, f"measured data belongs in benchmarks/results/: {left}"
 
 
