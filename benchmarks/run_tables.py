@@ -287,8 +287,10 @@ def mpc_servo() -> str:
         "`paper` budget, seeds 0–2", "RoboGrammar's at `paper`",
     )  # fmt: skip
     return (
-        generated_by(COMMAND, [RUNS["mpc-servo-flat"], RUNS["mpc-servo-frozen"], PAPER_CHECK,
-                               PAPER_ROBOGRAMMAR])  # fmt: skip
+        generated_by(
+            COMMAND,
+            [RUNS["mpc-servo-flat"], RUNS["mpc-servo-frozen"], PAPER_CHECK, PAPER_ROBOGRAMMAR],
+        )  # fmt: skip
         + table(header, rows)
     )
 
