@@ -236,12 +236,18 @@ def _interval(mean: float | None, low: float | None, high: float | None, n: int)
     return f"{_f(mean, 3)}{half} ({n})"
 
 
-def _paper_cell(values: list[float]) -> str:
+PAPER_STEPS = 1000  # the `paper` preset's episode length: an episode of it ran whole
+
+
+def _paper_cell(episodes: list[tuple[float, int]]) -> str:
+    """Mean ± interval (n) of (fitness, episode length) pairs, and how many ran whole."""
     from shared.evolution.metrics import mean_confidence_interval
 
-    if not values:
+    if not episodes:
         return "—"
-    return _interval(*mean_confidence_interval(values), len(values))
+    values = [f for f, _ in episodes]
+    whole = sum(length >= PAPER_STEPS for _, length in episodes)
+    return f"{_interval(*mean_confidence_interval(values), len(values))}, {whole} whole"
 
 
 def mpc_servo() -> str:
@@ -252,7 +258,10 @@ def mpc_servo() -> str:
     from shared.report.data import versus_table
 
     paper = read_json(RESULTS / PAPER_CHECK, "a paper-budget MPPI check")
-    ours_paper = {d["design_id"]: [r["fitness"] for r in d["results"]] for d in paper["designs"]}
+    ours_paper = {
+        d["design_id"]: [(r["fitness"], min(r["rollouts"]["lengths"])) for r in d["results"]]
+        for d in paper["designs"]
+    }
     reference = read_json(RESULTS / PAPER_ROBOGRAMMAR, "a gpu_design.py batch file")
     rows = []
     for name in ("mpc-servo-flat", "mpc-servo-frozen"):
@@ -264,7 +273,7 @@ def mpc_servo() -> str:
             raise TableError(f"{RUNS[name]}: {len(files)} file designs rechecked, not one")
         theirs = files[0]
         rg_paper = [
-            r["fitness"]
+            (r["fitness"], min(r["lengths"]["each"]))
             for r in reference["results"]
             if r["design"] == f"robogrammar-{terrain}" and r["status"] == "ok"
         ]
