@@ -43,7 +43,9 @@ RUNS = {
     "frozen-draws3": "2026-12-23-mpc-evolution-frozen-episode4-draws3-cpu.db",
     "mpc-servo-flat": "2026-12-24-mpc-evolution-flat-servo-smoke-cpu.db",
     "mpc-servo-frozen": "2026-12-24-mpc-evolution-frozen-servo-smoke-cpu.db",
+    "mpc-servo-ridged": "2026-12-24-mpc-evolution-ridged-servo-smoke-cpu.db",
 }
+MPC_SERVO = ("mpc-servo-flat", "mpc-servo-frozen", "mpc-servo-ridged")
 # The `paper`-budget MPPI episodes of the servo runs' best designs, and of RoboGrammar's
 # designs at the same settings (the default: 128 samples, plans that fall get no weight).
 PAPER_CHECK = "2026-12-24-mpc-servo-winners-paper-cpu.json"
@@ -259,12 +261,14 @@ def mpc_servo() -> str:
 
     paper = read_json(RESULTS / PAPER_CHECK, "a paper-budget MPPI check")
     ours_paper = {
-        d["design_id"]: [(r["fitness"], min(r["rollouts"]["lengths"])) for r in d["results"]]
+        (d["terrain"], d["design_id"]): [
+            (r["fitness"], min(r["rollouts"]["lengths"])) for r in d["results"]
+        ]
         for d in paper["designs"]
     }
     reference = read_json(RESULTS / PAPER_ROBOGRAMMAR, "a gpu_design.py batch file")
     rows = []
-    for name in ("mpc-servo-flat", "mpc-servo-frozen"):
+    for name in MPC_SERVO:
         records = load_runs(name)["records"]
         terrain = records.runs[0].terrain
         versus = versus_table(records.runs, records.rechecks).records()
@@ -288,7 +292,7 @@ def mpc_servo() -> str:
                 _interval(ours["mean_fitness"], ours["ci_low"], ours["ci_high"], ours["n"]),
                 _interval(theirs["mean_fitness"], theirs["ci_low"], theirs["ci_high"],
                           theirs["n"]),
-                _paper_cell(ours_paper.get(ours["design_id"], [])), _paper_cell(rg_paper),
+                _paper_cell(ours_paper.get((terrain, ours["design_id"]), [])), _paper_cell(rg_paper),
             ])  # fmt: skip
     header = (
         "terrain", "run seed", "best so far, generations 1 → 8 (search)", "its best design",
@@ -298,7 +302,7 @@ def mpc_servo() -> str:
     return (
         generated_by(
             COMMAND,
-            [RUNS["mpc-servo-flat"], RUNS["mpc-servo-frozen"], PAPER_CHECK, PAPER_ROBOGRAMMAR],
+            [*(RUNS[n] for n in MPC_SERVO), PAPER_CHECK, PAPER_ROBOGRAMMAR],
         )  # fmt: skip
         + table(header, rows)
     )
