@@ -1,4 +1,5 @@
-"""Shared test data: RoboGrammar's four published best designs (ROBOGRAMMAR.md §6)."""
+"""Shared test data: RoboGrammar's four published best designs (ROBOGRAMMAR.md §6), and
+the order scripts/test hands test files to its workers in."""
 
 import pytest
 
@@ -7,6 +8,35 @@ from shared.compiler.render import choose_gl_backend
 choose_gl_backend()  # as the CLI does: before anything imports mujoco (EGL when headless)
 
 import shared.sim  # noqa: E402,F401  (sets the CPU XLA flag MJX needs before JAX starts)
+
+# The longest test files, longest first (seconds in one process on a 2-core CPU).
+# scripts/test hands files to its two xdist workers in this order
+# (`--no-loadscope-reorder`), the rest after them as collected: xdist's own order (most
+# tests first) left these few-test files for the end, where one worker went on with
+# one of them for a minute or more after the other had run out of files.
+LONG_FILES = (
+    "tests/cli/test_cli.py",  # 228
+    "tests/e2e/test_faults.py",  # 196
+    "tests/sim/test_batched_sac.py",  # 117
+    "tests/sim/test_keep_policy.py",  # 108
+    "tests/benchmarks/test_gpu_design.py",  # 98
+    "tests/sim/test_controllers.py",  # 98
+    "tests/e2e/test_service.py",  # 80
+    "tests/sim/test_model_in_state.py",  # 79
+    "tests/sim/test_env_contract.py",  # 58
+    "tests/services/test_api.py",  # 31
+    "tests/sim/test_mppi.py",  # 26
+    "tests/report/test_report.py",  # 23
+    "tests/sim/test_trajectory.py",  # 21
+    "tests/sim/test_health.py",  # 21
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {path: i for i, path in enumerate(LONG_FILES)}
+    # a stable sort: a file's tests stay together and in their order
+    items.sort(key=lambda item: rank.get(item.nodeid.partition("::")[0], len(rank)))
+
 
 # Redis databases of the local server (127.0.0.1:6379) the tests empty as they go: three
 # for each pytest-xdist worker (scripts/test runs two), so that workers never share one.
