@@ -1,5 +1,10 @@
-"""Shared test data: RoboGrammar's four published best designs (ROBOGRAMMAR.md §6), and
-the order scripts/test hands test files to its workers in."""
+"""Shared test data: RoboGrammar's four published best designs (ROBOGRAMMAR.md §6), one
+JAX persistent compilation cache for the whole test run, and the order scripts/test
+hands test files to its workers in."""
+
+import os
+import shutil
+import tempfile
 
 import pytest
 
@@ -9,10 +14,39 @@ choose_gl_backend()  # as the CLI does: before anything imports mujoco (EGL when
 
 import shared.sim  # noqa: E402,F401  (sets the CPU XLA flag MJX needs before JAX starts)
 
-# The longest test files, longest first (seconds in one process on a 2-core CPU).
-# scripts/test hands files to its two xdist workers in this order
-# (`--no-loadscope-reorder`), the rest after them as collected: xdist's own order (most
-# tests first) left these few-test files for the end, where one worker went on with
+# One persistent compilation cache (shared.sim.runtime) for every process of a test run:
+# both pytest-xdist workers and the workers, evaluators and CLI runs the tests start as
+# subprocesses, which inherit the variable. Most of the suite's time is XLA compiling, and
+# `evaluate_xml` drops a design's programs from memory when it returns, so a program that
+# several tests (or processes) run is compiled once per run and loaded after that. The
+# directory is new each run (nothing from an earlier run or from ~/.cache is loaded), and
+# a ROBOMORPH_JAX_CACHE set by the caller (a directory, or "off") wins. The tests of the
+# cache itself give their subprocesses their own directories.
+_JAX_CACHE_ENV = "ROBOMORPH_JAX_CACHE"
+_jax_cache_key = pytest.StashKey[str]()
+
+
+def pytest_configure(config):
+    # the process that starts the run makes it: xdist's controller (its workers inherit
+    # the variable) or the one process of a run without xdist; a worker has `workerinput`
+    if hasattr(config, "workerinput") or os.environ.get(_JAX_CACHE_ENV):
+        return
+    path = tempfile.mkdtemp(prefix="robomorph-test-jax-cache-")
+    os.environ[_JAX_CACHE_ENV] = path
+    config.stash[_jax_cache_key] = path
+
+
+def pytest_unconfigure(config):
+    path = config.stash.get(_jax_cache_key, None)
+    if path is not None:
+        shutil.rmtree(path, ignore_errors=True)
+        os.environ.pop(_JAX_CACHE_ENV, None)
+
+
+# The longest test files, longest first (seconds in one process on a 2-core CPU, before
+# the shared compilation cache). scripts/test hands files to its two xdist workers in this
+# order (`--no-loadscope-reorder`), the rest after them as collected: xdist's own order
+# (most tests first) left these few-test files for the end, where one worker went on with
 # one of them for a minute or more after the other had run out of files.
 LONG_FILES = (
     "tests/cli/test_cli.py",  # 228

@@ -1,17 +1,15 @@
 """Simulation test fixtures. Importing `shared.sim` first sets its XLA CPU flag before any
-JAX computation starts; the persistent compilation cache is off so timings are cold and
-nothing is written to ~/.cache (tests/sim/test_runtime.py checks the cache itself)."""
+JAX computation starts. The persistent compilation cache is the test run's own
+(tests/conftest.py): nothing is read from or written to ~/.cache
+(tests/sim/test_runtime.py and test_model_in_state.py check the cache itself, each in a
+directory of its own)."""
 
 from __future__ import annotations
 
-import os
+import pytest
 
-os.environ.setdefault("ROBOMORPH_JAX_CACHE", "off")
-
-import pytest  # noqa: E402
-
-import shared.sim  # noqa: E402,F401  (XLA flags before JAX starts)
-from tests.sim.designs import design_xml  # noqa: E402
+import shared.sim  # noqa: F401  (XLA flags before JAX starts)
+from tests.sim.designs import design_xml
 
 REFERENCE = ("flat", "flat")  # RoboGrammar's best flat-terrain walker, on flat ground
 
