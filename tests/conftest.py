@@ -52,9 +52,8 @@ LONG_FILES = (
     "tests/cli/test_cli.py",  # 228
     "tests/e2e/test_faults.py",  # 196
     "tests/sim/test_batched_sac.py",  # 117
-    "tests/sim/test_keep_policy.py",  # 108
+    "tests/sim/test_controllers.py",  # 98, with test_keep_policy's SAC test since (70 s idle)
     "tests/benchmarks/test_gpu_design.py",  # 98
-    "tests/sim/test_controllers.py",  # 98
     "tests/e2e/test_service.py",  # 80
     "tests/sim/test_model_in_state.py",  # 79
     "tests/sim/test_env_contract.py",  # 58

@@ -1,5 +1,7 @@
 """Every controller returns a finite fitness on the reference design with the smoke
-preset, through the public entry point, with the full provenance stored."""
+preset, through the public entry point, with the full provenance stored; and SAC's
+`keep_policy` ("best", the default, or "last") through the real brax SAC (the recorder's
+rule on its own: test_keep_policy.py)."""
 
 from __future__ import annotations
 
@@ -7,9 +9,13 @@ import math
 
 import pytest
 
+from shared.cli.evaluate import fitness_line
 from shared.sim import evaluate_xml, preset
 
 CONTROLLERS = ["sac", "ppo", "mppi", "zero"]
+# SAC's training: 5 curve points after the untrained one (smoke has 1), so that
+# `keep_policy` has a choice; the keep_policy test below scores this training again
+CURVE = dict(num_evals=6, num_timesteps=4096)
 
 
 @pytest.fixture(scope="module")
@@ -19,7 +25,7 @@ def results(reference_xmls):
     out = {}
     for name in CONTROLLERS:
         events: list[dict] = []
-        config = preset("smoke", controller=name)
+        config = preset("smoke", controller=name, **(CURVE if name == "sac" else {}))
         result = evaluate_xml(train_xml, eval_xml, config, seed=0, progress_fn=events.append)
         out[name] = (config, result, events)
     return out
@@ -69,3 +75,26 @@ def test_results_are_reproducible_on_cpu(results, reference_xmls):
     _, first, _ = results["mppi"]
     again = evaluate_xml(*reference_xmls, preset("smoke", controller="mppi"), seed=0)
     assert again.fitness == first.fitness
+
+
+@pytest.mark.slow
+def test_sac_scores_the_policy_of_the_best_curve_point(results, reference_xmls):
+    """Two smoke trainings of one seed (bitwise equal on the CPU; the "best" one is the
+    SAC evaluation above): "best" scores the policy of the highest curve point, "last"
+    the final one, and where they are different points the fitness differs."""
+    config, best, _ = results["sac"]
+    assert config.keep_policy == "best"
+    last_config = preset("smoke", controller="sac", keep_policy="last", **CURVE)
+    last = evaluate_xml(*reference_xmls, last_config, seed=0)
+    assert best.ok and last.ok
+    assert best.training_curve == last.training_curve
+    curve = best.training_curve
+    assert len(curve) == CURVE["num_evals"]
+    top = max(reward for _, reward in curve[1:])
+    assert best.policy_step == max(step for step, reward in curve[1:] if reward == top)
+    assert last.policy_step == curve[-1][0]
+    assert best.policy_step != last.policy_step  # this seed's curve peaks before its end
+    assert best.fitness != last.fitness
+    assert best.config["keep_policy"] == "best"
+    # `robomorph evaluate` says which policy it scored
+    assert f"the policy of step {best.policy_step:,}" in fitness_line(best)

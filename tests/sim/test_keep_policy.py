@@ -1,19 +1,15 @@
 """`SimConfig.keep_policy`: the fitness scores the policy of the best training-curve
-point ("best") or the one training ends with ("last"), through the real brax SAC on the
-CPU, and the curve recorder's rule on its own."""
+point ("best") or the one training ends with ("last"): the curve recorder's rule on its
+own. Through the real brax SAC on the CPU: test_controllers.py, whose SAC evaluation is
+the "best" training (one training fewer than a file of its own)."""
 
 from __future__ import annotations
 
 import time
 
-import pytest
-
-from shared.cli.evaluate import fitness_line
-from shared.sim import compat, evaluate_xml, preset
+from shared.sim import compat, preset
 from shared.sim.controllers._brax import CurveRecorder
 from shared.sim.task import Task
-
-CURVE = dict(num_evals=6, num_timesteps=4096)  # 5 points after the untrained one
 
 
 def _recorder(keep: str) -> CurveRecorder:
@@ -55,27 +51,3 @@ def test_the_sink_is_only_active_inside_recording():
     with r.recording():
         assert compat.policy_sink_current() is not None
     assert compat.policy_sink_current() is None
-
-
-@pytest.mark.slow
-def test_sac_scores_the_policy_of_the_best_curve_point(reference_xmls):
-    """Two smoke trainings of one seed (bitwise equal on the CPU): "best" scores the
-    policy of the highest curve point, "last" the final one, and where they are
-    different points the fitness differs."""
-    results = {
-        keep: evaluate_xml(*reference_xmls, preset("smoke", keep_policy=keep, **CURVE), seed=1)
-        for keep in ("best", "last")
-    }
-    best, last = results["best"], results["last"]
-    assert best.ok and last.ok
-    assert best.training_curve == last.training_curve
-    curve = best.training_curve
-    assert len(curve) == CURVE["num_evals"]
-    top = max(reward for _, reward in curve[1:])
-    assert best.policy_step == max(step for step, reward in curve[1:] if reward == top)
-    assert last.policy_step == curve[-1][0]
-    assert best.policy_step != last.policy_step  # this seed's curve peaks before its end
-    assert best.fitness != last.fitness
-    assert best.config["keep_policy"] == "best"
-    # `robomorph evaluate` says which policy it scored
-    assert f"the policy of step {best.policy_step:,}" in fitness_line(best)
