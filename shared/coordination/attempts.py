@@ -80,6 +80,15 @@ def _payload(ev: Evaluation, run: Run, row: DesignRow) -> EvaluatePayload:
     )
 
 
+def _with_run_and_row():
+    """Evaluations joined with their run and design row (what a batch claim reads)."""
+    return (
+        select(Evaluation, Run, DesignRow)
+        .join(Run, Run.id == Evaluation.run_id)
+        .join(DesignRow, DesignRow.id == Evaluation.design_row)
+    )
+
+
 def claim_batch(
     s: Session, evaluation: int, attempt: int, worker: str, *, claim_id: str, more: int,
     now: datetime, timers: Timers,
@@ -110,9 +119,7 @@ def claim_batch(
     if key is None:
         return []
     held = s.execute(
-        select(Evaluation, Run, DesignRow)
-        .join(Run, Run.id == Evaluation.run_id)
-        .join(DesignRow, DesignRow.id == Evaluation.design_row)
+        _with_run_and_row()
         .where(
             Evaluation.status == EvalStatus.RUNNING,
             Evaluation.worker == worker,
@@ -124,9 +131,7 @@ def claim_batch(
     claimed = [tuple(r) for r in held][:more]
     if len(claimed) < more and w is not None and w.status == "online":
         queued = s.execute(
-            select(Evaluation, Run, DesignRow)
-            .join(Run, Run.id == Evaluation.run_id)
-            .join(DesignRow, DesignRow.id == Evaluation.design_row)
+            _with_run_and_row()
             .where(
                 Evaluation.status == EvalStatus.QUEUED,
                 Run.status == RunStatus.RUNNING,
