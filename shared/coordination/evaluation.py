@@ -19,7 +19,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from shared.design import body_plan, parse_design, validate_design
 from shared.errors import RoboMorphError
@@ -27,6 +27,9 @@ from shared.grammar import load_grammar
 from shared.protocol.messages import EvaluatePayload, VideoPayload
 from shared.protocol.result import EvaluationResult, Timings
 from shared.runconfig import RunConfig
+
+if TYPE_CHECKING:
+    from shared.simconfig import SimConfig
 
 
 def sim_config(config: RunConfig):
@@ -71,6 +74,16 @@ def synthetic_fitness(plan, seed: int) -> float:
 _failed = EvaluationResult.failed
 
 
+class _Read(NamedTuple):
+    """A payload as `_read` read it."""
+
+    payload: EvaluatePayload
+    config: RunConfig
+    grammar: Any
+    design: Any
+    derivation: Any
+
+
 def evaluate_payload(
     payload: EvaluatePayload | Mapping[str, Any],
     *,
@@ -78,24 +91,38 @@ def evaluate_payload(
     picture: bool = True,
 ) -> EvaluationResult:
     started = time.monotonic()
+    read = _read(payload)
+    if isinstance(read, EvaluationResult):
+        return read
+    return _evaluate_read(read, progress_fn, started)
+
+
+def _read(data: EvaluatePayload | Mapping[str, Any]) -> _Read | EvaluationResult:
+    """A payload read and its design checked against its grammar, or the failed result
+    of a payload that is malformed or whose design is not valid."""
     try:
-        payload = EvaluatePayload.model_validate(payload)
+        payload = EvaluatePayload.model_validate(data)
         config = RunConfig.model_validate(payload.config)
         grammar = load_grammar(config.grammar)
         design = parse_design(payload.design_text)
-        derivation = validate_design(design, grammar)
+        return _Read(payload, config, grammar, design, validate_design(design, grammar))
     except RoboMorphError as exc:
         return _failed(exc.code, exc.one_line())
     except Exception as exc:  # a malformed payload (ValidationError) is a failed evaluation
         return _failed("bad_payload", f"{type(exc).__name__}: {exc}")
+
+
+def _evaluate_read(
+    read: _Read, progress_fn: Callable[[dict], None] | None, started: float
+) -> EvaluationResult:
+    """`evaluate_payload` of a payload `_read` has read: one design alone."""
+    payload, config, grammar, design, derivation = read
     seed = payload.seed
     if config.evaluator == "synthetic":
         return _synthetic(config, body_plan(derivation.graph, grammar), seed, progress_fn, started)
     try:
-        from shared.compiler.design import compile_for_evaluation
-
         sim = sim_config(config)
-        train_xml, eval_xml = compile_for_evaluation(design, config.terrain, sim.compile_options())
+        train_xml, eval_xml = _compile(read, sim)
         from shared.sim.evaluate import evaluate_xml
 
         result = evaluate_xml(train_xml, eval_xml, sim, seed=seed, progress_fn=progress_fn)
@@ -120,42 +147,46 @@ def evaluate_payloads(
     programs for the next batch; None: built for each batch. Raises
     `shared.sim.evaluate.BatchLaunchError` where a launch failed as a whole."""
     out: list[EvaluationResult | None] = [None] * len(payloads)
-    batches: dict[str, list[tuple[int, Any, Any]]] = {}  # batch key -> (i, sim, job)
+    sims: dict[str, SimConfig] = {}  # batch key -> the settings its designs train with
+    batches: dict[str, list[tuple[int, Any]]] = {}  # batch key -> (i, its BatchJob)
 
     def progress(i: int) -> Callable[[dict], None] | None:
         return None if progress_fn is None else (lambda event: progress_fn(i, event))
 
     for i, data in enumerate(payloads):
+        read = _read(data)
+        if isinstance(read, EvaluationResult):
+            out[i] = read
+            continue
         try:
-            payload = EvaluatePayload.model_validate(data)
-            config = RunConfig.model_validate(payload.config)
-            grammar = load_grammar(config.grammar)
-            design = parse_design(payload.design_text)
-            validate_design(design, grammar)
-            key = batch_key(config)
-            if config.evaluator == "synthetic" or key is None:
-                out[i] = evaluate_payload(payload, progress_fn=progress(i))
+            key = batch_key(read.config)
+            if read.config.evaluator == "synthetic" or key is None:
+                out[i] = _evaluate_read(read, progress(i), time.monotonic())
                 continue
-            from shared.compiler.design import compile_for_evaluation
-            from shared.sim.evaluate import BatchJob
-
-            sim = sim_config(config)
-            xmls = compile_for_evaluation(design, config.terrain, sim.compile_options())
+            if key not in sims:
+                sims[key] = sim_config(read.config)
+            xmls = _compile(read, sims[key])
         except RoboMorphError as exc:
             out[i] = _failed(exc.code, exc.one_line())
             continue
-        except Exception as exc:  # a malformed payload (ValidationError)
-            out[i] = _failed("bad_payload", f"{type(exc).__name__}: {exc}")
-            continue
-        batches.setdefault(key, []).append((i, sim, BatchJob(*xmls, payload.seed, progress(i))))
-    for members in batches.values():
+        from shared.sim.evaluate import BatchJob  # only where a design trains in a batch
+
+        batches.setdefault(key, []).append((i, BatchJob(*xmls, read.payload.seed, progress(i))))
+    for key, members in batches.items():
         from shared.sim.evaluate import evaluate_xml_batch
 
         cache = None if programs is None else programs()
-        results = evaluate_xml_batch([job for _, _, job in members], members[0][1], programs=cache)
-        for (i, _, _), result in zip(members, results, strict=True):
+        results = evaluate_xml_batch([job for _, job in members], sims[key], programs=cache)
+        for (i, _), result in zip(members, results, strict=True):
             out[i] = result
     return out  # type: ignore[return-value]
+
+
+def _compile(read: _Read, sim: SimConfig) -> tuple[str, str]:
+    """The design's training and evaluation XMLs on its run's terrain."""
+    from shared.compiler.design import compile_for_evaluation
+
+    return compile_for_evaluation(read.design, read.config.terrain, sim.compile_options())
 
 
 def _synthetic(config: RunConfig, plan, seed: int, progress_fn, started: float) -> EvaluationResult:
