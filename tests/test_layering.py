@@ -1,20 +1,28 @@
 """The layering of ARCHITECTURE.md: `shared` is the library the services and workers are
 built on, so no module under `shared/` imports `services` or `workers` (at module level
 or inside a function), and the services never import the workers' code nor the workers
-the services'."""
+the services'. The three folders install as one import package, `robomorph` (setup.py):
+every import of the project's own code names it so, and nothing else is installed at
+the top level."""
 
 import ast
 import pathlib
+import shutil
+import subprocess
+import sys
+import zipfile
 
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-# package -> the top-level packages it must not import
+TOP = ("shared", "services", "workers")
+# package -> the packages it must not import
 FORBIDDEN = {
     "shared": {"services", "workers"},
     "services": {"workers"},
     "workers": {"services"},
 }
+SOURCES = ("shared", "services", "workers", "benchmarks", "tests", "scripts", "migrations")
 
 
 def imported(path: pathlib.Path):
@@ -25,17 +33,58 @@ def imported(path: pathlib.Path):
             yield node.module
 
 
+def layer(module: str) -> str | None:
+    """The project package (`shared`, `services`, `workers`) a module name is in."""
+    parts = module.split(".")
+    return parts[1] if parts[0] == "robomorph" and len(parts) > 1 else None
+
+
 @pytest.mark.parametrize("package", sorted(FORBIDDEN))
 def test_no_package_imports_a_layer_it_must_not(package):
     bad = {
         str(path.relative_to(ROOT)): sorted(up)
         for path in sorted((ROOT / package).rglob("*.py"))
-        if (up := {m for m in imported(path) if m.split(".")[0] in FORBIDDEN[package]})
+        if (up := {m for m in imported(path) if layer(m) in FORBIDDEN[package]})
     }
     assert not bad, bad
 
 
 def test_the_check_sees_an_upward_import(tmp_path):
     module = tmp_path / "m.py"
-    module.write_text("def f():\n    from services.app import create_app\n")
-    assert "services.app" in set(imported(module))
+    module.write_text("def f():\n    from robomorph.services.app import create_app\n")
+    assert layer(next(imported(module))) == "services"
+
+
+def test_the_projects_code_is_imported_by_its_installed_name():
+    bare = {
+        str(path.relative_to(ROOT)): sorted(names)
+        for folder in SOURCES
+        for path in sorted((ROOT / folder).rglob("*.py"))
+        if (names := {m for m in imported(path) if m.split(".")[0] in TOP})
+    }
+    assert not bare, bare
+
+
+def test_the_wheel_installs_only_robomorph_at_the_top(tmp_path):
+    # built from a copy: setuptools packs whatever an in-tree build/ folder holds
+    src = tmp_path / "src"
+    src.mkdir()
+    for name in ("pyproject.toml", "setup.py", "README.md", "LICENSE", *TOP):
+        if (ROOT / name).is_dir():
+            shutil.copytree(ROOT / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy(ROOT / name, src / name)
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
+         "-w", str(tmp_path), str(src)],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    (wheel,) = tmp_path.glob("robomorph-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    assert {n.split("/")[0] for n in names if ".dist-info/" not in n} == {"robomorph"}
+    for top in TOP:
+        assert f"robomorph/{top}/__init__.py" in names
+    assert "robomorph/__init__.py" not in names  # a namespace package: no code of its own
+    # the data files travel with their packages
+    for data in ("services/static/", "shared/grammar/data/", "shared/evolution/prompts/"):
+        assert any(n.startswith(f"robomorph/{data}") for n in names), data

@@ -32,8 +32,8 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
-from shared.protocol.messages import EvaluatePayload
-from shared.protocol.result import EvaluationResult
+from robomorph.shared.protocol.messages import EvaluatePayload
+from robomorph.shared.protocol.result import EvaluationResult
 
 PROTOCOL = 2  # of the pipe between the owner and this program (not the worker protocol's)
 
@@ -54,7 +54,7 @@ class EvaluatorProcess:
     def _ensure(self) -> subprocess.Popen:
         if self._proc is None or self._proc.poll() is not None:
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "shared.coordination.evaluator_process"],
+                [sys.executable, "-m", "robomorph.shared.coordination.evaluator_process"],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None,
                 text=True, bufsize=1, start_new_session=True, preexec_fn=_die_with_parent,
             )  # fmt: skip
@@ -182,12 +182,12 @@ def main() -> None:
     """The child: read requests, evaluate, answer. stdout carries only protocol lines."""
     out = sys.stdout
     sys.stdout = sys.stderr  # library prints go to stderr, never into the protocol
-    from shared.coordination.evaluation import evaluate_payload
+    from robomorph.shared.coordination.evaluation import evaluate_payload
 
     @functools.cache
     def programs():
         """This process's batched programs, kept while it lives (JAX loads on first use)."""
-        from shared.sim.controllers._batched_sac import ProgramCache
+        from robomorph.shared.sim.controllers._batched_sac import ProgramCache
 
         return ProgramCache()
 
@@ -212,8 +212,8 @@ def main() -> None:
 
 def _batch_answer(payloads: list, send: Callable[[dict], None], programs) -> dict:
     """A batch request's answer: every design's result, or why its launch failed."""
-    from shared.coordination.evaluation import evaluate_payloads
-    from shared.errors import RoboMorphError
+    from robomorph.shared.coordination.evaluation import evaluate_payloads
+    from robomorph.shared.errors import RoboMorphError
 
     def progress(i: int, p: dict) -> None:
         send({"progress": p, "design": i})

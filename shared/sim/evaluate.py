@@ -19,15 +19,15 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from shared.errors import RoboMorphError, SimulationError
-from shared.sim import runtime
-from shared.sim.config import SimConfig
-from shared.sim.controllers import get_controller
-from shared.sim.fitness import summarize_rollouts
-from shared.sim.host import host_summary
-from shared.sim.model import check_stability, load_model
-from shared.sim.result import EvaluationResult, Failure, Rollouts, Timings, Versions
-from shared.sim.task import ControllerRun, Task
+from robomorph.shared.errors import RoboMorphError, SimulationError
+from robomorph.shared.sim import runtime
+from robomorph.shared.sim.config import SimConfig
+from robomorph.shared.sim.controllers import get_controller
+from robomorph.shared.sim.fitness import summarize_rollouts
+from robomorph.shared.sim.host import host_summary
+from robomorph.shared.sim.model import check_stability, load_model
+from robomorph.shared.sim.result import EvaluationResult, Failure, Rollouts, Timings, Versions
+from robomorph.shared.sim.task import ControllerRun, Task
 
 log = logging.getLogger(__name__)
 
@@ -100,7 +100,7 @@ def evaluate_xml_batch(
     `_batched_sac.ProgramCache` kept by the caller, so the next batch of a topology
     reuses the compiled programs (they are not released here, unlike `evaluate_xml`'s);
     None: built for this call."""
-    from shared.sim.controllers import _batched_sac
+    from robomorph.shared.sim.controllers import _batched_sac
 
     runtime.enable_compilation_cache(cache_dir)
     programs = programs if programs is not None else _batched_sac.ProgramCache()

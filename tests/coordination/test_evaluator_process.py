@@ -4,8 +4,8 @@ forwards progress, and starts again after it is cancelled or dies."""
 import numpy as np
 import pytest
 
-from shared.coordination.evaluation import evaluate_payload
-from shared.coordination.evaluator_process import EvaluatorProcess
+from robomorph.shared.coordination.evaluation import evaluate_payload
+from robomorph.shared.coordination.evaluator_process import EvaluatorProcess
 from tests.coordination.bench import config, evaluation_payload
 
 
@@ -103,7 +103,7 @@ def sac_payloads():
     """Payloads of two designs of one topology (the second's leg link shorter) and a
     corrupted one (a step names a part that is not there), of a SAC run at a budget
     below `smoke`'s."""
-    from shared.runconfig import RunConfig
+    from robomorph.shared.runconfig import RunConfig
     from tests.sim.designs import ONE_LEG_PAIR
 
     run = RunConfig(controller="sac", preset="smoke", pictures=False, sim_overrides={
