@@ -1,5 +1,7 @@
 """`evaluate_xml`: one design's fitness (paper eq. 2) from its two MuJoCo XMLs;
-`evaluate_xml_batch`: several designs of one topology trained together (issue 41).
+`evaluate_xml_batch`: several designs of one topology trained together (issue 41), and
+`compile_xml_batch` / `fit_xml_batch`: such a batch's programs compiled ahead, and how
+many designs fit in one.
 
 Train (or plan) on `train_xml` (self-collisions off), score on `eval_xml` (self-collisions
 on), return an `EvaluationResult`, with rollout 0's qpos as its `trajectory` (for a
@@ -127,6 +129,67 @@ def evaluate_xml_batch(
                 records[i].failure(run) if isinstance(run, Exception) else records[i].finish(run)
             )
     return out  # type: ignore[return-value]
+
+
+def compile_xml_batch(
+    jobs: Sequence[BatchJob],
+    config: SimConfig,
+    *,
+    programs: object,
+    free_bytes: int | None = None,
+    cache_dir: str | os.PathLike | None = None,
+) -> int:
+    """Compile ahead, into `programs` (a `_batched_sac.ProgramCache`), the programs that
+    `evaluate_xml_batch` trains the largest group of one topology among `jobs` in, at
+    that group's size; given `free_bytes`, at the largest size ≤ it whose training fits
+    them (`choose_batch`, from a B = 2 compile where the topology has no measurement
+    yet). The B compiled, 0 where no two designs share a topology (a design alone trains
+    outside these programs). Safe beside a training on another thread. Raises what
+    fails (a model MuJoCo or MJX rejects, no memory analysis): the caller logs it."""
+    from shared.sim.controllers import _batched_sac
+    from shared.sim.controllers._brax import make_envs
+
+    runtime.enable_compilation_cache(cache_dir)
+    tasks = [_task(job, config) for job in jobs]
+    group = max(_batched_sac.program_groups(tasks), key=len, default=[])
+    members = [tasks[i] for i in group]
+    if len(members) < 2:
+        return 0
+    if free_bytes is not None:
+        p = programs.get(*make_envs(members[0]), config, release=False)
+        if not p.peaks:
+            _batched_sac.compile_batch(members[:2], programs=programs)
+        members = members[: _batched_sac.choose_batch(p.peaks, free_bytes, most=len(members))]
+        if len(members) < 2:
+            return 0
+    _batched_sac.compile_batch(members, programs=programs)
+    return len(members)
+
+
+def fit_xml_batch(
+    job: BatchJob, config: SimConfig, *, programs: object, free_bytes: int, most: int
+) -> int:
+    """How many designs of `job`'s topology (`most` at most) train in one batch within
+    `free_bytes` (`_batched_sac.choose_batch`), from the memory of its compiled
+    programs: those `programs` holds, else compiled now at B = 2 (and kept). Raises
+    what fails (a model MuJoCo or MJX rejects, a backend without memory analysis)."""
+    from shared.sim.controllers import _batched_sac
+    from shared.sim.controllers._brax import make_envs
+
+    runtime.enable_compilation_cache()
+    task = _task(job, config)
+    p = programs.get(*make_envs(task), config)
+    if not p.peaks:
+        _batched_sac.compile_batch([task, task], programs=programs)
+    if not p.peaks:
+        raise SimulationError("this backend gives no memory analysis", code="internal_error")
+    return _batched_sac.choose_batch(p.peaks, free_bytes, most=most)
+
+
+def _task(job: BatchJob, config: SimConfig) -> Task:
+    """A job's `Task` for compiling its programs (its models loaded, not pre-flighted)."""
+    return Task(load_model(job.train_xml), load_model(job.eval_xml), config, job.seed,
+                time.monotonic())  # fmt: skip
 
 
 class _Record:

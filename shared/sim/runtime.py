@@ -10,6 +10,8 @@ from __future__ import annotations
 import gc
 import os
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from importlib import metadata
 from pathlib import Path
 
@@ -27,8 +29,10 @@ _cache_dir: str | None = None
 _compile_seconds = 0.0
 _compile_by_program: dict[str, list] = {}  # jitted program name -> [seconds, compiles]
 _loads_by_program: dict[str, list] = {}  # ... -> [seconds, executables loaded from the cache]
+_ahead_by_program: dict[str, list] = {}  # ... -> [seconds, compiles] compiled ahead
 _meter_installed = False
 _hit = threading.local()
+_ahead = threading.local()
 
 
 def enable_compilation_cache(cache_dir: str | os.PathLike | None = None) -> str | None:
@@ -69,6 +73,12 @@ def _on_duration(event: str, duration: float, **kwargs: object) -> None:
     if event == _BACKEND_COMPILE_EVENT:
         loaded = getattr(_hit, "pending", False)
         _hit.pending = False
+        if getattr(_ahead, "on", False):  # a compile ahead: no evaluation's compile time
+            with _lock:
+                entry = _ahead_by_program.setdefault(str(kwargs.get("fun_name", "?")), [0.0, 0])
+                entry[0] += duration
+                entry[1] += 1
+            return
         with _lock:
             _compile_seconds += duration
             table = _loads_by_program if loaded else _compile_by_program
@@ -105,6 +115,52 @@ def cache_loads_by_program() -> dict[str, tuple[float, int]]:
     compile_seconds()
     with _lock:
         return {name: (t, n) for name, (t, n) in _loads_by_program.items()}
+
+
+@contextmanager
+def compiling_ahead() -> Iterator[None]:
+    """Mark what this thread compiles (or loads from the persistent cache) inside the
+    block as compiled ahead, for a training still to come: counted in
+    `ahead_by_program`, never in `compile_seconds` or `compile_by_program`, so the
+    evaluation that trains meanwhile on another thread reports only its own compiles."""
+    compile_seconds()  # installs the meter
+    _ahead.on = True
+    try:
+        yield
+    finally:
+        _ahead.on = False
+
+
+def ahead_by_program() -> dict[str, tuple[float, int]]:
+    """Per jitted program name: seconds and executables compiled or loaded ahead
+    (`compiling_ahead`) in this process so far."""
+    compile_seconds()
+    with _lock:
+        return {name: (t, n) for name, (t, n) in _ahead_by_program.items()}
+
+
+def free_device_bytes(share: int = 1) -> int:
+    """Bytes of device memory this process may still fill, as one of `share` processes
+    on its device: on a GPU its allocator's limit over `share` less what this process
+    holds (`Device.memory_stats`: with preallocation off every slot's process sees the
+    whole card's limit and only its own use); on the CPU the host's available memory
+    over `share`."""
+    device = jax.devices()[0]
+    stats = device.memory_stats() if hasattr(device, "memory_stats") else None
+    if stats and "bytes_limit" in stats:
+        return max(0, int(stats["bytes_limit"]) // share - int(stats.get("bytes_in_use", 0)))
+    return _host_available_bytes() // share
+
+
+def _host_available_bytes() -> int:
+    try:  # MemAvailable counts the page cache the kernel would give back
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
 
 
 def release_programs() -> None:

@@ -29,6 +29,12 @@ and equal settings share the programs, kept per (topology, settings) in the call
 raise `BatchError` before anything compiles; `program_groups` sorts a mixed set into
 batches.
 
+`compile_batch(tasks, programs=...)` compiles a batch's programs ahead of its training
+(`jit(...).lower(...).compile()`, kept by the program set, so a later `train_batch` of
+that topology, settings and B compiles nothing), safe beside a training on another
+thread; `peak_bytes` reads their memory from XLA's analysis and `choose_batch` the
+largest B that fits a device's free memory.
+
 Each design fails alone. A design MJX rejects is left out of the batch; a non-finite
 training-curve reward or a deadline passed fails that design (its lane keeps running,
 unread: `vmap` lanes never mix, so a NaN in one design's parameters cannot reach
@@ -48,9 +54,10 @@ the spread between seeds.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -85,6 +92,7 @@ from shared.sim.trajectory import stride_for
 
 ALPHA_LEARNING_RATE = 3e-4  # brax's SAC: fixed, not `learning_rate`
 PROGRAMS_KEPT = 4  # (topology, settings, B) program sets kept in memory
+MEMORY_MARGIN = 0.25  # of the free device memory `choose_batch` leaves unused
 
 
 class BatchError(SimulationError):
@@ -301,21 +309,98 @@ class BatchedSAC:
         self.epoch = mapped(epoch, donate=(0, 1, 2))
         self.evaluate = mapped(evaluate)
         self.fitness = mapped(rollouts)
+        self.peaks: dict[int, int] = {}  # B -> `peak_bytes` of its compiled programs
+
+    def compile(self, designs: Any, eval_designs: Any) -> dict[str, jax.stages.Compiled]:
+        """Compile the five programs for the B of `designs` and `eval_designs` (stacked
+        as `train_batch` stacks them: arrays or `jax.ShapeDtypeStruct`s) before a
+        training needs them; each `mapped` keeps its executable, and `peaks[B]` their
+        memory. Returns the executables by program name."""
+        b = _batch_of((designs,))
+        keys = jax.eval_shape(lambda: jnp.stack([jax.random.PRNGKey(0)] * b))
+        out = {"init": self.init.compile(designs, keys)}
+        state, env_state, buffer_state, prefill_keys, local_keys, eval_keys = jax.eval_shape(
+            self.init.jitted(b), designs, keys
+        )
+        out["prefill"] = self.prefill.compile(state, env_state, buffer_state, prefill_keys)
+        out["epoch"] = self.epoch.compile(state, env_state, buffer_state, local_keys)
+        policy = (state.normalizer_params, state.policy_params)
+        out["evaluate"] = self.evaluate.compile(eval_designs, *policy, eval_keys)
+        out["fitness"] = self.fitness.compile(policy, keys, eval_designs)
+        # and the small eager ops `train_batch` runs between the programs (a design's
+        # policy taken out of the batch and the chosen ones stacked again, the keys)
+        zeros = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), policy)
+        stack([lane(zeros, k) for k in range(b)])
+        jnp.stack([jax.random.PRNGKey(k) for k in range(b)])
+        peak = peak_bytes(out)
+        if peak is not None:
+            self.peaks[b] = peak
+        return out
 
 
-def mapped(fn, donate: tuple[int, ...] = ()):
+def peak_bytes(compiled: dict[str, jax.stages.Compiled]) -> int | None:
+    """The most device memory a training of these programs holds at once, from XLA's
+    memory analysis: the largest of each program's argument + output + temporary bytes,
+    where the evaluations (curve points and fitness) also count the training state
+    they run beside (the epoch's arguments: parameters, optimizer states, env states,
+    replay buffers). Donated arguments are counted as if they were not (an upper
+    bound). None where the backend gives no analysis."""
+    stats = {}
+    for name, c in compiled.items():
+        try:
+            stats[name] = c.memory_analysis()
+        except Exception:  # a backend without it
+            return None
+        if stats[name] is None:
+            return None
+
+    def held(name: str) -> int:
+        m = stats[name]
+        return m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
+
+    live = stats["epoch"].argument_size_in_bytes
+    return max(held("init"), held("prefill"), held("epoch"),
+               held("evaluate") + live, held("fitness") + live)  # fmt: skip
+
+
+class mapped:  # noqa: N801  a function's jitted form, named as the function it wraps
     """`fn` over the leading (design) axis of its arguments, jitted: `vmap` for B ≥ 2;
     for B = 1, `fn` itself between taking lane 0 and restoring the axis, which is the
     program brax runs on its one device (the tests' design alone trains bitwise as
     `sac.run` trains it). A `vmap` over one lane rounds differently from the unmapped
-    function (the tests' first curve point: -6.2991400 against -6.2989960)."""
-    many = jax.jit(jax.vmap(fn), donate_argnums=donate)
-    one = jax.jit(lambda *args: _with_axis(fn(*lane(args, 0))), donate_argnums=donate)
+    function (the tests' first curve point: -6.2991400 against -6.2989960).
 
-    def call(*args):
-        return (one if jax.tree.leaves(args)[0].shape[0] == 1 else many)(*args)
+    `compile(*args)` compiles the program of the arguments' B ahead of its first call
+    (`jit(...).lower(...).compile()`; abstract `jax.ShapeDtypeStruct`s will do) and
+    keeps the executable: a call with arguments of those types runs it, however JAX's
+    own caches were cleared meanwhile (`runtime.release_programs`)."""
 
-    return call
+    def __init__(self, fn, donate: tuple[int, ...] = ()) -> None:
+        self._many = jax.jit(jax.vmap(fn), donate_argnums=donate)
+        self._one = jax.jit(lambda *args: _with_axis(fn(*lane(args, 0))), donate_argnums=donate)
+        self.compiled: dict[int, jax.stages.Compiled] = {}  # B -> its executable
+
+    def jitted(self, b: int):
+        return self._one if b == 1 else self._many
+
+    def compile(self, *args) -> jax.stages.Compiled:
+        b = _batch_of(args)
+        self.compiled[b] = compiled = self.jitted(b).lower(*args).compile()
+        return compiled
+
+    def __call__(self, *args):
+        b = _batch_of(args)
+        compiled = self.compiled.get(b)
+        if compiled is not None:
+            try:
+                return compiled(*args)
+            except TypeError:  # other argument types than it was compiled for (checked
+                pass  # before it runs, so nothing was donated): the jit compiles its own
+        return self.jitted(b)(*args)
+
+
+def _batch_of(args: tuple) -> int:
+    return jax.tree.leaves(args)[0].shape[0]
 
 
 def _with_axis(tree: Any) -> Any:
@@ -341,23 +426,38 @@ class ProgramCache:
             raise ValueError(f"a ProgramCache keeps at least one program set, not {capacity}")
         self.capacity = capacity
         self._sets: OrderedDict[tuple, BatchedSAC] = OrderedDict()
+        self._lock = threading.Lock()  # a compile ahead asks from another thread
+        self._release_due = False
 
-    def get(self, env: LocomotionEnv, eval_env: LocomotionEnv, config: SimConfig) -> BatchedSAC:
-        """The `BatchedSAC` of this topology and these settings: built once, then kept."""
+    def get(
+        self, env: LocomotionEnv, eval_env: LocomotionEnv, config: SimConfig, *,
+        release: bool = True,
+    ) -> BatchedSAC:  # fmt: skip
+        """The `BatchedSAC` of this topology and these settings: built once, then kept.
+        `release` False (a compile ahead, while a training may run on another thread):
+        a set dropped to make room leaves JAX's caches as they are until the next call
+        that may release them, so the running training never traces again."""
         key = (env.program_signature(), eval_env.program_signature(), config)
-        if key in self._sets:
-            self._sets.move_to_end(key)
-            return self._sets[key]
-        if len(self._sets) >= self.capacity:
-            while len(self._sets) >= self.capacity:
-                self._sets.popitem(last=False)
-            runtime.release_programs()
-        programs = self._sets[key] = BatchedSAC(env, eval_env, config)
+        with self._lock:
+            if key in self._sets:
+                self._sets.move_to_end(key)
+                programs = self._sets[key]
+            else:
+                while len(self._sets) >= self.capacity:
+                    self._sets.popitem(last=False)
+                    self._release_due = True
+                programs = None
+            if release and self._release_due:  # before a new set is built
+                self._release_due = False
+                runtime.release_programs()
+            if programs is None:
+                programs = self._sets[key] = BatchedSAC(env, eval_env, config)
         return programs
 
     def __contains__(self, envs_and_config: tuple) -> bool:
         env, eval_env, config = envs_and_config
-        return (env.program_signature(), eval_env.program_signature(), config) in self._sets
+        with self._lock:
+            return (env.program_signature(), eval_env.program_signature(), config) in self._sets
 
 
 def stack(trees: Sequence[Any]) -> Any:
@@ -425,6 +525,52 @@ def program_groups(tasks: Sequence[Task]) -> list[list[int]]:
     return list(groups.values())
 
 
+def choose_batch(
+    peaks: Mapping[int, int], free_bytes: int, *, most: int, margin: float = MEMORY_MARGIN
+) -> int:
+    """The largest B ≤ `most` whose training fits in `free_bytes` less a `margin`
+    (a fraction), from the `peak_bytes` measured at some batch sizes (`peaks`, B ->
+    bytes). A B that was not measured is bounded from each measured k as
+    `peaks[k] × max(1, B / k)`: a batch's memory grows with B, at most in proportion
+    (its per-design arrays scale with B, the rest stays), so the bound is never below
+    the need. At least 1: a design alone is always tried (and fails alone if it does
+    not fit)."""
+    if not peaks:
+        raise ValueError("choose_batch needs the memory of at least one compiled batch size")
+    budget = free_bytes * (1.0 - margin)
+
+    def need(b: int) -> float:
+        return min(peak * max(1.0, b / k) for k, peak in peaks.items())
+
+    fits = [b for b in range(1, most + 1) if need(b) <= budget]
+    return max(fits, default=1)
+
+
+def stacked_designs(live: Sequence[tuple[int, LocomotionEnv, LocomotionEnv]]) -> tuple[Any, Any]:
+    """The training and the evaluation models of `live`'s designs, stacked (the
+    programs' `designs` and `eval_designs`)."""
+    designs = stack(with_hfield_bound([env.params for _, env, _ in live]))
+    eval_designs = stack(with_hfield_bound([eval_env.params for _, _, eval_env in live]))
+    return designs, eval_designs
+
+
+def compile_batch(tasks: Sequence[Task], *, programs: ProgramCache) -> BatchedSAC:
+    """Compile, ahead of `train_batch(tasks, programs=programs)`, the programs it will
+    train in (those of the tasks' topology, settings and B) and keep them in `programs`
+    (not releasing JAX's caches: a training may run on another thread meanwhile); the
+    program set, whose `peaks[B]` holds their memory. Raises `BatchError` where
+    `train_batch` would, and `SimulationError` where a task's model is rejected (a
+    design that `train_batch` would leave out changes the batch's B: nothing to
+    compile ahead)."""
+    tasks = list(tasks)
+    config = check_batchable(tasks)
+    live = [(i, *make_envs(task)) for i, task in enumerate(tasks)]
+    _check_topology(live)
+    p = programs.get(live[0][1], live[0][2], config, release=False)
+    p.compile(*stacked_designs(live))
+    return p
+
+
 def train_batch(
     tasks: Sequence[Task], *, programs: ProgramCache | None = None
 ) -> list[ControllerRun | SimulationError]:
@@ -452,8 +598,7 @@ def train_batch(
     live_tasks = [tasks[i] for i, _, _ in live]
     recorders = [CurveRecorder(t) for t in live_tasks]
     failed: dict[int, SimulationError] = {}  # lane -> what failed it
-    designs = stack(with_hfield_bound([env.params for _, env, _ in live]))
-    eval_designs = stack(with_hfield_bound([eval_env.params for _, _, eval_env in live]))
+    designs, eval_designs = stacked_designs(live)
     seed_keys = jnp.stack([jax.random.PRNGKey(t.seed) for t in live_tasks])
 
     t0 = time.monotonic()
