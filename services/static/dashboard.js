@@ -1072,6 +1072,7 @@
             ["attempt", `${ev.attempt} / ${ev.max_attempts}`],
             ["worker", ev.worker || "–"],
             ["device", ev.device || result.device || "–"],
+            ["batch", isNum(result.batch_size) ? `${result.batch_size} design(s) in one program; its times are the batch's` : null],
             ["fitness", fmt.num(ev.fitness, 4)],
             ["error", ev.error_code ? `${ev.error_code}: ${ev.error_message || ""}` : null],
             ["training time", result.timings && isNum(result.timings.train_s) ? fmt.dur(result.timings.train_s) : null],

@@ -128,6 +128,11 @@ class EvaluationResult(_Frozen):
     # `Trajectory`. None when the controller recorded none or the evaluation failed early.
     trajectory: Trajectory | None = None
     evaluator: Literal["synthetic"] | None = None  # None: the simulator
+    # designs trained in one batched program with this one (issue 41), this one among
+    # them; its `timings` (train_s, eval_s, xla_compile_s) are then the whole batch's,
+    # not a share. None: trained by itself (`evaluate_xml`), failed before its fitness
+    # rollouts, or stored before it was recorded
+    batch_size: int | None = Field(default=None, ge=1)
     # the GPU worker that ran it and its process (set by the worker)
     worker: str | None = None
     pid: int | None = None

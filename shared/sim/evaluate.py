@@ -245,6 +245,7 @@ class _Record:
             },
             versions=Versions(**runtime.versions()),
             config=self.config.model_dump(mode="json"),
+            batch_size=run.batch_size if run else None,
             **fields,
         )
 

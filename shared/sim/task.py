@@ -90,6 +90,7 @@ class ControllerRun:
     eval_seed: int | None = None
     device: str | None = None  # where the rollouts ran, when not JAX's default device
     trajectory: Trajectory | None = None  # rollout 0's qpos (shared.sim.trajectory)
+    batch_size: int | None = None  # designs trained in its program (train_batch); None: alone
 
 
 Controller = Callable[[Task], ControllerRun]

@@ -55,6 +55,7 @@ def test_a_batch_compiled_ahead_trains_without_compiling(ahead):
     # other designs and seeds of the topology: only the numbers differ
     runs = train_batch([_task(SHORT, 5), _task(LONG, 6)], programs=programs)
     assert all(isinstance(r, ControllerRun) for r in runs)
+    assert [r.batch_size for r in runs] == [2, 2]  # each records the batch it trained in
     assert (_compiles() - compiles0, _loads() - loads0) == (0, 0)
 
 

@@ -54,6 +54,7 @@ the spread between seeds.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections import OrderedDict
@@ -647,10 +648,11 @@ def train_batch(
         if k in failed:
             out[i] = failed[k]
             continue
-        out[i] = controller_run(
+        run = controller_run(
             tasks[i], eval_env, lane(rollouts, k), curve=recorders[k].curve,
             policy_step=steps[k], train_s=train_s, eval_s=eval_s,
         )  # fmt: skip
+        out[i] = dataclasses.replace(run, batch_size=len(live))
     return out  # type: ignore[return-value]
 
 
