@@ -21,6 +21,8 @@ from shared.protocol.messages import (
     Ack,
     BatchClaimed,
     BatchClaimIn,
+    BatchPeek,
+    BatchPeekIn,
     ClaimIn,
     CompleteIn,
     DesignProposal,
@@ -167,6 +169,25 @@ class CoordinatorClient:
             if exc.response.status_code != 404:
                 raise
             log.warning("the coordinator has no batch claims (POST %s: 404): one design", path)
+            return []
+
+    def peek_batches(
+        self, evaluation: int, attempt: int, worker: str, claim_id: str, *, most: int,
+        groups: int,
+    ) -> list[list[EvaluatePayload]]:  # fmt: skip
+        """Read-only: up to `groups` topologies of queued evaluations that may train in
+        the next batches (up to `most` payloads each), for compiling their programs
+        ahead; none from a coordinator without it (a 404). Tried once: a compile ahead
+        is never worth waiting for."""
+        body = BatchPeekIn.build(attempt=attempt, worker=worker, claim_id=claim_id,
+                                 most=most, groups=groups)  # fmt: skip
+        path = f"/v1/internal/evaluations/{evaluation}/peek-batches"
+        try:
+            return self._send(BatchPeek, "POST", path, body=body, retry=False).groups
+        except httpx.HTTPStatusError as exc:
+            if exc.response.status_code != 404:
+                raise
+            log.warning("the coordinator has no batch peeks (POST %s: 404): no compile ahead", path)
             return []
 
     def heartbeat(

@@ -29,6 +29,8 @@ from shared.protocol.messages import (
     Ack,
     BatchClaimed,
     BatchClaimIn,
+    BatchPeek,
+    BatchPeekIn,
     ClaimIn,
     CompleteIn,
     EvaluatePayload,
@@ -145,6 +147,17 @@ def claim_batch(
         now=now(), timers=timers(request),
     )  # fmt: skip
     return BatchClaimed.build(tasks=tasks)
+
+
+@router.post("/evaluations/{eval_id}/peek-batches")
+def peek_batches(eval_id: RowId, body: BatchPeekIn, s: SessionDep) -> BatchPeek:
+    """Read-only: queued evaluations that may train in the next batches, to compile
+    their programs ahead (nothing is claimed)."""
+    groups = attempts.peek_batches(
+        s, eval_id, body.attempt, body.worker, claim_id=body.claim_id, most=body.most,
+        groups=body.groups,
+    )  # fmt: skip
+    return BatchPeek.build(groups=groups)
 
 
 @router.post("/evaluations/{eval_id}/heartbeat")

@@ -5,7 +5,9 @@ heartbeating and completing all name the attempt, and a stale one changes nothin
 A worker that trains designs in batches (`robomorph worker gpu --batch N`, issue 41)
 claims, beside the attempt it was sent, up to N - 1 queued evaluations of the same
 topology and batch settings (`claim_batch`); each becomes an attempt of its own, with
-its own lease, heartbeats and result, as if it had been dispatched and claimed."""
+its own lease, heartbeats and result, as if it had been dispatched and claimed. To
+compile the next batches' programs ahead it may also look, read-only, at what is queued
+(`peek_batches`), which claims nothing."""
 
 from __future__ import annotations
 
@@ -154,6 +156,58 @@ def claim_batch(
             _hold(other, worker, claim_id, now=now, timers=timers)
             claimed.append((other, other_run, other_row))
     return [_payload(e, r, d) for e, r, d in claimed]
+
+
+def peek_batches(
+    s: Session, evaluation: int, attempt: int, worker: str, *, claim_id: str, most: int,
+    groups: int,
+) -> list[list[EvaluatePayload]]:  # fmt: skip
+    """Read-only, for compiling programs ahead: beside the attempt `claim_id` holds, up
+    to `groups` topologies of queued (or dispatched, not yet claimed) evaluations whose
+    run is running with its `batch_key`, each with up to `most` payloads, in the order
+    their oldest came (dispatch sends a topology's first design first, so these are the
+    batches slots claim next; its own topology's rest among them). Locks, claims and
+    changes nothing: a payload's attempt number is the moment's. Nothing for a stale
+    attempt or a run that does not batch."""
+    ev = s.get(Evaluation, evaluation)
+    if (
+        ev is None
+        or ev.attempt != attempt
+        or ev.status != EvalStatus.RUNNING
+        or (ev.worker, ev.claim_id) != (worker, claim_id)
+    ):
+        return []
+    run = s.get(Run, ev.run_id)
+    if run is None or run.status != RunStatus.RUNNING:
+        return []
+    key = batch_key(run_config(run))
+    if key is None:
+        return []
+    waiting = s.execute(
+        _with_run_and_row()
+        .where(
+            Evaluation.status.in_((EvalStatus.QUEUED, EvalStatus.DISPATCHED)),
+            Run.status == RunStatus.RUNNING,
+            DesignRow.topology.is_not(None),
+        )
+        .order_by(Evaluation.id)
+        .limit(DISPATCH_WINDOW)
+    ).all()
+    keys: dict[str, str | None] = {run.id: key}
+    found: dict[str, list[EvaluatePayload]] = {}
+    for other, other_run, other_row in waiting:
+        if other_run.id not in keys:
+            keys[other_run.id] = batch_key(run_config(other_run))
+        if keys[other_run.id] != key:
+            continue
+        group = found.get(other_row.topology)
+        if group is None:
+            if len(found) == groups:
+                continue
+            group = found[other_row.topology] = []
+        if len(group) < most:
+            group.append(_payload(other, other_run, other_row))
+    return list(found.values())
 
 
 def heartbeat_evaluation(

@@ -8,8 +8,8 @@ Three channels carry them (docs/architecture.md, "The worker protocol"):
   `...In` models, a GET names the protocol as its `protocol` query parameter;
 - HTTP replies, coordinator -> worker: `Registered`, `WorkerState`, `TaskReply[...]`
   (whose task is a `GeneratePayload`, `EvaluatePayload` or `VideoPayload`),
-  `BatchClaimed` (more `EvaluatePayload`s, for a batch), `HeartbeatReply`, `Ack`,
-  `VideoStored`.
+  `BatchClaimed` (more `EvaluatePayload`s, for a batch), `BatchPeek` (queued ones, to
+  compile ahead), `HeartbeatReply`, `Ack`, `VideoStored`.
 
 Every message names `PROTOCOL`, the version both sides must speak: a message of another
 version (or of none: a worker from before versioning) is refused by its reader, the
@@ -148,6 +148,17 @@ class BatchClaimIn(ClaimIn):
     more: int = Field(ge=1, le=BATCH_MAX - 1)
 
 
+class BatchPeekIn(ClaimIn):
+    """Ask, read-only, which queued evaluations may train in the next batches of this
+    worker's kind (those whose programs a worker compiles ahead): beside the attempt
+    this execution holds (`claim_id`), up to `groups` topologies of queued or
+    dispatched, unclaimed evaluations in runs with its batch settings, up to `most`
+    designs each. Nothing is claimed, dispatched or leased."""
+
+    most: int = Field(ge=1, le=BATCH_MAX)
+    groups: int = Field(default=1, ge=1, le=16)
+
+
 class Progress(_Strict):
     """How far an evaluation is (what the evaluator reports; every field optional)."""
 
@@ -274,6 +285,14 @@ class BatchClaimed(Message):
     """The evaluations a `BatchClaimIn` claimed (none: nothing queued can join)."""
 
     tasks: list[EvaluatePayload] = Field(default_factory=list, max_length=BATCH_MAX - 1)
+
+
+class BatchPeek(Message):
+    """What a `BatchPeekIn` found: per topology (dispatch's order), its designs'
+    payloads, for compiling their programs ahead; their attempt numbers are those of
+    the moment, no claim (none: nothing queued can batch with it)."""
+
+    groups: list[list[EvaluatePayload]] = Field(default_factory=list, max_length=16)
 
 
 class HeartbeatReply(Message):

@@ -198,3 +198,34 @@ def test_a_batch_holds_one_slot_so_the_workers_other_slots_still_get_work(sessio
         s, b0, other.attempt, evaluate_payload(payload), now=clock(), timers=TIMERS
     ))  # fmt: skip
     assert [t.evaluation for t in after] == [b1]
+
+
+def peek(sessions, clock, task, *, most: int, groups: int, claim_id: str = "c"):
+    return tx(sessions, lambda s: attempts.peek_batches(
+        s, task.evaluation, task.attempt, "w1", claim_id=claim_id, most=most, groups=groups,
+    ))  # fmt: skip
+
+
+def test_a_peek_shows_the_next_batches_topology_by_topology_and_claims_nothing(sessions, clock):
+    _, (a0, a1, b0, a2, b1) = queued_run(sessions, clock, sac_config(5), "aabab")
+    _, (c0,) = queued_run(sessions, clock, sac_config(6), "c")  # another run, same settings
+    other = sac_config(7, sim_overrides={"learning_rate": 1e-3})
+    _, (d0, d1) = queued_run(sessions, clock, other, "bb")  # other settings: never shown
+    task = claim_leader(sessions, clock)
+    assert task.evaluation == a0
+    assert [p.evaluation for p in claim_batch(sessions, clock, task, more=1)] == [a1]
+    before = rows(sessions, [a2, b0, b1, c0, d0, d1])
+    groups = peek(sessions, clock, task, most=2, groups=3)
+    # in the order their oldest came (b0 before a2), up to `most` each; c from another run
+    assert [[p.evaluation for p in g] for g in groups] == [[b0, b1], [a2], [c0]]
+    assert all(p.design_text and p.config for g in groups for p in g)
+    assert [len(g) for g in peek(sessions, clock, task, most=8, groups=1)] == [2]
+    assert rows(sessions, [a2, b0, b1, c0, d0, d1]) == before  # nothing claimed or sent
+    assert peek(sessions, clock, task, most=2, groups=3, claim_id="other") == []  # not its claim
+
+
+def test_a_peek_of_a_run_that_does_not_batch_is_empty(sessions, clock):
+    mppi = config(population=6, generations=1)
+    _, (m0, m1) = queued_run(sessions, clock, mppi, "aa")
+    task = claim_leader(sessions, clock)
+    assert peek(sessions, clock, task, most=4, groups=2) == []
