@@ -21,8 +21,11 @@ from pydantic import (
     ConfigDict,
     Field,
     FiniteFloat,
+    SerializationInfo,
+    SerializerFunctionWrapHandler,
     ValidationInfo,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
@@ -145,6 +148,17 @@ class EvaluationResult(_Frozen):
         if value is None and info.data.get("status") == "ok":
             raise ValueError("an ok result needs a finite fitness")
         return value
+
+    @model_serializer(mode="wrap")
+    def _no_batch_size_alone(
+        self, handler: SerializerFunctionWrapHandler, info: SerializationInfo
+    ) -> dict[str, Any]:
+        """Written only where set: a coordinator from before `batch_size` (which reads
+        results strictly) still reads the result of a design trained alone."""
+        data = handler(self)
+        if isinstance(data, dict) and data.get("batch_size", 0) is None:
+            del data["batch_size"]
+        return data
 
     @property
     def ok(self) -> bool:

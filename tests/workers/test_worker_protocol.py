@@ -59,6 +59,18 @@ def test_an_evaluators_result_that_is_no_evaluation_result_is_a_failed_one():
     assert _result({"status": "ok", "fitness": 1.0}).fitness == 1.0
 
 
+def test_a_results_batch_size_is_written_only_where_a_batch_trained_it():
+    """A reader from before `batch_size` (strict: an unknown field is refused) still reads
+    a design trained alone; one trained in a batch carries its size both ways."""
+    alone = EvaluationResult(status="ok", fitness=1.0)
+    assert "batch_size" not in alone.model_dump_json()
+    assert EvaluationResult.model_validate_json(alone.model_dump_json()) == alone
+    batched = alone.model_copy(update={"batch_size": 4})
+    assert EvaluationResult.model_validate_json(batched.model_dump_json()).batch_size == 4
+    with pytest.raises(ValueError):
+        EvaluationResult(status="ok", fitness=1.0, batch_size=0)
+
+
 @pytest.fixture
 def app_client(sqlite_db_url):  # noqa: F811
     """A `CoordinatorClient` whose HTTP goes to the real app, in process."""
