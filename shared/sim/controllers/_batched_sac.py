@@ -395,8 +395,9 @@ class mapped:  # noqa: N801  a function's jitted form, named as the function it 
         if compiled is not None:
             try:
                 return compiled(*args)
-            except TypeError:  # other argument types than it was compiled for (checked
-                pass  # before it runs, so nothing was donated): the jit compiles its own
+            except (TypeError, ValueError):  # other argument types or shardings than
+                pass  # it was compiled for (checked before it runs, so nothing was
+                # donated): the jit compiles its own
         return self.jitted(b)(*args)
 
 
