@@ -10,6 +10,8 @@ Never raises: every failure is a result with a code.
 `evaluate_payloads` is the same for a batch (issue 41): designs of one topology whose
 runs share a `batch_key` train in one batched SAC program, each failing alone; only a
 whole launch's failure raises (`BatchLaunchError`), for the caller to split the batch.
+`compile_payloads_ahead` compiles such a batch's programs before it trains, and
+`fit_payload` says how many designs of a topology fit in one batch.
 """
 
 from __future__ import annotations
@@ -180,6 +182,68 @@ def evaluate_payloads(
         for (i, _), result in zip(members, results, strict=True):
             out[i] = result
     return out  # type: ignore[return-value]
+
+
+def compile_payloads_ahead(
+    payloads: Sequence[EvaluatePayload | Mapping[str, Any]],
+    *,
+    programs: Callable[[], Any],
+    free_bytes: int | None = None,
+) -> int:
+    """Compile ahead the batched programs that `evaluate_payloads(payloads,
+    programs=programs)` would train the designs in (the largest group of one topology
+    and `batch_key`; `shared.sim.evaluate.compile_xml_batch`), kept in `programs()`.
+    `free_bytes`: the batch size is the largest that fits them (as `fit_payload`).
+    The B compiled; 0 where nothing would train in a batch (a payload that does not
+    read or compile is left out). Raises what fails in the compile: the caller logs it,
+    and a training never waits on it."""
+    reads = [r for r in map(_read, payloads) if not isinstance(r, EvaluationResult)]
+    keyed: dict[str, list[_Read]] = {}
+    for r in reads:
+        key = batch_key(r.config)
+        if key is not None and r.config.evaluator != "synthetic":
+            keyed.setdefault(key, []).append(r)
+    if not keyed:
+        return 0
+    group = max(keyed.values(), key=len)
+    sim = sim_config(group[0].config)
+    from shared.sim.evaluate import BatchJob, compile_xml_batch
+
+    jobs = []
+    for r in group:
+        try:
+            jobs.append(BatchJob(*_compile(r, sim), r.payload.seed))
+        except RoboMorphError:
+            continue  # it would fail alone; the rest may still batch
+    return compile_xml_batch(jobs, sim, programs=programs(), free_bytes=free_bytes)
+
+
+def fit_payload(
+    payload: EvaluatePayload | Mapping[str, Any],
+    *,
+    programs: Callable[[], Any],
+    free_bytes: int,
+    most: int,
+) -> int:
+    """How many designs of the payload's topology and settings may train in one batch
+    (`most` at most) within `free_bytes` of device memory, from its compiled programs'
+    memory (`shared.sim.evaluate.fit_xml_batch`). `most` for a run that trains no
+    batched program (synthetic, another controller); 1 for a payload that does not read
+    or compile (it fails alone). Raises what fails in the compile."""
+    read = _read(payload)
+    if isinstance(read, EvaluationResult):
+        return 1
+    if batch_key(read.config) is None or read.config.evaluator == "synthetic":
+        return most
+    sim = sim_config(read.config)
+    try:
+        xmls = _compile(read, sim)
+    except RoboMorphError:
+        return 1
+    from shared.sim.evaluate import BatchJob, fit_xml_batch
+
+    job = BatchJob(*xmls, read.payload.seed)
+    return fit_xml_batch(job, sim, programs=programs(), free_bytes=free_bytes, most=most)
 
 
 def _compile(read: _Read, sim: SimConfig) -> tuple[str, str]:

@@ -15,6 +15,15 @@ and each half tried again, down to single designs, so a design that cannot train
 kills its process) fails alone. The compiled batched programs belong to the process:
 a `ProgramCache` it keeps for its lifetime, so the next batch of a topology compiles
 nothing.
+
+Compile ahead: a request may name groups of payloads (`ahead`: designs that may train
+in one batch next). The process then compiles their batched programs into its
+`ProgramCache` on another thread while it answers the request (the card trains, the
+host's cores compile), so that batch, when it comes, compiles nothing; the persistent
+compilation cache keeps them too, for the other slots of the host. The next request
+waits for that thread to end (it is most often that request's programs it compiles).
+What fails there is logged and forgotten. `fit_batch` asks how many designs of a
+topology fit in one batch, from the memory of its compiled programs.
 """
 
 from __future__ import annotations
@@ -22,11 +31,13 @@ from __future__ import annotations
 import ctypes
 import functools
 import json
+import logging
 import os
 import signal
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -35,7 +46,9 @@ from pydantic import BaseModel, ValidationError
 from shared.protocol.messages import EvaluatePayload
 from shared.protocol.result import EvaluationResult
 
-PROTOCOL = 2  # of the pipe between the owner and this program (not the worker protocol's)
+log = logging.getLogger(__name__)
+
+PROTOCOL = 3  # of the pipe between the owner and this program (not the worker protocol's)
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -65,10 +78,18 @@ class EvaluatorProcess:
         payload: EvaluatePayload | Mapping[str, Any],
         *,
         on_progress: Callable[[dict], None] | None = None,
+        ahead: Sequence[Sequence[EvaluatePayload | Mapping[str, Any]]] = (),
+        fit: int | None = None,
     ) -> EvaluationResult:
         """Evaluate `payload` in the process; a result it sends that is not an
-        `EvaluationResult` is a failed one (`invalid_result`), never passed on."""
-        answer = self._ask({"payload": _jsonable(payload)},
+        `EvaluationResult` is a failed one (`invalid_result`), never passed on.
+        `ahead`: groups of payloads (designs that may train in one batch next) whose
+        batched programs the process compiles meanwhile, on another thread, into its
+        `ProgramCache` (`compile_payloads_ahead`; `fit`: the slots sharing the device,
+        for sizing those batches by memory); what fails there is logged, never this
+        evaluation's."""
+        request = {"payload": _jsonable(payload), **_ahead_request(ahead, fit)}
+        answer = self._ask(request,
                            lambda msg: on_progress and on_progress(msg["progress"]))  # fmt: skip
         if isinstance(answer, EvaluationResult):
             return answer
@@ -79,21 +100,42 @@ class EvaluatorProcess:
         payloads: Sequence[EvaluatePayload | Mapping[str, Any]],
         *,
         on_progress: Callable[[int, dict], None] | None = None,
+        ahead: Sequence[Sequence[EvaluatePayload | Mapping[str, Any]]] = (),
+        fit: int | None = None,
     ) -> list[EvaluationResult]:
         """Evaluate `payloads` as one batch (`evaluate_payloads`): per payload, in order,
         its result. `on_progress(i, event)`: payload i's progress. A launch that fails
         as a whole, or a process that dies, splits the batch in halves, tried one after
         the other, down to single designs, which fail alone with that failure; after a
-        `cancel` nothing is tried again."""
+        `cancel` nothing is tried again. `ahead`, `fit`: as `run`'s (sent with the
+        first request only)."""
         data = [_jsonable(p) for p in payloads]
-        return self._batch(list(range(len(data))), data, on_progress, self._cancels)
+        extra = _ahead_request(ahead, fit)
+        return self._batch(list(range(len(data))), data, on_progress, self._cancels, extra)
 
-    def _batch(self, index, data, on_progress, cancels) -> list[EvaluationResult]:
+    def fit_batch(
+        self, payload: EvaluatePayload | Mapping[str, Any], *, most: int, share: int = 1
+    ) -> int:
+        """How many designs of the payload's topology and settings (`most` at most) one
+        batch may train within this process's share of its device's free memory (one of
+        `share` processes on it), from the memory of their compiled programs (the
+        process compiles them at B = 2 unless it holds them already; `fit_payload`). 1
+        where that fails (logged by the process) or the process dies."""
+        answer = self._ask({"fit": _jsonable(payload), "most": most, "share": share},
+                           lambda _msg: None)  # fmt: skip
+        if isinstance(answer, EvaluationResult):
+            return 1
+        try:
+            return max(1, min(most, int(answer.get("batch", 1))))
+        except (TypeError, ValueError):
+            return 1
+
+    def _batch(self, index, data, on_progress, cancels, extra=None) -> list[EvaluationResult]:
         def progress(msg: dict) -> None:
             if on_progress is not None and msg.get("design") in range(len(index)):
                 on_progress(index[msg["design"]], msg["progress"])
 
-        answer = self._ask({"payloads": [data[i] for i in index]}, progress)
+        answer = self._ask({"payloads": [data[i] for i in index], **(extra or {})}, progress)
         if not isinstance(answer, EvaluationResult) and "results" in answer:
             results = [_result(r) for r in answer["results"]]
             if len(results) == len(index):
@@ -165,6 +207,13 @@ class EvaluatorProcess:
     close = cancel
 
 
+def _ahead_request(ahead: Sequence[Sequence[Any]], fit: int | None) -> dict:
+    if not ahead:
+        return {}
+    groups = [[_jsonable(p) for p in group] for group in ahead]
+    return {"ahead": groups, **({"fit_share": fit} if fit is not None else {})}
+
+
 def _jsonable(payload: EvaluatePayload | Mapping[str, Any]) -> Any:
     return payload.model_dump(mode="json") if isinstance(payload, BaseModel) else payload
 
@@ -195,8 +244,21 @@ def main() -> None:
         out.write(json.dumps(msg, default=float) + "\n")
         out.flush()
 
+    ahead: threading.Thread | None = None
     for line in sys.stdin:
         request = json.loads(line)
+        if ahead is not None:  # what it compiles is most often this request's programs
+            ahead.join()
+            ahead = None
+        if "fit" in request:
+            send(_fit_answer(request, programs))
+            continue
+        if request.get("ahead"):
+            ahead = threading.Thread(
+                target=_compile_ahead, args=(request["ahead"], request.get("fit_share"), programs),
+                name="compile-ahead", daemon=True,
+            )  # fmt: skip
+            ahead.start()
         if "payloads" in request:
             send(_batch_answer(request["payloads"], send, programs))
             continue
@@ -208,6 +270,43 @@ def main() -> None:
             result = EvaluationResult.failed("internal", f"{type(exc).__name__}: {exc}")
         out.write('{"result": ' + result.model_dump_json() + "}\n")
         out.flush()
+
+
+def _compile_ahead(groups: list, share: int | None, programs) -> None:
+    """The compile-ahead thread: each group's batched programs compiled into the
+    process's `ProgramCache`, counted apart from the evaluations' compile time
+    (`runtime.compiling_ahead`). A failure is logged (stderr) and the next group goes
+    on: a compile ahead never fails an evaluation."""
+    from shared.coordination.evaluation import compile_payloads_ahead
+    from shared.sim import runtime
+
+    for group in groups:
+        started = time.monotonic()
+        try:
+            with runtime.compiling_ahead():
+                free = None if share is None else runtime.free_device_bytes(share)
+                b = compile_payloads_ahead(group, programs=programs, free_bytes=free)
+        except Exception as exc:
+            log.warning("compile ahead of %d design(s) failed: %s: %s", len(group),
+                        type(exc).__name__, exc)  # fmt: skip
+            continue
+        if b:
+            log.info("compiled ahead: a batch of %d in %.1f s", b, time.monotonic() - started)
+
+
+def _fit_answer(request: dict, programs) -> dict:
+    """A fit request's answer: the batch size (1 where the fit failed, logged)."""
+    from shared.coordination.evaluation import fit_payload
+    from shared.sim import runtime
+
+    most = int(request.get("most", 1))
+    try:
+        free = runtime.free_device_bytes(int(request.get("share", 1)))
+        return {"batch": fit_payload(request["fit"], programs=programs, free_bytes=free,
+                                     most=most)}  # fmt: skip
+    except Exception as exc:
+        log.warning("no batch size from memory: %s: %s", type(exc).__name__, exc)
+        return {"batch": 1, "error": f"{type(exc).__name__}: {exc}"}
 
 
 def _batch_answer(payloads: list, send: Callable[[dict], None], programs) -> dict:

@@ -134,6 +134,7 @@ def test_a_batch_of_one_topology_trains_together_and_a_bad_design_fails_alone(
     assert seen == {0, 1}  # each design's own progress (the corrupted one never trained)
     assert results[0].fitness != results[1].fitness  # its own model, its own seed
     assert [r.seeds["train"] for r in results[:2]] == [0, 1]
+    assert [r.batch_size for r in results] == [2, 2, None]  # the corrupted one never trained
     for with_bad, without in zip(results[:2], again, strict=True):
         assert with_bad.policy_step == without.policy_step
         assert with_bad.rollouts.lengths == without.rollouts.lengths
@@ -142,3 +143,70 @@ def test_a_batch_of_one_topology_trains_together_and_a_bad_design_fails_alone(
         assert with_bad.fitness == pytest.approx(without.fitness, rel=1e-2, abs=1e-4)
     assert results[0].timings.xla_compile_s > 1.0
     assert again[0].timings.xla_compile_s < 0.1 * results[0].timings.xla_compile_s
+
+
+def test_a_compile_ahead_that_fails_leaves_the_evaluations_as_they_were(evaluator):
+    """The ahead thread fails (its groups do not read; its memory share is no number):
+    the batch and the next evaluation answer as without it, from the same process."""
+    payloads = [evaluation_payload(seed=s) for s in (1, 2)]
+    garbage = [[{"nonsense": 1}, {"design_text": "(", "config": {}, "seed": 0}]]
+    results = evaluator.run_batch(payloads, ahead=garbage, fit="not a number")
+    assert [_same(r, evaluate_payload(p)) for r, p in zip(results, payloads, strict=True)] == [
+        True,
+        True,
+    ]
+    pid = evaluator._proc.pid
+    again = evaluator.run(evaluation_payload(seed=3), ahead=garbage)
+    assert _same(again, evaluate_payload(evaluation_payload(seed=3)))
+    assert evaluator._proc.pid == pid
+
+
+def test_the_ahead_thread_logs_a_failed_group_and_goes_on_to_the_next(monkeypatch, caplog):
+    from shared.coordination import evaluation, evaluator_process
+
+    compiled = []
+
+    def compile_ahead(group, *, programs, free_bytes):
+        if group == ["bad"]:
+            raise RuntimeError("XLA: the compile failed")
+        compiled.append(group)
+        return 2
+
+    monkeypatch.setattr(evaluation, "compile_payloads_ahead", compile_ahead)
+    evaluator_process._compile_ahead([["bad"], ["good", "good"]], None, lambda: None)
+    assert compiled == [["good", "good"]]
+    assert (
+        "compile ahead of 1 design(s) failed: RuntimeError: XLA: the compile failed" in caplog.text
+    )
+
+
+@pytest.mark.slow
+def test_a_batch_compiled_ahead_compiles_nothing_when_it_comes_and_sizes_by_memory(
+    sac_payloads, monkeypatch
+):
+    """Through the warm process and MJX (CPU): while a batch of two trains, the process
+    compiles a batch of three of the topology (other designs, other seeds) ahead; that
+    batch then trains with no compile of its own, as it trains without the ahead one,
+    and the memory its programs measured sizes batches without a compile."""
+    monkeypatch.setenv("ROBOMORPH_JAX_CACHE", "off")  # cold: what is kept is in memory
+    three = [{**sac_payloads[i % 2], "seed": 10 + i} for i in range(3)]
+    evaluator = EvaluatorProcess()
+    try:
+        first = evaluator.run_batch(sac_payloads[:2], ahead=[three])
+        later = evaluator.run_batch(three)
+        roomy = evaluator.fit_batch(three[0], most=5)
+        crowded = evaluator.fit_batch(three[0], most=5, share=10**12)  # no room: alone
+    finally:
+        evaluator.close()
+    cold = EvaluatorProcess()
+    try:
+        alone = cold.run_batch(three)
+    finally:
+        cold.close()
+    assert [r.status for r in first + later] == ["ok"] * 5
+    assert [r.batch_size for r in later] == [3, 3, 3]
+    assert alone[0].timings.xla_compile_s > 1.0  # the batch of three compiled cold ...
+    assert later[0].timings.xla_compile_s < 0.1 * alone[0].timings.xla_compile_s  # ... not here
+    for a, b in zip(later, alone, strict=True):
+        assert a.fitness == b.fitness and a.training_curve == b.training_curve
+    assert (roomy, crowded) == (5, 1)
