@@ -31,7 +31,8 @@ Evaluator = Literal["simulation", "synthetic"]
 # `robomorph worker gpu --slots` and the slots a worker registers with (`POST
 # /v1/internal/workers/register`); `robomorph worker gpu --batch` (how many queued designs
 # of one topology a slot claims and trains together, `POST
-# /v1/internal/evaluations/{id}/claim-batch`); `--seeds` of `robomorph run` and the
+# /v1/internal/evaluations/{id}/claim-batch`), `--batch-fit` and `--compile-ahead` (`POST
+# /v1/internal/evaluations/{id}/peek-batches`); `--seeds` of `robomorph run` and the
 # dashboard's form.
 Slots = Annotated[
     int, Field(ge=1, le=64, description="Designs evaluated at once, each in its own process.")
@@ -45,6 +46,25 @@ Batch = Annotated[
         "program (1: one at a time). Runs of other controllers train one at a time.",
     ),
 ]  # fmt: skip
+BatchFit = Annotated[
+    bool,
+    Field(
+        default=False,
+        description="Choose each batch's size from its compiled program's memory "
+        "(XLA's analysis) against the device's free memory (on a GPU the card's share "
+        "of each slot, on the CPU the host's available memory), with a margin; never "
+        "above --batch.",
+    ),
+]
+CompileAhead = Annotated[
+    bool,
+    Field(
+        default=False,
+        description="While a batch trains, compile the programs of the next queued "
+        "batches (read from the coordinator, nothing claimed) on the host's cores, so "
+        "they compile nothing when they come.",
+    ),
+]
 Seeds = Annotated[
     int,
     Field(

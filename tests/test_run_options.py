@@ -26,7 +26,15 @@ from shared.cli.options import CONFIG_OPTIONS
 from shared.compiler.terrains import terrain_names
 from shared.evolution.config import EvolutionConfig
 from shared.protocol import PROTOCOL
-from shared.runconfig import Batch, RunConfig, Seeds, Slots, default_machine_options
+from shared.runconfig import (
+    Batch,
+    BatchFit,
+    CompileAhead,
+    RunConfig,
+    Seeds,
+    Slots,
+    default_machine_options,
+)
 from shared.simconfig import controller_names, preset_names
 from tests.db.conftest import sqlite_db_url  # noqa: F401
 from tests.services.test_api import TOKEN, WORKER, Recorder, small_run
@@ -34,7 +42,8 @@ from tests.services.test_api import TOKEN, WORKER, Recorder, small_run
 REPO = Path(__file__).resolve().parents[1]
 MODELS = {"run": RunConfig, "evolution": EvolutionConfig}
 CLI_NAMES = {"model": "llm_model"}  # CLI options named otherwise than their field
-ANNOTATED = {"seeds": Seeds, "slots": Slots, "concurrency": Slots, "batch": Batch}  # of no model
+ANNOTATED = {"seeds": Seeds, "slots": Slots, "concurrency": Slots, "batch": Batch,
+             "batch_fit": BatchFit, "compile_ahead": CompileAhead}  # fmt: skip  # of no model
 # --llm-base-url also allows the endpoint it names (the field takes only allowed ones): its
 # help is the command's own
 OWN = {"llm_base_url"}

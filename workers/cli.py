@@ -1,4 +1,5 @@
-"""`robomorph worker generate` and `robomorph worker gpu --device N [--slots S] [--batch B]`."""
+"""`robomorph worker generate` and `robomorph worker gpu --device N [--slots S] [--batch B]
+[--batch-fit] [--compile-ahead]`."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import typer
 
 from shared.cli import DETERMINISTIC_HELP
 from shared.cli.options import field_option, model_field
-from shared.runconfig import Batch, Slots
+from shared.runconfig import Batch, BatchFit, CompileAhead, Slots
 
 log = logging.getLogger(__name__)
 
@@ -26,13 +27,18 @@ Pool = Literal["threads", "prefork"]
 
 def _run_celery(
     *, queue: str, name: str, kind: str, slots: int, concurrency: int, device: str | None,
-    pool: Pool = "prefork", batch: int = 1,
+    pool: Pool = "prefork", batch: int = 1, batch_fit: bool = False,
+    compile_ahead: bool = False,
 ) -> None:  # fmt: skip
     os.environ["ROBOMORPH_QUEUES"] = queue
     os.environ["ROBOMORPH_WORKER_NAME"] = name
-    from workers.runtime import BATCH_ENV
+    from workers.runtime import BATCH_ENV, BATCH_FIT_ENV, COMPILE_AHEAD_ENV, SLOTS_ENV
 
-    os.environ[BATCH_ENV] = str(batch)  # read by the pool children's evaluate tasks
+    # read by the pool children's evaluate tasks
+    os.environ[BATCH_ENV] = str(batch)
+    os.environ[BATCH_FIT_ENV] = "1" if batch_fit else "0"
+    os.environ[COMPILE_AHEAD_ENV] = "1" if compile_ahead else "0"
+    os.environ[SLOTS_ENV] = str(slots)
     from celery import signals
 
     from shared.settings import get_settings
@@ -43,7 +49,10 @@ def _run_celery(
     client = runtime.client()
     typer.echo(
         f"registering {kind} worker {name} (queue {queue}, {slots} slot(s)"
-        f"{f', batches of up to {batch}' if batch > 1 else ''}) with {settings.coordinator_url}",
+        f"{f', batches of up to {batch}' if batch > 1 else ''}"
+        f"{', sized by memory' if batch > 1 and batch_fit else ''}"
+        f"{', compiling ahead' if batch > 1 and compile_ahead else ''}) with "
+        f"{settings.coordinator_url}",
         err=True,
     )
     client.register(name=name, kind=kind, slots=slots, host=socket.gethostname(), device=device)
@@ -156,6 +165,24 @@ def register(app: typer.Typer) -> None:
                 "keeps its own lease, heartbeats and result.",
             ),
         ] = model_field(Batch).default,
+        batch_fit: Annotated[
+            bool,
+            field_option(
+                model_field(BatchFit),
+                help=f"{model_field(BatchFit).description} The evaluator compiles the "
+                "topology's programs at B = 2 to measure them unless it holds them "
+                "(from a compile ahead, or an earlier batch).",
+            ),
+        ] = model_field(BatchFit).default,
+        compile_ahead: Annotated[
+            bool,
+            field_option(
+                model_field(CompileAhead),
+                help=f"{model_field(CompileAhead).description} Slot i compiles the i-th "
+                "next topology's; a compile that fails is logged, never a training's "
+                "failure.",
+            ),
+        ] = model_field(CompileAhead).default,
         name: Annotated[
             str | None,
             typer.Option(help="Worker name (default gpuN@HOST); its queue is gpu.<name>."),
@@ -195,6 +222,8 @@ def register(app: typer.Typer) -> None:
             concurrency=slots,
             device=f"cuda:{device}",
             batch=batch,
+            batch_fit=batch_fit,
+            compile_ahead=compile_ahead,
         )
 
     @app.command("workers")

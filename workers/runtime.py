@@ -48,6 +48,32 @@ def batch_size() -> int:
     return TypeAdapter(Batch).validate_python(os.environ.get(BATCH_ENV, 1))
 
 
+BATCH_FIT_ENV = "ROBOMORPH_WORKER_BATCH_FIT"  # `--batch-fit`: "1" on
+COMPILE_AHEAD_ENV = "ROBOMORPH_WORKER_COMPILE_AHEAD"  # `--compile-ahead`: "1" on
+SLOTS_ENV = "ROBOMORPH_WORKER_SLOTS"  # the worker's slots (processes sharing its device)
+
+
+def batch_fit() -> bool:
+    """Whether a batch's size comes from its programs' memory (`shared.runconfig.BatchFit`)."""
+    return os.environ.get(BATCH_FIT_ENV, "0") == "1"
+
+
+def compile_ahead() -> bool:
+    """Whether the next batches' programs compile while one trains (`CompileAhead`)."""
+    return os.environ.get(COMPILE_AHEAD_ENV, "0") == "1"
+
+
+def slots() -> int:
+    return max(1, int(os.environ.get(SLOTS_ENV, "1") or 1))
+
+
+def slot_index() -> int:
+    """This pool child's index among the worker's slots (0 outside a prefork pool)."""
+    from billiard.process import current_process
+
+    return int(getattr(current_process(), "index", 0) or 0)
+
+
 _evaluators: dict[int, object] = {}
 
 

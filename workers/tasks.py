@@ -2,9 +2,11 @@
 
 Like web views (Celery's guide): no logic lives here. `generate_design` runs the run's
 design generator for one slot; `evaluate_design` claims an attempt (and, on a worker
-started with `--batch N`, up to N - 1 queued ones that train in one batch with it), runs
-it in the warm evaluator process with heartbeats per attempt (which also carry
-cancellation, of that attempt alone: `workers.attempts`), and reports each.
+started with `--batch N`, up to N - 1 queued ones that train in one batch with it; with
+`--batch-fit` as many as the device's memory holds), runs it in the warm evaluator
+process with heartbeats per attempt (which also carry cancellation, of that attempt
+alone: `workers.attempts`), and reports each. With `--compile-ahead` the evaluator
+compiles the programs of a next queued batch meanwhile (seen, not claimed).
 
 Each task's one argument is a queue message of the worker protocol
 (`shared.protocol.messages`); a message of another version (or none: positional ids)
@@ -82,21 +84,35 @@ def evaluate_design(*args, **kwargs) -> None:
         log.info("evaluation %s/%s is stale or already claimed; skipped", evaluation, attempt)
         return
     payloads = [payload]
-    batch = runtime.batch_size()
-    if batch > 1 and _batches(payload):
-        payloads += client.claim_batch(evaluation, attempt, worker, claim_id, batch - 1)
+    most = runtime.batch_size()
+    batches = most > 1 and _batches(payload)
     evaluator = runtime.evaluator()
+    size = most
+    if batches and runtime.batch_fit():  # may compile: the attempt's lease is kept meanwhile
+        with HeldAttempts(client, worker, [payload], interval_s=runtime.settings().heartbeat_s,
+                          on_all_dropped=evaluator.cancel) as fitting:  # fmt: skip
+            size = evaluator.fit_batch(payload, most=most, share=runtime.slots())
+        if fitting.dropped(0):
+            log.info("evaluation %s/%s cancelled by the coordinator", evaluation, attempt)
+            return
+        log.info("evaluation %s: batches of %d of its topology fit in memory", evaluation, size)
+    if batches and size > 1:
+        payloads += client.claim_batch(evaluation, attempt, worker, claim_id, size - 1)
+    ahead = _next_batches(client, payload, worker, claim_id, most) if batches else []
+    fit = runtime.slots() if runtime.batch_fit() else None
     runtime.set_busy(+len(payloads))
     held = HeldAttempts(client, worker, payloads, interval_s=runtime.settings().heartbeat_s,
                         on_all_dropped=evaluator.cancel)  # fmt: skip
     try:
         with held:
             if len(payloads) == 1:
-                results = [evaluator.run(payload, on_progress=held.progress(0))]
+                results = [evaluator.run(payload, on_progress=held.progress(0), ahead=ahead,
+                                         fit=fit)]  # fmt: skip
             else:
                 log.info("evaluations %s trained as one batch",
                          [p.evaluation for p in payloads])  # fmt: skip
-                results = evaluator.run_batch(payloads, on_progress=held.on_progress)
+                results = evaluator.run_batch(payloads, on_progress=held.on_progress,
+                                              ahead=ahead, fit=fit)  # fmt: skip
     except SoftTimeLimitExceeded:
         evaluator.cancel()
         out = EvaluationResult.failed("time_limit", "the evaluation exceeded its time limit")
@@ -109,6 +125,26 @@ def evaluate_design(*args, **kwargs) -> None:
             continue
         provenance = {"worker": result.worker or worker, "pid": result.pid or os.getpid()}
         client.complete(p.evaluation, p.attempt, worker, result.model_copy(update=provenance))
+
+
+def _next_batches(
+    client, payload: EvaluatePayload, worker: str, claim_id: str, most: int
+) -> list[list[EvaluatePayload]]:
+    """What this slot compiles ahead while its evaluation runs (`--compile-ahead`): of
+    the next queued batches the coordinator shows (read-only, one topology a slot), the
+    one of this slot's index, where it holds two designs or more (one alone trains
+    outside the batched programs). None where the peek fails: it is never worth a
+    training."""
+    if not runtime.compile_ahead():
+        return []
+    try:
+        groups = client.peek_batches(payload.evaluation, payload.attempt, worker, claim_id,
+                                     most=most, groups=min(runtime.slots(), 16))  # fmt: skip
+    except Exception as exc:  # the coordinator may be restarting: train without it
+        log.warning("no compile ahead for evaluation %s: %s", payload.evaluation, exc)
+        return []
+    groups = [g for g in groups if len(g) > 1]
+    return [groups[runtime.slot_index() % len(groups)]] if groups else []
 
 
 def _batches(payload: EvaluatePayload) -> bool:

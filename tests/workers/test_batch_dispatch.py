@@ -147,6 +147,77 @@ def test_a_cancelled_attempt_drops_its_design_alone(worker):
     assert runs[run_a]["status"] == "completed"
 
 
+def _topologies(client, keys: dict[str, str]) -> None:
+    """Give each run's designs its own topology key (run id -> one letter)."""
+    from shared.db.models import Run  # noqa: F401  (the rows' run ids)
+
+    with client.app.state.session_factory() as s:
+        for row in s.scalars(select(DesignRow)).all():
+            row.topology = keys[row.run_id] * 16
+        s.commit()
+
+
+def test_compiling_ahead_sends_the_next_batch_seen_not_claimed_and_trains_as_without(
+    worker, monkeypatch
+):
+    """With `--compile-ahead` the task hands its evaluator the next queued batch (another
+    topology's designs, read-only from the coordinator) beside its own; they stay
+    queued, and its own designs complete with the results they get without it."""
+    monkeypatch.setenv(runtime.COMPILE_AHEAD_ENV, "1")
+    monkeypatch.setenv(runtime.SLOTS_ENV, "1")
+    run_a, run_b = queue_runs(worker, [sac_run(1), sac_run(2)])
+    _topologies(worker, {run_a: "a", run_b: "b"})
+    (task,) = [t for t in worker.app.state.dispatcher.sent if isinstance(t, EvaluateTask)]
+    evaluator = runtime.evaluator()
+    sent: list[list] = []
+    real = evaluator.run_batch
+
+    def run_batch(payloads, **kwargs):
+        ahead = [p.evaluation for g in kwargs.get("ahead", ()) for p in g]
+        sent.append((ahead, {e.id: e.status for e in evaluations(worker) if e.id in ahead}))
+        return real(payloads, **kwargs)
+
+    monkeypatch.setattr(evaluator, "run_batch", run_batch)
+    b_ids = sorted(e.id for e in evaluations(worker) if e.run_id == run_b)
+    tasks.evaluate_design.run(task.message().wire())
+
+    # run b's designs: the next batch, to compile, and while it trained still queued
+    assert sent == [(b_ids, dict.fromkeys(b_ids, "queued"))]
+    for ev in evaluations(worker):
+        if ev.run_id == run_a:
+            assert ev.status == "done" and ev.fitness == evaluate_payload(ev.payload).fitness
+
+
+def test_a_peek_that_fails_leaves_the_training_as_it_was(worker, monkeypatch):
+    monkeypatch.setenv(runtime.COMPILE_AHEAD_ENV, "1")
+    run_a, run_b = queue_runs(worker, [sac_run(1), sac_run(2)])
+    _topologies(worker, {run_a: "a", run_b: "b"})
+
+    def unreachable(*_a, **_k):
+        raise ConnectionError("coordinator unreachable")
+
+    monkeypatch.setattr(worker, "peek_batches", unreachable)
+    (task,) = [t for t in worker.app.state.dispatcher.sent if isinstance(t, EvaluateTask)]
+    tasks.evaluate_design.run(task.message().wire())
+    assert {e.status for e in evaluations(worker) if e.run_id == run_a} == {"done"}
+
+
+def test_with_batch_fit_the_task_claims_as_many_as_fit(worker, monkeypatch):
+    """`--batch-fit`: the evaluator's answer (from the programs' memory; here 2 of the
+    worker's 8) is the batch's size, asked for the worker's share of the device."""
+    monkeypatch.setenv(runtime.BATCH_FIT_ENV, "1")
+    monkeypatch.setenv(runtime.SLOTS_ENV, "3")
+    queue_runs(worker, [sac_run(1), sac_run(2)])
+    asked = []
+    evaluator = runtime.evaluator()
+    monkeypatch.setattr(evaluator, "fit_batch",
+                        lambda payload, *, most, share: asked.append((most, share)) or 2)  # fmt: skip
+    (task,) = [t for t in worker.app.state.dispatcher.sent if isinstance(t, EvaluateTask)]
+    tasks.evaluate_design.run(task.message().wire())
+    assert asked == [(8, 3)]
+    assert [e.status for e in evaluations(worker)].count("done") == 2
+
+
 def test_a_worker_without_batches_runs_one_design_per_task(worker, monkeypatch):
     monkeypatch.setenv(runtime.BATCH_ENV, "1")
     queue_runs(worker, [sac_run(1)])
@@ -171,6 +242,21 @@ def test_a_batch_claim_of_another_protocol_version_is_refused_both_ways(app_clie
         _answering({"detail": "no"}, status=403).claim_batch(1, 1, "w", "c", 3)
 
 
+def test_a_batch_peek_of_another_protocol_version_is_refused_and_an_old_coordinator_has_none(
+    app_client,  # noqa: F811
+):
+    http = app_client._http
+    old = {"protocol": PROTOCOL + 1, "attempt": 1, "worker": "w", "claim_id": "c", "most": 3}
+    refused = http.post("/v1/internal/evaluations/1/peek-batches", json=old)
+    assert refused.status_code == 422 and refused.json()["detail"]["code"] == "protocol_mismatch"
+    none = http.post("/v1/internal/evaluations/1/peek-batches", json={**old, "protocol": PROTOCOL})
+    assert none.status_code == 200 and none.json() == {"protocol": PROTOCOL, "groups": []}
+    peek = lambda client: client.peek_batches(1, 1, "w", "c", most=3, groups=1)  # noqa: E731
+    with pytest.raises(ProtocolError, match="reply to POST"):
+        peek(_answering({"protocol": PROTOCOL + 1, "groups": []}))
+    assert peek(_answering({"detail": "Not Found"}, status=404)) == []  # no compile ahead
+
+
 def test_the_batch_option_reaches_the_evaluate_tasks_of_the_pool(monkeypatch):
     """`robomorph worker gpu --batch 3` hands its pool children (through the
     environment they inherit) the batch size their evaluate tasks read."""
@@ -179,7 +265,8 @@ def test_the_batch_option_reaches_the_evaluate_tasks_of_the_pool(monkeypatch):
     from shared.cli import _register, app
     from workers import celery_app
 
-    for name in (runtime.BATCH_ENV, "ROBOMORPH_QUEUES", "ROBOMORPH_WORKER_NAME",
+    for name in (runtime.BATCH_ENV, runtime.BATCH_FIT_ENV, runtime.COMPILE_AHEAD_ENV,
+                 runtime.SLOTS_ENV, "ROBOMORPH_QUEUES", "ROBOMORPH_WORKER_NAME",
                  "CUDA_VISIBLE_DEVICES", "CUDA_DEVICE_ORDER"):  # fmt: skip
         monkeypatch.setenv(name, "unset")  # restored after the command set it
 
@@ -189,10 +276,18 @@ def test_the_batch_option_reaches_the_evaluate_tasks_of_the_pool(monkeypatch):
 
     seen = {}
     monkeypatch.setattr(runtime, "client", lambda: Coordinator())
-    monkeypatch.setattr(celery_app.app, "worker_main",
-                        lambda argv: seen.update(batch=runtime.batch_size()))  # fmt: skip
+    monkeypatch.setattr(celery_app.app, "worker_main", lambda argv: seen.update(
+        batch=runtime.batch_size(), fit=runtime.batch_fit(), ahead=runtime.compile_ahead(),
+        slots=runtime.slots(),
+    ))  # fmt: skip
     _register()
     out = CliRunner().invoke(app, ["worker", "gpu", "--slots", "1", "--batch", "3", "--name", "w"])
     assert out.exit_code == 0, out.output
-    assert seen == {"batch": 3} and "batches of up to 3" in out.output
+    assert seen == {"batch": 3, "fit": False, "ahead": False, "slots": 1}
+    assert "batches of up to 3" in out.output
+    out = CliRunner().invoke(app, ["worker", "gpu", "--slots", "2", "--batch", "4", "--batch-fit",
+                                   "--compile-ahead", "--name", "w"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    assert seen == {"batch": 4, "fit": True, "ahead": True, "slots": 2}
+    assert "sized by memory, compiling ahead" in out.output
     assert CliRunner().invoke(app, ["worker", "gpu", "--batch", "0"]).exit_code == 2  # bounded
