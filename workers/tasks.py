@@ -99,7 +99,7 @@ def evaluate_design(*args, **kwargs) -> None:
     if batches and size > 1:
         payloads += client.claim_batch(evaluation, attempt, worker, claim_id, size - 1)
     ahead = _next_batches(client, payload, worker, claim_id, most) if batches else []
-    fit = runtime.slots() if runtime.batch_fit() else None
+    fit_share = runtime.slots() if runtime.batch_fit() else None
     runtime.set_busy(+len(payloads))
     held = HeldAttempts(client, worker, payloads, interval_s=runtime.settings().heartbeat_s,
                         on_all_dropped=evaluator.cancel)  # fmt: skip
@@ -107,12 +107,12 @@ def evaluate_design(*args, **kwargs) -> None:
         with held:
             if len(payloads) == 1:
                 results = [evaluator.run(payload, on_progress=held.progress(0), ahead=ahead,
-                                         fit=fit)]  # fmt: skip
+                                         fit_share=fit_share)]  # fmt: skip
             else:
                 log.info("evaluations %s trained as one batch",
                          [p.evaluation for p in payloads])  # fmt: skip
                 results = evaluator.run_batch(payloads, on_progress=held.on_progress,
-                                              ahead=ahead, fit=fit)  # fmt: skip
+                                              ahead=ahead, fit_share=fit_share)  # fmt: skip
     except SoftTimeLimitExceeded:
         evaluator.cancel()
         out = EvaluationResult.failed("time_limit", "the evaluation exceeded its time limit")

@@ -79,16 +79,16 @@ class EvaluatorProcess:
         *,
         on_progress: Callable[[dict], None] | None = None,
         ahead: Sequence[Sequence[EvaluatePayload | Mapping[str, Any]]] = (),
-        fit: int | None = None,
+        fit_share: int | None = None,
     ) -> EvaluationResult:
         """Evaluate `payload` in the process; a result it sends that is not an
         `EvaluationResult` is a failed one (`invalid_result`), never passed on.
         `ahead`: groups of payloads (designs that may train in one batch next) whose
         batched programs the process compiles meanwhile, on another thread, into its
-        `ProgramCache` (`compile_payloads_ahead`; `fit`: the slots sharing the device,
-        for sizing those batches by memory); what fails there is logged, never this
-        evaluation's."""
-        request = {"payload": _jsonable(payload), **_ahead_request(ahead, fit)}
+        `ProgramCache` (`compile_payloads_ahead`; `fit_share`: the processes sharing the
+        device, for sizing those batches by memory, as `fit_batch`; None: at their
+        size); what fails there is logged, never this evaluation's."""
+        request = {"payload": _jsonable(payload), **_ahead_request(ahead, fit_share)}
         answer = self._ask(request,
                            lambda msg: on_progress and on_progress(msg["progress"]))  # fmt: skip
         if isinstance(answer, EvaluationResult):
@@ -101,16 +101,16 @@ class EvaluatorProcess:
         *,
         on_progress: Callable[[int, dict], None] | None = None,
         ahead: Sequence[Sequence[EvaluatePayload | Mapping[str, Any]]] = (),
-        fit: int | None = None,
+        fit_share: int | None = None,
     ) -> list[EvaluationResult]:
         """Evaluate `payloads` as one batch (`evaluate_payloads`): per payload, in order,
         its result. `on_progress(i, event)`: payload i's progress. A launch that fails
         as a whole, or a process that dies, splits the batch in halves, tried one after
         the other, down to single designs, which fail alone with that failure; after a
-        `cancel` nothing is tried again. `ahead`, `fit`: as `run`'s (sent with the
+        `cancel` nothing is tried again. `ahead`, `fit_share`: as `run`'s (sent with the
         first request only)."""
         data = [_jsonable(p) for p in payloads]
-        extra = _ahead_request(ahead, fit)
+        extra = _ahead_request(ahead, fit_share)
         return self._batch(list(range(len(data))), data, on_progress, self._cancels, extra)
 
     def fit_batch(
@@ -207,11 +207,11 @@ class EvaluatorProcess:
     close = cancel
 
 
-def _ahead_request(ahead: Sequence[Sequence[Any]], fit: int | None) -> dict:
+def _ahead_request(ahead: Sequence[Sequence[Any]], fit_share: int | None) -> dict:
     if not ahead:
         return {}
     groups = [[_jsonable(p) for p in group] for group in ahead]
-    return {"ahead": groups, **({"fit_share": fit} if fit is not None else {})}
+    return {"ahead": groups, **({"fit_share": fit_share} if fit_share is not None else {})}
 
 
 def _jsonable(payload: EvaluatePayload | Mapping[str, Any]) -> Any:

@@ -150,7 +150,7 @@ def test_a_compile_ahead_that_fails_leaves_the_evaluations_as_they_were(evaluato
     the batch and the next evaluation answer as without it, from the same process."""
     payloads = [evaluation_payload(seed=s) for s in (1, 2)]
     garbage = [[{"nonsense": 1}, {"design_text": "(", "config": {}, "seed": 0}]]
-    results = evaluator.run_batch(payloads, ahead=garbage, fit="not a number")
+    results = evaluator.run_batch(payloads, ahead=garbage, fit_share="not a number")
     assert [_same(r, evaluate_payload(p)) for r, p in zip(results, payloads, strict=True)] == [
         True,
         True,
