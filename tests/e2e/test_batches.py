@@ -1,9 +1,12 @@
 """End to end, batch-aware dispatch (issue 41): a GPU worker started with `--batch 4`
 (a real Celery worker on real Redis and Postgres) trains the queued designs of one
-topology four at a time, each an attempt of its own with its own result."""
+topology four at a time, each an attempt of its own with its own result; so it does with
+`--batch-fit --compile-ahead` (synthetic designs fit any memory and compile nothing, so
+the sizes are the same: what runs here is the fit and the peek through the service)."""
 
 import re
 
+import pytest
 from sqlalchemy import select, update
 
 from shared.db.engine import make_engine, make_session_factory
@@ -16,7 +19,10 @@ RUN = {
 }  # fmt: skip
 
 
-def test_a_batch_worker_trains_queued_designs_of_one_topology_together(service, postgres_db_url):
+@pytest.mark.parametrize("flags", [(), ("--batch-fit", "--compile-ahead")], ids=["fixed", "fit"])
+def test_a_batch_worker_trains_queued_designs_of_one_topology_together(
+    service, postgres_db_url, flags
+):
     service.coordinator()
     service.generate_worker()
     run_id = service.api("POST", "/v1/runs", json=RUN).json()["id"]
@@ -35,7 +41,7 @@ def test_a_batch_worker_trains_queued_designs_of_one_topology_together(service, 
         with sessions() as s:
             s.execute(update(DesignRow).where(DesignRow.run_id == run_id).values(topology="ab" * 8))
             s.commit()
-        service.gpu_worker("cpu0", 1, "--batch", "4")
+        service.gpu_worker("cpu0", 1, "--batch", "4", *flags)
         run = service.wait_run(run_id, timeout=120)
         evs = evaluations()
     finally:
@@ -47,3 +53,7 @@ def test_a_batch_worker_trains_queued_designs_of_one_topology_together(service, 
         r"evaluations \[([\d, ]+)\] trained as one batch", service.logs())]  # fmt: skip
     assert sorted(i for b in batches for i in b) == [e.id for e in evs]  # all, once each
     assert max(len(b) for b in batches) == 4
+    if flags:
+        assert "batches of 4 of its topology fit in memory" in service.logs()
+        logs = service.logs()
+        assert "no batch peeks" not in logs and "no compile ahead" not in logs  # peeks answered
