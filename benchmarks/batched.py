@@ -12,6 +12,10 @@ times on the same B designs: the first call compiles, later ones reuse the progr
 a worker that compiled ahead would see). Per call: wall seconds, XLA compile seconds,
 device-seconds per design (wall / B on one device); per B: the device's peak memory
 (`memory_stats()["peak_bytes_in_use"]`, GPU only) and each design's fitness (eq. 2).
+`--ahead` first compiles each B's programs as a worker's `--compile-ahead` does
+(`compile_batch`): "ahead" holds that compile's seconds and XLA's memory estimate
+(`peak_bytes`, what `--batch-fit` sizes batches by), to set beside the measured peak,
+and the calls then compile nothing.
 `--brax` adds a row for the first design trained by `sac.run` (brax's trainer, the path
 every design takes today), in its own process.
 
@@ -100,7 +104,18 @@ def child(args: argparse.Namespace) -> None:
                                survival=config.fitness_per == "survival")  # fmt: skip
         return s.fitness
 
-    calls = []
+    calls, ahead, programs = [], None, None
+    if args.ahead and not args.brax_run:  # as a worker's --compile-ahead: compile, then train
+        from shared.sim.controllers._batched_sac import ProgramCache, compile_batch
+
+        programs = ProgramCache()
+        compile0, t = runtime.compile_seconds(), time.perf_counter()
+        with runtime.compiling_ahead():
+            p = compile_batch(tasks(), programs=programs)
+        ahead = {"wall_s": round(time.perf_counter() - t, 2),
+                 "compile_s": round(sum(s for s, _ in runtime.ahead_by_program().values()), 2),
+                 "compile_s_counted": round(runtime.compile_seconds() - compile0, 2),
+                 "peak_bytes_estimate": p.peaks.get(args.one)}  # fmt: skip
     for _ in range(1 if args.brax_run else args.repeat):
         compile0, t = runtime.compile_seconds(), time.perf_counter()
         if args.brax_run:
@@ -110,7 +125,7 @@ def child(args: argparse.Namespace) -> None:
         else:
             from shared.sim.controllers._batched_sac import train_batch
 
-            runs = train_batch(tasks())
+            runs = train_batch(tasks(), programs=programs)
         wall = time.perf_counter() - t
         n = len(runs)
         calls.append({"wall_s": round(wall, 2), "device_s_per_design": round(wall / n, 2),
@@ -120,7 +135,7 @@ def child(args: argparse.Namespace) -> None:
     stats = jax.devices()[0].memory_stats() or {}
     print(json.dumps({"device": runtime.device_name(),
         "B": 0 if args.brax_run else args.one, "trainer": "sac.run" if args.brax_run else "train_batch",
-        "distinct_designs": len(texts), "calls": calls,
+        "distinct_designs": len(texts), "calls": calls, "ahead": ahead,
         "peak_bytes": stats.get("peak_bytes_in_use"),
     }))  # fmt: skip
 
@@ -135,6 +150,9 @@ def main() -> None:
     ap.add_argument("--brax", action="store_true", help="also time sac.run on the first design")
     ap.add_argument("--seed", type=int, default=0, help="the mutation children's seed")
     ap.add_argument("--cache", default="off", help="JAX's persistent cache dir, or off")
+    ap.add_argument("--ahead", action="store_true",
+                    help="compile each B's programs first (compile_batch, as --compile-ahead "
+                    "does) and record XLA's memory estimate beside the measured peak")  # fmt: skip
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)  # child: this B
     ap.add_argument("--brax-run", action="store_true", help=argparse.SUPPRESS)
@@ -156,7 +174,8 @@ def main() -> None:
     for b, brax in jobs:
         cmd = [sys.executable, __file__, "--one", str(b), "--preset", args.preset,
                "--overrides", args.overrides, "--design", args.design, "--repeat",
-               str(args.repeat), "--seed", str(args.seed), "--cache", args.cache]  # fmt: skip
+               str(args.repeat), "--seed", str(args.seed), "--cache", args.cache,
+               *(["--ahead"] if args.ahead else [])]  # fmt: skip
         done = subprocess.run(cmd + (["--brax-run"] if brax else []), env=env,
                               capture_output=True, text=True)  # fmt: skip
         if done.returncode != 0:
