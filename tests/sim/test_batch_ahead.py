@@ -139,3 +139,30 @@ def test_a_compile_ahead_drops_a_set_but_leaves_the_release_to_the_next_training
     assert released == [[a, b]] and built == [a, b]
     cache.get(c, c, CONFIG)
     assert released == [[a, b], [a, b]]  # cleared before c was built
+
+
+@pytest.mark.slow
+def test_a_fit_measures_an_unseen_topology_at_b_2_and_an_ahead_compile_keeps_within_it():
+    """`fit_xml_batch` on a cache that holds nothing of the topology compiles it at B = 2
+    to measure it; `compile_xml_batch` given a budget compiles the largest group only up
+    to the B that fits it, and nothing of a design alone."""
+    from shared.compiler import compile_for_evaluation
+    from shared.design import parse_design
+    from shared.sim.evaluate import BatchJob, compile_xml_batch, fit_xml_batch
+    from tests.sim.test_batched_sac import CONFIG
+
+    def job(text: str, seed: int) -> BatchJob:
+        xmls = compile_for_evaluation(parse_design(text), "flat", CONFIG.compile_options())
+        return BatchJob(*xmls, seed)
+
+    programs = ProgramCache()
+    roomy = fit_xml_batch(job(LONG, 0), CONFIG, programs=programs, free_bytes=10**12, most=6)
+    (p,) = programs._sets.values()
+    assert roomy == 6 and list(p.peaks) == [2]
+    two = p.peaks[2]
+    assert fit_xml_batch(job(SHORT, 1), CONFIG, programs=programs, free_bytes=two, most=6) == 1
+    jobs = [job(LONG, 0), job(SHORT, 1), job(LONG, 2)]
+    budget = int(two / 0.75) + 1  # B = 2 fits, B = 3 (bounded at 1.5 × B = 2's) does not
+    assert compile_xml_batch(jobs, CONFIG, programs=programs, free_bytes=budget) == 2
+    assert list(p.peaks) == [2]  # nothing more was compiled
+    assert compile_xml_batch(jobs[:1], CONFIG, programs=programs) == 0
