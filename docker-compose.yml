@@ -70,7 +70,7 @@ services:
     build:
       context: .
       dockerfile: docker/Dockerfile.api
-    command: ["python", "-c", "from shared.db.engine import migrate; from shared.settings import get_settings; migrate(get_settings().database_url)"]
+    command: ["python", "-c", "from robomorph.shared.db.engine import migrate; from robomorph.shared.settings import get_settings; migrate(get_settings().database_url)"]
     environment: *common-env
     depends_on:
       postgres:
@@ -153,7 +153,7 @@ services:
     build:
       context: .
       dockerfile: docker/Dockerfile.api
-    command: ["celery", "-A", "workers.celery_app", "flower", "--port=5555", "--basic_auth=admin:${FLOWER_PASSWORD:?set FLOWER_PASSWORD}", "--purge_offline_workers=300"]
+    command: ["celery", "-A", "robomorph.workers.celery_app", "flower", "--port=5555", "--basic_auth=admin:${FLOWER_PASSWORD:?set FLOWER_PASSWORD}", "--purge_offline_workers=300"]
     environment: *common-env
     ports:
       - "5555:5555"

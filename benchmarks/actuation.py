@@ -28,11 +28,11 @@ ACTUATIONS = ("torque", "position")
 
 
 def measure(args) -> dict:
-    from shared.cli import sim_settings
-    from shared.compiler import compile_for_evaluation
-    from shared.design import canonical_text, derive, design_id, sample_designs
-    from shared.sim.config import checked_preset
-    from shared.sim.evaluate import evaluate_xml
+    from robomorph.shared.cli import sim_settings
+    from robomorph.shared.compiler import compile_for_evaluation
+    from robomorph.shared.design import canonical_text, derive, design_id, sample_designs
+    from robomorph.shared.sim.config import checked_preset
+    from robomorph.shared.sim.evaluate import evaluate_xml
 
     extra = sim_settings(args.sim)
     configs = {

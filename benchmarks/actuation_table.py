@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks.sweep import write_marked  # noqa: E402
 from benchmarks.tables import Block, TableError, cli  # noqa: E402
-from shared.evolution.metrics import mean_confidence_interval  # noqa: E402
+from robomorph.shared.evolution.metrics import mean_confidence_interval  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
 BEGIN, END = "<!-- actuation-table:begin -->", "<!-- actuation-table:end -->"

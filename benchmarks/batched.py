@@ -1,5 +1,5 @@
 """Batched SAC against one design at a time: what B designs of one topology in one set of
-programs (`shared.sim.controllers._batched_sac.train_batch`) cost per design.
+programs (`robomorph.shared.sim.controllers._batched_sac.train_batch`) cost per design.
 
     python benchmarks/batched.py --preset paper --batches 1,2,4,8,16 --out r.json
     python benchmarks/batched.py --preset smoke --batches 1,2 --brax     # runs on a CPU too
@@ -46,9 +46,9 @@ CHILDREN_TRIED = 400  # mutation children drawn to find B of the design's topolo
 def same_topology_designs(name: str, count: int, seed: int = 0) -> tuple[str, list[str]]:
     """(terrain, up to `count` distinct design texts of panel design `name`'s topology):
     the design, then mutation children that keep its topology."""
-    from shared.compiler.topology import design_topology
-    from shared.design import parse_design, print_design
-    from shared.evolution.generators import MutationGenerator
+    from robomorph.shared.compiler.topology import design_topology
+    from robomorph.shared.design import parse_design, print_design
+    from robomorph.shared.evolution.generators import MutationGenerator
 
     panel = {d.name: d for d in load_panel()}
     if name not in panel:
@@ -70,18 +70,18 @@ def same_topology_designs(name: str, count: int, seed: int = 0) -> tuple[str, li
 
 def child(args: argparse.Namespace) -> None:
     """One B in this process: print one JSON line."""
-    import shared.sim  # noqa: F401  XLA flags before JAX starts
+    import robomorph.shared.sim  # noqa: F401  XLA flags before JAX starts
 
     # isort: split
     import jax
 
-    from shared.compiler import compile_for_evaluation
-    from shared.design import parse_design
-    from shared.sim import runtime
-    from shared.sim.config import preset
-    from shared.sim.fitness import summarize_rollouts
-    from shared.sim.model import load_model
-    from shared.sim.task import Task
+    from robomorph.shared.compiler import compile_for_evaluation
+    from robomorph.shared.design import parse_design
+    from robomorph.shared.sim import runtime
+    from robomorph.shared.sim.config import preset
+    from robomorph.shared.sim.fitness import summarize_rollouts
+    from robomorph.shared.sim.model import load_model
+    from robomorph.shared.sim.task import Task
 
     config = preset(args.preset, **json.loads(args.overrides))
     terrain, texts = same_topology_designs(args.design, args.one, args.seed)
@@ -106,7 +106,7 @@ def child(args: argparse.Namespace) -> None:
 
     calls, ahead, programs = [], None, None
     if args.ahead and not args.brax_run:  # as a worker's --compile-ahead: compile, then train
-        from shared.sim.controllers._batched_sac import ProgramCache, compile_batch
+        from robomorph.shared.sim.controllers._batched_sac import ProgramCache, compile_batch
 
         programs = ProgramCache()
         compile0, t = runtime.compile_seconds(), time.perf_counter()
@@ -119,11 +119,11 @@ def child(args: argparse.Namespace) -> None:
     for _ in range(1 if args.brax_run else args.repeat):
         compile0, t = runtime.compile_seconds(), time.perf_counter()
         if args.brax_run:
-            from shared.sim.controllers import sac
+            from robomorph.shared.sim.controllers import sac
 
             runs = [sac.run(tasks()[0])]
         else:
-            from shared.sim.controllers._batched_sac import train_batch
+            from robomorph.shared.sim.controllers._batched_sac import train_batch
 
             runs = train_batch(tasks(), programs=programs)
         wall = time.perf_counter() - t
@@ -160,7 +160,9 @@ def main() -> None:
     if args.one is not None:
         return child(args)
 
-    from shared.sim.runtime import versions  # no JAX started here: the children hold the card
+    from robomorph.shared.sim.runtime import (
+        versions,  # no JAX started here: the children hold the card
+    )
 
     batches = [int(b) for b in args.batches.split(",") if b]
     report = {

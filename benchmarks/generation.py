@@ -52,7 +52,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.host import add_deterministic_option, apply_deterministic_option, host_info  # noqa: E402
 from benchmarks.stack import TERMINAL, Stack  # noqa: E402
-from shared.sim.result import rollout_lengths  # noqa: E402
+from robomorph.shared.sim.result import rollout_lengths  # noqa: E402
 
 
 def _gpu_names() -> list[str]:
@@ -106,8 +106,8 @@ def _evaluations(database_url: str, run_id: str, *columns: str) -> list[tuple]:
     """These columns of every evaluation of the run, read in one short session."""
     from sqlalchemy import select
 
-    from shared.db.engine import make_engine, make_session_factory
-    from shared.db.models import Evaluation
+    from robomorph.shared.db.engine import make_engine, make_session_factory
+    from robomorph.shared.db.models import Evaluation
 
     engine = make_engine(database_url)
     with make_session_factory(engine)() as s:

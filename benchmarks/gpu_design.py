@@ -8,7 +8,7 @@ then raw MJX stepping throughput as the hardware ceiling):
     python benchmarks/gpu_design.py --design robogrammar-flat --presets fast,paper --out r.json
 
 A batch of jobs through S warm evaluator processes, the way one GPU worker with S slots runs
-them (`shared.coordination.evaluator_process`, the same code the Celery task uses; JAX memory not preallocated):
+them (`robomorph.shared.coordination.evaluator_process`, the same code the Celery task uses; JAX memory not preallocated):
 
     python benchmarks/gpu_design.py --panel --slots 4 --presets fast --out r.json
     python benchmarks/gpu_design.py --panel --designs robogrammar-flat --slots 4 \\
@@ -23,7 +23,7 @@ the rest.
 A job is (design, variant, preset, seed); `--variant` is a JSON object of simulation
 overrides (any `SimConfig` field, or `section.field`). Reported: every job's timings,
 fitness and rollout lengths (`lengths`: how many rollouts ran to the end; eq. 2 scores a
-fall at its speed, `shared.sim.result.rollout_lengths`), the wall time, designs per hour and
+fall at its speed, `robomorph.shared.sim.result.rollout_lengths`), the wall time, designs per hour and
 GPU-seconds per design (wall × GPUs / jobs). A call killed at its limit keeps its call
 record, marked `cut`, so a `--resume` call still counts its time.
 Designs come from the saved panel (`benchmarks/panel.json`, see `benchmarks/panel.py`),
@@ -51,14 +51,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.host import add_deterministic_option, apply_deterministic_option, host_info  # noqa: E402
 from benchmarks.panel import PANEL_FILE, PanelDesign, load_panel  # noqa: E402
-from shared.sim.result import rollout_lengths  # noqa: E402
+from robomorph.shared.sim.result import rollout_lengths  # noqa: E402
 
 
 def xmls(design: PanelDesign, terrain: str | None = None, config=None) -> tuple[str, str]:
     """The design's (training, evaluation) XML, with `config`'s actuation (a SimConfig;
     None: the default's)."""
-    from shared.compiler import compile_for_evaluation
-    from shared.design import parse_design
+    from robomorph.shared.compiler import compile_for_evaluation
+    from robomorph.shared.design import parse_design
 
     options = config.compile_options() if config is not None else None
     return compile_for_evaluation(parse_design(design.text), terrain or design.terrain, options)
@@ -69,7 +69,7 @@ def throughput(xml: str, batches: list[int], steps: int = 100) -> list[dict]:
     import jax
     import jax.numpy as jnp
 
-    from shared.sim.env import LocomotionEnv
+    from robomorph.shared.sim.env import LocomotionEnv
 
     env = LocomotionEnv(xml)
     out = []
@@ -133,7 +133,7 @@ def _print_row(r: dict) -> None:
 
 def _compiles_since(before: dict[str, tuple[float, int]], min_s: float = 0.5) -> dict[str, dict]:
     """The programs that took at least `min_s` of XLA compile since `before`, biggest first."""
-    from shared.sim.runtime import compile_by_program
+    from robomorph.shared.sim.runtime import compile_by_program
 
     out = {}
     for name, (t, n) in compile_by_program().items():
@@ -145,9 +145,9 @@ def _compiles_since(before: dict[str, tuple[float, int]], min_s: float = 0.5) ->
 
 def single(args, design: PanelDesign, report: dict) -> None:
     """One design in this process, preset by preset, then the stepping ceiling."""
-    from shared.sim.config import preset
-    from shared.sim.evaluate import evaluate_xml
-    from shared.sim.runtime import compile_by_program
+    from robomorph.shared.sim.config import preset
+    from robomorph.shared.sim.evaluate import evaluate_xml
+    from robomorph.shared.sim.runtime import compile_by_program
 
     for name in args.presets:
         for v, variant in enumerate(args.variants):
@@ -175,7 +175,7 @@ def single(args, design: PanelDesign, report: dict) -> None:
 
 def batch(args, designs: list[PanelDesign], report: dict) -> None:
     """Every job through `--slots` warm evaluator processes fed from one queue."""
-    from shared.coordination.evaluator_process import EvaluatorProcess
+    from robomorph.shared.coordination.evaluator_process import EvaluatorProcess
 
     kept = len(report["results"])  # finished in earlier calls (--resume)
     done = {(r["design"], r["preset"], r["variant"], r["seed"]) for r in report["results"]}
@@ -363,8 +363,8 @@ def main() -> None:
 
     if args.panel:
         os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")  # as `worker gpu --slots`
-    from shared.sim import gpu_ops_deterministic
-    from shared.sim.runtime import device_name, versions
+    from robomorph.shared.sim import gpu_ops_deterministic
+    from robomorph.shared.sim.runtime import device_name, versions
 
     previous = None
     if args.resume is not None:

@@ -7,7 +7,7 @@ import argparse
 import os
 import sys
 
-from shared.sim.host import cpu_count, cpu_isa, cpu_model
+from robomorph.shared.sim.host import cpu_count, cpu_isa, cpu_model
 
 
 def host_info() -> dict:
@@ -29,8 +29,8 @@ def apply_deterministic_option(args: argparse.Namespace) -> None:
     XLA_FLAGS), or end with the one-line reason where XLA_FLAGS says otherwise."""
     if not args.deterministic:
         return
-    from shared.errors import RoboMorphError
-    from shared.sim import deterministic_gpu_ops
+    from robomorph.shared.errors import RoboMorphError
+    from robomorph.shared.sim import deterministic_gpu_ops
 
     try:
         deterministic_gpu_ops()

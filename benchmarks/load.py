@@ -115,8 +115,8 @@ def _barrier_latencies(database_url: str, run_id: str) -> list[float]:
     worker's time on that late proposal to the barrier)."""
     from sqlalchemy import func, select
 
-    from shared.db.engine import make_engine, make_session_factory
-    from shared.db.models import DesignRow, DesignStatus, Evaluation
+    from robomorph.shared.db.engine import make_engine, make_session_factory
+    from robomorph.shared.db.models import DesignRow, DesignStatus, Evaluation
 
     engine = make_engine(database_url)
     out = []

@@ -52,7 +52,7 @@ class PanelError(ValueError):
 
 
 def _design_id(text: str) -> str:
-    from shared.design import derive, design_id, parse_design
+    from robomorph.shared.design import derive, design_id, parse_design
 
     return design_id(derive(parse_design(text)).graph)
 
@@ -61,7 +61,7 @@ def sampled(
     seed: int, count: int, terrain: str = "flat", prefix: str | None = None
 ) -> list[PanelDesign]:
     """`sample_designs(seed, count)` as entries named <prefix><i> (default sampled-<seed>-)."""
-    from shared.design import canonical_text, sample_designs
+    from robomorph.shared.design import canonical_text, sample_designs
 
     prefix = f"sampled-{seed}-" if prefix is None else prefix
     out = []
@@ -79,7 +79,7 @@ def write_designs(path: Path, designs: list[PanelDesign], about: str) -> None:
 
 def build_panel() -> list[PanelDesign]:
     """The panel from its definition (used by --write and --check)."""
-    from shared.design import canonical_text, from_rule_indices, parse_rule_indices
+    from robomorph.shared.design import canonical_text, from_rule_indices, parse_rule_indices
 
     out = []
     for name, seq in ROBOGRAMMAR.items():

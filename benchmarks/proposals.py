@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.host import host_info  # noqa: E402
 from benchmarks.stack import Stack  # noqa: E402
-from shared.design import canonical_text, sample_design  # noqa: E402
+from robomorph.shared.design import canonical_text, sample_design  # noqa: E402
 from tests.llm.fake_openai import FakeOpenAI, Reply  # noqa: E402
 
 ENDPOINT = "loopback"
@@ -61,8 +61,8 @@ def timeline(database_url: str, run_id: str) -> dict:
     """Seconds from generation 1's start until each proposal was recorded, from the rows."""
     from sqlalchemy import select
 
-    from shared.db.engine import make_engine, make_session_factory
-    from shared.db.models import DesignRow, Evaluation, Generation
+    from robomorph.shared.db.engine import make_engine, make_session_factory
+    from robomorph.shared.db.models import DesignRow, Evaluation, Generation
 
     engine = make_engine(database_url)
     try:
@@ -99,8 +99,8 @@ def timeline(database_url: str, run_id: str) -> dict:
 def pending(database_url: str, run_id: str) -> int:
     from sqlalchemy import func, select
 
-    from shared.db.engine import make_engine
-    from shared.db.models import DesignRow
+    from robomorph.shared.db.engine import make_engine
+    from robomorph.shared.db.models import DesignRow
 
     engine = make_engine(database_url)
     try:
@@ -115,9 +115,9 @@ def pending(database_url: str, run_id: str) -> int:
 
 
 def measure_embedded(server: FakeOpenAI, *, population: int, in_flight: int, work: Path) -> dict:
-    from shared.coordination.embedded import EmbeddedRunner
-    from shared.llm.endpoints import LLMEndpoint
-    from shared.runconfig import RunConfig
+    from robomorph.shared.coordination.embedded import EmbeddedRunner
+    from robomorph.shared.llm.endpoints import LLMEndpoint
+    from robomorph.shared.runconfig import RunConfig
 
     url = f"sqlite:///{work / f'embedded-{in_flight}.db'}"
     endpoints = {ENDPOINT: LLMEndpoint(base_url=server.base_url, key_env=None)}

@@ -1,7 +1,7 @@
 """The per-generation tables of docs/results.md that are built from stored run databases.
 
 Three runs are kept as SQLite databases in `benchmarks/results/` (`RUNS`); each table here
-reads one or two of them through the project's own read path (`shared.report.load`, as
+reads one or two of them through the project's own read path (`robomorph.shared.report.load`, as
 `robomorph report` does) and nothing else:
 
 - `paper-eq2`: the `paper`-budget evolution of 2026-12-13 on an H200, scored by eq. 2;
@@ -58,14 +58,14 @@ def markers(name: str) -> tuple[str, str]:
 
 def load_runs(name: str) -> dict:
     """Every run in `RUNS[name]`, oldest first: the records `robomorph report` reads
-    (`shared.report.load.Records`: runs, designs, evaluations, rechecks), per design row
+    (`robomorph.shared.report.load.Records`: runs, designs, evaluations, rechecks), per design row
     the stored result of its finished evaluation, and per generation number its stored
-    statistics (`shared.evolution.metrics.GenerationStats`' fields; for one-run files)."""
+    statistics (`robomorph.shared.evolution.metrics.GenerationStats`' fields; for one-run files)."""
     from sqlalchemy import select
 
-    from shared.db.engine import make_engine, make_session_factory, sqlite_url
-    from shared.db.models import Evaluation, Generation, Run
-    from shared.report.load import load_records
+    from robomorph.shared.db.engine import make_engine, make_session_factory, sqlite_url
+    from robomorph.shared.db.models import Evaluation, Generation, Run
+    from robomorph.shared.report.load import load_records
 
     path = RESULTS / RUNS[name]
     if not path.is_file():
@@ -98,7 +98,7 @@ def load_runs(name: str) -> dict:
 
 
 def load_run(name: str) -> dict:
-    """The one run in `RUNS[name]` (`load_runs`): its record (`shared.report.data.RunRecord`),
+    """The one run in `RUNS[name]` (`load_runs`): its record (`robomorph.shared.report.data.RunRecord`),
     its design records, its finished evaluations' results and its generations' statistics."""
     data = load_runs(name)
     records = data["records"]
@@ -127,7 +127,7 @@ def _done(run) -> list:
 def paper_eq2() -> str:
     """Per generation: designs evaluated, best so far, mean, median (eq. 2), and the best
     of the designs whose rollouts (at least 90 %) ran the whole episode."""
-    from shared.sim.result import mostly_fell
+    from robomorph.shared.sim.result import mostly_fell
 
     data = load_run("paper-eq2")
     run, designs = data["run"], data["designs"]
@@ -243,7 +243,7 @@ PAPER_STEPS = 1000  # the `paper` preset's episode length: an episode of it ran 
 
 def _paper_cell(episodes: list[tuple[float, int]]) -> str:
     """Mean ± interval (n) of (fitness, episode length) pairs, and how many ran whole."""
-    from shared.evolution.metrics import mean_confidence_interval
+    from robomorph.shared.evolution.metrics import mean_confidence_interval
 
     if not episodes:
         return "—"
@@ -257,7 +257,7 @@ def mpc_servo() -> str:
     generation, its best design by the mean of `robomorph recheck`'s 8 fresh seeds beside
     RoboGrammar's design on the same seeds (both from the database's rechecks, as
     `robomorph report`'s versus figure), and both at the `paper` budget (3 seeds)."""
-    from shared.report.data import versus_table
+    from robomorph.shared.report.data import versus_table
 
     paper = read_json(RESULTS / PAPER_CHECK, "a paper-budget MPPI check")
     ours_paper = {

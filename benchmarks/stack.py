@@ -68,7 +68,7 @@ class Stack:
             redis.Redis.from_url(self.redis_url).flushdb()
             self._spawn(
                 "coordinator",
-                [sys.executable, "-m", "shared.cli", "serve", "--port", str(self.port)],
+                [sys.executable, "-m", "robomorph.shared.cli", "serve", "--port", str(self.port)],
             )
             self._wait(lambda: self.http.get("/healthz").status_code == 200, 90, "coordinator up")
         except BaseException:
@@ -134,13 +134,13 @@ class Stack:
     # -- workers and runs -------------------------------------------------------------
 
     def start_generate(self, concurrency: int = 4, pool: str = "threads") -> None:
-        self._spawn("generate", [sys.executable, "-m", "shared.cli", "worker", "generate",
+        self._spawn("generate", [sys.executable, "-m", "robomorph.shared.cli", "worker", "generate",
                                  "--concurrency", str(concurrency), "--pool", pool, "--name", "gen"])  # fmt: skip
 
     def start_gpu(
         self, name: str, *, device: int = 0, slots: int = 1, env: dict | None = None
     ) -> None:
-        self._spawn(name, [sys.executable, "-m", "shared.cli", "worker", "gpu", "--device", str(device),
+        self._spawn(name, [sys.executable, "-m", "robomorph.shared.cli", "worker", "gpu", "--device", str(device),
                            "--slots", str(slots), "--name", name], env={**self.env, **(env or {})})  # fmt: skip
 
     def drain(self, names: list[str], timeout: float) -> list[str]:

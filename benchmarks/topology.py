@@ -25,7 +25,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.panel import load_panel  # noqa: E402
-from shared.compiler.topology import design_topology as topology  # noqa: E402  (the dispatcher's key)
+from robomorph.shared.compiler.topology import design_topology as topology  # noqa: E402  (the dispatcher's key)
 
 
 def summary(signatures: list[str]) -> dict:
@@ -39,8 +39,8 @@ def summary(signatures: list[str]) -> dict:
 
 
 def main() -> None:
-    from shared.design import parse_design
-    from shared.evolution.generators import MutationGenerator
+    from robomorph.shared.design import parse_design
+    from robomorph.shared.evolution.generators import MutationGenerator
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument(

@@ -3,8 +3,8 @@
 from alembic import context
 from sqlalchemy import pool
 
-from shared.db.engine import make_engine
-from shared.db.models import Base
+from robomorph.shared.db.engine import make_engine
+from robomorph.shared.db.models import Base
 
 config = context.config
 target_metadata = Base.metadata

@@ -12,8 +12,8 @@ from datetime import UTC, datetime
 
 from sqlalchemy import select
 
-from shared.coordination import lifecycle, outbox, sweeper
-from shared.db.models import Run, RunStatus
+from robomorph.shared.coordination import lifecycle, outbox, sweeper
+from robomorph.shared.db.models import Run, RunStatus
 
 log = logging.getLogger(__name__)
 

@@ -10,13 +10,13 @@ from typing import Annotated
 
 import typer
 
-from shared.cli import FITNESS_HELP, SIM_HELP, sim_settings
-from shared.cli.options import with_config_options
-from shared.errors import RoboMorphError
+from robomorph.shared.cli import FITNESS_HELP, SIM_HELP, sim_settings
+from robomorph.shared.cli.options import with_config_options
+from robomorph.shared.errors import RoboMorphError
 
 
 def _base(url: str | None) -> str:
-    from shared.settings import get_settings
+    from robomorph.shared.settings import get_settings
 
     return (url or get_settings().coordinator_url).rstrip("/")
 
@@ -30,7 +30,7 @@ def _http():
 def _api(method: str, url: str, *, token: bool = False, **kw):
     """`token`: send the API token (to write); otherwise the read token, else the API
     token, which a coordinator with `ROBOMORPH_READ_ACCESS=token` asks for."""
-    from shared.settings import get_settings
+    from robomorph.shared.settings import get_settings
 
     httpx = _http()
     settings = get_settings()
@@ -96,19 +96,19 @@ def register(app: typer.Typer) -> None:
         """Start the coordinator: migrate the database, then serve the API and dashboard."""
         import uvicorn
 
-        from shared.db.engine import migrate, sqlite_url
-        from shared.settings import get_settings, is_loopback
+        from robomorph.shared.db.engine import migrate, sqlite_url
+        from robomorph.shared.settings import get_settings, is_loopback
 
         if db is not None:
             os.environ["DATABASE_URL"] = sqlite_url(db)
             get_settings.cache_clear()
         settings = get_settings()  # a SettingsError names the variable, never its value
         migrate(settings.database_url)
-        from services.main import create_app
+        from robomorph.services.main import create_app
 
         dispatcher = None
         if no_sweeper:
-            from services.dispatch import NullDispatcher
+            from robomorph.services.dispatch import NullDispatcher
 
             dispatcher = NullDispatcher()
         application = create_app(settings, dispatcher=dispatcher, sweeper=not no_sweeper, host=host)

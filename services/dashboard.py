@@ -32,11 +32,18 @@ from fastapi import Path as PathParam
 from fastapi.responses import FileResponse, HTMLResponse
 from sqlalchemy import func, select
 
-from services.deps import ReadAuth, SessionDep
-from shared.coordination.runs import get_run
-from shared.db.models import DesignRow, DesignStatus, Generation, GenerationStatus, LLMCall, Run
-from shared.errors import NotFoundError
-from shared.evolution.metrics import mean_confidence_interval
+from robomorph.services.deps import ReadAuth, SessionDep
+from robomorph.shared.coordination.runs import get_run
+from robomorph.shared.db.models import (
+    DesignRow,
+    DesignStatus,
+    Generation,
+    GenerationStatus,
+    LLMCall,
+    Run,
+)
+from robomorph.shared.errors import NotFoundError
+from robomorph.shared.evolution.metrics import mean_confidence_interval
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 POLL_S = 2.0  # run, design and workers pages
@@ -138,9 +145,9 @@ def static_file(name: str) -> FileResponse:
 def options(request: Request) -> dict:
     """Choices, defaults and bounds for the dashboard's run form, from the RunConfig models
     (the schemas `POST /v1/runs` validates with) and the allowed LLM endpoints."""
-    from shared.evolution.config import EvolutionConfig, FewShotMode, GeneratorName
-    from shared.runconfig import Controller, Evaluator, Preset, RunConfig, Terrain
-    from shared.simconfig import Actuation, SimConfig
+    from robomorph.shared.evolution.config import EvolutionConfig, FewShotMode, GeneratorName
+    from robomorph.shared.runconfig import Controller, Evaluator, Preset, RunConfig, Terrain
+    from robomorph.shared.simconfig import Actuation, SimConfig
 
     return {
         "terrains": list(get_args(Terrain)),
@@ -164,8 +171,8 @@ def form_fields() -> dict[str, dict]:
     its `minimum`/`maximum` (or `exclusiveMinimum`...), `default`, `description`, `enum`."""
     from pydantic import TypeAdapter
 
-    from shared.evolution.config import EvolutionConfig
-    from shared.runconfig import RunConfig, Seeds
+    from robomorph.shared.evolution.config import EvolutionConfig
+    from robomorph.shared.runconfig import RunConfig, Seeds
 
     def flat(prop: dict) -> dict:  # an optional field: its non-null branch, and what it says
         branches = [b for b in prop.get("anyOf", [prop]) if b.get("type") != "null"]

@@ -16,7 +16,7 @@ from typing import Annotated
 from fastapi import Depends, Header, HTTPException, Path, Query, Request, status
 from sqlalchemy.orm import Session
 
-from shared.coordination.outbox import Timers
+from robomorph.shared.coordination.outbox import Timers
 
 
 def now() -> datetime:

@@ -1,5 +1,5 @@
 """Sending scheduler tasks: to Celery queues (the service) by task name, each task's one
-argument a queue message of the worker protocol (`shared.protocol.messages`).
+argument a queue message of the worker protocol (`robomorph.shared.protocol.messages`).
 
 Tasks are sent only after the transaction that produced them committed. A send that
 fails (broker down) is not lost: the sweeper's `resend_undelivered` sends it again.
@@ -12,8 +12,14 @@ from typing import Protocol
 
 from kombu import Queue
 
-from shared.coordination.outbox import EvaluateTask, GenerateTask, Task, VideoTask
-from shared.queues import GENERATE_QUEUE, TASK_EVALUATE, TASK_GENERATE, TASK_VIDEO, validate_queue
+from robomorph.shared.coordination.outbox import EvaluateTask, GenerateTask, Task, VideoTask
+from robomorph.shared.queues import (
+    GENERATE_QUEUE,
+    TASK_EVALUATE,
+    TASK_GENERATE,
+    TASK_VIDEO,
+    validate_queue,
+)
 
 log = logging.getLogger(__name__)
 
@@ -28,7 +34,7 @@ class CeleryDispatcher:
     def __init__(self, settings) -> None:
         from celery import Celery
 
-        from shared.queues import celery_config
+        from robomorph.shared.queues import celery_config
 
         self.app = Celery("robomorph-coordinator")
         self.app.conf.update(celery_config(settings))

@@ -15,16 +15,16 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 
-from services.background import Sweeper
-from services.limits import BodyLimit
-from services.metrics import AppMetrics, RequestLatency
-from services.routes import designs, health, internal, runs, workers
-from shared.coordination.runs import StateError
-from shared.db.engine import make_engine, make_session_factory
-from shared.errors import DesignError, NotFoundError, RoboMorphError
-from shared.llm.endpoints import EndpointNotAllowed
-from shared.protocol import PROTOCOL
-from shared.settings import Settings, get_settings
+from robomorph.services.background import Sweeper
+from robomorph.services.limits import BodyLimit
+from robomorph.services.metrics import AppMetrics, RequestLatency
+from robomorph.services.routes import designs, health, internal, runs, workers
+from robomorph.shared.coordination.runs import StateError
+from robomorph.shared.db.engine import make_engine, make_session_factory
+from robomorph.shared.errors import DesignError, NotFoundError, RoboMorphError
+from robomorph.shared.llm.endpoints import EndpointNotAllowed
+from robomorph.shared.protocol import PROTOCOL
+from robomorph.shared.settings import Settings, get_settings
 
 API_VERSION = "1"
 
@@ -50,7 +50,7 @@ def create_app(
     engine = make_engine(settings.database_url)
     session_factory = make_session_factory(engine)
     if dispatcher is None:
-        from services.dispatch import CeleryDispatcher
+        from robomorph.services.dispatch import CeleryDispatcher
 
         dispatcher = CeleryDispatcher(settings)
 
@@ -125,7 +125,7 @@ def create_app(
     for module in (runs, designs, workers, internal, health):
         app.include_router(module.router)
     try:
-        from services import dashboard
+        from robomorph.services import dashboard
 
         app.include_router(dashboard.router)
     except ImportError:

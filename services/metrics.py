@@ -34,8 +34,8 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from shared.db.models import DesignRow, Evaluation, Run, Worker
-from shared.protocol.result import EvaluationResult
+from robomorph.shared.db.models import DesignRow, Evaluation, Run, Worker
+from robomorph.shared.protocol.result import EvaluationResult
 
 # An evaluation is a smoke training (seconds) up to a paper-budget one (`SimConfig.
 # time_limit_s` defaults to an hour); the last bucket catches those given more.

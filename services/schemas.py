@@ -1,6 +1,6 @@
 """The API's response models, one family per entity (RunPublic, RunsPublic, ...).
 
-The workers' request and reply models are the protocol's: `shared.protocol.messages`."""
+The workers' request and reply models are the protocol's: `robomorph.shared.protocol.messages`."""
 
 from __future__ import annotations
 

@@ -7,8 +7,14 @@ from datetime import UTC, datetime
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from services.schemas import DesignPublic, EvaluationPublic, Progress, RunPublic, WorkerPublic
-from shared.db.models import DesignRow, EvalStatus, Evaluation, Run, Worker
+from robomorph.services.schemas import (
+    DesignPublic,
+    EvaluationPublic,
+    Progress,
+    RunPublic,
+    WorkerPublic,
+)
+from robomorph.shared.db.models import DesignRow, EvalStatus, Evaluation, Run, Worker
 
 
 def _aware(dt):

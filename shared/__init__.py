@@ -1,5 +1,5 @@
 """RoboMorph's domain: grammar, design language, compiler, simulation, evolution.
 
 Nothing in this package imports `services` or `workers`; JAX is imported only by
-`shared.sim`, so tools that only read or compile designs start fast.
+`robomorph.shared.sim`, so tools that only read or compile designs start fast.
 """

@@ -11,14 +11,14 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
-from shared.compiler.terrains import terrain_names
-from shared.errors import RoboMorphError
-from shared.evolution.config import EvolutionConfig
-from shared.grammar.model import DEFAULT_GRAMMAR
-from shared.simconfig import controller_names, preset_names
+from robomorph.shared.compiler.terrains import terrain_names
+from robomorph.shared.errors import RoboMorphError
+from robomorph.shared.evolution.config import EvolutionConfig
+from robomorph.shared.grammar.model import DEFAULT_GRAMMAR
+from robomorph.shared.simconfig import controller_names, preset_names
 
-# The choices are the registries' (`shared.compiler.terrains`, the files of
-# `shared/sim/controllers`, `shared.simconfig.PRESETS`): a terrain, controller or preset
+# The choices are the registries' (`robomorph.shared.compiler.terrains`, the files of
+# `shared/sim/controllers`, `robomorph.shared.simconfig.PRESETS`): a terrain, controller or preset
 # added there is a choice of the API, the CLI and the dashboard's form. The `zero`
 # controller (every actuator at 0) is one too: a run of it is the passive baseline, what
 # designs score by falling, sliding or rolling on their own.
@@ -120,7 +120,7 @@ class RunConfig(BaseModel):
     @field_validator("grammar")
     @classmethod
     def _grammar(cls, value: str) -> str:
-        from shared.grammar.model import available_grammars
+        from robomorph.shared.grammar.model import available_grammars
 
         if value not in available_grammars():
             raise ValueError(
@@ -137,7 +137,7 @@ class RunConfig(BaseModel):
         if "preset" not in info.data or "controller" not in info.data:
             return value  # those fields failed already; their errors say so
         # Refuse at submission what every evaluation would fail on: build the SimConfig.
-        from shared.simconfig import checked_preset
+        from robomorph.shared.simconfig import checked_preset
 
         sim = {k: v for k, v in value.items() if not k.startswith("synthetic_")}
         try:

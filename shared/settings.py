@@ -23,8 +23,8 @@ from pydantic import (
 )
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from shared.errors import RoboMorphError
-from shared.llm.endpoints import LLMEndpoint, check_endpoint_names, default_endpoints
+from robomorph.shared.errors import RoboMorphError
+from robomorph.shared.llm.endpoints import LLMEndpoint, check_endpoint_names, default_endpoints
 
 PLACEHOLDERS = {"", "changeme", "change-me", "secret", "dev", "development", "placeholder", "token"}
 DEV_API_TOKEN = "dev-api-token"

@@ -6,9 +6,9 @@ fitness = mean over N = 128 rollouts (eq. 2). Everything else here is our choice
 comments say where a value comes from. A preset is only a named set of values; every value
 is stored with each result (`EvaluationResult.config`).
 
-This module lives outside `shared.sim` so that the coordinator can check a run's settings
-(`shared.runconfig`) without importing that package, whose `__init__` sets XLA_FLAGS: it
-imports no JAX, no MuJoCo and nothing from `shared.sim`. `shared.sim.config` re-exports it.
+This module lives outside `robomorph.shared.sim` so that the coordinator can check a run's settings
+(`robomorph.shared.runconfig`) without importing that package, whose `__init__` sets XLA_FLAGS: it
+imports no JAX, no MuJoCo and nothing from `robomorph.shared.sim`. `robomorph.shared.sim.config` re-exports it.
 """
 
 from __future__ import annotations
@@ -26,12 +26,12 @@ from pydantic import (
     model_validator,
 )
 
-from shared.compiler.mjcf import ACTUATIONS, CompileOptions
-from shared.errors import CompileError, NotFoundError, RoboMorphError
+from robomorph.shared.compiler.mjcf import ACTUATIONS, CompileOptions
+from robomorph.shared.errors import CompileError, NotFoundError, RoboMorphError
 
-# The controller registry's directory (`shared.sim.controllers`): every public module in it
+# The controller registry's directory (`robomorph.shared.sim.controllers`): every public module in it
 # is a controller, and its file name is the controller's name. Read as files, so that
-# listing the names imports neither that package (its `__init__` imports `shared.sim`, and
+# listing the names imports neither that package (its `__init__` imports `robomorph.shared.sim`, and
 # its modules import JAX) nor any controller.
 CONTROLLERS_DIR = Path(__file__).parent / "sim" / "controllers"
 
@@ -113,7 +113,7 @@ class MPPIConfig(_Frozen):
 
 
 class ServoConfig(_Frozen):
-    """The PD servo of `actuation="position"` (`shared.compiler.mjcf`, "Actuators"): the
+    """The PD servo of `actuation="position"` (`robomorph.shared.compiler.mjcf`, "Actuators"): the
     action u in (-1, 1) is a target angle u × `range` from the rest pose, tracked with
     torque kp (target - q) - kv qdot, capped at the joint's torque. Defaults: the
     compiler's (`CompileOptions.servo_*`), where the field comments say why."""
@@ -124,7 +124,7 @@ class ServoConfig(_Frozen):
 
 
 Actuation = Literal[ACTUATIONS]  # SimConfig.actuation: the compiler's actuations
-HealthRule = Literal["lift", "height"]  # SimConfig.health_rule; shared.sim.model
+HealthRule = Literal["lift", "height"]  # SimConfig.health_rule; robomorph.shared.sim.model
 KeepPolicy = Literal["last", "best"]  # SimConfig.keep_policy
 TrainTermination = Literal["health", "none"]  # SimConfig.train_termination
 FitnessPer = Literal["rollout", "episode", "survival"]  # SimConfig.fitness_per; --fitness
@@ -135,7 +135,9 @@ class SimConfig(_Frozen):
     """Everything that decides a fitness value. Defaults are the `paper` preset."""
 
     preset: str | None = None  # the preset these values started from (provenance only)
-    controller: str = "sac"  # a name in shared.sim.controllers (sac, ppo, mppi, zero, ...)
+    controller: str = (
+        "sac"  # a name in robomorph.shared.sim.controllers (sac, ppo, mppi, zero, ...)
+    )
 
     # how the joints are driven (the compiled XML's actuators): "position", RoboGrammar's
     # servos (`servo`), or "torque", the paper's text (a motor, the action a share of the
@@ -144,13 +146,13 @@ class SimConfig(_Frozen):
     actuation: Actuation = CompileOptions.actuation
     servo: ServoConfig = ServoConfig()
 
-    # environment (shared.sim.env)
+    # environment (robomorph.shared.sim.env)
     episode_length: int = Field(1000, gt=0)  # control steps; see docs below
     n_frames: int = Field(4, gt=0)  # physics steps per control step (4 × 0.005 s = 0.02 s)
     reset_noise_scale: float = Field(0.05, ge=0)  # uniform noise on hinge angles, velocities
     # unhealthy (the rollout ends) below this share of the head's rest height: "height",
     # of its height above the floor; "lift", of its rest height above lying on its body,
-    # so that the body lying on the floor ends it (shared.sim.model.min_head_height). A
+    # so that the body lying on the floor ends it (robomorph.shared.sim.model.min_head_height). A
     # flip ends a rollout either way. "height" stays the default: for RoboGrammar's legged
     # designs it is 0.012-0.039 m, under the body's 0.045 m radius, so on a plane only
     # flips and falls into gaps end a rollout; "lift" (with 0.1: 0.053 m on the flat
@@ -175,7 +177,7 @@ class SimConfig(_Frozen):
     fall_penalty: float = Field(0.0, ge=0)
     # the MJX model as an argument of the compiled training and fitness programs rather
     # than constants in them: designs of one topology share programs through JAX's
-    # persistent cache (shared.sim.env, "Where the model lives"). On an H100 the first
+    # persistent cache (robomorph.shared.sim.env, "Where the model lives"). On an H100 the first
     # design of a topology compiles and trains as with the model baked in, later ones
     # compile 2.4x shorter (docs/benchmarks.md, "`model_in_state` on the GPU", H100,
     # 2026-12-13); False restores the old programs.

@@ -8,13 +8,13 @@ import tempfile
 
 import pytest
 
-from shared.compiler.render import choose_gl_backend
+from robomorph.shared.compiler.render import choose_gl_backend
 
 choose_gl_backend()  # as the CLI does: before anything imports mujoco (EGL when headless)
 
-import shared.sim  # noqa: E402,F401  (sets the CPU XLA flag MJX needs before JAX starts)
+import robomorph.shared.sim  # noqa: E402,F401  (sets the CPU XLA flag MJX needs before JAX starts)
 
-# One persistent compilation cache (shared.sim.runtime) for every process of a test run:
+# One persistent compilation cache (robomorph.shared.sim.runtime) for every process of a test run:
 # both pytest-xdist workers and the workers, evaluators and CLI runs the tests start as
 # subprocesses, which inherit the variable. Most of the suite's time is XLA compiling, and
 # `evaluate_xml` drops a design's programs from memory when it returns, so a program that
@@ -198,6 +198,6 @@ ROBOGRAMMAR_DESIGNS = {
 
 @pytest.fixture(scope="session")
 def grammar():
-    from shared.grammar import load_grammar
+    from robomorph.shared.grammar import load_grammar
 
     return load_grammar()

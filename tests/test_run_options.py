@@ -1,5 +1,5 @@
 """Every run option is defined once, by its pydantic field (`RunConfig`, `EvolutionConfig`,
-`shared.runconfig.Slots`/`Seeds`/`Batch`): the CLI's options (`robomorph run`, `robomorph worker`),
+`robomorph.shared.runconfig.Slots`/`Seeds`/`Batch`): the CLI's options (`robomorph run`, `robomorph worker`),
 the API's 422 and the dashboard form's source (`/dashboard/api/options`) agree with it.
 
 Nothing here states a bound, a default or a choice: each is read from the models' JSON
@@ -21,12 +21,12 @@ from pydantic import TypeAdapter
 from typer.main import get_command
 from typer.testing import CliRunner
 
-from shared.cli import _register, app
-from shared.cli.options import CONFIG_OPTIONS
-from shared.compiler.terrains import terrain_names
-from shared.evolution.config import EvolutionConfig
-from shared.protocol import PROTOCOL
-from shared.runconfig import (
+from robomorph.shared.cli import _register, app
+from robomorph.shared.cli.options import CONFIG_OPTIONS
+from robomorph.shared.compiler.terrains import terrain_names
+from robomorph.shared.evolution.config import EvolutionConfig
+from robomorph.shared.protocol import PROTOCOL
+from robomorph.shared.runconfig import (
     Batch,
     BatchFit,
     CompileAhead,
@@ -35,7 +35,7 @@ from shared.runconfig import (
     Slots,
     default_machine_options,
 )
-from shared.simconfig import controller_names, preset_names
+from robomorph.shared.simconfig import controller_names, preset_names
 from tests.db.conftest import sqlite_db_url  # noqa: F401
 from tests.services.test_api import TOKEN, WORKER, Recorder, small_run
 
@@ -148,9 +148,9 @@ def test_the_cli_refuses_what_the_registry_lacks_and_names_every_choice(option, 
 
 @pytest.fixture
 def api(sqlite_db_url):  # noqa: F811
-    from services.main import create_app
-    from shared.db.engine import migrate
-    from shared.settings import Settings
+    from robomorph.services.main import create_app
+    from robomorph.shared.db.engine import migrate
+    from robomorph.shared.settings import Settings
 
     migrate(sqlite_db_url)
     application = create_app(Settings(DATABASE_URL=sqlite_db_url), dispatcher=Recorder(),
@@ -249,21 +249,21 @@ FOLLOW = """
 import json, sys
 import annotated_types
 from typing import get_args
-from shared.evolution.config import EvolutionConfig
+from robomorph.shared.evolution.config import EvolutionConfig
 field = EvolutionConfig.model_fields["population"]
 field.metadata, field.default = [annotated_types.Ge(2), annotated_types.Le(16)], 5
 EvolutionConfig.model_rebuild(force=True)
-from shared import runconfig
+from robomorph.shared import runconfig
 get_args(runconfig.Slots)[1].metadata[:] = [annotated_types.Ge(1), annotated_types.Le(3)]
 
 from fastapi.testclient import TestClient
 from typer.main import get_command
-from shared.cli import _register, app
-from shared.cli.options import CONFIG_OPTIONS
-from services.main import create_app
-from shared.protocol import PROTOCOL
-from shared.settings import Settings
-from shared.db.engine import migrate
+from robomorph.shared.cli import _register, app
+from robomorph.shared.cli.options import CONFIG_OPTIONS
+from robomorph.services.main import create_app
+from robomorph.shared.protocol import PROTOCOL
+from robomorph.shared.settings import Settings
+from robomorph.shared.db.engine import migrate
 
 _register()
 cli = {p.name: p for p in get_command(app).commands["run"].params}
@@ -314,7 +314,7 @@ def test_a_changed_bound_or_default_reaches_the_cli_the_api_and_the_form(sqlite_
 
 
 def test_slots_default_to_one_on_the_cpu_and_several_on_a_gpu():
-    from shared.runconfig import GPU_SLOTS
+    from robomorph.shared.runconfig import GPU_SLOTS
 
     assert default_machine_options(gpu=False)["slots"] == 1
     assert default_machine_options(gpu=True)["slots"] == GPU_SLOTS > 1

@@ -12,8 +12,8 @@ from collections.abc import Callable
 
 from pydantic import ValidationError
 
-from shared.protocol.messages import EvaluatePayload, Progress
-from workers.client import CoordinatorClient
+from robomorph.shared.protocol.messages import EvaluatePayload, Progress
+from robomorph.workers.client import CoordinatorClient
 
 log = logging.getLogger(__name__)
 

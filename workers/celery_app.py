@@ -8,8 +8,8 @@ import os
 from celery import Celery
 from kombu import Queue
 
-from shared.queues import GENERATE_QUEUE, celery_config, validate_queue
-from shared.settings import get_settings
+from robomorph.shared.queues import GENERATE_QUEUE, celery_config, validate_queue
+from robomorph.shared.settings import get_settings
 
 
 def make_app(queues: list[str] | None = None) -> Celery:
@@ -21,12 +21,12 @@ def make_app(queues: list[str] | None = None) -> Celery:
     app.conf.task_default_queue = names[0]
     app.conf.task_soft_time_limit = settings.eval_soft_time_limit_s
     app.conf.task_time_limit = settings.eval_time_limit_s
-    app.autodiscover_tasks(["workers"], related_name="tasks", force=True)
-    import workers.tasks  # noqa: F401  (registers the tasks on this app)
+    app.autodiscover_tasks(["robomorph.workers"], related_name="tasks", force=True)
+    import robomorph.workers.tasks  # noqa: F401  (registers the tasks on this app)
 
     return app
 
 
-# `celery -A workers.celery_app worker -Q ...` (and Flower) load this module-level app;
+# `celery -A robomorph.workers.celery_app worker -Q ...` (and Flower) load this module-level app;
 # ROBOMORPH_QUEUES names the queues this process declares.
 app = make_app([q for q in os.environ.get("ROBOMORPH_QUEUES", GENERATE_QUEUE).split(",") if q])

@@ -11,9 +11,9 @@ from typing import Annotated, Literal
 
 import typer
 
-from shared.cli import DETERMINISTIC_HELP
-from shared.cli.options import field_option, model_field
-from shared.runconfig import Batch, BatchFit, CompileAhead, Slots
+from robomorph.shared.cli import DETERMINISTIC_HELP
+from robomorph.shared.cli.options import field_option, model_field
+from robomorph.shared.runconfig import Batch, BatchFit, CompileAhead, Slots
 
 log = logging.getLogger(__name__)
 
@@ -32,7 +32,7 @@ def _run_celery(
 ) -> None:  # fmt: skip
     os.environ["ROBOMORPH_QUEUES"] = queue
     os.environ["ROBOMORPH_WORKER_NAME"] = name
-    from workers.runtime import BATCH_ENV, BATCH_FIT_ENV, COMPILE_AHEAD_ENV, SLOTS_ENV
+    from robomorph.workers.runtime import BATCH_ENV, BATCH_FIT_ENV, COMPILE_AHEAD_ENV, SLOTS_ENV
 
     # read by the pool children's evaluate tasks
     os.environ[BATCH_ENV] = str(batch)
@@ -41,9 +41,9 @@ def _run_celery(
     os.environ[SLOTS_ENV] = str(slots)
     from celery import signals
 
-    from shared.settings import get_settings
-    from workers import runtime
-    from workers.celery_app import app
+    from robomorph.shared.settings import get_settings
+    from robomorph.workers import runtime
+    from robomorph.workers.celery_app import app
 
     settings = get_settings()
     client = runtime.client()
@@ -82,7 +82,7 @@ def _run_celery(
     if pool == "prefork":
         # Celery enforces time limits only where it can kill a child process; in a thread
         # pool a generate task is bounded by its LLM client's timeouts and retries
-        # (`shared.llm.max_call_seconds`), and the sweeper resends it after
+        # (`robomorph.shared.llm.max_call_seconds`), and the sweeper resends it after
         # ROBOMORPH_GENERATE_LIMIT_S.
         argv += [
             "--soft-time-limit", str(settings.eval_soft_time_limit_s if kind == "gpu" else settings.generate_time_limit_s - 30),
@@ -123,8 +123,8 @@ def register(app: typer.Typer) -> None:
         """Design generation: LLM, mutation and random generators (queue `generate`)."""
         # what a generate task runs, loaded before the first one (threads share it, prefork
         # children inherit it): a fresh worker's first generation waits on no imports
-        import shared.coordination.generation  # noqa: F401
-        from shared.queues import GENERATE_QUEUE
+        import robomorph.shared.coordination.generation  # noqa: F401
+        from robomorph.shared.queues import GENERATE_QUEUE
 
         try:
             import mujoco  # noqa: F401  (the proposal's compile check)
@@ -190,10 +190,10 @@ def register(app: typer.Typer) -> None:
         deterministic: Annotated[bool, typer.Option(help=DETERMINISTIC_HELP)] = False,
     ) -> None:
         """Evaluation on one GPU (or the CPU where there is none): queue `gpu.<name>`."""
-        from shared.queues import gpu_queue
+        from robomorph.shared.queues import gpu_queue
 
         if deterministic:  # the evaluator processes inherit XLA_FLAGS
-            from shared.sim import deterministic_gpu_ops
+            from robomorph.shared.sim import deterministic_gpu_ops
 
             deterministic_gpu_ops()
 
@@ -201,8 +201,8 @@ def register(app: typer.Typer) -> None:
         os.environ["CUDA_VISIBLE_DEVICES"] = str(device)
         os.environ.setdefault("CUDA_DEVICE_ORDER", "PCI_BUS_ID")
         if slots is None:
-            from shared.runconfig import default_machine_options
-            from shared.sim import gpu_in_a_child
+            from robomorph.shared.runconfig import default_machine_options
+            from robomorph.shared.sim import gpu_in_a_child
 
             gpu = gpu_in_a_child()
             slots = default_machine_options(gpu=gpu)["slots"]
@@ -235,7 +235,7 @@ def register(app: typer.Typer) -> None:
         """List the workers a coordinator knows."""
         import httpx
 
-        from shared.settings import get_settings
+        from robomorph.shared.settings import get_settings
 
         settings = get_settings()
         base = (url or settings.coordinator_url).rstrip("/")

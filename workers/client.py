@@ -2,7 +2,7 @@
 
 A result that cannot be delivered is retried until it is (exponential backoff, capped),
 never dropped: the coordinator may be restarting, and every endpoint is idempotent.
-Requests and replies are the protocol's models (`shared.protocol.messages`): a reply of
+Requests and replies are the protocol's models (`robomorph.shared.protocol.messages`): a reply of
 another protocol version, or a 422 `protocol_mismatch`, is a `ProtocolError`.
 """
 
@@ -15,8 +15,8 @@ from typing import Any, TypeVar
 
 import httpx
 
-from shared.errors import ProtocolError
-from shared.protocol.messages import (
+from robomorph.shared.errors import ProtocolError
+from robomorph.shared.protocol.messages import (
     PROTOCOL,
     Ack,
     BatchClaimed,
@@ -43,7 +43,7 @@ from shared.protocol.messages import (
     WorkerState,
     read,
 )
-from shared.protocol.result import EvaluationResult
+from robomorph.shared.protocol.result import EvaluationResult
 
 log = logging.getLogger(__name__)
 

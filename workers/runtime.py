@@ -7,8 +7,8 @@ from __future__ import annotations
 import os
 import threading
 
-from shared.settings import get_settings
-from workers.client import CoordinatorClient
+from robomorph.shared.settings import get_settings
+from robomorph.workers.client import CoordinatorClient
 
 _busy = 0
 _lock = threading.Lock()
@@ -40,10 +40,10 @@ BATCH_ENV = "ROBOMORPH_WORKER_BATCH"  # `robomorph worker gpu --batch`, to the p
 
 
 def batch_size() -> int:
-    """Designs one evaluate task trains together (`shared.runconfig.Batch`; 1: alone)."""
+    """Designs one evaluate task trains together (`robomorph.shared.runconfig.Batch`; 1: alone)."""
     from pydantic import TypeAdapter
 
-    from shared.runconfig import Batch
+    from robomorph.shared.runconfig import Batch
 
     return TypeAdapter(Batch).validate_python(os.environ.get(BATCH_ENV, 1))
 
@@ -54,7 +54,7 @@ SLOTS_ENV = "ROBOMORPH_WORKER_SLOTS"  # the worker's slots (processes sharing it
 
 
 def batch_fit() -> bool:
-    """Whether a batch's size comes from its programs' memory (`shared.runconfig.BatchFit`)."""
+    """Whether a batch's size comes from its programs' memory (`robomorph.shared.runconfig.BatchFit`)."""
     return os.environ.get(BATCH_FIT_ENV, "0") == "1"
 
 
@@ -78,7 +78,7 @@ _evaluators: dict[int, object] = {}
 
 
 def evaluator():
-    from shared.coordination.evaluator_process import EvaluatorProcess
+    from robomorph.shared.coordination.evaluator_process import EvaluatorProcess
 
     pid = os.getpid()
     if pid not in _evaluators:
@@ -92,7 +92,7 @@ _render_threads: dict[int, object] = {}
 def render_thread():
     """This process's one rendering thread (GL contexts belong to a thread); per process
     id, as a thread does not cross a fork."""
-    from shared.coordination.rendering import RenderThread
+    from robomorph.shared.coordination.rendering import RenderThread
 
     pid = os.getpid()
     with _lock:

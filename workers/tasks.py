@@ -5,11 +5,11 @@ design generator for one slot; `evaluate_design` claims an attempt (and, on a wo
 started with `--batch N`, up to N - 1 queued ones that train in one batch with it; with
 `--batch-fit` as many as the device's memory holds), runs it in the warm evaluator
 process with heartbeats per attempt (which also carry cancellation, of that attempt
-alone: `workers.attempts`), and reports each. With `--compile-ahead` the evaluator
+alone: `robomorph.workers.attempts`), and reports each. With `--compile-ahead` the evaluator
 compiles the programs of a next queued batch meanwhile (seen, not claimed).
 
 Each task's one argument is a queue message of the worker protocol
-(`shared.protocol.messages`); a message of another version (or none: positional ids)
+(`robomorph.shared.protocol.messages`); a message of another version (or none: positional ids)
 fails the task with a `ProtocolError` before anything is asked of the coordinator.
 """
 
@@ -22,24 +22,24 @@ import uuid
 from celery import shared_task
 from celery.exceptions import SoftTimeLimitExceeded
 
-from shared.protocol.messages import (
+from robomorph.shared.protocol.messages import (
     EvaluateMessage,
     EvaluatePayload,
     GenerateMessage,
     VideoMessage,
     read_task,
 )
-from shared.protocol.result import EvaluationResult
-from shared.queues import TASK_EVALUATE, TASK_GENERATE, TASK_VIDEO
-from workers import runtime
-from workers.attempts import HeldAttempts
+from robomorph.shared.protocol.result import EvaluationResult
+from robomorph.shared.queues import TASK_EVALUATE, TASK_GENERATE, TASK_VIDEO
+from robomorph.workers import runtime
+from robomorph.workers.attempts import HeldAttempts
 
 log = logging.getLogger(__name__)
 
 
 @shared_task(name=TASK_GENERATE, acks_late=True)
 def generate_design(*args, **kwargs) -> None:
-    from shared.coordination.generation import generate_proposal
+    from robomorph.shared.coordination.generation import generate_proposal
 
     message = read_task(GenerateMessage, args, kwargs)
     design_row, attempt = message.design_row, message.attempt
@@ -58,7 +58,7 @@ def generate_design(*args, **kwargs) -> None:
 @shared_task(name=TASK_VIDEO, acks_late=True)
 def render_video(*args, **kwargs) -> None:
     """A video of a design's trained policy, from the rollout its evaluation recorded."""
-    from shared.coordination.evaluation import render_design_video
+    from robomorph.shared.coordination.evaluation import render_design_video
 
     design_row = read_task(VideoMessage, args, kwargs).design_row
     client = runtime.client()
@@ -150,8 +150,8 @@ def _next_batches(
 def _batches(payload: EvaluatePayload) -> bool:
     """Whether the payload's run trains in batches (`batch_key`); a config this worker
     cannot read trains alone, and its evaluation reports why."""
-    from shared.coordination.evaluation import batch_key
-    from shared.runconfig import RunConfig
+    from robomorph.shared.coordination.evaluation import batch_key
+    from robomorph.shared.runconfig import RunConfig
 
     try:
         return batch_key(RunConfig.model_validate(payload.config)) is not None

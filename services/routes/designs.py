@@ -7,11 +7,11 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Response
 from sqlalchemy import select
 
-from services.deps import ReadAuth, RowId, SessionDep
-from services.schemas import DesignDetail
-from services.views import design_fields
-from shared.db.models import DesignRow, Evaluation, Run
-from shared.errors import NotFoundError
+from robomorph.services.deps import ReadAuth, RowId, SessionDep
+from robomorph.services.schemas import DesignDetail
+from robomorph.services.views import design_fields
+from robomorph.shared.db.models import DesignRow, Evaluation, Run
+from robomorph.shared.errors import NotFoundError
 
 router = APIRouter(prefix="/v1/designs", tags=["designs"], dependencies=[ReadAuth])
 
@@ -42,10 +42,10 @@ def design_xml(
     self_collisions: Annotated[bool, Query()] = True,
 ) -> Response:
     """The MuJoCo XML of a valid design on its run's terrain (compiled on request)."""
-    from shared.compiler.design import compile_design
-    from shared.coordination.evaluation import compile_options
-    from shared.design import parse_design
-    from shared.runconfig import RunConfig
+    from robomorph.shared.compiler.design import compile_design
+    from robomorph.shared.coordination.evaluation import compile_options
+    from robomorph.shared.design import parse_design
+    from robomorph.shared.runconfig import RunConfig
 
     row = _row(s, row_id)
     if not row.design_id or not row.text:

@@ -7,7 +7,7 @@ from fastapi.responses import PlainTextResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from sqlalchemy import text
 
-from services.deps import MetricsAuth, SessionDep
+from robomorph.services.deps import MetricsAuth, SessionDep
 
 router = APIRouter(tags=["health"])
 
@@ -20,6 +20,6 @@ def healthz(s: SessionDep) -> dict:
 
 @router.get("/metrics", response_class=PlainTextResponse, dependencies=[MetricsAuth])
 def metrics(request: Request) -> Response:
-    """Prometheus text exposition format (`services.metrics` lists the series)."""
+    """Prometheus text exposition format (`robomorph.services.metrics` lists the series)."""
     body = generate_latest(request.app.state.metrics.registry)
     return Response(body, media_type=CONTENT_TYPE_LATEST)

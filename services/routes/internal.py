@@ -2,7 +2,7 @@
 
 Every call is idempotent and fenced by an attempt number, so a worker may retry a
 delivery until it gets an answer: a duplicate has no second effect. Requests and replies
-are the protocol's models (`shared.protocol.messages`), each naming its version: a POST
+are the protocol's models (`robomorph.shared.protocol.messages`), each naming its version: a POST
 in its body, a GET as its `protocol` query parameter; another version is a 422
 `protocol_mismatch`.
 """
@@ -13,7 +13,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Request
 
-from services.deps import (
+from robomorph.services.deps import (
     Attempt,
     RowId,
     SessionDep,
@@ -23,8 +23,8 @@ from services.deps import (
     now,
     timers,
 )
-from shared.coordination import attempts, dispatch, proposals, videos, worker_registry
-from shared.protocol.messages import (
+from robomorph.shared.coordination import attempts, dispatch, proposals, videos, worker_registry
+from robomorph.shared.protocol.messages import (
     PROTOCOL,
     Ack,
     BatchClaimed,
@@ -48,7 +48,7 @@ from shared.protocol.messages import (
     WorkerRegister,
     WorkerState,
 )
-from shared.queues import GENERATE_QUEUE, gpu_queue
+from robomorph.shared.queues import GENERATE_QUEUE, gpu_queue
 
 router = APIRouter(prefix="/v1/internal", tags=["internal"], dependencies=[WorkerAuth])
 

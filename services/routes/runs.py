@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Request, status
 from sqlalchemy import func, select
 
-from services.deps import (
+from robomorph.services.deps import (
     ApiAuth,
     ReadAuth,
     RunId,
@@ -16,12 +16,12 @@ from services.deps import (
     now,
     timers,
 )
-from services.schemas import DesignsPublic, GenerationPublic, RunPublic, RunsPublic
-from services.views import design_public, run_public
-from shared.coordination import lifecycle, runs
-from shared.db.models import DesignRow, Evaluation, Generation, Run
-from shared.llm.endpoints import EndpointNotAllowed, resolve_endpoint
-from shared.runconfig import RunConfig
+from robomorph.services.schemas import DesignsPublic, GenerationPublic, RunPublic, RunsPublic
+from robomorph.services.views import design_public, run_public
+from robomorph.shared.coordination import lifecycle, runs
+from robomorph.shared.db.models import DesignRow, Evaluation, Generation, Run
+from robomorph.shared.llm.endpoints import EndpointNotAllowed, resolve_endpoint
+from robomorph.shared.runconfig import RunConfig
 
 router = APIRouter(prefix="/v1/runs", tags=["runs"], dependencies=[ReadAuth])
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 from fastapi import APIRouter
 from sqlalchemy import select
 
-from services.deps import ReadAuth, SessionDep
-from services.schemas import WorkerPublic
-from services.views import worker_public
-from shared.db.models import Worker
+from robomorph.services.deps import ReadAuth, SessionDep
+from robomorph.services.schemas import WorkerPublic
+from robomorph.services.views import worker_public
+from robomorph.shared.db.models import Worker
 
 router = APIRouter(prefix="/v1/workers", tags=["workers"], dependencies=[ReadAuth])
 

@@ -13,7 +13,7 @@ from importlib.metadata import entry_points
 
 import typer
 
-from shared.errors import RoboMorphError
+from robomorph.shared.errors import RoboMorphError
 
 app = typer.Typer(
     name="robomorph",
@@ -39,7 +39,7 @@ DETERMINISTIC_HELP = (
 
 SIM_HELP = (
     "A simulation setting on top of the preset, KEY=VALUE; repeat for more. KEY is a "
-    "setting or section.setting of shared.simconfig (mppi.episodes=3: fitness over three "
+    "setting or section.setting of robomorph.shared.simconfig (mppi.episodes=3: fitness over three "
     "MPPI episodes; num_timesteps=200000); the API's sim_overrides."
 )
 
@@ -47,7 +47,7 @@ SIM_HELP = (
 def sim_settings(pairs: list[str] | None) -> dict[str, bool | int | float | str]:
     """The `--sim KEY=VALUE` options as sim_overrides: a value is read as JSON where it
     is a number or true/false, else kept as the word it is. Checked against a preset by
-    `shared.simconfig.checked_preset`, not here."""
+    `robomorph.shared.simconfig.checked_preset`, not here."""
     import json
 
     settings: dict[str, bool | int | float | str] = {}
@@ -71,15 +71,15 @@ def sim_settings(pairs: list[str] | None) -> dict[str, bool | int | float | str]
 
 
 def _register() -> None:
-    from shared.cli import design  # noqa: F401  (registers the `design` group)
+    from robomorph.shared.cli import design  # noqa: F401  (registers the `design` group)
 
     for optional in (
-        "shared.cli.evaluate",
-        "shared.cli.prompt",
-        "shared.cli.run",
-        "shared.cli.report",
-        "shared.cli.recheck",
-        "shared.cli.video",
+        "robomorph.shared.cli.evaluate",
+        "robomorph.shared.cli.prompt",
+        "robomorph.shared.cli.run",
+        "robomorph.shared.cli.report",
+        "robomorph.shared.cli.recheck",
+        "robomorph.shared.cli.video",
     ):
         try:
             __import__(optional)
@@ -91,7 +91,7 @@ def _register() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from shared.compiler.render import choose_gl_backend
+    from robomorph.shared.compiler.render import choose_gl_backend
 
     choose_gl_backend()  # before anything imports mujoco; child processes inherit it
     _register()

@@ -8,9 +8,9 @@ from typing import Annotated
 
 import typer
 
-from shared.cli import app
-from shared.compiler.terrains import terrain_names
-from shared.design import (
+from robomorph.shared.cli import app
+from robomorph.shared.compiler.terrains import terrain_names
+from robomorph.shared.design import (
     body_plan,
     canonical_text,
     design_id,
@@ -21,7 +21,7 @@ from shared.design import (
     to_rule_indices,
     validate_design,
 )
-from shared.errors import RoboMorphError
+from robomorph.shared.errors import RoboMorphError
 
 design_app = typer.Typer(
     help="Design tools: sample, check, convert, compile, show.", no_args_is_help=True
@@ -119,9 +119,9 @@ def compile_(
     ] = None,  # fmt: skip
 ) -> None:
     """Compile a design to MuJoCo MJCF XML."""
-    from shared.cli import sim_settings
-    from shared.compiler.design import compile_design
-    from shared.sim.config import checked_preset
+    from robomorph.shared.cli import sim_settings
+    from robomorph.shared.compiler.design import compile_design
+    from robomorph.shared.sim.config import checked_preset
 
     options = checked_preset("paper", **sim_settings(sim)).compile_options(
         self_collisions=self_collisions
@@ -144,9 +144,9 @@ def show(
     height: int = 480,
 ) -> None:
     """Render a design on its terrain to a PNG (offscreen MuJoCo)."""
-    from shared.compiler import CompileOptions
-    from shared.compiler.design import compile_design
-    from shared.compiler.render import render_png
+    from robomorph.shared.compiler import CompileOptions
+    from robomorph.shared.compiler.design import compile_design
+    from robomorph.shared.compiler.render import render_png
 
     design, _ = load_design_file(path)
     xml = compile_design(design, terrain, CompileOptions())

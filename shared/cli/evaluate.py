@@ -11,10 +11,10 @@ from typing import Annotated, Any
 
 import typer
 
-from shared.cli import DETERMINISTIC_HELP, FITNESS_HELP, SIM_HELP, app, sim_settings
-from shared.compiler.terrains import terrain_names
-from shared.errors import RoboMorphError
-from shared.simconfig import FitnessPer, controller_names, preset_names
+from robomorph.shared.cli import DETERMINISTIC_HELP, FITNESS_HELP, SIM_HELP, app, sim_settings
+from robomorph.shared.compiler.terrains import terrain_names
+from robomorph.shared.errors import RoboMorphError
+from robomorph.shared.simconfig import FitnessPer, controller_names, preset_names
 
 
 @app.command("evaluate")
@@ -58,13 +58,13 @@ def evaluate(
 ) -> None:
     """Train a controller for a design and print its fitness with the spread over rollouts."""
     if deterministic:  # before anything starts JAX
-        from shared.sim import deterministic_gpu_ops
+        from robomorph.shared.sim import deterministic_gpu_ops
 
         deterministic_gpu_ops()
-    from shared.cli.design import load_design_file
-    from shared.compiler import compile_for_evaluation
-    from shared.design import from_rule_indices, parse_rule_indices, validate_design
-    from shared.sim.config import checked_preset
+    from robomorph.shared.cli.design import load_design_file
+    from robomorph.shared.compiler import compile_for_evaluation
+    from robomorph.shared.design import from_rule_indices, parse_rule_indices, validate_design
+    from robomorph.shared.sim.config import checked_preset
 
     config = checked_preset(
         preset, controller=controller, fitness_per=fitness, **sim_settings(sim)
@@ -91,7 +91,7 @@ def evaluate(
             }
         )
         json_out.write_text(json.dumps(data, indent=2))
-    from shared.sim.result import describe_lengths
+    from robomorph.shared.sim.result import describe_lengths
 
     if summary is None:
         result = results[0]
@@ -162,7 +162,7 @@ def _evaluate_one(train_xml: str, eval_xml: str, config, seed: int, label: str):
         TimeRemainingColumn,
     )
 
-    from shared.sim.evaluate import evaluate_xml
+    from robomorph.shared.sim.evaluate import evaluate_xml
 
     with Progress(
         TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:,.0f}/{task.total:,.0f} steps"),
@@ -200,7 +200,7 @@ def seed_summary(results, seeds) -> dict:
     t interval of the seeds that succeeded, and the seeds that failed."""
     import statistics
 
-    from shared.evolution.metrics import mean_confidence_interval
+    from robomorph.shared.evolution.metrics import mean_confidence_interval
 
     ok = [(s, r.fitness) for s, r in zip(seeds, results, strict=True) if r.status == "ok"]
     failed = [

@@ -1,9 +1,9 @@
 """Command-line options made from the run configuration's pydantic fields.
 
 A run option is defined once, as a field of `RunConfig`, `EvolutionConfig` or an
-annotated type of `shared.runconfig` (`Slots`, `Seeds`): its description is the option's
+annotated type of `robomorph.shared.runconfig` (`Slots`, `Seeds`): its description is the option's
 help, its bounds the option's `min`/`max`, its default the option's. Where the default is
-the machine's (`shared.runconfig.default_machine_options`), the help says both values.
+the machine's (`robomorph.shared.runconfig.default_machine_options`), the help says both values.
 Choices (terrains, controllers, presets, generators) come from the field's `Literal`
 type, which the registries build, and the option's annotation is that type.
 """
@@ -46,7 +46,7 @@ def field_bounds(field: FieldInfo) -> tuple[float | None, float | None]:
 
 def machine_default_help(name: str) -> str:
     """'Default: sac on a GPU, mppi on a CPU.', from `default_machine_options`."""
-    from shared.runconfig import CPU_EVOLUTION, CPU_RUN, default_machine_options
+    from robomorph.shared.runconfig import CPU_EVOLUTION, CPU_RUN, default_machine_options
 
     gpu = default_machine_options(gpu=True)[name]
     cpu = default_machine_options(gpu=False)[name]
@@ -93,8 +93,8 @@ CONFIG_OPTIONS: dict[str, tuple[str, str]] = {
 
 
 def config_field(group: str, name: str) -> FieldInfo:
-    from shared.evolution.config import EvolutionConfig
-    from shared.runconfig import RunConfig
+    from robomorph.shared.evolution.config import EvolutionConfig
+    from robomorph.shared.runconfig import RunConfig
 
     return (RunConfig if group == "run" else EvolutionConfig).model_fields[name]
 

@@ -6,8 +6,8 @@ from typing import Annotated
 
 import typer
 
-from shared.cli import app
-from shared.sim.config import Actuation
+from robomorph.shared.cli import app
+from robomorph.shared.sim.config import Actuation
 
 
 @app.command("prompt")
@@ -28,7 +28,7 @@ def prompt(
     ] = "position",
 ) -> None:
     """Print the system prompt, user prompt and few-shots of generation 1."""
-    from shared.evolution import EvolutionConfig, render_prompt
+    from robomorph.shared.evolution import EvolutionConfig, render_prompt
 
     config = EvolutionConfig(seed=seed, k=k, fitness_in_prompt=with_fitness)
     typer.echo(render_prompt(terrain, seed, config=config, actuation=actuation), nl=False)

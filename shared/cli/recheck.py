@@ -8,7 +8,7 @@ controller, preset, simulation settings, fitness), optionally beside designs fro
 (RoboGrammar's, say), and ranks them again by the mean over those seeds.
 
 Each seed's result is stored as it ends in the `rechecks` table of the database the run
-was read from (`shared.db.models.Recheck`: the run, the design and where it came from,
+was read from (`robomorph.shared.db.models.Recheck`: the run, the design and where it came from,
 the settings, the seed and its fitness or failure), so an interrupted recheck keeps what
 it measured (the seed it was measuring is stored as failed, code `interrupted`;
 `--resume` reads the stored seeds back and measures the rest), and `robomorph report`
@@ -25,9 +25,9 @@ from typing import Annotated
 
 import typer
 
-from shared.cli import DETERMINISTIC_HELP, app, sim_settings
-from shared.cli.report import DbOption, DbUrlOption, database_url
-from shared.errors import NotFoundError, RoboMorphError
+from robomorph.shared.cli import DETERMINISTIC_HELP, app, sim_settings
+from robomorph.shared.cli.report import DbOption, DbUrlOption, database_url
+from robomorph.shared.errors import NotFoundError, RoboMorphError
 
 
 @dataclass(frozen=True)
@@ -96,14 +96,14 @@ def recheck(
     """Measure a run's top designs again over fresh seeds and rank them by the mean;
     each seed's result is stored in the run's database as it ends."""
     if deterministic:  # before anything starts JAX
-        from shared.sim import deterministic_gpu_ops
+        from robomorph.shared.sim import deterministic_gpu_ops
 
         deterministic_gpu_ops()
-    from shared.compiler import compile_for_evaluation
-    from shared.design import parse_design, validate_design
-    from shared.grammar import load_grammar
-    from shared.runconfig import RunConfig
-    from shared.sim.config import checked_preset
+    from robomorph.shared.compiler import compile_for_evaluation
+    from robomorph.shared.design import parse_design, validate_design
+    from robomorph.shared.grammar import load_grammar
+    from robomorph.shared.runconfig import RunConfig
+    from robomorph.shared.sim.config import checked_preset
 
     extra = sim_settings(sim)
     url = database_url(db, db_url)
@@ -132,7 +132,7 @@ def recheck(
             else ""
         )
     )
-    from shared.cli.evaluate import seed_summary, summary_line
+    from robomorph.shared.cli.evaluate import seed_summary, summary_line
 
     designs = []
     for entry in entries:  # every design checked before the first training
@@ -211,7 +211,7 @@ class RecheckStore:
     ) -> None:
         import uuid
 
-        from shared.db.engine import make_engine, make_session_factory
+        from robomorph.shared.db.engine import make_engine, make_session_factory
 
         self._engine = make_engine(url)
         self._sessions = make_session_factory(self._engine)
@@ -230,7 +230,7 @@ class RecheckStore:
     def measure(self, entry: Entry, train_xml: str, eval_xml: str, seeds: range) -> list:
         """`evaluate_seeds` over `seeds`, storing each seed as it ends; on an interrupt
         (Ctrl-C) the seed being measured is stored as failed (`interrupted`) first."""
-        from shared.cli.evaluate import evaluate_seeds
+        from robomorph.shared.cli.evaluate import evaluate_seeds
 
         known = self.known(entry, seeds) if self.resume else {}
         done: list[int] = list(known)
@@ -261,9 +261,9 @@ class RecheckStore:
         settings (`--resume`); an interrupted seed's row holds none."""
         from sqlalchemy import select
 
-        from shared.db.models import Recheck
-        from shared.protocol.result import EvaluationResult
-        from shared.report.load import guarded
+        from robomorph.shared.db.models import Recheck
+        from robomorph.shared.protocol.result import EvaluationResult
+        from robomorph.shared.report.load import guarded
 
         R = Recheck
         query = (
@@ -289,10 +289,10 @@ class RecheckStore:
         """One seed's row; `result` None: the recheck was interrupted during it."""
         from datetime import UTC, datetime
 
-        from shared.db.models import Recheck, RecheckStatus
-        from shared.protocol.messages import jsonable
-        from shared.report.load import guarded
-        from shared.sim.result import rollout_lengths
+        from robomorph.shared.db.models import Recheck, RecheckStatus
+        from robomorph.shared.protocol.messages import jsonable
+        from robomorph.shared.report.load import guarded
+        from robomorph.shared.sim.result import rollout_lengths
 
         if result is None:
             outcome = dict(
@@ -343,10 +343,10 @@ def _run_and_top(url: str, run_id: str | None, top: int):
     revision that pins its settings is read with them pinned, as a resumed run is."""
     from sqlalchemy import func, inspect, select
 
-    from shared.db.engine import make_engine, make_session_factory, migrate
-    from shared.db.models import Run
-    from shared.report.data import top_designs
-    from shared.report.load import check_database, guarded, load_records, resolve_runs
+    from robomorph.shared.db.engine import make_engine, make_session_factory, migrate
+    from robomorph.shared.db.models import Run
+    from robomorph.shared.report.data import top_designs
+    from robomorph.shared.report.load import check_database, guarded, load_records, resolve_runs
 
     check_database(url)
     engine = make_engine(url)
@@ -391,8 +391,8 @@ def _run_and_top(url: str, run_id: str | None, top: int):
 
 
 def _file_entry(path: Path) -> Entry:
-    from shared.cli.design import load_design_file
-    from shared.design import canonical_text, design_id
+    from robomorph.shared.cli.design import load_design_file
+    from robomorph.shared.design import canonical_text, design_id
 
     design, derivation = load_design_file(str(path))
     return Entry(

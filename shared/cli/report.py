@@ -9,13 +9,13 @@ from typing import Annotated
 
 import typer
 
-from shared.cli import app
-from shared.errors import RoboMorphError
+from robomorph.shared.cli import app
+from robomorph.shared.errors import RoboMorphError
 
 
 def database_url(db: Path | None, url: str | None) -> str:
     """--db FILE, else --database-url, else $DATABASE_URL, else robomorph.db."""
-    from shared.db.engine import sqlite_url
+    from robomorph.shared.db.engine import sqlite_url
 
     if db is not None and url is not None:
         raise RoboMorphError("give --db or --database-url, not both", code="bad_arguments")
@@ -77,7 +77,7 @@ def report(
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from shared.report.build import STEPS, build_report
+    from robomorph.shared.report.build import STEPS, build_report
 
     if out is None:
         raise RoboMorphError("give the output folder: -o DIR", code="bad_arguments")

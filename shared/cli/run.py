@@ -3,7 +3,7 @@
 With no LLM key it uses the offline mutation generator, and without a GPU a CPU-sized
 budget (MPPI on native MuJoCo, the `smoke` preset); it says so. `--llm-base-url` points
 the LLM generator at a server of the user's choice, with the user's `OPENAI_API_KEY`; the
-endpoint is decided the service's way (`shared.llm.endpoints`), the URL allowed besides
+endpoint is decided the service's way (`robomorph.shared.llm.endpoints`), the URL allowed besides
 the settings' endpoints. `robomorph serve --db FILE` shows the finished run through the
 API and dashboard.
 """
@@ -17,11 +17,11 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from shared.cli import DETERMINISTIC_HELP, FITNESS_HELP, SIM_HELP, app, sim_settings
-from shared.cli.options import field_option, model_field
-from shared.errors import RoboMorphError
-from shared.evolution.config import EvolutionConfig, GeneratorName
-from shared.runconfig import (
+from robomorph.shared.cli import DETERMINISTIC_HELP, FITNESS_HELP, SIM_HELP, app, sim_settings
+from robomorph.shared.cli.options import field_option, model_field
+from robomorph.shared.errors import RoboMorphError
+from robomorph.shared.evolution.config import EvolutionConfig, GeneratorName
+from robomorph.shared.runconfig import (
     CPU_RUN,
     Controller,
     Preset,
@@ -31,11 +31,11 @@ from shared.runconfig import (
     Terrain,
     default_machine_options,
 )
-from shared.settings import get_settings
-from shared.simconfig import FitnessPer
+from robomorph.shared.settings import get_settings
+from robomorph.shared.simconfig import FitnessPer
 
 if TYPE_CHECKING:
-    from shared.llm.endpoints import LLMEndpoint
+    from robomorph.shared.llm.endpoints import LLMEndpoint
 
 RUN = RunConfig.model_fields
 EVOLUTION = EvolutionConfig.model_fields
@@ -113,8 +113,8 @@ def run(
     ] = None,
 ) -> None:
     """Run an evolution (the paper's Algorithm 1) on this machine."""
-    from shared.coordination.embedded import EmbeddedRunner
-    from shared.db.engine import sqlite_url
+    from robomorph.shared.coordination.embedded import EmbeddedRunner
+    from robomorph.shared.db.engine import sqlite_url
 
     endpoints = llm_endpoints(llm_base_url)
     if resume is not None:
@@ -151,7 +151,7 @@ def run(
             f"no GPU: CPU-sized budget ({CPU_RUN['controller']} on native MuJoCo, "
             f"{CPU_RUN['preset']} preset)"
         )
-    from shared.sim.config import checked_preset
+    from robomorph.shared.sim.config import checked_preset
 
     checked_preset(preset, controller=controller, **overrides)  # a typed error, before the run
     generations = generations or machine["generations"]
@@ -186,7 +186,7 @@ def run(
         f"K={k}, {controller}/{preset}, {slots} at once; results in {db}",
         err=True,
     )
-    from shared.cli.progress import RunProgress
+    from robomorph.shared.cli.progress import RunProgress
 
     progress = RunProgress(generations=generations, population=population, runs=seeds)
     runner = EmbeddedRunner(
@@ -213,7 +213,7 @@ COMMAND_LINE_ENDPOINT = "command-line"
 def llm_endpoints(llm_base_url: str | None) -> dict[str, LLMEndpoint]:
     """The LLM endpoints a run of this command may call: the settings' (as a service's
     workers have them) and the user's own `--llm-base-url`, with `OPENAI_API_KEY`."""
-    from shared.llm.endpoints import LLMEndpoint, same_url
+    from robomorph.shared.llm.endpoints import LLMEndpoint, same_url
 
     endpoints = dict(get_settings().llm_endpoints)
     if llm_base_url is not None and not any(
@@ -230,7 +230,7 @@ def llm_endpoints(llm_base_url: str | None) -> dict[str, LLMEndpoint]:
 def _local_setup(slots: int | None, deterministic: bool) -> tuple[bool, int]:
     """This machine's side of a run: whether it has a GPU, and how many designs to
     evaluate at once."""
-    from shared.sim import deterministic_gpu_ops, gpu_in_a_child
+    from robomorph.shared.sim import deterministic_gpu_ops, gpu_in_a_child
 
     if deterministic:  # in this process's environment: the evaluator processes inherit it
         deterministic_gpu_ops()
@@ -267,11 +267,11 @@ def _resume(
     deterministic: bool,
     endpoints: dict[str, LLMEndpoint],
 ) -> None:
-    from shared.cli.progress import RunProgress
-    from shared.coordination.embedded import EmbeddedRunner
-    from shared.db.engine import make_engine, make_session_factory, sqlite_url
-    from shared.db.models import Run, RunStatus
-    from shared.report.load import check_database, resolve_runs
+    from robomorph.shared.cli.progress import RunProgress
+    from robomorph.shared.coordination.embedded import EmbeddedRunner
+    from robomorph.shared.db.engine import make_engine, make_session_factory, sqlite_url
+    from robomorph.shared.db.models import Run, RunStatus
+    from robomorph.shared.report.load import check_database, resolve_runs
 
     url = sqlite_url(db)
     check_database(url)
@@ -310,7 +310,7 @@ def _check_endpoint(
     run_id: str, evolution: EvolutionConfig, endpoints: dict[str, LLMEndpoint]
 ) -> None:
     """Before resuming: the run's LLM endpoint must be one this command may call."""
-    from shared.llm.endpoints import EndpointNotAllowed, resolve_endpoint
+    from robomorph.shared.llm.endpoints import EndpointNotAllowed, resolve_endpoint
 
     if evolution.generator != "llm":
         return
@@ -325,9 +325,9 @@ def _check_endpoint(
 def _summary(url: str, ids: list[str], *, db: Path) -> None:
     from sqlalchemy import select
 
-    from shared.db.engine import make_engine, make_session_factory
-    from shared.db.models import DesignRow, DesignStatus, Evaluation, Generation, Run
-    from shared.sim.result import describe_lengths
+    from robomorph.shared.db.engine import make_engine, make_session_factory
+    from robomorph.shared.db.models import DesignRow, DesignStatus, Evaluation, Generation, Run
+    from robomorph.shared.sim.result import describe_lengths
 
     engine = make_engine(url)
     with make_session_factory(engine)() as s:

@@ -9,8 +9,8 @@ from typing import Annotated
 
 import typer
 
-from shared.cli import app
-from shared.errors import NotFoundError, RoboMorphError
+from robomorph.shared.cli import app
+from robomorph.shared.errors import NotFoundError, RoboMorphError
 
 
 @app.command("video")
@@ -26,10 +26,10 @@ def video(
     database_url: Annotated[str | None, typer.Option(help="Database URL instead of --db.")] = None,
 ) -> None:
     """Render the rollout recorded when the design's controller was evaluated."""
-    from shared.coordination import videos
-    from shared.coordination.evaluation import render_design_video
-    from shared.db.engine import make_engine, make_session_factory, sqlite_url
-    from shared.db.models import DesignRow
+    from robomorph.shared.coordination import videos
+    from robomorph.shared.coordination.evaluation import render_design_video
+    from robomorph.shared.db.engine import make_engine, make_session_factory, sqlite_url
+    from robomorph.shared.db.models import DesignRow
 
     url = database_url or (
         sqlite_url(db) if db else os.environ.get("DATABASE_URL") or sqlite_url("robomorph.db")

@@ -1,17 +1,17 @@
-"""Design to MuJoCo: links (from `shared.grammar.build_links`) to MJCF XML on a terrain.
+"""Design to MuJoCo: links (from `robomorph.shared.grammar.build_links`) to MJCF XML on a terrain.
 
 `compile_links(links, terrain, options) -> str` is pure and needs neither MuJoCo nor
-JAX; the XML contract is in `shared.compiler.mjcf`'s docstring, the terrains and their
-parameters in `shared.compiler.terrains`. `shared.compiler.render.render_png` (MuJoCo,
+JAX; the XML contract is in `robomorph.shared.compiler.mjcf`'s docstring, the terrains and their
+parameters in `robomorph.shared.compiler.terrains`. `robomorph.shared.compiler.render.render_png` (MuJoCo,
 offscreen OpenGL) is imported on demand.
 """
 
-from shared.compiler.design import (  # noqa: E402  (needs mjcf)
+from robomorph.shared.compiler.design import (  # noqa: E402  (needs mjcf)
     compile_design,
     compile_for_evaluation,
     design_links,
 )
-from shared.compiler.mjcf import (
+from robomorph.shared.compiler.mjcf import (
     ACTUATIONS,
     RG_TO_MJ,
     ROOT_QUAT,
@@ -21,7 +21,7 @@ from shared.compiler.mjcf import (
     rest_extents,
     root_position,
 )
-from shared.compiler.terrains import (
+from robomorph.shared.compiler.terrains import (
     PAPER_TERRAINS,
     TERRAINS,
     Terrain,

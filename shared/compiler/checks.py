@@ -14,9 +14,9 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 
-from shared.compiler.mjcf import CompileOptions, compile_links
-from shared.errors import CompileError
-from shared.grammar.robot import Link
+from robomorph.shared.compiler.mjcf import CompileOptions, compile_links
+from robomorph.shared.errors import CompileError
+from robomorph.shared.grammar.robot import Link
 
 
 def load_model(xml: str):

@@ -11,13 +11,13 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
-from shared.compiler.mjcf import CompileOptions, compile_links
-from shared.compiler.terrains import Terrain
-from shared.design import Design, validate_design
-from shared.design.check import DEFAULT_LIMITS, Limits
-from shared.design.identity import canonical_tree
-from shared.grammar import Graph, Link, build_links
-from shared.grammar.rewrite import Edge
+from robomorph.shared.compiler.mjcf import CompileOptions, compile_links
+from robomorph.shared.compiler.terrains import Terrain
+from robomorph.shared.design import Design, validate_design
+from robomorph.shared.design.check import DEFAULT_LIMITS, Limits
+from robomorph.shared.design.identity import canonical_tree
+from robomorph.shared.grammar import Graph, Link, build_links
+from robomorph.shared.grammar.rewrite import Edge
 
 
 def canonical_graph(graph: Graph) -> Graph:

@@ -84,9 +84,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.compiler.terrains import Terrain, fmt, fmt_vec, get_terrain
-from shared.errors import CompileError
-from shared.grammar.robot import Link, conjugate, link_frames
+from robomorph.shared.compiler.terrains import Terrain, fmt, fmt_vec, get_terrain
+from robomorph.shared.errors import CompileError
+from robomorph.shared.grammar.robot import Link, conjugate, link_frames
 
 # RoboGrammar local (x along the base, y up, z lateral), turned 180 deg about y, in z-up.
 RG_TO_MJ = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
@@ -318,7 +318,7 @@ def _assets(root: ET.Element) -> None:
 def compile_links(
     links: Sequence[Link], terrain: str | Terrain = "flat", options: CompileOptions | None = None
 ) -> str:
-    """MJCF XML for `links` (from `shared.grammar.build_links`) on `terrain`.
+    """MJCF XML for `links` (from `robomorph.shared.grammar.build_links`) on `terrain`.
 
     Raises CompileError: `empty_design`, `incomplete_design` (a nonterminal node or edge
     is left), `invalid_link`, `invalid_option`, `unknown_terrain`, `invalid_terrain`.

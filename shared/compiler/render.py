@@ -24,7 +24,7 @@ import zlib
 
 import numpy as np
 
-from shared.errors import CompileError
+from robomorph.shared.errors import CompileError
 
 _GL_HINT = (
     "set MUJOCO_GL=egl (EGL: a GPU driver or Mesa's libegl1) or MUJOCO_GL=osmesa "

@@ -46,7 +46,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from shared.errors import CompileError, NotFoundError
+from robomorph.shared.errors import CompileError, NotFoundError
 
 Vec3 = tuple[float, float, float]
 

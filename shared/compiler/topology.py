@@ -4,7 +4,7 @@ Two designs of one topology differ only in numbers (link lengths, joint axes, ma
 ranges); with `SimConfig.model_in_state` they lower to the same XLA programs, so the
 second one loads them from JAX's persistent cache instead of compiling (docs/benchmarks.md,
 "Designs of one topology"). The coordinator uses the key to dispatch one design per
-topology first (`shared.coordination.dispatch.dispatch_evaluations`); a key that groups
+topology first (`robomorph.shared.coordination.dispatch.dispatch_evaluations`); a key that groups
 too much or too little only changes that order, never a result.
 
 `model_topology(model)` needs a loaded `mujoco.MjModel`; `design_topology(design,
@@ -42,8 +42,8 @@ def design_topology(design: Any, terrain: str = "flat") -> str:
     """The topology key of `design` (a parsed design) compiled on `terrain`."""
     import mujoco
 
-    from shared.compiler.design import compile_design
-    from shared.compiler.mjcf import CompileOptions
+    from robomorph.shared.compiler.design import compile_design
+    from robomorph.shared.compiler.mjcf import CompileOptions
 
     xml = compile_design(design, terrain, CompileOptions(self_collisions=True))
     return model_topology(mujoco.MjModel.from_xml_string(xml))

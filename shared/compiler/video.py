@@ -1,7 +1,7 @@
 """Videos of a recorded rollout: `render_video(xml, qpos_frames, fps) -> bytes`.
 
-The frames are the `qpos` rows of a `shared.sim.result.Trajectory`, which belong to the
-model `shared.sim.model.load_mj_model` compiles from the *evaluation* XML (MuJoCo's
+The frames are the `qpos` rows of a `robomorph.shared.sim.result.Trajectory`, which belong to the
+model `robomorph.shared.sim.model.load_mj_model` compiles from the *evaluation* XML (MuJoCo's
 compiler with `fusestatic`): this module loads the XML the same way, so the rows land on
 the right joints. Each frame: qpos written, `mj_forward`, one offscreen render with the
 compiler's `track` camera (when the model has one, else the free camera).
@@ -15,7 +15,7 @@ Encoders:
   `no_video_encoder`. Above `GIF_MAX_FPS` frames are dropped (real time kept): GIFs are
   ~10 kB a frame at 320x240, MP4s ~0.2 kB.
 
-The GL backend is chosen as in `shared.compiler.render` (EGL when headless; CompileError
+The GL backend is chosen as in `robomorph.shared.compiler.render` (EGL when headless; CompileError
 `no_gl` when none works). MuJoCo is imported on first use. Nothing is written to the
 current directory: ffmpeg writes its MP4 into a private temporary directory that is
 removed before returning.
@@ -33,13 +33,13 @@ from typing import Literal
 
 import numpy as np
 
-from shared.compiler.render import (
+from robomorph.shared.compiler.render import (
     _no_gl,
     choose_gl_backend,
     default_camera,
     open_renderer,
 )
-from shared.errors import CompileError
+from robomorph.shared.errors import CompileError
 
 VideoFormat = Literal["mp4", "gif"]
 GIF_MAX_FPS = 25.0  # frames dropped above it: half the size at 50 fps, still smooth
@@ -98,7 +98,7 @@ def _as_frames(qpos_frames, nq: int) -> np.ndarray:
         raise CompileError(
             f"qpos frames must be a non-empty (frames, nq={nq}) array for this model, got "
             f"shape {frames.shape}; record them on the evaluation XML's model "
-            "(shared.sim.model.load_mj_model)",
+            "(robomorph.shared.sim.model.load_mj_model)",
             code="bad_trajectory",
         )
     if not np.all(np.isfinite(frames)):
@@ -121,7 +121,7 @@ def render_frames(
     have the model's nq values, or non-finite values).
     """
     mujoco = _import_mujoco()
-    from shared.sim.model import load_mj_model
+    from robomorph.shared.sim.model import load_mj_model
 
     try:
         model = load_mj_model(xml)

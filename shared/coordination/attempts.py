@@ -18,14 +18,14 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from shared.coordination import evolution_state
-from shared.coordination.barrier import lock_generation, maybe_advance
-from shared.coordination.columns import clip, decode_picture
-from shared.coordination.dispatch import DISPATCH_WINDOW, dispatch_evaluations
-from shared.coordination.evaluation import batch_key
-from shared.coordination.outbox import Task, Timers
-from shared.coordination.runs import finish_cancelling, get_run, run_config
-from shared.db.models import (
+from robomorph.shared.coordination import evolution_state
+from robomorph.shared.coordination.barrier import lock_generation, maybe_advance
+from robomorph.shared.coordination.columns import clip, decode_picture
+from robomorph.shared.coordination.dispatch import DISPATCH_WINDOW, dispatch_evaluations
+from robomorph.shared.coordination.evaluation import batch_key
+from robomorph.shared.coordination.outbox import Task, Timers
+from robomorph.shared.coordination.runs import finish_cancelling, get_run, run_config
+from robomorph.shared.db.models import (
     DesignRow,
     DesignStatus,
     EvalStatus,
@@ -34,8 +34,8 @@ from shared.db.models import (
     RunStatus,
     Worker,
 )
-from shared.protocol.messages import EvaluatePayload, HeartbeatReply, Progress, jsonable
-from shared.protocol.result import EvaluationResult
+from robomorph.shared.protocol.messages import EvaluatePayload, HeartbeatReply, Progress, jsonable
+from robomorph.shared.protocol.result import EvaluationResult
 
 
 def claim_evaluation(

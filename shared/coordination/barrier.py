@@ -14,12 +14,12 @@ from datetime import datetime
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
-from shared.coordination import evolution_state
-from shared.coordination.outbox import Task, Timers
-from shared.coordination.runs import run_config
-from shared.coordination.videos import final_videos, video_tasks
-from shared.coordination.window import send_proposals
-from shared.db.models import (
+from robomorph.shared.coordination import evolution_state
+from robomorph.shared.coordination.outbox import Task, Timers
+from robomorph.shared.coordination.runs import run_config
+from robomorph.shared.coordination.videos import final_videos, video_tasks
+from robomorph.shared.coordination.window import send_proposals
+from robomorph.shared.db.models import (
     DesignRow,
     DesignStatus,
     Generation,
@@ -28,7 +28,7 @@ from shared.db.models import (
     Run,
     RunStatus,
 )
-from shared.runconfig import RunConfig
+from robomorph.shared.runconfig import RunConfig
 
 
 def lock_generation(s: Session, run_id: str, number: int) -> Generation | None:

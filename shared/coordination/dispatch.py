@@ -12,9 +12,9 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from shared.coordination.columns import aware
-from shared.coordination.outbox import EvaluateTask, Task, Timers
-from shared.db.models import DesignRow, EvalStatus, Evaluation, Run, RunStatus, Worker
+from robomorph.shared.coordination.columns import aware
+from robomorph.shared.coordination.outbox import EvaluateTask, Task, Timers
+from robomorph.shared.db.models import DesignRow, EvalStatus, Evaluation, Run, RunStatus, Worker
 
 DISPATCH_WINDOW = 512  # queued evaluations (oldest first) one dispatch orders and picks from
 
@@ -23,7 +23,7 @@ _TOPOLOGY_KEY = re.compile(r"^[0-9a-f]{1,32}$")
 
 
 def topology_key(value: Any) -> str | None:
-    """A proposal's topology key (`shared.compiler.topology`), or None if it has none or
+    """A proposal's topology key (`robomorph.shared.compiler.topology`), or None if it has none or
     it is not one: the key only orders dispatch, so a bad one is dropped, not an error."""
     return value if isinstance(value, str) and _TOPOLOGY_KEY.match(value) else None
 

@@ -27,7 +27,7 @@ from queue import SimpleQueue
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from shared.coordination import (
+from robomorph.shared.coordination import (
     attempts,
     lifecycle,
     outbox,
@@ -38,16 +38,16 @@ from shared.coordination import (
     window,
     worker_registry,
 )
-from shared.coordination.evaluation import evaluate_payload, render_design_video
-from shared.coordination.evaluator_process import EvaluatorProcess
-from shared.coordination.generation import generate_proposal
-from shared.coordination.rendering import RenderThread
-from shared.db.engine import make_engine, make_session_factory, migrate, sqlite_path
-from shared.db.models import Run, RunStatus
-from shared.errors import RoboMorphError
-from shared.llm.endpoints import LLMEndpoint
-from shared.queues import gpu_queue
-from shared.runconfig import RunConfig
+from robomorph.shared.coordination.evaluation import evaluate_payload, render_design_video
+from robomorph.shared.coordination.evaluator_process import EvaluatorProcess
+from robomorph.shared.coordination.generation import generate_proposal
+from robomorph.shared.coordination.rendering import RenderThread
+from robomorph.shared.db.engine import make_engine, make_session_factory, migrate, sqlite_path
+from robomorph.shared.db.models import Run, RunStatus
+from robomorph.shared.errors import RoboMorphError
+from robomorph.shared.llm.endpoints import LLMEndpoint
+from robomorph.shared.queues import gpu_queue
+from robomorph.shared.runconfig import RunConfig
 
 
 def _now() -> datetime:

@@ -2,7 +2,7 @@
 
 Called by the GPU worker's warm evaluator process and by the embedded runner. The design
 is compiled twice (self-collisions off for training, on for the final evaluation, as the
-paper does), then `shared.sim.evaluate_xml` trains a controller and scores it (eq. 2).
+paper does), then `robomorph.shared.sim.evaluate_xml` trains a controller and scores it (eq. 2).
 A `synthetic` run config swaps the simulator for a cheap deterministic function of the
 body plan, so the service's machinery can be tested and load-tested without physics.
 Never raises: every failure is a result with a code.
@@ -23,19 +23,19 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any, NamedTuple
 
-from shared.design import body_plan, parse_design, validate_design
-from shared.errors import RoboMorphError
-from shared.grammar import load_grammar
-from shared.protocol.messages import EvaluatePayload, VideoPayload
-from shared.protocol.result import EvaluationResult, Timings
-from shared.runconfig import RunConfig
+from robomorph.shared.design import body_plan, parse_design, validate_design
+from robomorph.shared.errors import RoboMorphError
+from robomorph.shared.grammar import load_grammar
+from robomorph.shared.protocol.messages import EvaluatePayload, VideoPayload
+from robomorph.shared.protocol.result import EvaluationResult, Timings
+from robomorph.shared.runconfig import RunConfig
 
 if TYPE_CHECKING:
-    from shared.simconfig import SimConfig
+    from robomorph.shared.simconfig import SimConfig
 
 
 def sim_config(config: RunConfig):
-    from shared.simconfig import preset
+    from robomorph.shared.simconfig import preset
 
     overrides = {k: v for k, v in config.sim_overrides.items() if not k.startswith("synthetic_")}
     return preset(config.preset, controller=config.controller, **overrides)
@@ -125,7 +125,7 @@ def _evaluate_read(
     try:
         sim = sim_config(config)
         train_xml, eval_xml = _compile(read, sim)
-        from shared.sim.evaluate import evaluate_xml
+        from robomorph.shared.sim.evaluate import evaluate_xml
 
         result = evaluate_xml(train_xml, eval_xml, sim, seed=seed, progress_fn=progress_fn)
     except RoboMorphError as exc:
@@ -142,12 +142,12 @@ def evaluate_payloads(
     """Evaluate several payloads as one batch: per payload, in order, its own result.
 
     Each design is read, checked and compiled alone (a bad one fails alone); those of
-    runs with one `batch_key` train together (`shared.sim.evaluate_xml_batch`), a
+    runs with one `batch_key` train together (`robomorph.shared.sim.evaluate_xml_batch`), a
     payload of another key in a batch of its own, and a synthetic one by itself.
     `progress_fn(i, event)`: payload i's progress. `programs()`: the caller's
     `ProgramCache` (asked for only where a batch trains), which keeps the compiled
     programs for the next batch; None: built for each batch. Raises
-    `shared.sim.evaluate.BatchLaunchError` where a launch failed as a whole."""
+    `robomorph.shared.sim.evaluate.BatchLaunchError` where a launch failed as a whole."""
     out: list[EvaluationResult | None] = [None] * len(payloads)
     sims: dict[str, SimConfig] = {}  # batch key -> the settings its designs train with
     batches: dict[str, list[tuple[int, Any]]] = {}  # batch key -> (i, its BatchJob)
@@ -171,11 +171,11 @@ def evaluate_payloads(
         except RoboMorphError as exc:
             out[i] = _failed(exc.code, exc.one_line())
             continue
-        from shared.sim.evaluate import BatchJob  # only where a design trains in a batch
+        from robomorph.shared.sim.evaluate import BatchJob  # only where a design trains in a batch
 
         batches.setdefault(key, []).append((i, BatchJob(*xmls, read.payload.seed, progress(i))))
     for key, members in batches.items():
-        from shared.sim.evaluate import evaluate_xml_batch
+        from robomorph.shared.sim.evaluate import evaluate_xml_batch
 
         cache = None if programs is None else programs()
         results = evaluate_xml_batch([job for _, job in members], sims[key], programs=cache)
@@ -192,7 +192,7 @@ def compile_payloads_ahead(
 ) -> int:
     """Compile ahead the batched programs that `evaluate_payloads(payloads,
     programs=programs)` would train the designs in (the largest group of one topology
-    and `batch_key`; `shared.sim.evaluate.compile_xml_batch`), kept in `programs()`.
+    and `batch_key`; `robomorph.shared.sim.evaluate.compile_xml_batch`), kept in `programs()`.
     `free_bytes`: the batch size is the largest that fits them (as `fit_payload`).
     The B compiled; 0 where nothing would train in a batch (a payload that does not
     read or compile is left out). Raises what fails in the compile: the caller logs it,
@@ -207,7 +207,7 @@ def compile_payloads_ahead(
         return 0
     group = max(keyed.values(), key=len)
     sim = sim_config(group[0].config)
-    from shared.sim.evaluate import BatchJob, compile_xml_batch
+    from robomorph.shared.sim.evaluate import BatchJob, compile_xml_batch
 
     jobs = []
     for r in group:
@@ -227,7 +227,7 @@ def fit_payload(
 ) -> int:
     """How many designs of the payload's topology and settings may train in one batch
     (`most` at most) within `free_bytes` of device memory, from its compiled programs'
-    memory (`shared.sim.evaluate.fit_xml_batch`). `most` for a run that trains no
+    memory (`robomorph.shared.sim.evaluate.fit_xml_batch`). `most` for a run that trains no
     batched program (synthetic, another controller); 1 for a payload that does not read
     or compile (it fails alone). Raises what fails in the compile."""
     read = _read(payload)
@@ -240,7 +240,7 @@ def fit_payload(
         xmls = _compile(read, sim)
     except RoboMorphError:
         return 1
-    from shared.sim.evaluate import BatchJob, fit_xml_batch
+    from robomorph.shared.sim.evaluate import BatchJob, fit_xml_batch
 
     job = BatchJob(*xmls, read.payload.seed)
     return fit_xml_batch(job, sim, programs=programs(), free_bytes=free_bytes, most=most)
@@ -248,7 +248,7 @@ def fit_payload(
 
 def _compile(read: _Read, sim: SimConfig) -> tuple[str, str]:
     """The design's training and evaluation XMLs on its run's terrain."""
-    from shared.compiler.design import compile_for_evaluation
+    from robomorph.shared.compiler.design import compile_for_evaluation
 
     return compile_for_evaluation(read.design, read.config.terrain, sim.compile_options())
 
@@ -284,8 +284,8 @@ def render_design_video(payload: VideoPayload | Mapping[str, Any]) -> dict:
     import base64
 
     try:
-        from shared.compiler import CompileOptions, compile_design
-        from shared.compiler.video import render_video
+        from robomorph.shared.compiler import CompileOptions, compile_design
+        from robomorph.shared.compiler.video import render_video
 
         payload = VideoPayload.model_validate(payload)
         config = RunConfig.model_validate(payload.config)

@@ -43,8 +43,8 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
-from shared.protocol.messages import EvaluatePayload
-from shared.protocol.result import EvaluationResult
+from robomorph.shared.protocol.messages import EvaluatePayload
+from robomorph.shared.protocol.result import EvaluationResult
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +67,7 @@ class EvaluatorProcess:
     def _ensure(self) -> subprocess.Popen:
         if self._proc is None or self._proc.poll() is not None:
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "shared.coordination.evaluator_process"],
+                [sys.executable, "-m", "robomorph.shared.coordination.evaluator_process"],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None,
                 text=True, bufsize=1, start_new_session=True, preexec_fn=_die_with_parent,
             )  # fmt: skip
@@ -231,12 +231,12 @@ def main() -> None:
     """The child: read requests, evaluate, answer. stdout carries only protocol lines."""
     out = sys.stdout
     sys.stdout = sys.stderr  # library prints go to stderr, never into the protocol
-    from shared.coordination.evaluation import evaluate_payload
+    from robomorph.shared.coordination.evaluation import evaluate_payload
 
     @functools.cache
     def programs():
         """This process's batched programs, kept while it lives (JAX loads on first use)."""
-        from shared.sim.controllers._batched_sac import ProgramCache
+        from robomorph.shared.sim.controllers._batched_sac import ProgramCache
 
         return ProgramCache()
 
@@ -277,8 +277,8 @@ def _compile_ahead(groups: list, share: int | None, programs) -> None:
     process's `ProgramCache`, counted apart from the evaluations' compile time
     (`runtime.compiling_ahead`). A failure is logged (stderr) and the next group goes
     on: a compile ahead never fails an evaluation."""
-    from shared.coordination.evaluation import compile_payloads_ahead
-    from shared.sim import runtime
+    from robomorph.shared.coordination.evaluation import compile_payloads_ahead
+    from robomorph.shared.sim import runtime
 
     for group in groups:
         started = time.monotonic()
@@ -296,8 +296,8 @@ def _compile_ahead(groups: list, share: int | None, programs) -> None:
 
 def _fit_answer(request: dict, programs) -> dict:
     """A fit request's answer: the batch size (1 where the fit failed, logged)."""
-    from shared.coordination.evaluation import fit_payload
-    from shared.sim import runtime
+    from robomorph.shared.coordination.evaluation import fit_payload
+    from robomorph.shared.sim import runtime
 
     most = int(request.get("most", 1))
     try:
@@ -311,8 +311,8 @@ def _fit_answer(request: dict, programs) -> dict:
 
 def _batch_answer(payloads: list, send: Callable[[dict], None], programs) -> dict:
     """A batch request's answer: every design's result, or why its launch failed."""
-    from shared.coordination.evaluation import evaluate_payloads
-    from shared.errors import RoboMorphError
+    from robomorph.shared.coordination.evaluation import evaluate_payloads
+    from robomorph.shared.errors import RoboMorphError
 
     def progress(i: int, p: dict) -> None:
         send({"progress": p, "design": i})

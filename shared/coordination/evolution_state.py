@@ -1,6 +1,6 @@
 """The evolution state of a run (Algorithm 1), as the scheduler keeps it on the run row.
 
-The engine (`shared.evolution.Evolution`) is ask/tell over an immutable, serialisable
+The engine (`robomorph.shared.evolution.Evolution`) is ask/tell over an immutable, serialisable
 state; the scheduler keeps that state as JSON on the run row and asks this module what
 it means: the initial few-shots, which member of Q a slot re-measures, whether a
 proposal is a valid design and which, the fitness remembered for a design. At the
@@ -14,13 +14,13 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
-from shared.coordination.evaluation import sim_config
-from shared.errors import RoboMorphError
-from shared.evolution import Evolution, EvolutionState, Proposal
-from shared.evolution.loop import derive_seed
-from shared.grammar import load_grammar
-from shared.protocol.messages import DesignProposal
-from shared.runconfig import RunConfig
+from robomorph.shared.coordination.evaluation import sim_config
+from robomorph.shared.errors import RoboMorphError
+from robomorph.shared.evolution import Evolution, EvolutionState, Proposal
+from robomorph.shared.evolution.loop import derive_seed
+from robomorph.shared.grammar import load_grammar
+from robomorph.shared.protocol.messages import DesignProposal
+from robomorph.shared.runconfig import RunConfig
 
 
 class EngineCache:

@@ -13,21 +13,21 @@ import base64
 from collections.abc import Mapping
 from typing import Any
 
-from shared.coordination.evaluation import compile_options, sim_config
-from shared.coordination.rendering import RenderThread
-from shared.design import parse_design, validate_design
-from shared.errors import RoboMorphError
-from shared.evolution import (
+from robomorph.shared.coordination.evaluation import compile_options, sim_config
+from robomorph.shared.coordination.rendering import RenderThread
+from robomorph.shared.design import parse_design, validate_design
+from robomorph.shared.errors import RoboMorphError
+from robomorph.shared.evolution import (
     Elite,
     FewShot,
     GenerationRequest,
     Proposal,
     build_prompt,
 )
-from shared.evolution.loop import derive_seed
-from shared.grammar import load_grammar
-from shared.protocol.messages import DesignProposal, GeneratePayload, Usage
-from shared.runconfig import RunConfig
+from robomorph.shared.evolution.loop import derive_seed
+from robomorph.shared.grammar import load_grammar
+from robomorph.shared.protocol.messages import DesignProposal, GeneratePayload, Usage
+from robomorph.shared.runconfig import RunConfig
 
 
 def generate_proposal(
@@ -50,7 +50,7 @@ def generate_proposal(
         proposal = Elite.model_validate(elite).as_remeasure(request.slot)
     else:
         if generator is None:
-            from shared.evolution import make_generator
+            from robomorph.shared.evolution import make_generator
 
             options = {}
             if config.evolution.generator == "llm":
@@ -121,9 +121,9 @@ def design_picture(text: str, config: RunConfig, renderer: RenderThread) -> str 
     """A PNG (base64) of the design on its terrain, by whichever worker compiled it; None
     where no GL backend is available. Drawn on `renderer` (GL contexts belong to a thread)."""
     try:
-        from shared.compiler import CompileOptions
-        from shared.compiler.design import compile_design
-        from shared.compiler.render import render_png
+        from robomorph.shared.compiler import CompileOptions
+        from robomorph.shared.compiler.design import compile_design
+        from robomorph.shared.compiler.render import render_png
 
         xml = compile_design(
             parse_design(text), config.terrain, CompileOptions(self_collisions=True)
@@ -141,7 +141,7 @@ def compile_check(text: str, config: RunConfig) -> tuple[tuple[str, str] | None,
     try:
         design = parse_design(text)
         validate_design(design, load_grammar(config.grammar))
-        from shared.compiler.design import compile_design
+        from robomorph.shared.compiler.design import compile_design
 
         xml = compile_design(design, config.terrain, compile_options(config, self_collisions=True))
     except RoboMorphError as exc:
@@ -154,6 +154,6 @@ def compile_check(text: str, config: RunConfig) -> tuple[tuple[str, str] | None,
         model = mujoco.MjModel.from_xml_string(xml)
     except Exception as exc:  # MuJoCo's compiler error text
         return ("model_rejected", f"MuJoCo rejects the compiled design: {exc}"), None
-    from shared.compiler.topology import model_topology
+    from robomorph.shared.compiler.topology import model_topology
 
     return None, model_topology(model)

@@ -9,12 +9,19 @@ from datetime import datetime
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
-from shared.coordination import evolution_state
-from shared.coordination.barrier import maybe_advance, open_generation
-from shared.coordination.outbox import GenerateTask, Task, Timers
-from shared.coordination.runs import StateError, get_run, run_config
-from shared.coordination.window import send_proposals
-from shared.db.models import DesignRow, DesignStatus, EvalStatus, Evaluation, Run, RunStatus
+from robomorph.shared.coordination import evolution_state
+from robomorph.shared.coordination.barrier import maybe_advance, open_generation
+from robomorph.shared.coordination.outbox import GenerateTask, Task, Timers
+from robomorph.shared.coordination.runs import StateError, get_run, run_config
+from robomorph.shared.coordination.window import send_proposals
+from robomorph.shared.db.models import (
+    DesignRow,
+    DesignStatus,
+    EvalStatus,
+    Evaluation,
+    Run,
+    RunStatus,
+)
 
 
 def start_run(s: Session, run: Run, *, now: datetime, timers: Timers) -> list[Task]:

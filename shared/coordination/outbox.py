@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from shared.protocol.messages import EvaluateMessage, GenerateMessage, VideoMessage
+from robomorph.shared.protocol.messages import EvaluateMessage, GenerateMessage, VideoMessage
 
 
 @dataclass(frozen=True)

@@ -11,15 +11,15 @@ from typing import Any
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
-from shared.coordination import evolution_state
-from shared.coordination.barrier import maybe_advance
-from shared.coordination.columns import clip, decode_picture
-from shared.coordination.dispatch import dispatch_evaluations, topology_key
-from shared.coordination.generation import generation_request
-from shared.coordination.outbox import Task, Timers
-from shared.coordination.runs import get_run, run_config
-from shared.coordination.window import send_proposals
-from shared.db.models import (
+from robomorph.shared.coordination import evolution_state
+from robomorph.shared.coordination.barrier import maybe_advance
+from robomorph.shared.coordination.columns import clip, decode_picture
+from robomorph.shared.coordination.dispatch import dispatch_evaluations, topology_key
+from robomorph.shared.coordination.generation import generation_request
+from robomorph.shared.coordination.outbox import Task, Timers
+from robomorph.shared.coordination.runs import get_run, run_config
+from robomorph.shared.coordination.window import send_proposals
+from robomorph.shared.db.models import (
     DesignRow,
     DesignStatus,
     EvalStatus,
@@ -29,9 +29,9 @@ from shared.db.models import (
     Run,
     RunStatus,
 )
-from shared.evolution.llm_generator import proposal_cost_bound
-from shared.protocol.messages import DesignProposal, GeneratePayload, Usage
-from shared.runconfig import RunConfig
+from robomorph.shared.evolution.llm_generator import proposal_cost_bound
+from robomorph.shared.protocol.messages import DesignProposal, GeneratePayload, Usage
+from robomorph.shared.runconfig import RunConfig
 
 
 def generate_payload(

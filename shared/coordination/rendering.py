@@ -3,7 +3,7 @@
 A GL context belongs to the thread that made it, so renders asked for from many threads
 (the embedded runner's generate pool, a worker's task threads) all go through one thread.
 Its owner creates it and closes it: the embedded runner holds one for its lifetime, a
-worker process one for its own (`workers.runtime.render_thread`).
+worker process one for its own (`robomorph.workers.runtime.render_thread`).
 """
 
 from __future__ import annotations

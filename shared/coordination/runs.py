@@ -11,10 +11,10 @@ from datetime import datetime
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from shared.coordination.outbox import Task
-from shared.db.models import EvalStatus, Evaluation, Run, RunStatus
-from shared.errors import NotFoundError, RoboMorphError
-from shared.runconfig import RunConfig
+from robomorph.shared.coordination.outbox import Task
+from robomorph.shared.db.models import EvalStatus, Evaluation, Run, RunStatus
+from robomorph.shared.errors import NotFoundError, RoboMorphError
+from robomorph.shared.runconfig import RunConfig
 
 
 class StateError(RoboMorphError):

@@ -8,15 +8,23 @@ from datetime import datetime, timedelta
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from shared.coordination.attempts import complete_evaluation
-from shared.coordination.barrier import maybe_advance
-from shared.coordination.columns import aware
-from shared.coordination.dispatch import dispatch_evaluations, unclaimed_back_to_backlog
-from shared.coordination.outbox import EvaluateTask, GenerateTask, Task, Timers
-from shared.coordination.runs import finish_cancelling, run_config
-from shared.coordination.videos import resend_lost_videos
-from shared.coordination.window import send_proposals
-from shared.db.models import DesignRow, DesignStatus, EvalStatus, Evaluation, Run, RunStatus, Worker
+from robomorph.shared.coordination.attempts import complete_evaluation
+from robomorph.shared.coordination.barrier import maybe_advance
+from robomorph.shared.coordination.columns import aware
+from robomorph.shared.coordination.dispatch import dispatch_evaluations, unclaimed_back_to_backlog
+from robomorph.shared.coordination.outbox import EvaluateTask, GenerateTask, Task, Timers
+from robomorph.shared.coordination.runs import finish_cancelling, run_config
+from robomorph.shared.coordination.videos import resend_lost_videos
+from robomorph.shared.coordination.window import send_proposals
+from robomorph.shared.db.models import (
+    DesignRow,
+    DesignStatus,
+    EvalStatus,
+    Evaluation,
+    Run,
+    RunStatus,
+    Worker,
+)
 
 
 def sweep(s: Session, *, now: datetime, timers: Timers) -> list[Task]:

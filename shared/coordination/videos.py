@@ -9,11 +9,11 @@ from datetime import datetime, timedelta
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from shared.coordination.columns import aware, decode_picture
-from shared.coordination.outbox import Task, Timers, VideoTask
-from shared.db.models import DesignRow, DesignStatus, Evaluation, Run
-from shared.protocol.messages import VideoPayload
-from shared.runconfig import RunConfig
+from robomorph.shared.coordination.columns import aware, decode_picture
+from robomorph.shared.coordination.outbox import Task, Timers, VideoTask
+from robomorph.shared.db.models import DesignRow, DesignStatus, Evaluation, Run
+from robomorph.shared.protocol.messages import VideoPayload
+from robomorph.shared.runconfig import RunConfig
 
 VIDEO_ATTEMPTS = 3  # video tasks sent per design at most (best effort, bounded)
 

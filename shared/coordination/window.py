@@ -15,9 +15,9 @@ from datetime import datetime
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from shared.coordination.outbox import GenerateTask, Task, Timers
-from shared.db.models import DesignRow, DesignStatus, Run, RunStatus
-from shared.runconfig import RunConfig
+from robomorph.shared.coordination.outbox import GenerateTask, Task, Timers
+from robomorph.shared.db.models import DesignRow, DesignStatus, Run, RunStatus
+from robomorph.shared.runconfig import RunConfig
 
 
 def in_flight_limit(config: RunConfig, timers: Timers) -> int:

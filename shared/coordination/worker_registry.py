@@ -7,10 +7,10 @@ from datetime import datetime
 
 from sqlalchemy.orm import Session
 
-from shared.coordination.dispatch import dispatch_evaluations, unclaimed_back_to_backlog
-from shared.coordination.outbox import Task, Timers
-from shared.db.models import Worker
-from shared.errors import NotFoundError
+from robomorph.shared.coordination.dispatch import dispatch_evaluations, unclaimed_back_to_backlog
+from robomorph.shared.coordination.outbox import Task, Timers
+from robomorph.shared.db.models import Worker
+from robomorph.shared.errors import NotFoundError
 
 
 def register_worker(

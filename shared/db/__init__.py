@@ -4,8 +4,8 @@ Imported by the coordinator and the embedded runner; never by GPU workers, which
 the coordinator over HTTP.
 """
 
-from shared.db.engine import make_engine, make_session_factory, migrate
-from shared.db.models import (
+from robomorph.shared.db.engine import make_engine, make_session_factory, migrate
+from robomorph.shared.db.models import (
     Base,
     DesignRow,
     Evaluation,

@@ -150,7 +150,7 @@ class DesignRow(Base):
     error_code: Mapped[str | None] = mapped_column(String(64))
     error_message: Mapped[str | None] = mapped_column(Text)
     plan: Mapped[dict | None] = mapped_column(JSON)
-    # the compiled model's static structure (shared.compiler.topology): the dispatcher
+    # the compiled model's static structure (robomorph.shared.compiler.topology): the dispatcher
     # starts one design per topology first so the others find its programs cached
     topology: Mapped[str | None] = mapped_column(String(32))
     fitness: Mapped[float | None] = mapped_column(Float)

@@ -5,13 +5,18 @@ Public API: `parse_design`, `print_design`, `derive`, `validate_design`, `check_
 `sample_design`, `mutate_design`, `crossover_designs`, `canonical_text`.
 """
 
-from shared.design.check import DEFAULT_LIMITS, Limits, check_design, validate_design
-from shared.design.convert import from_rule_indices, parse_rule_indices, to_rule_indices
-from shared.design.derive import Derivation, derive
-from shared.design.identity import design_id
-from shared.design.language import Design, Step, parse_design, print_design
-from shared.design.operators import crossover_designs, mutate_design, sample_design, sample_designs
-from shared.design.plan import BodyPlan, Leg, LegLink, Segment, body_plan, plan_to_design
+from robomorph.shared.design.check import DEFAULT_LIMITS, Limits, check_design, validate_design
+from robomorph.shared.design.convert import from_rule_indices, parse_rule_indices, to_rule_indices
+from robomorph.shared.design.derive import Derivation, derive
+from robomorph.shared.design.identity import design_id
+from robomorph.shared.design.language import Design, Step, parse_design, print_design
+from robomorph.shared.design.operators import (
+    crossover_designs,
+    mutate_design,
+    sample_design,
+    sample_designs,
+)
+from robomorph.shared.design.plan import BodyPlan, Leg, LegLink, Segment, body_plan, plan_to_design
 
 
 def canonical_text(design: Design) -> str:

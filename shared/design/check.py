@@ -9,10 +9,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from shared.design.derive import Derivation, derive
-from shared.design.language import Design
-from shared.errors import DesignError
-from shared.grammar import Grammar, build_links
+from robomorph.shared.design.derive import Derivation, derive
+from robomorph.shared.design.language import Design
+from robomorph.shared.errors import DesignError
+from robomorph.shared.grammar import Grammar, build_links
 
 
 @dataclass(frozen=True)

@@ -13,12 +13,12 @@ checked to rebuild the same robot (same design id).
 
 from __future__ import annotations
 
-from shared.design.derive import derive
-from shared.design.identity import design_id
-from shared.design.language import Design, Step
-from shared.errors import DesignError
-from shared.grammar import Grammar, apply_rule, initial_graph, load_grammar
-from shared.grammar.rewrite import applicable_matches, focus_of
+from robomorph.shared.design.derive import derive
+from robomorph.shared.design.identity import design_id
+from robomorph.shared.design.language import Design, Step
+from robomorph.shared.errors import DesignError
+from robomorph.shared.grammar import Grammar, apply_rule, initial_graph, load_grammar
+from robomorph.shared.grammar.rewrite import applicable_matches, focus_of
 
 
 def parse_rule_indices(text: str) -> list[int]:

@@ -9,10 +9,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from shared.design.language import Design, Step
-from shared.errors import DesignError, GrammarError
-from shared.grammar import Grammar, Graph, Match, Rule, apply_rule, initial_graph, load_grammar
-from shared.grammar.rewrite import applicable_matches, focus_of, is_complete
+from robomorph.shared.design.language import Design, Step
+from robomorph.shared.errors import DesignError, GrammarError
+from robomorph.shared.grammar import (
+    Grammar,
+    Graph,
+    Match,
+    Rule,
+    apply_rule,
+    initial_graph,
+    load_grammar,
+)
+from robomorph.shared.grammar.rewrite import applicable_matches, focus_of, is_complete
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,8 @@ from __future__ import annotations
 import hashlib
 import json
 
-from shared.grammar import Graph
-from shared.grammar.robot import find_root
+from robomorph.shared.grammar import Graph
+from robomorph.shared.grammar.robot import find_root
 
 ID_PREFIX = "d"
 _NODE_KEYS = ("shape", "length", "radius", "density", "friction", "base")

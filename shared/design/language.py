@@ -15,7 +15,7 @@ RoboGrammar's hidden node order:
 
 `=> names` after a step lists what it creates; it is optional when parsing (it is
 checked when present) and always printed. `-- text` is the step's reason. Lines that
-start with `#` are comments. This module is syntax only: `shared.design.derive` gives
+start with `#` are comments. This module is syntax only: `robomorph.shared.design.derive` gives
 steps their meaning.
 """
 
@@ -24,7 +24,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 
-from shared.errors import DesignError
+from robomorph.shared.errors import DesignError
 
 MAX_DESIGN_BYTES = 64 * 1024
 FORMAT_VERSION = "1"

@@ -12,11 +12,11 @@ from __future__ import annotations
 import random
 from dataclasses import replace
 
-from shared.design.check import DEFAULT_LIMITS, Limits, validate_design
-from shared.design.convert import from_rule_indices
-from shared.design.derive import derive
-from shared.design.language import Design
-from shared.design.plan import (
+from robomorph.shared.design.check import DEFAULT_LIMITS, Limits, validate_design
+from robomorph.shared.design.convert import from_rule_indices
+from robomorph.shared.design.derive import derive
+from robomorph.shared.design.language import Design
+from robomorph.shared.design.plan import (
     BODY_JOINTS,
     LIMB_JOINTS,
     LINK_LENGTHS,
@@ -27,9 +27,9 @@ from shared.design.plan import (
     body_plan,
     plan_to_design,
 )
-from shared.errors import DesignError, GenerationError
-from shared.grammar import Grammar, apply_rule, initial_graph, load_grammar
-from shared.grammar.rewrite import applicable_matches, is_complete
+from robomorph.shared.errors import DesignError, GenerationError
+from robomorph.shared.grammar import Grammar, apply_rule, initial_graph, load_grammar
+from robomorph.shared.grammar.rewrite import applicable_matches, is_complete
 
 MAX_TRIES = 1000
 

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from shared.design.derive import apply_step
-from shared.design.language import Design, Step
-from shared.errors import DesignError
-from shared.grammar import Grammar, Graph, initial_graph, load_grammar
-from shared.grammar.robot import find_root
+from robomorph.shared.design.derive import apply_step
+from robomorph.shared.design.language import Design, Step
+from robomorph.shared.errors import DesignError
+from robomorph.shared.grammar import Grammar, Graph, initial_graph, load_grammar
+from robomorph.shared.grammar.robot import find_root
 
 BODY_JOINTS = ("fixed", "roll", "swing", "lift")
 LIMB_JOINTS = ("left_roll", "right_roll", "swing", "acute_lift", "obtuse_lift", "backwards_lift")

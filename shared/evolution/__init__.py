@@ -12,8 +12,12 @@ Public API: `EvolutionConfig`, `Evolution`, `EvolutionState`, `run_evolution`,
 `render_prompt`.
 """
 
-from shared.evolution.config import EVOLUTION_STRATEGIES, EvolutionConfig, default_evolution_config
-from shared.evolution.generators import (
+from robomorph.shared.evolution.config import (
+    EVOLUTION_STRATEGIES,
+    EvolutionConfig,
+    default_evolution_config,
+)
+from robomorph.shared.evolution.generators import (
     GENERATORS,
     Generator,
     MutationGenerator,
@@ -22,9 +26,9 @@ from shared.evolution.generators import (
     make_generator,
     propose,
 )
-from shared.evolution.llm_generator import LLMGenerator
-from shared.evolution.loop import Evolution, EvolutionState, derive_seed
-from shared.evolution.metrics import (
+from robomorph.shared.evolution.llm_generator import LLMGenerator
+from robomorph.shared.evolution.loop import Evolution, EvolutionState, derive_seed
+from robomorph.shared.evolution.metrics import (
     Diversity,
     GenerationStats,
     SeedSummary,
@@ -35,8 +39,8 @@ from shared.evolution.metrics import (
     summarize_seeds,
     t_quantile,
 )
-from shared.evolution.preview import render_prompt
-from shared.evolution.prompts import (
+from robomorph.shared.evolution.preview import render_prompt
+from robomorph.shared.evolution.prompts import (
     PROMPT_VERSION,
     FewShot,
     Prompt,
@@ -45,7 +49,7 @@ from shared.evolution.prompts import (
     build_system_prompt,
     build_user_prompt,
 )
-from shared.evolution.records import (
+from robomorph.shared.evolution.records import (
     Candidate,
     DesignRecord,
     Elite,
@@ -54,7 +58,7 @@ from shared.evolution.records import (
     GenerationRequest,
     Proposal,
 )
-from shared.evolution.run import RunResult, run_evolution
+from robomorph.shared.evolution.run import RunResult, run_evolution
 
 __all__ = [
     "EVOLUTION_STRATEGIES", "GENERATORS", "PROMPT_VERSION", "Candidate", "DesignRecord",

@@ -128,7 +128,7 @@ class EvolutionConfig(BaseModel):
     def _url(cls, value: str | None) -> str | None:
         if value is None:
             return None
-        from shared.llm.endpoints import normalize_url
+        from robomorph.shared.llm.endpoints import normalize_url
 
         value = value.strip()
         normalize_url(value)  # http(s), a host, no credentials, query or fragment

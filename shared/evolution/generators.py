@@ -17,7 +17,7 @@ import random
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol, runtime_checkable
 
-from shared.design import (
+from robomorph.shared.design import (
     DEFAULT_LIMITS,
     Design,
     Limits,
@@ -27,10 +27,10 @@ from shared.design import (
     print_design,
     sample_design,
 )
-from shared.errors import NotFoundError, RoboMorphError
-from shared.evolution.config import EvolutionConfig
-from shared.evolution.records import GenerationRequest, Proposal
-from shared.grammar import Grammar, load_grammar
+from robomorph.shared.errors import NotFoundError, RoboMorphError
+from robomorph.shared.evolution.config import EvolutionConfig
+from robomorph.shared.evolution.records import GenerationRequest, Proposal
+from robomorph.shared.grammar import Grammar, load_grammar
 
 
 @runtime_checkable
@@ -134,7 +134,7 @@ def _proposal(request: GenerationRequest, design: Design) -> Proposal:
 
 
 def _make_llm(config: EvolutionConfig, grammar: Grammar | None, **options: Any) -> Generator:
-    from shared.evolution.llm_generator import LLMGenerator
+    from robomorph.shared.evolution.llm_generator import LLMGenerator
 
     return LLMGenerator(config, grammar, **options)
 

@@ -12,7 +12,7 @@ conversation plus the model's reply plus the checker's error (`prompts/repair.v1
 and the second reply is used. Token usage and cost include both calls.
 
 Endpoint: the run's `llm_endpoint` / `llm_base_url` is resolved against the allowed
-endpoints (`shared.llm.endpoints.resolve_endpoint`) when the client is built, that is, in
+endpoints (`robomorph.shared.llm.endpoints.resolve_endpoint`) when the client is built, that is, in
 the process that calls; one that is not allowed raises `EndpointNotAllowed`
 (`llm_endpoint_not_allowed`) before anything is sent, which the service records as the
 slot's failed proposal.
@@ -30,28 +30,34 @@ import os
 from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
-from shared.design import DEFAULT_LIMITS, Limits, parse_design, validate_design
-from shared.errors import GenerationError, RoboMorphError
-from shared.evolution.config import EvolutionConfig
-from shared.evolution.prompts import Prompt, build_repair_prompt
-from shared.evolution.records import GenerationRequest, Proposal
-from shared.grammar import Grammar, load_grammar
-from shared.llm import LLM_BUDGET_EXCEEDED, ChatClient, ChatResult, LLMConfig, extract_design
-from shared.llm.config import (
+from robomorph.shared.design import DEFAULT_LIMITS, Limits, parse_design, validate_design
+from robomorph.shared.errors import GenerationError, RoboMorphError
+from robomorph.shared.evolution.config import EvolutionConfig
+from robomorph.shared.evolution.prompts import Prompt, build_repair_prompt
+from robomorph.shared.evolution.records import GenerationRequest, Proposal
+from robomorph.shared.grammar import Grammar, load_grammar
+from robomorph.shared.llm import (
+    LLM_BUDGET_EXCEEDED,
+    ChatClient,
+    ChatResult,
+    LLMConfig,
+    extract_design,
+)
+from robomorph.shared.llm.config import (
     BASE_URL_ENV,
     TOKENS_PER_MESSAGE,
     call_cost_bound,
     cost_usd,
     prompt_token_bound,
 )
-from shared.llm.endpoints import LLMEndpoint, default_endpoints, resolve_endpoint
+from robomorph.shared.llm.endpoints import LLMEndpoint, default_endpoints, resolve_endpoint
 
 # OpenAI takes a 64-bit seed, but some compatible servers want a 32-bit one.
 _SEED_RANGE = 2**31
 
 
 class ChatBackend(Protocol):
-    """What the generator needs of a client (`shared.llm.ChatClient` is one)."""
+    """What the generator needs of a client (`robomorph.shared.llm.ChatClient` is one)."""
 
     def complete_many(
         self,

@@ -47,7 +47,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict
 
-from shared.design import (
+from robomorph.shared.design import (
     DEFAULT_LIMITS,
     BodyPlan,
     Design,
@@ -59,11 +59,11 @@ from shared.design import (
     sample_designs,
     validate_design,
 )
-from shared.errors import RoboMorphError
-from shared.evolution.config import EvolutionConfig
-from shared.evolution.metrics import GenerationStats, generation_stats
-from shared.evolution.prompts import FewShot, build_prompt
-from shared.evolution.records import (
+from robomorph.shared.errors import RoboMorphError
+from robomorph.shared.evolution.config import EvolutionConfig
+from robomorph.shared.evolution.metrics import GenerationStats, generation_stats
+from robomorph.shared.evolution.prompts import FewShot, build_prompt
+from robomorph.shared.evolution.records import (
     EVALUATED_SOURCES,
     Candidate,
     DesignRecord,
@@ -74,7 +74,7 @@ from shared.evolution.records import (
     Proposal,
     clean_fitness,
 )
-from shared.grammar import Grammar, load_grammar
+from robomorph.shared.grammar import Grammar, load_grammar
 
 Phase = Literal["ask", "proposals", "fitness", "done"]
 BUDGET_EXCEEDED = "llm_budget_exceeded"

@@ -29,8 +29,8 @@ from collections.abc import Sequence
 
 from pydantic import BaseModel, ConfigDict
 
-from shared.design import BodyPlan, Leg
-from shared.evolution.records import EVALUATED_SOURCES, GenerationRecord
+from robomorph.shared.design import BodyPlan, Leg
+from robomorph.shared.evolution.records import EVALUATED_SOURCES, GenerationRecord
 
 _FROZEN = ConfigDict(frozen=True, extra="forbid")
 

@@ -8,9 +8,9 @@ messages below it are byte for byte what the LLM generator sends.
 
 from __future__ import annotations
 
-from shared.evolution.config import EvolutionConfig
-from shared.evolution.loop import Evolution
-from shared.grammar import Grammar
+from robomorph.shared.evolution.config import EvolutionConfig
+from robomorph.shared.evolution.loop import Evolution
+from robomorph.shared.grammar import Grammar
 
 
 def render_prompt(

@@ -24,7 +24,7 @@ from string import Template
 
 from pydantic import BaseModel, ConfigDict
 
-from shared.design import (
+from robomorph.shared.design import (
     DEFAULT_LIMITS,
     BodyPlan,
     Leg,
@@ -36,8 +36,8 @@ from shared.design import (
     sample_design,
     validate_design,
 )
-from shared.errors import DesignError, GenerationError
-from shared.grammar import Grammar, Rule
+from robomorph.shared.errors import DesignError, GenerationError
+from robomorph.shared.grammar import Grammar, Rule
 
 PROMPT_VERSION = "v2"  # v2: the system prompt says how the joints are driven
 
@@ -101,7 +101,7 @@ class Prompt(BaseModel):
 @cache
 def load_template(name: str, version: str = PROMPT_VERSION) -> Template:
     """A packaged template, e.g. `load_template("system")` reads `prompts/system.v1.txt`."""
-    path = resources.files("shared.evolution") / "prompts" / f"{name}.{version}.txt"
+    path = resources.files("robomorph.shared.evolution") / "prompts" / f"{name}.{version}.txt"
     if not path.is_file():
         raise GenerationError(f"no prompt template {name}.{version}.txt", code="unknown_template")
     return Template(path.read_text(encoding="utf-8").rstrip("\n"))

@@ -15,9 +15,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict
 
-from shared.design import BodyPlan, Design
-from shared.errors import RoboMorphError
-from shared.evolution.prompts import FewShot, Prompt
+from robomorph.shared.design import BodyPlan, Design
+from robomorph.shared.errors import RoboMorphError
+from robomorph.shared.evolution.prompts import FewShot, Prompt
 
 _FROZEN = ConfigDict(frozen=True, extra="forbid")
 

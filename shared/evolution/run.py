@@ -11,12 +11,12 @@ from collections.abc import Callable, Sequence
 
 from pydantic import BaseModel, ConfigDict
 
-from shared.evolution.config import EvolutionConfig
-from shared.evolution.generators import Generator, make_generator, propose
-from shared.evolution.loop import Evolution, EvolutionState, derive_seed
-from shared.evolution.metrics import GenerationStats
-from shared.evolution.records import Candidate, Elite, EvolutionError, GenerationRecord
-from shared.grammar import Grammar
+from robomorph.shared.evolution.config import EvolutionConfig
+from robomorph.shared.evolution.generators import Generator, make_generator, propose
+from robomorph.shared.evolution.loop import Evolution, EvolutionState, derive_seed
+from robomorph.shared.evolution.metrics import GenerationStats
+from robomorph.shared.evolution.records import Candidate, Elite, EvolutionError, GenerationRecord
+from robomorph.shared.grammar import Grammar
 
 
 class RunResult(BaseModel):

@@ -5,7 +5,7 @@ edge re-ordering, shared mirrored limbs), so RoboGrammar rule-index sequences re
 to the same robots. See `../shared/reference/ROBOGRAMMAR.md` §1-§2 in the design notes.
 """
 
-from shared.grammar.model import (
+from robomorph.shared.grammar.model import (
     DEFAULT_GRAMMAR,
     EdgeAttrs,
     Grammar,
@@ -13,7 +13,7 @@ from shared.grammar.model import (
     Rule,
     load_grammar,
 )
-from shared.grammar.rewrite import (
+from robomorph.shared.grammar.rewrite import (
     Edge,
     Graph,
     Match,
@@ -23,7 +23,7 @@ from shared.grammar.rewrite import (
     initial_graph,
     is_complete,
 )
-from shared.grammar.robot import Link, build_links
+from robomorph.shared.grammar.robot import Link, build_links
 
 __all__ = [
     "DEFAULT_GRAMMAR",

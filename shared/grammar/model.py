@@ -15,7 +15,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from shared.errors import GrammarError
+from robomorph.shared.errors import GrammarError
 
 DEFAULT_GRAMMAR = "robogrammar-apr30-wheel.v1"
 
@@ -264,7 +264,7 @@ def loads_grammar(text: str) -> Grammar:
 
 
 def available_grammars() -> list[str]:
-    data = resources.files("shared.grammar") / "data"
+    data = resources.files("robomorph.shared.grammar") / "data"
     return sorted(p.name.removesuffix(".json") for p in data.iterdir() if p.name.endswith(".json"))
 
 
@@ -274,7 +274,7 @@ def load_grammar(name_or_path: str = DEFAULT_GRAMMAR) -> Grammar:
     path = Path(name_or_path)
     if path.suffix == ".json" and path.exists():
         return loads_grammar(path.read_text(encoding="utf-8"))
-    data = resources.files("shared.grammar") / "data" / f"{name_or_path}.json"
+    data = resources.files("robomorph.shared.grammar") / "data" / f"{name_or_path}.json"
     if not data.is_file():
         raise GrammarError(
             f"unknown grammar {name_or_path!r}; packaged grammars: {', '.join(available_grammars())}",

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from shared.grammar.model import EdgeAttrs, Grammar, NodeAttrs, Rule, copy_nondefault
+from robomorph.shared.grammar.model import EdgeAttrs, Grammar, NodeAttrs, Rule, copy_nondefault
 
 
 @dataclass(frozen=True)

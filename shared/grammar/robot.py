@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.grammar.rewrite import Graph
+from robomorph.shared.grammar.rewrite import Graph
 
 Quat = tuple[float, float, float, float]
 

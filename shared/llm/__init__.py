@@ -2,22 +2,33 @@
 
 `ChatClient(LLMConfig(...))` sends chats with timeouts, retries, a concurrency cap and a
 budget; the key comes only from the environment variable its endpoint names
-(`OPENAI_API_KEY` by default) and goes only to that endpoint (`shared.llm.endpoints`).
+(`OPENAI_API_KEY` by default) and goes only to that endpoint (`robomorph.shared.llm.endpoints`).
 `extract_design(text)` cuts the design text out of a reply for the design parser.
 """
 
-from shared.llm.client import ChatClient
-from shared.llm.config import DEFAULT_BASE_URL, DEFAULT_PRICES, LLMConfig, cost_usd, price_of
-from shared.llm.endpoints import (
+from robomorph.shared.llm.client import ChatClient
+from robomorph.shared.llm.config import (
+    DEFAULT_BASE_URL,
+    DEFAULT_PRICES,
+    LLMConfig,
+    cost_usd,
+    price_of,
+)
+from robomorph.shared.llm.endpoints import (
     LLM_ENDPOINT_NOT_ALLOWED,
     EndpointNotAllowed,
     LLMEndpoint,
     default_endpoints,
     resolve_endpoint,
 )
-from shared.llm.protocol import Message
-from shared.llm.reply import UNREADABLE_REPLY, ExtractedDesign, extract_design, is_step_line
-from shared.llm.result import (
+from robomorph.shared.llm.protocol import Message
+from robomorph.shared.llm.reply import (
+    UNREADABLE_REPLY,
+    ExtractedDesign,
+    extract_design,
+    is_step_line,
+)
+from robomorph.shared.llm.result import (
     LLM_AUTH,
     LLM_BAD_REPLY,
     LLM_BAD_REQUEST,
@@ -30,7 +41,7 @@ from shared.llm.result import (
     ChatResult,
     Usage,
 )
-from shared.llm.retry import max_call_seconds
+from robomorph.shared.llm.retry import max_call_seconds
 
 __all__ = [
     "DEFAULT_BASE_URL",

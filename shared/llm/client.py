@@ -2,7 +2,7 @@
 
 IMPURE: this module does the network I/O, sleeping, threading and logging; the decisions
 (request body, reply parsing, retry policy, prices) are the pure functions of
-`shared.llm.protocol`, `shared.llm.retry` and `shared.llm.config`.
+`robomorph.shared.llm.protocol`, `robomorph.shared.llm.retry` and `robomorph.shared.llm.config`.
 
 Why an event loop in a thread: callers are synchronous (CLI, evolution loop, Celery
 workers), but a hard per-attempt wall-clock limit needs `asyncio.timeout` (httpx's own
@@ -40,10 +40,16 @@ from typing import Any, TypeVar
 
 import httpx
 
-from shared.errors import GenerationError
-from shared.llm.config import LLMConfig, call_cost_bound, cost_usd, price_of, resolve_base_url
-from shared.llm.endpoints import EndpointAuth, LLMEndpoint
-from shared.llm.protocol import (
+from robomorph.shared.errors import GenerationError
+from robomorph.shared.llm.config import (
+    LLMConfig,
+    call_cost_bound,
+    cost_usd,
+    price_of,
+    resolve_base_url,
+)
+from robomorph.shared.llm.endpoints import EndpointAuth, LLMEndpoint
+from robomorph.shared.llm.protocol import (
     CHAT_PATH,
     Attempt,
     Message,
@@ -51,7 +57,7 @@ from shared.llm.protocol import (
     read_reply,
     request_body,
 )
-from shared.llm.result import (
+from robomorph.shared.llm.result import (
     LLM_BAD_REPLY,
     LLM_BAD_REQUEST,
     LLM_BUDGET_EXCEEDED,
@@ -60,8 +66,8 @@ from shared.llm.result import (
     ChatResult,
     Usage,
 )
-from shared.llm.retry import backoff_delay, is_retryable
-from shared.llm.secret import API_KEY_ENV, ApiKey
+from robomorph.shared.llm.retry import backoff_delay, is_retryable
+from robomorph.shared.llm.secret import API_KEY_ENV, ApiKey
 
 logger = logging.getLogger(__name__)
 
@@ -115,7 +121,7 @@ class ChatClient:
     """Chat completions over HTTP; see the module docstring for the guarantees.
 
     `endpoint` is where to send and which variable holds the key (an allowed endpoint,
-    `shared.llm.endpoints`); without one, `config.base_url` (or `OPENAI_BASE_URL`) with
+    `robomorph.shared.llm.endpoints`); without one, `config.base_url` (or `OPENAI_BASE_URL`) with
     `OPENAI_API_KEY`. A missing key is GenerationError `llm_no_api_key`. `transport`
     replaces the network (an `httpx.MockTransport`, say); `rng` seeds the backoff jitter.
     Close the client (or use it as a context manager) to free its thread.
@@ -158,7 +164,7 @@ class ChatClient:
 
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(
-            target=self._loop.run_forever, name="shared.llm.ChatClient", daemon=True
+            target=self._loop.run_forever, name="robomorph.shared.llm.ChatClient", daemon=True
         )
         self._thread.start()
         self._http, self._slots = asyncio.run_coroutine_threadsafe(

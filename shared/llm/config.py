@@ -1,7 +1,7 @@
 """LLM client settings (`LLMConfig`), the price table and cost arithmetic.
 
 The API key is deliberately not a setting: it is read from `OPENAI_API_KEY` when a
-`ChatClient` is built (see `shared.llm.secret`), so a config can be logged, stored with a
+`ChatClient` is built (see `robomorph.shared.llm.secret`), so a config can be logged, stored with a
 run or sent to a worker without carrying a credential.
 """
 

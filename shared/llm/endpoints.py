@@ -1,6 +1,6 @@
 """Which LLM endpoints may be called, and which key goes to each.
 
-The operator names the allowed endpoints (`ROBOMORPH_LLM_ENDPOINTS`, `shared.settings`):
+The operator names the allowed endpoints (`ROBOMORPH_LLM_ENDPOINTS`, `robomorph.shared.settings`):
 name -> base URL and the name of the environment variable that holds its key. A run
 names one (`evolution.llm_endpoint`) or gives a URL equal to one (`evolution.llm_base_url`).
 `resolve_endpoint` is the one decision of which endpoint (so which key) a run gets: the
@@ -20,9 +20,9 @@ from collections.abc import Generator, Mapping
 import httpx
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from shared.errors import GenerationError
-from shared.llm.config import DEFAULT_BASE_URL
-from shared.llm.secret import API_KEY_ENV, ApiKey
+from robomorph.shared.errors import GenerationError
+from robomorph.shared.llm.config import DEFAULT_BASE_URL
+from robomorph.shared.llm.secret import API_KEY_ENV, ApiKey
 
 DEFAULT_ENDPOINT = "openai"
 LLM_ENDPOINT_NOT_ALLOWED = "llm_endpoint_not_allowed"

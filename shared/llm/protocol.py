@@ -12,10 +12,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from shared.errors import GenerationError
-from shared.llm.config import LLMConfig
-from shared.llm.result import LLM_BAD_REPLY, LLM_BAD_REQUEST, LLM_REDIRECT
-from shared.llm.retry import RETRY_AFTER_STATUSES, code_for_status, parse_retry_after
+from robomorph.shared.errors import GenerationError
+from robomorph.shared.llm.config import LLMConfig
+from robomorph.shared.llm.result import LLM_BAD_REPLY, LLM_BAD_REQUEST, LLM_REDIRECT
+from robomorph.shared.llm.retry import RETRY_AFTER_STATUSES, code_for_status, parse_retry_after
 
 CHAT_PATH = "/chat/completions"
 

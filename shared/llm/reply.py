@@ -2,7 +2,7 @@
 
 Models wrap the design in prose, markdown fences, "Reasoning:" sections and sometimes
 `<think>` blocks. This module only locates the design text; it does not check rules or
-names (the design parser in `shared.design` does, with line numbers, so a wrong guess
+names (the design parser in `robomorph.shared.design` does, with line numbers, so a wrong guess
 here becomes a loud parse error rather than a silently different robot).
 
 Heuristics, in order:
@@ -27,7 +27,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict
 
-from shared.errors import GenerationError
+from robomorph.shared.errors import GenerationError
 
 UNREADABLE_REPLY = "unreadable_reply"
 

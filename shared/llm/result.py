@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict
 
-from shared.errors import GenerationError
+from robomorph.shared.errors import GenerationError
 
 # Stable error codes of a failed `ChatResult`.
 LLM_AUTH = "llm_auth"  # 401/403: wrong or missing key, no access to the model

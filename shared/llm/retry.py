@@ -1,6 +1,6 @@
 """Retry policy for chat calls: which failures to retry, how long to wait, the time bound.
 
-Pure functions; the client (`shared.llm.client`) does the sleeping. Backoff is
+Pure functions; the client (`robomorph.shared.llm.client`) does the sleeping. Backoff is
 exponential with full jitter (a uniform draw in [0, min(cap, base * 2**n)]), so a burst
 of clients that hit a 429 together do not come back together. A server's `Retry-After`
 on 429/503 replaces the draw, still capped so a hostile or buggy header cannot stall us.
@@ -13,8 +13,8 @@ import time
 from collections.abc import Mapping
 from email.utils import parsedate_to_datetime
 
-from shared.llm.config import LLMConfig
-from shared.llm.result import (
+from robomorph.shared.llm.config import LLMConfig
+from robomorph.shared.llm.result import (
     LLM_AUTH,
     LLM_BAD_REQUEST,
     LLM_RATE_LIMITED,

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from shared.errors import GenerationError
+from robomorph.shared.errors import GenerationError
 
 API_KEY_ENV = "OPENAI_API_KEY"
 REDACTED = "[REDACTED]"

@@ -26,9 +26,9 @@ from typing import Any, Generic, Literal, Self, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from shared.errors import ProtocolError
-from shared.protocol.result import EvaluationResult, Trajectory
-from shared.runconfig import BATCH_MAX, Slots
+from robomorph.shared.errors import ProtocolError
+from robomorph.shared.protocol.result import EvaluationResult, Trajectory
+from robomorph.shared.runconfig import BATCH_MAX, Slots
 
 PROTOCOL = 1
 
@@ -142,7 +142,7 @@ class ClaimIn(AttemptIn):
 class BatchClaimIn(ClaimIn):
     """Claim, beside the attempt this execution holds (`claim_id`), up to `more` queued
     evaluations that train in one batch with it: of its design's topology, in runs with
-    its batch settings (`shared.coordination.evaluation.batch_key`). Each is then an
+    its batch settings (`robomorph.shared.coordination.evaluation.batch_key`). Each is then an
     attempt of its own (its number, lease, heartbeats and result), held by `claim_id`."""
 
     more: int = Field(ge=1, le=BATCH_MAX - 1)
@@ -232,7 +232,7 @@ class GeneratePayload(_Strict):
     fewshots: list[dict[str, Any]]
     remeasure: dict[str, Any] | None = None  # the member of Q this slot re-evaluates
     # what this slot's LLM calls may spend (USD), reserved on its row against the run's
-    # budget (shared.coordination.proposals); None: the run has no budget or the model no price
+    # budget (robomorph.shared.coordination.proposals); None: the run has no budget or the model no price
     llm_budget_usd: float | None = Field(None, ge=0)
 
 

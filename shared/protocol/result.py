@@ -1,7 +1,7 @@
 """`EvaluationResult`: what one design evaluation returns, ok or failed, with provenance.
 
 A frozen pydantic model so it crosses process boundaries (the evaluator's pipe, the
-worker protocol, the database) as JSON. It lives outside `shared.sim` so that the
+worker protocol, the database) as JSON. It lives outside `robomorph.shared.sim` so that the
 coordinator reads it without the simulation stack; the simulator fills every field, the
 synthetic stand-in and a failure before the simulation started only some (the others
 are None).
@@ -77,7 +77,7 @@ class Trajectory(_Frozen):
 
     The qpos order is that of the model MuJoCo compiles from the *evaluation* XML with
     `fusestatic` (welded bodies merged into their parents): load the XML with
-    `shared.sim.model.load_mj_model(eval_xml)` (as `shared.compiler.video.render_video`
+    `robomorph.shared.sim.model.load_mj_model(eval_xml)` (as `robomorph.shared.compiler.video.render_video`
     does) before writing these rows into an `MjData`, never with
     `MjModel.from_xml_string`, whose body and joint order may differ.
     """

@@ -12,7 +12,7 @@ __all__ = ["build_report"]
 
 
 def build_report(*args, **kwargs):
-    """See `shared.report.build.build_report`."""
-    from shared.report.build import build_report as build
+    """See `robomorph.shared.report.build.build_report`."""
+    from robomorph.shared.report.build import build_report as build
 
     return build(*args, **kwargs)

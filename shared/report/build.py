@@ -21,9 +21,15 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
-from shared.errors import RoboMorphError
-from shared.report import data as D
-from shared.report.load import check_database, guarded, load_pictures, load_records, resolve_runs
+from robomorph.shared.errors import RoboMorphError
+from robomorph.shared.report import data as D
+from robomorph.shared.report.load import (
+    check_database,
+    guarded,
+    load_pictures,
+    load_records,
+    resolve_runs,
+)
 
 STEPS = (
     "reading runs",
@@ -85,7 +91,7 @@ def build_report(
         raise RoboMorphError(f"--top must be at least 1, got {top}", code="bad_arguments")
     from sqlalchemy.exc import SQLAlchemyError
 
-    from shared.db.engine import make_engine, make_session_factory
+    from robomorph.shared.db.engine import make_engine, make_session_factory
 
     step(STEPS[0])
     check_database(database_url)
@@ -109,8 +115,8 @@ def build_report(
     main_labels = D.group_labels(runs, group_by, ignore={"terrain"})
     labels = D.group_labels(runs, group_by)
 
-    from shared.report import figures as F
-    from shared.report.html import ReportPage, Section, render
+    from robomorph.shared.report import figures as F
+    from robomorph.shared.report.html import ReportPage, Section, render
 
     out = Path(out_dir)
     try:

@@ -5,7 +5,7 @@ beside it as CSV, so a figure can always be checked against its numbers. The num
 the API's: a run's best fitness at generation g is `generation.stats["best_fitness"]`
 (the elite queue's best so far, the paper's monotone curve), its max fitness there is
 `stats["max_fitness"]`; the mean over seeds and its confidence interval come from
-`shared.evolution.metrics` (Student's t, as everywhere else in the project).
+`robomorph.shared.evolution.metrics` (Student's t, as everywhere else in the project).
 
 Tables (paper §Experiments):
 
@@ -37,10 +37,10 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from shared.compiler.terrains import terrain_names
-from shared.errors import RoboMorphError
-from shared.evolution.config import EVOLUTION_STRATEGIES
-from shared.evolution.metrics import mean_confidence_interval, summarize_seeds
+from robomorph.shared.compiler.terrains import terrain_names
+from robomorph.shared.errors import RoboMorphError
+from robomorph.shared.evolution.config import EVOLUTION_STRATEGIES
+from robomorph.shared.evolution.metrics import mean_confidence_interval, summarize_seeds
 
 CONTROLLER_FAMILY = {"sac": "RL", "ppo": "RL", "mppi": "MPC"}
 CONTROLLER_ORDER = ("sac", "ppo", "mppi")
@@ -147,7 +147,7 @@ class DesignRecord:
     text: str | None = None
     summary: str | None = None
     has_picture: bool = False
-    # how long its fitness rollouts lasted (`shared.sim.result.rollout_lengths`): a fitness
+    # how long its fitness rollouts lasted (`robomorph.shared.sim.result.rollout_lengths`): a fitness
     # whose rollouts mostly ended early may be the speed of a fall (eq. 2)
     rollouts: int | None = None
     full_rollouts: int | None = None
@@ -181,7 +181,7 @@ class EvaluationRecord:
 
 @dataclass(frozen=True)
 class RecheckRecord:
-    """One seed of a recheck (`shared.db.models.Recheck`)."""
+    """One seed of a recheck (`robomorph.shared.db.models.Recheck`)."""
 
     id: int
     run_id: str

@@ -1,4 +1,4 @@
-"""Report figures: each drawn from its `shared.report.data` table, returned as PNG bytes.
+"""Report figures: each drawn from its `robomorph.shared.report.data` table, returned as PNG bytes.
 
 Matplotlib's object API with the Agg canvas (no pyplot, no global state, no display),
 so figures can be drawn from any thread or a server. A figure with nothing to show
@@ -11,8 +11,8 @@ import io
 import math
 from collections.abc import Mapping, Sequence
 
-from shared.errors import RoboMorphError
-from shared.report.data import (
+from robomorph.shared.errors import RoboMorphError
+from robomorph.shared.report.data import (
     CONTROLLER_FAMILY,
     Table,
     controller_table_has_data,

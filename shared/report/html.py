@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from html import escape
 
-from shared.report.data import RunRecord, Table, TopDesign, csv_text
-from shared.sim.result import mostly_fell
+from robomorph.shared.report.data import RunRecord, Table, TopDesign, csv_text
+from robomorph.shared.sim.result import mostly_fell
 
 STYLE = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;margin:0;color:#1d2330;background:#f6f7f9}

@@ -18,10 +18,10 @@ from sqlalchemy import inspect, select
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
-from shared.db.engine import sqlite_path
-from shared.db.models import DesignRow, Evaluation, Generation, Recheck, Run
-from shared.errors import NotFoundError, RoboMorphError
-from shared.report.data import (
+from robomorph.shared.db.engine import sqlite_path
+from robomorph.shared.db.models import DesignRow, Evaluation, Generation, Recheck, Run
+from robomorph.shared.errors import NotFoundError, RoboMorphError
+from robomorph.shared.report.data import (
     DesignRecord,
     EvaluationRecord,
     GenerationPoint,
@@ -29,7 +29,7 @@ from shared.report.data import (
     RunRecord,
     evaluation_controller,
 )
-from shared.sim.result import rollout_lengths
+from robomorph.shared.sim.result import rollout_lengths
 
 _CREDENTIALS = re.compile(r"(\w+://)[^/@\s]*@")
 

@@ -3,17 +3,17 @@
 Public API:
   evaluate_xml(train_xml, eval_xml, config, *, seed, progress_fn=None) -> EvaluationResult
   SimConfig, preset(name, **overrides), preset_names()
-  EvaluationResult (and its parts in shared.sim.result; `Trajectory`: rollout 0's qpos)
+  EvaluationResult (and its parts in robomorph.shared.sim.result; `Trajectory`: rollout 0's qpos)
   controller_names()  -- sac, ppo, mppi, zero, ... (one module each in controllers/)
   has_gpu()           -- whether JAX sees a GPU (starts JAX with this package's flags)
   gpu_in_a_child()    -- the same, asked in a fresh interpreter (this process's JAX stays unstarted)
   gpu_plugin_installed() -- whether JAX has a GPU plugin to find one with (no JAX started)
   deterministic_gpu_ops() -- repeatable GPU trainings (XLA's deterministic ops), before JAX starts
-  LocomotionEnv       -- the MJX environment (shared.sim.env; imports JAX)
+  LocomotionEnv       -- the MJX environment (robomorph.shared.sim.env; imports JAX)
 
 Importing this package does not import JAX; `evaluate_xml` and `LocomotionEnv` load it
 on first use. It does set one XLA CPU flag before JAX starts (see `_xla_cpu_flags`):
-import `shared.sim` before running any JAX computation.
+import `robomorph.shared.sim` before running any JAX computation.
 """
 
 from __future__ import annotations
@@ -23,10 +23,10 @@ import os
 import sys
 from importlib import metadata
 
-from shared.errors import RoboMorphError
-from shared.sim.config import PRESETS, SimConfig, preset, preset_names
-from shared.sim.controllers import controller_names
-from shared.sim.result import EvaluationResult, Trajectory
+from robomorph.shared.errors import RoboMorphError
+from robomorph.shared.sim.config import PRESETS, SimConfig, preset, preset_names
+from robomorph.shared.sim.controllers import controller_names
+from robomorph.shared.sim.result import EvaluationResult, Trajectory
 
 _FUSION_EMITTERS_FLAG = "--xla_cpu_use_fusion_emitters=false"
 
@@ -71,9 +71,9 @@ def _xla_cpu_flags() -> None:
     if (0, 7) <= (major, minor) < (0, 11) and unset:
         _append_xla_flag(
             _FUSION_EMITTERS_FLAG,
-            f"JAX's backend started before shared.sim was imported, so {_FUSION_EMITTERS_FLAG} "
+            f"JAX's backend started before robomorph.shared.sim was imported, so {_FUSION_EMITTERS_FLAG} "
             "has no effect in this process: MJX on a CPU compiles and runs slower, and its "
-            "trainings differ from those of a process that imports shared.sim first",
+            "trainings differ from those of a process that imports robomorph.shared.sim first",
         )
 
 
@@ -136,7 +136,7 @@ def has_gpu() -> bool:
     """Whether JAX sees a GPU. Ask here rather than calling `jax.devices()` first thing:
     that starts JAX's backend, and XLA reads XLA_FLAGS only then, once; from this module
     the flag above is already in place (a `robomorph run` that asked JAX before importing
-    shared.sim compiled and trained with the fusion emitters on: docs/results.md,
+    robomorph.shared.sim compiled and trained with the fusion emitters on: docs/results.md,
     "Reproducing a CPU run")."""
     try:
         import jax
@@ -180,7 +180,7 @@ def gpu_in_a_child(timeout_s: float = 180.0) -> bool:
         return False
 
     env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
-    code = "import sys, shared.sim as s; sys.exit(0 if s.has_gpu() else 3)"
+    code = "import sys, robomorph.shared.sim as s; sys.exit(0 if s.has_gpu() else 3)"
     try:
         done = subprocess.run(
             [sys.executable, "-c", code], env=env, timeout=timeout_s,
@@ -194,11 +194,11 @@ def gpu_in_a_child(timeout_s: float = 180.0) -> bool:
 
 def __getattr__(name: str):
     if name == "evaluate_xml":
-        from shared.sim.evaluate import evaluate_xml
+        from robomorph.shared.sim.evaluate import evaluate_xml
 
         return evaluate_xml
     if name == "LocomotionEnv":
-        from shared.sim.env import LocomotionEnv
+        from robomorph.shared.sim.env import LocomotionEnv
 
         return LocomotionEnv
     raise AttributeError(name)

@@ -4,7 +4,7 @@
 warp: ..." and "Failed to import mujoco_warp: ..." with a bare `print` whenever the
 optional NVIDIA Warp backend is not installed. RoboMorph runs MJX's JAX backend only, so
 those two lines are noise that reads like an error at the top of every command's output.
-Each module of `shared.sim` that imports brax or `mujoco.mjx` (brax imports mjx itself)
+Each module of `robomorph.shared.sim` that imports brax or `mujoco.mjx` (brax imports mjx itself)
 imports this one first. Anything else printed during the import, failed or not, is passed
 through unchanged.
 """

@@ -1,11 +1,11 @@
 """The simulation settings, under the name the simulation code imports them by.
 
-They are defined in `shared.simconfig`, outside this package, so that checking a run's
-settings does not import `shared.sim` (whose `__init__` sets XLA_FLAGS): the coordinator
-imports `shared.simconfig` and never this module.
+They are defined in `robomorph.shared.simconfig`, outside this package, so that checking a run's
+settings does not import `robomorph.shared.sim` (whose `__init__` sets XLA_FLAGS): the coordinator
+imports `robomorph.shared.simconfig` and never this module.
 """
 
-from shared.simconfig import (
+from robomorph.shared.simconfig import (
     FITNESS_PER,
     PRESETS,
     Actuation,

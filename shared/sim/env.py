@@ -36,13 +36,13 @@ like the rest of the env state; designs of one topology (same static structure) 
 lower to the same programs, and JAX's persistent cache serves the second one. Only
 `reset` still bakes them in, and what calls it inside one program: brax's initial reset;
 brax's evaluator rollout resets with the design from its donated state instead
-(`shared.sim.compat`). A batch of envs shares one copy: `vmap_env` maps every part of the state over the
+(`robomorph.shared.sim.compat`). A batch of envs shares one copy: `vmap_env` maps every part of the state over the
 batch except `info["env"]` (brax's own `VmapWrapper` would copy the model into every env;
-`shared.sim.controllers._brax` wraps with ours). XLA cannot fold the model's values into
+`robomorph.shared.sim.controllers._brax` wraps with ours). XLA cannot fold the model's values into
 the physics any more, so floats differ in the last bits from the default programs.
 
 Termination ("unhealthy", paper: "based on z-height"): the head below
-`shared.sim.model.min_head_height` (by default a quarter of its rest height; with
+`robomorph.shared.sim.model.min_head_height` (by default a quarter of its rest height; with
 `health_rule="lift"` a share of its rest height above lying on its body, so that a legged
 design that collapses onto its belly is down), or the root's rest-pose up axis pointing
 below the horizon (upside down), or a non-finite state.
@@ -61,7 +61,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from shared.sim._mjx import mjx  # before brax: keeps mjx's warp notice quiet
+from robomorph.shared.sim._mjx import mjx  # before brax: keeps mjx's warp notice quiet
 
 # isort: split
 import jax
@@ -69,9 +69,9 @@ import jax.numpy as jnp
 import numpy as np
 from brax.envs.base import Env, State
 
-from shared.errors import SimulationError
-from shared.sim.config import HealthRule
-from shared.sim.model import LoadedModel, load_model, min_head_height
+from robomorph.shared.errors import SimulationError
+from robomorph.shared.sim.config import HealthRule
+from robomorph.shared.sim.model import LoadedModel, load_model, min_head_height
 
 FREE_QPOS = 7  # free joint: 3 position + 4 quaternion
 FREE_QVEL = 6

@@ -21,15 +21,15 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from shared.errors import RoboMorphError, SimulationError
-from shared.sim import runtime
-from shared.sim.config import SimConfig
-from shared.sim.controllers import get_controller
-from shared.sim.fitness import summarize_rollouts
-from shared.sim.host import host_summary
-from shared.sim.model import check_stability, load_model
-from shared.sim.result import EvaluationResult, Failure, Rollouts, Timings, Versions
-from shared.sim.task import ControllerRun, Task
+from robomorph.shared.errors import RoboMorphError, SimulationError
+from robomorph.shared.sim import runtime
+from robomorph.shared.sim.config import SimConfig
+from robomorph.shared.sim.controllers import get_controller
+from robomorph.shared.sim.fitness import summarize_rollouts
+from robomorph.shared.sim.host import host_summary
+from robomorph.shared.sim.model import check_stability, load_model
+from robomorph.shared.sim.result import EvaluationResult, Failure, Rollouts, Timings, Versions
+from robomorph.shared.sim.task import ControllerRun, Task
 
 log = logging.getLogger(__name__)
 
@@ -102,7 +102,7 @@ def evaluate_xml_batch(
     `_batched_sac.ProgramCache` kept by the caller, so the next batch of a topology
     reuses the compiled programs (they are not released here, unlike `evaluate_xml`'s);
     None: built for this call."""
-    from shared.sim.controllers import _batched_sac
+    from robomorph.shared.sim.controllers import _batched_sac
 
     runtime.enable_compilation_cache(cache_dir)
     programs = programs if programs is not None else _batched_sac.ProgramCache()
@@ -146,8 +146,8 @@ def compile_xml_batch(
     yet). The B compiled, 0 where no two designs share a topology (a design alone trains
     outside these programs). Safe beside a training on another thread. Raises what
     fails (a model MuJoCo or MJX rejects, no memory analysis): the caller logs it."""
-    from shared.sim.controllers import _batched_sac
-    from shared.sim.controllers._brax import make_envs
+    from robomorph.shared.sim.controllers import _batched_sac
+    from robomorph.shared.sim.controllers._brax import make_envs
 
     runtime.enable_compilation_cache(cache_dir)
     tasks = [_task(job, config) for job in jobs]
@@ -173,8 +173,8 @@ def fit_xml_batch(
     `free_bytes` (`_batched_sac.choose_batch`), from the memory of its compiled
     programs: those `programs` holds, else compiled now at B = 2 (and kept). Raises
     what fails (a model MuJoCo or MJX rejects, a backend without memory analysis)."""
-    from shared.sim.controllers import _batched_sac
-    from shared.sim.controllers._brax import make_envs
+    from robomorph.shared.sim.controllers import _batched_sac
+    from robomorph.shared.sim.controllers._brax import make_envs
 
     runtime.enable_compilation_cache()
     task = _task(job, config)

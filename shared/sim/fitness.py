@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from shared.sim.env import LocomotionEnv, vmap_env
+from robomorph.shared.sim.env import LocomotionEnv, vmap_env
 
 
 @dataclass(frozen=True)
@@ -130,7 +130,7 @@ def make_policy_rollouts(
     (s = record_stride; row 0 is the reset pose), F = episode_length // s + 1 rows, kept
     in a preallocated buffer written with `dynamic_update_slice` inside the loop. A step
     is written only while rollout 0 is alive before it and its state is finite; the rows
-    never written stay NaN (`shared.sim.trajectory.trajectory_from_rows` drops them).
+    never written stay NaN (`robomorph.shared.sim.trajectory.trajectory_from_rows` drops them).
     With 0, `frames` has no rows and the program is the one without recording.
 
     Recording does not change what is computed, but it changes the compiled program, and

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from shared.errors import SimulationError
-from shared.sim.config import HealthRule
+from robomorph.shared.errors import SimulationError
+from robomorph.shared.sim.config import HealthRule
 
 HEAD_SITE = "head"
 ROOT_JOINT = "root"
@@ -69,7 +69,7 @@ def compile_xml(xml: str, *, head_sensor: bool = False) -> mujoco.MjModel:
 
 
 def load_mj_model(xml: str) -> mujoco.MjModel:
-    """The MjModel whose qpos a recorded `Trajectory` (`shared.sim.result`) is in: the
+    """The MjModel whose qpos a recorded `Trajectory` (`robomorph.shared.sim.result`) is in: the
     XML compiled exactly as `load_model` compiles it (`compile_xml`, fusestatic), without
     the contract checks. Renderers must load the evaluation XML with this, not with
     `MjModel.from_xml_string`: fusing welded bodies can change the body and joint order,

@@ -1,6 +1,6 @@
 """The locomotion task on native MuJoCo (C), for controllers that run on a CPU.
 
-`NativeEnv` mirrors `shared.sim.env.LocomotionEnv` step for step: the same action
+`NativeEnv` mirrors `robomorph.shared.sim.env.LocomotionEnv` step for step: the same action
 clipping, n_frames physics steps per control step, head-velocity reward (eq. 1) and
 termination rules, on one `MjData`. `NativeRollouts` evaluates many open-loop control
 sequences from one state with `mujoco.rollout` in a thread pool (MPPI's planner on a CPU).
@@ -16,9 +16,9 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from shared.sim.config import HealthRule
-from shared.sim.exact import dot3, ordered_dot
-from shared.sim.model import LoadedModel, min_head_height
+from robomorph.shared.sim.config import HealthRule
+from robomorph.shared.sim.exact import dot3, ordered_dot
+from robomorph.shared.sim.model import LoadedModel, min_head_height
 
 FREE_QPOS, FREE_QVEL = 7, 6
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -143,7 +143,7 @@ class NativeRollouts:
         self.pool.close()
 
     def _discounts(self, horizon: int) -> np.ndarray:
-        """γ^j, j < horizon, by Python's pow (`shared.sim.exact`)."""
+        """γ^j, j < horizon, by Python's pow (`robomorph.shared.sim.exact`)."""
         return np.array([self.discount**j for j in range(horizon)])
 
     def returns(self, m: mujoco.MjModel, d: mujoco.MjData, plans: np.ndarray) -> np.ndarray:
@@ -175,7 +175,7 @@ class NativeRollouts:
             up_z = row_z @ up_local / np.maximum(np.sum(q * q, axis=-1), 1e-12)
             self.falls = np.any((z < min_z) | (up_z < 0.0), axis=1)
         gains = np.diff(x, axis=1) / self.timestep
-        ret = ordered_dot(self._discounts(horizon), gains.T)  # shared.sim.exact
+        ret = ordered_dot(self._discounts(horizon), gains.T)  # robomorph.shared.sim.exact
         t_end = state[:, -1, 0]  # time stops advancing in a diverged rollout
         diverged = t_end < self._state[0] + (nstep - 0.5) * self.timestep
         return np.where(diverged | ~np.isfinite(ret), -np.inf, ret)

@@ -1,10 +1,10 @@
-"""`EvaluationResult` and its parts (defined in `shared.protocol.result`, as the workers'
+"""`EvaluationResult` and its parts (defined in `robomorph.shared.protocol.result`, as the workers'
 protocol carries them, and re-exported here), and how to read a result's rollout lengths.
 No JAX here."""
 
 from __future__ import annotations
 
-from shared.protocol.result import (
+from robomorph.shared.protocol.result import (
     EvaluationResult,
     Failure,
     Rollouts,

@@ -44,7 +44,7 @@ def enable_compilation_cache(cache_dir: str | os.PathLike | None = None) -> str 
     By default it only helps for an identical model (re-evaluations, retries): brax closes
     over the model, so its arrays are HLO constants and a new design misses (MJX_BRAX.md
     §3.3). With `SimConfig.model_in_state` a design of an already-seen topology loads
-    most of its programs from it (`shared.sim.env`, "Where the model lives").
+    most of its programs from it (`robomorph.shared.sim.env`, "Where the model lives").
     """
     global _cache_dir
     with _lock:

@@ -1,6 +1,6 @@
 """The interface between `evaluate_xml` and the controllers.
 
-A controller is a module in `shared.sim.controllers` with one public verb,
+A controller is a module in `robomorph.shared.sim.controllers` with one public verb,
 `run(task: Task) -> ControllerRun`: it gets a controller for the design (train a policy,
 or plan online) and returns the raw results of the fitness rollouts on the evaluation
 model. Aggregation (eq. 2), failure mapping, timings and provenance are `evaluate_xml`'s.
@@ -16,12 +16,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from shared.errors import SimulationError
-from shared.sim.config import SimConfig
+from robomorph.shared.errors import SimulationError
+from robomorph.shared.sim.config import SimConfig
 
 if TYPE_CHECKING:  # MuJoCo stays unimported for code that only builds configs
-    from shared.sim.model import LoadedModel
-    from shared.sim.result import Trajectory
+    from robomorph.shared.sim.model import LoadedModel
+    from robomorph.shared.sim.result import Trajectory
 
 ProgressFn = Callable[[dict], None]
 
@@ -89,7 +89,7 @@ class ControllerRun:
     eval_s: float = 0.0
     eval_seed: int | None = None
     device: str | None = None  # where the rollouts ran, when not JAX's default device
-    trajectory: Trajectory | None = None  # rollout 0's qpos (shared.sim.trajectory)
+    trajectory: Trajectory | None = None  # rollout 0's qpos (robomorph.shared.sim.trajectory)
     batch_size: int | None = None  # designs trained in its program (train_batch); None: alone
 
 

@@ -2,12 +2,12 @@
 
 Every controller records rollout 0 of its fitness rollouts (MPPI: its first episode) on
 the evaluation model while it scores it, and hands it back as a `Trajectory`
-(`shared.sim.result`): the reset pose, then the qpos every `stride` control steps while
+(`robomorph.shared.sim.result`): the reset pose, then the qpos every `stride` control steps while
 the rollout is alive, at most `MAX_FRAMES` frames. A non-finite state ends the recording
 (the frames before it stay). No JAX, no MuJoCo here: the MJX fitness program keeps its
-own buffer (`shared.sim.fitness`) and converts it with `trajectory_from_rows`.
+own buffer (`robomorph.shared.sim.fitness`) and converts it with `trajectory_from_rows`.
 
-The qpos rows belong to the model `shared.sim.model.load_mj_model(eval_xml)` compiles;
+The qpos rows belong to the model `robomorph.shared.sim.model.load_mj_model(eval_xml)` compiles;
 see `Trajectory` for why a renderer must load the XML that way.
 """
 
@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from shared.sim.result import Trajectory
+from robomorph.shared.sim.result import Trajectory
 
 MAX_FRAMES = 250  # frames per trajectory, the reset pose included
 DECIMALS = 5  # qpos rounding: 10 µm, 1e-5 of a quaternion; keeps the JSON small

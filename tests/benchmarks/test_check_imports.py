@@ -33,6 +33,6 @@ def test_a_missing_dependency_is_named_with_who_needs_it(tmp_path):
     import os
 
     env = {**os.environ, "PYTHONPATH": str(tmp_path)}
-    r = _check("workers", env=env)
+    r = _check("robomorph.workers", env=env)
     assert r.returncode == 1, r.stdout + r.stderr
-    assert "missing module 'tzlocal'" in r.stdout and "workers.celery_app" in r.stdout
+    assert "missing module 'tzlocal'" in r.stdout and "robomorph.workers.celery_app" in r.stdout

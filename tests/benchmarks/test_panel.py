@@ -6,8 +6,8 @@ import json
 import pytest
 
 from benchmarks.panel import PANEL_FILE, PanelError, build_panel, load_panel
-from shared.compiler import CompileOptions, compile_design
-from shared.design import parse_design
+from robomorph.shared.compiler import CompileOptions, compile_design
+from robomorph.shared.design import parse_design
 
 
 def test_saved_panel_is_its_definition():

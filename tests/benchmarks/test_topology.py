@@ -10,7 +10,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def test_a_length_change_keeps_the_topology_a_new_leg_does_not():
     from benchmarks.topology import topology
-    from shared.design import parse_design
+    from robomorph.shared.design import parse_design
     from tests.sim.designs import ONE_LEG_PAIR
 
     base = ONE_LEG_PAIR

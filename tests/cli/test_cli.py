@@ -19,7 +19,7 @@ def robomorph(
     full_env = {k: v for k, v in os.environ.items() if k != "OPENAI_API_KEY"}
     full_env.update(env or {})
     return subprocess.run(
-        [sys.executable, "-m", "shared.cli", *args], cwd=ROOT, input=stdin, capture_output=True,
+        [sys.executable, "-m", "robomorph.shared.cli", *args], cwd=ROOT, input=stdin, capture_output=True,
         timeout=timeout, env=full_env,
     )  # fmt: skip
 
@@ -136,11 +136,11 @@ def test_evaluate_over_several_seeds_gives_each_and_their_summary(tmp_path):
 
 
 def test_the_seed_summary_counts_a_failed_seed_apart(tmp_path):
-    from shared.cli.evaluate import seed_summary, summary_line
-    from shared.compiler import CompileOptions, compile_design
-    from shared.design import from_rule_indices, parse_rule_indices
-    from shared.sim import evaluate_xml, preset
-    from shared.sim.result import Failure
+    from robomorph.shared.cli.evaluate import seed_summary, summary_line
+    from robomorph.shared.compiler import CompileOptions, compile_design
+    from robomorph.shared.design import from_rule_indices, parse_rule_indices
+    from robomorph.shared.sim import evaluate_xml, preset
+    from robomorph.shared.sim.result import Failure
 
     design = from_rule_indices(parse_rule_indices(FROZEN))
     xml = compile_design(design, "flat", CompileOptions(self_collisions=True))
@@ -248,8 +248,8 @@ def test_run_with_slots_evaluates_designs_at_once_and_gets_the_same_results(tmp_
     """`--slots 2`: two evaluator processes at once (on a GPU, what keeps the card busy
     while a design compiles); the same designs and fitness as the same run's config
     evaluated one at a time in the process (the embedded runner, videos off)."""
-    from shared.coordination.embedded import EmbeddedRunner
-    from shared.runconfig import RunConfig
+    from robomorph.shared.coordination.embedded import EmbeddedRunner
+    from robomorph.shared.runconfig import RunConfig
 
     db = tmp_path / "two.db"
     two = robomorph("run", "--terrain", "flat", "--generations", "1", "--population", "2",
@@ -334,7 +334,7 @@ def test_recheck_measures_a_runs_top_designs_again_under_its_settings(tmp_path):
     """`recheck` trains the run's best designs again under the run's own settings: on the
     seed the search used, the search's fitness to every digit; on the next, a new draw;
     a design file is measured beside them, and all are ranked by the mean."""
-    from shared.coordination.evolution_state import evaluation_seed
+    from robomorph.shared.coordination.evolution_state import evaluation_seed
 
     db = tmp_path / "run.db"
     made = robomorph("run", "--terrain", "flat", "--generations", "1", "--population", "3",
@@ -403,7 +403,7 @@ def test_recheck_measures_a_runs_top_designs_again_under_its_settings(tmp_path):
 
 
 def test_recheck_ranking_puts_failed_designs_last_and_names_the_winners_place():
-    from shared.cli.recheck import Entry, rank_by_mean, ranking_text
+    from robomorph.shared.cli.recheck import Entry, rank_by_mean, ranking_text
 
     def summary(mean):
         if mean is None:
@@ -466,13 +466,13 @@ def test_a_killed_run_resumes_where_it_stopped_and_completes(tmp_path):
     import signal
     import time
 
-    from shared.coordination.embedded import EmbeddedRunner
-    from shared.errors import RoboMorphError
+    from robomorph.shared.coordination.embedded import EmbeddedRunner
+    from robomorph.shared.errors import RoboMorphError
 
     db = tmp_path / "killed.db"
     args = ["--terrain", "flat", "--generations", "2", "--population", "2", "--db", str(db)]
     env = {k: v for k, v in os.environ.items() if k != "OPENAI_API_KEY"}
-    first = subprocess.Popen([sys.executable, "-m", "shared.cli", "run", *args], cwd=ROOT, env=env,
+    first = subprocess.Popen([sys.executable, "-m", "robomorph.shared.cli", "run", *args], cwd=ROOT, env=env,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
     try:  # kill it (no chance to clean up) once an evaluation is done and one is running
         deadline = time.monotonic() + 240
@@ -532,10 +532,10 @@ def test_run_sends_the_users_key_to_the_llm_base_url_it_is_given_and_only_there(
 
 
 def test_resume_refuses_a_run_whose_llm_endpoint_this_command_does_not_allow(tmp_path):
-    from shared.coordination.embedded import EmbeddedRunner
-    from shared.db.engine import sqlite_url
-    from shared.evolution.config import EvolutionConfig
-    from shared.runconfig import RunConfig
+    from robomorph.shared.coordination.embedded import EmbeddedRunner
+    from robomorph.shared.db.engine import sqlite_url
+    from robomorph.shared.evolution.config import EvolutionConfig
+    from robomorph.shared.runconfig import RunConfig
 
     db = tmp_path / "stopped.db"
     elsewhere = "http://127.0.0.2:9/v1"  # e.g. a file made on another machine

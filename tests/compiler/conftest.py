@@ -7,9 +7,15 @@ import functools
 
 import pytest
 
-from shared.compiler import TERRAINS
-from shared.grammar import applicable_matches, apply_rule, build_links, initial_graph, load_grammar
-from shared.grammar.robot import Link
+from robomorph.shared.compiler import TERRAINS
+from robomorph.shared.grammar import (
+    applicable_matches,
+    apply_rule,
+    build_links,
+    initial_graph,
+    load_grammar,
+)
+from robomorph.shared.grammar.robot import Link
 
 SEQUENCES = {
     "frozen": [0, 1, 1, 1, 6, 7, 10, 11, 13, 2, 4, 3, 4, 16, 8, 14, 4, 8, 3, 15, 15, 5, 3, 9, 8],

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from shared.compiler import CompileOptions, compile_links
+from robomorph.shared.compiler import CompileOptions, compile_links
 
 GOLDEN = Path(__file__).parent / "golden"
 CASES = {

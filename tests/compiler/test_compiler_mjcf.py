@@ -9,11 +9,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from shared.compiler import TERRAINS, CompileOptions, compile_links, link_masses
-from shared.compiler.checks import load_model, rest_self_contacts
-from shared.compiler.mjcf import RG_TO_MJ, root_position
-from shared.errors import CompileError
-from shared.grammar.robot import link_frames
+from robomorph.shared.compiler import TERRAINS, CompileOptions, compile_links, link_masses
+from robomorph.shared.compiler.checks import load_model, rest_self_contacts
+from robomorph.shared.compiler.mjcf import RG_TO_MJ, root_position
+from robomorph.shared.errors import CompileError
+from robomorph.shared.grammar.robot import link_frames
 
 GEOM = mujoco.mjtObj.mjOBJ_GEOM
 

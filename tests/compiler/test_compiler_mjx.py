@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from shared.compiler import CompileOptions, compile_links
+from robomorph.shared.compiler import CompileOptions, compile_links
 
 
 @pytest.mark.slow

@@ -13,16 +13,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shared.compiler.render import encode_png
+from robomorph.shared.compiler.render import encode_png
 
 ROOT = Path(__file__).resolve().parents[2]
 
 SCRIPT = """
 import json, sys
-from shared.compiler import compile_links
-from shared.compiler.render import render_png
-from shared.errors import CompileError
-from shared.grammar import applicable_matches, apply_rule, build_links, initial_graph, load_grammar
+from robomorph.shared.compiler import compile_links
+from robomorph.shared.compiler.render import render_png
+from robomorph.shared.errors import CompileError
+from robomorph.shared.grammar import applicable_matches, apply_rule, build_links, initial_graph, load_grammar
 g = load_grammar(); gr = initial_graph(g)
 for i in [0, 7, 1, 1, 6, 10, 10, 2, 3, 2, 16, 8, 20, 16, 8, 20]:
     r = g.rules[i]; gr = apply_rule(g, r, gr, applicable_matches(r, gr)[0])

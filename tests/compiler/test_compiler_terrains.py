@@ -7,9 +7,9 @@ import math
 
 import pytest
 
-from shared.compiler import PAPER_TERRAINS, TERRAINS, UnknownTerrainError, get_terrain
-from shared.compiler.terrains import BeamsTerrain, RidgedTerrain, terrain_names
-from shared.errors import CompileError, NotFoundError
+from robomorph.shared.compiler import PAPER_TERRAINS, TERRAINS, UnknownTerrainError, get_terrain
+from robomorph.shared.compiler.terrains import BeamsTerrain, RidgedTerrain, terrain_names
+from robomorph.shared.errors import CompileError, NotFoundError
 
 
 def test_registry_names():

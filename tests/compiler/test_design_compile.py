@@ -3,9 +3,9 @@
 import mujoco
 import pytest
 
-from shared.compiler import CompileOptions, compile_design, compile_for_evaluation
-from shared.design import Design, from_rule_indices, parse_design
-from shared.errors import DesignError
+from robomorph.shared.compiler import CompileOptions, compile_design, compile_for_evaluation
+from robomorph.shared.design import Design, from_rule_indices, parse_design
+from robomorph.shared.errors import DesignError
 from tests.conftest import ROBOGRAMMAR_DESIGNS
 from tests.design.test_language import QUADRUPED
 

@@ -10,8 +10,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mujoco import mjx
 
-from shared.compiler import CompileOptions, compile_design, terrain_names
-from shared.design import crossover_designs, mutate_design, sample_design, validate_design
+from robomorph.shared.compiler import CompileOptions, compile_design, terrain_names
+from robomorph.shared.design import crossover_designs, mutate_design, sample_design, validate_design
 
 
 def designs_from(seed: int):

@@ -1,4 +1,4 @@
-"""Videos of a recorded rollout (`shared.compiler.video.render_video`): MP4 and GIF bytes
+"""Videos of a recorded rollout (`robomorph.shared.compiler.video.render_video`): MP4 and GIF bytes
 of the compiler's XML, frames that follow the qpos rows, and the errors without an
 encoder or an OpenGL backend. Rendering runs in this process (tests/conftest.py picks
 the GL backend before mujoco is imported), except the no-GL check, which needs a fresh
@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shared.compiler import CompileOptions, compile_links
-from shared.compiler import video as video_mod
-from shared.compiler.video import render_frames, render_video
-from shared.errors import CompileError
+from robomorph.shared.compiler import CompileOptions, compile_links
+from robomorph.shared.compiler import video as video_mod
+from robomorph.shared.compiler.video import render_frames, render_video
+from robomorph.shared.errors import CompileError
 from tests.sim.designs import links_for
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -29,7 +29,7 @@ W, H = 160, 120
 @pytest.fixture(scope="module")
 def walker():
     """(evaluation XML, qpos rows): the flat-terrain walker striding forward, 8 frames."""
-    from shared.sim.model import load_mj_model
+    from robomorph.shared.sim.model import load_mj_model
 
     links = list(links_for("flat"))
     xml = compile_links(links, "flat", CompileOptions(self_collisions=True))
@@ -148,10 +148,10 @@ def test_bad_arguments(walker):
 SCRIPT = """
 import json, sys
 import numpy as np
-from shared.compiler import compile_links
-from shared.compiler.video import render_video
-from shared.errors import CompileError
-from shared.sim.model import load_mj_model
+from robomorph.shared.compiler import compile_links
+from robomorph.shared.compiler.video import render_video
+from robomorph.shared.errors import CompileError
+from robomorph.shared.sim.model import load_mj_model
 from tests.sim.designs import links_for
 xml = compile_links(list(links_for("wheels")), "flat")
 rows = np.stack([load_mj_model(xml).qpos0] * 2)

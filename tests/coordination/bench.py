@@ -3,7 +3,7 @@ config with the synthetic evaluator, a worker, and generate/evaluate steps."""
 
 from sqlalchemy import select
 
-from shared.coordination import (
+from robomorph.shared.coordination import (
     attempts,
     evolution_state,
     lifecycle,
@@ -12,11 +12,11 @@ from shared.coordination import (
     runs,
     worker_registry,
 )
-from shared.coordination.evaluation import evaluate_payload
-from shared.coordination.generation import generate_proposal
-from shared.db.models import Evaluation
-from shared.evolution.config import EvolutionConfig
-from shared.runconfig import RunConfig
+from robomorph.shared.coordination.evaluation import evaluate_payload
+from robomorph.shared.coordination.generation import generate_proposal
+from robomorph.shared.db.models import Evaluation
+from robomorph.shared.evolution.config import EvolutionConfig
+from robomorph.shared.runconfig import RunConfig
 
 TIMERS = outbox.Timers(
     lease_s=30, dispatch_timeout_s=60, generate_timeout_s=120, worker_offline_s=60

@@ -5,7 +5,7 @@ from datetime import UTC, datetime, timedelta
 
 import pytest
 
-from shared.db.engine import make_engine, make_session_factory, migrate
+from robomorph.shared.db.engine import make_engine, make_session_factory, migrate
 from tests.db.conftest import postgres_db_url, sqlite_db_url  # noqa: F401  (fixtures)
 
 

@@ -8,10 +8,10 @@ from datetime import timedelta
 import pytest
 from pydantic import ValidationError
 
-from shared.coordination import attempts, columns, lifecycle
-from shared.coordination.evaluation import evaluate_payload
-from shared.db.models import DesignRow, Evaluation, Run
-from shared.protocol.result import EvaluationResult
+from robomorph.shared.coordination import attempts, columns, lifecycle
+from robomorph.shared.coordination.evaluation import evaluate_payload
+from robomorph.shared.db.models import DesignRow, Evaluation, Run
+from robomorph.shared.protocol.result import EvaluationResult
 from tests.coordination.bench import TIMERS, add_worker, config, generate, start, tx
 
 

@@ -4,9 +4,9 @@ and tells the engine re-measured members of Q (`elite_draws`)."""
 import pytest
 from sqlalchemy import func, select
 
-from shared.coordination import attempts, outbox, proposals, sweeper
-from shared.coordination.generation import generate_proposal
-from shared.db.models import DesignRow, Evaluation, Generation, Run
+from robomorph.shared.coordination import attempts, outbox, proposals, sweeper
+from robomorph.shared.coordination.generation import generate_proposal
+from robomorph.shared.db.models import DesignRow, Evaluation, Generation, Run
 from tests.coordination.bench import (
     TIMERS,
     add_worker,

@@ -7,11 +7,18 @@ from datetime import timedelta
 
 from sqlalchemy import select
 
-from shared.coordination import attempts, columns, dispatch, lifecycle, sweeper, worker_registry
-from shared.coordination.evaluation import batch_key, evaluate_payload
-from shared.db.models import DesignRow, Evaluation
-from shared.evolution.config import EvolutionConfig
-from shared.runconfig import RunConfig
+from robomorph.shared.coordination import (
+    attempts,
+    columns,
+    dispatch,
+    lifecycle,
+    sweeper,
+    worker_registry,
+)
+from robomorph.shared.coordination.evaluation import batch_key, evaluate_payload
+from robomorph.shared.db.models import DesignRow, Evaluation
+from robomorph.shared.evolution.config import EvolutionConfig
+from robomorph.shared.runconfig import RunConfig
 from tests.coordination.bench import TIMERS, add_worker, config, generate, start, tx
 
 

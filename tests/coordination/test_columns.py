@@ -3,7 +3,7 @@
 import base64
 from datetime import UTC, datetime, timedelta, timezone
 
-from shared.coordination.columns import aware, clip, decode_picture
+from robomorph.shared.coordination.columns import aware, clip, decode_picture
 
 
 def test_a_naive_datetime_from_sqlite_is_read_as_utc():

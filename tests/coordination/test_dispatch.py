@@ -6,9 +6,9 @@ from datetime import timedelta
 
 from sqlalchemy import func, select
 
-from shared.coordination import columns, dispatch, outbox, proposals, worker_registry
-from shared.coordination.generation import generate_proposal
-from shared.db.models import DesignRow, Evaluation, Run
+from robomorph.shared.coordination import columns, dispatch, outbox, proposals, worker_registry
+from robomorph.shared.coordination.generation import generate_proposal
+from robomorph.shared.db.models import DesignRow, Evaluation, Run
 from tests.coordination.bench import (
     TIMERS,
     add_worker,

@@ -3,10 +3,10 @@ against a second runner while it lives."""
 
 import pytest
 
-from shared.coordination.embedded import EmbeddedRunner
-from shared.coordination.runs import StateError, get_run
-from shared.db.engine import make_engine, make_session_factory
-from shared.errors import RoboMorphError
+from robomorph.shared.coordination.embedded import EmbeddedRunner
+from robomorph.shared.coordination.runs import StateError, get_run
+from robomorph.shared.db.engine import make_engine, make_session_factory
+from robomorph.shared.errors import RoboMorphError
 from tests.coordination.bench import config
 
 
@@ -61,7 +61,7 @@ def test_slots_must_be_at_least_one(db_url):
 
 def _llm_run(db_url, server, *, population, in_flight, cap=64, **evolution):
     """One generation of `population` LLM proposals against `server`; the run's id."""
-    from shared.llm.endpoints import LLMEndpoint
+    from robomorph.shared.llm.endpoints import LLMEndpoint
 
     endpoints = {"loopback": LLMEndpoint(base_url=server.base_url, key_env=None)}
     runner = EmbeddedRunner(db_url, endpoints=endpoints, proposals_in_flight_max=cap)
@@ -90,8 +90,8 @@ def test_a_generations_llm_calls_are_in_flight_as_the_run_and_operator_allow(
 def test_a_runs_budget_holds_with_every_proposal_in_flight(db_url):
     """16 proposals asked at once against a budget with room for 5.5 at their most, each
     costing its most: 5 are sent, the others fail unsent, the run stops on its budget."""
-    from shared.evolution.llm_generator import proposal_cost_bound
-    from shared.llm.config import prompt_token_bound
+    from robomorph.shared.evolution.llm_generator import proposal_cost_bound
+    from robomorph.shared.llm.config import prompt_token_bound
     from tests.llm.fake_openai import FakeOpenAI, Reply
 
     probe = config(generator="llm", population=16, llm_max_tokens=100)
@@ -113,8 +113,8 @@ def test_a_runs_budget_holds_with_every_proposal_in_flight(db_url):
 
 def _first_prompt(cfg):
     """Generation 1's prompt, as every slot of it is asked (the initial few-shots)."""
-    from shared.coordination import evolution_state
-    from shared.coordination.generation import generation_request
+    from robomorph.shared.coordination import evolution_state
+    from robomorph.shared.coordination.generation import generation_request
 
     fewshots = evolution_state.fewshots(evolution_state.initial_state(cfg), cfg)
     payload = {  # the ids do not reach the prompt

@@ -1,7 +1,7 @@
 """The evaluate task's body: a payload to an EvaluationResult, never an exception; the synthetic
 evaluator stands in for physics, deterministically."""
 
-from shared.coordination.evaluation import evaluate_payload, render_design_video
+from robomorph.shared.coordination.evaluation import evaluate_payload, render_design_video
 from tests.coordination.bench import config, evaluation_payload
 
 

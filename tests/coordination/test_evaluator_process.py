@@ -4,8 +4,8 @@ forwards progress, and starts again after it is cancelled or dies."""
 import numpy as np
 import pytest
 
-from shared.coordination.evaluation import evaluate_payload
-from shared.coordination.evaluator_process import EvaluatorProcess
+from robomorph.shared.coordination.evaluation import evaluate_payload
+from robomorph.shared.coordination.evaluator_process import EvaluatorProcess
 from tests.coordination.bench import config, evaluation_payload
 
 
@@ -103,7 +103,7 @@ def sac_payloads():
     """Payloads of two designs of one topology (the second's leg link shorter) and a
     corrupted one (a step names a part that is not there), of a SAC run at a budget
     below `smoke`'s."""
-    from shared.runconfig import RunConfig
+    from robomorph.shared.runconfig import RunConfig
     from tests.sim.designs import ONE_LEG_PAIR
 
     run = RunConfig(controller="sac", preset="smoke", pictures=False, sim_overrides={
@@ -162,7 +162,7 @@ def test_a_compile_ahead_that_fails_leaves_the_evaluations_as_they_were(evaluato
 
 
 def test_the_ahead_thread_logs_a_failed_group_and_goes_on_to_the_next(monkeypatch, caplog):
-    from shared.coordination import evaluation, evaluator_process
+    from robomorph.shared.coordination import evaluation, evaluator_process
 
     compiled = []
 

@@ -3,9 +3,9 @@ few-shots, proposal checks, remembered fitness and evaluation seeds."""
 
 import pytest
 
-from shared.coordination import evolution_state
-from shared.coordination.evolution_state import EngineCache
-from shared.protocol.messages import DesignProposal
+from robomorph.shared.coordination import evolution_state
+from robomorph.shared.coordination.evolution_state import EngineCache
+from robomorph.shared.protocol.messages import DesignProposal
 from tests.coordination.bench import config
 
 

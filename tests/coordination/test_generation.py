@@ -1,9 +1,13 @@
 """The generate task's body: a slot's payload to a JSON proposal, checked to compile and
 load in MuJoCo, the same for the same payload wherever it runs."""
 
-from shared.coordination import evolution_state
-from shared.coordination.generation import compile_check, design_picture, generate_proposal
-from shared.coordination.rendering import RenderThread
+from robomorph.shared.coordination import evolution_state
+from robomorph.shared.coordination.generation import (
+    compile_check,
+    design_picture,
+    generate_proposal,
+)
+from robomorph.shared.coordination.rendering import RenderThread
 from tests.coordination.bench import config
 
 

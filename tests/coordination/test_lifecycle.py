@@ -3,8 +3,8 @@ one terminal evaluation per design, it cancels and resumes, and one seed gives o
 
 from sqlalchemy import select
 
-from shared.coordination import attempts, lifecycle, sweeper
-from shared.db.models import DesignRow, Evaluation, Generation, Run
+from robomorph.shared.coordination import attempts, lifecycle, sweeper
+from robomorph.shared.db.models import DesignRow, Evaluation, Generation, Run
 from tests.coordination.bench import TIMERS, add_worker, config, drive, generate, start, tx
 
 

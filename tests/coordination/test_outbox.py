@@ -4,8 +4,8 @@ import dataclasses
 
 import pytest
 
-from shared.coordination.outbox import EvaluateTask, GenerateTask, Timers, VideoTask
-from shared.settings import Settings
+from robomorph.shared.coordination.outbox import EvaluateTask, GenerateTask, Timers, VideoTask
+from robomorph.shared.settings import Settings
 
 
 def test_timers_come_from_the_settings_the_operator_set():

@@ -5,9 +5,9 @@ without an owner."""
 import ast
 import pathlib
 
-import shared.coordination
+import robomorph.shared.coordination
 
-PACKAGE = pathlib.Path(shared.coordination.__file__).parent
+PACKAGE = pathlib.Path(robomorph.shared.coordination.__file__).parent
 LINES = 300
 # a module may be longer with a reason
 LONGER = {
@@ -28,8 +28,8 @@ def _imports(path):
         if isinstance(node, ast.Import):
             yield from (a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module:
-            if node.module == "shared.coordination":
-                yield from (f"shared.coordination.{a.name}" for a in node.names)
+            if node.module == "robomorph.shared.coordination":
+                yield from (f"robomorph.shared.coordination.{a.name}" for a in node.names)
             else:
                 yield node.module
 
@@ -48,7 +48,9 @@ def test_nothing_here_imports_the_services_or_the_workers():
 
 def test_the_modules_import_each_other_without_a_cycle():
     deps = {
-        p.stem: {m.split(".")[2] for m in _imports(p) if m.startswith("shared.coordination.")}
+        p.stem: {
+            m.split(".")[2] for m in _imports(p) if m.startswith("robomorph.shared.coordination.")
+        }
         for p in _modules()
     }
     done: set[str] = set()

@@ -4,9 +4,9 @@ usage recorded concurrently is never lost, a malformed topology key is dropped."
 import pytest
 from sqlalchemy import func, select
 
-from shared.coordination import proposals
-from shared.coordination.generation import generate_proposal, generation_request
-from shared.db.models import DesignRow, Evaluation, Run
+from robomorph.shared.coordination import proposals
+from robomorph.shared.coordination.generation import generate_proposal, generation_request
+from robomorph.shared.db.models import DesignRow, Evaluation, Run
 from tests.coordination.bench import TIMERS, add_worker, config, drive, start, tx
 
 
@@ -138,7 +138,7 @@ def test_concurrent_slots_never_reserve_past_the_runs_budget(sessions, clock):
     import threading
     import time
 
-    from shared.evolution.llm_generator import proposal_cost_bound
+    from robomorph.shared.evolution.llm_generator import proposal_cost_bound
 
     cfg = config(generator="llm", population=12, generations=1, llm_max_tokens=100)
     run_id, tasks = start(sessions, clock, cfg)

@@ -5,7 +5,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from shared.coordination.rendering import RenderThread
+from robomorph.shared.coordination.rendering import RenderThread
 
 
 def _thread() -> int:

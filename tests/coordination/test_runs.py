@@ -4,9 +4,9 @@ released back to the backlog."""
 import pytest
 from sqlalchemy import select
 
-from shared.coordination import attempts, lifecycle, runs
-from shared.db.models import Evaluation, Run
-from shared.errors import NotFoundError
+from robomorph.shared.coordination import attempts, lifecycle, runs
+from robomorph.shared.db.models import Evaluation, Run
+from robomorph.shared.errors import NotFoundError
 from tests.coordination.bench import TIMERS, add_worker, config, generate, start, tx
 
 

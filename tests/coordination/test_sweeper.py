@@ -1,8 +1,8 @@
 """The sweeper: expired leases go to another worker until attempts run out, and an
 offline worker's unclaimed evaluation goes back at once."""
 
-from shared.coordination import attempts, outbox, sweeper, worker_registry
-from shared.db.models import Evaluation, Run
+from robomorph.shared.coordination import attempts, outbox, sweeper, worker_registry
+from robomorph.shared.db.models import Evaluation, Run
 from tests.coordination.bench import TIMERS, add_worker, config, evaluate, generate, start, tx
 
 

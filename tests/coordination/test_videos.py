@@ -5,8 +5,8 @@ import base64
 
 from sqlalchemy import select
 
-from shared.coordination import outbox, sweeper, videos
-from shared.db.models import DesignRow
+from robomorph.shared.coordination import outbox, sweeper, videos
+from robomorph.shared.db.models import DesignRow
 from tests.coordination.bench import TIMERS, add_worker, config, drive, start, tx
 
 

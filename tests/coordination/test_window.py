@@ -6,9 +6,9 @@ import dataclasses
 
 from sqlalchemy import select
 
-from shared.coordination import lifecycle, runs, sweeper
-from shared.coordination.outbox import GenerateTask
-from shared.db.models import DesignRow, Run
+from robomorph.shared.coordination import lifecycle, runs, sweeper
+from robomorph.shared.coordination.outbox import GenerateTask
+from robomorph.shared.db.models import DesignRow, Run
 from tests.coordination.bench import TIMERS, add_worker, config, drive, generate, start, tx
 
 

@@ -3,9 +3,9 @@
 import pytest
 from sqlalchemy import select
 
-from shared.coordination import worker_registry
-from shared.db.models import Evaluation, Worker
-from shared.errors import NotFoundError
+from robomorph.shared.coordination import worker_registry
+from robomorph.shared.db.models import Evaluation, Worker
+from robomorph.shared.errors import NotFoundError
 from tests.coordination.bench import TIMERS, add_worker, config, generate, start, tx
 
 

@@ -21,12 +21,19 @@ from pathlib import Path
 
 import pytest
 
-from shared.coordination import attempts, lifecycle, outbox, proposals, runs, worker_registry
-from shared.coordination.evaluation import evaluate_payload
-from shared.coordination.generation import generate_proposal
-from shared.db.engine import make_engine, make_session_factory, migrate
-from shared.evolution.config import EvolutionConfig
-from shared.runconfig import RunConfig
+from robomorph.shared.coordination import (
+    attempts,
+    lifecycle,
+    outbox,
+    proposals,
+    runs,
+    worker_registry,
+)
+from robomorph.shared.coordination.evaluation import evaluate_payload
+from robomorph.shared.coordination.generation import generate_proposal
+from robomorph.shared.db.engine import make_engine, make_session_factory, migrate
+from robomorph.shared.evolution.config import EvolutionConfig
+from robomorph.shared.runconfig import RunConfig
 
 ARTIFACTS = Path(__file__).resolve().parent / "artifacts"
 CHROMIUM = os.environ.get("ROBOMORPH_CHROMIUM", "/usr/bin/chromium")
@@ -170,8 +177,8 @@ def coordinator_env() -> dict:
 def coordinator(tmp_path, coordinator_env):
     import uvicorn
 
-    from services.main import create_app
-    from shared.settings import Settings
+    from robomorph.services.main import create_app
+    from robomorph.shared.settings import Settings
 
     url = f"sqlite:///{tmp_path / 'dashboard.db'}"
     migrate(url)

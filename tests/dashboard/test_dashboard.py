@@ -12,8 +12,8 @@ import httpx
 import pytest
 from sqlalchemy import select
 
-from shared.coordination import outbox
-from shared.db.models import DesignRow, Evaluation, Run
+from robomorph.shared.coordination import outbox
+from robomorph.shared.db.models import DesignRow, Evaluation, Run
 from tests.dashboard.conftest import picture_b64, png, run_config
 
 XSS = '<img src=x onerror="window.__xss=1"><script>window.__xss=2</script>'

@@ -66,7 +66,7 @@ def test_one_gpu_worker_per_gpu(resolved):
         cmd = svc["command"]
         assert cmd[:3] == ["robomorph", "worker", "gpu"] and cmd[cmd.index("--name") + 1] == name
         assert svc["init"] is True and svc["environment"]["ROBOMORPH_ENV"] == "production"
-        # the compilation cache the evaluator uses (shared.sim.runtime) is the shared volume
+        # the compilation cache the evaluator uses (robomorph.shared.sim.runtime) is the shared volume
         cache = svc["environment"]["ROBOMORPH_JAX_CACHE"]
         targets = [v["target"] if isinstance(v, dict) else v.split(":")[1] for v in svc["volumes"]]
         assert cache in targets

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shared.design import (
+from robomorph.shared.design import (
     Design,
     Step,
     canonical_text,
@@ -19,8 +19,8 @@ from shared.design import (
     to_rule_indices,
     validate_design,
 )
-from shared.design.check import Limits
-from shared.errors import DesignError
+from robomorph.shared.design.check import Limits
+from robomorph.shared.errors import DesignError
 from tests.conftest import ROBOGRAMMAR_DESIGNS
 
 QUADRUPED = """\
@@ -84,7 +84,7 @@ def test_design_id_ignores_format_comments_reasons_and_independent_order():
 
 
 def test_canonical_form_of_a_robogrammar_design_keeps_its_id():
-    from shared.design import body_plan, plan_to_design
+    from robomorph.shared.design import body_plan, plan_to_design
 
     d = derive(from_rule_indices(ROBOGRAMMAR_DESIGNS["flat"]))
     canon = plan_to_design(body_plan(d.graph))

@@ -5,7 +5,7 @@ import random
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shared.design import (
+from robomorph.shared.design import (
     body_plan,
     canonical_text,
     crossover_designs,

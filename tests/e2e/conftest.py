@@ -65,7 +65,7 @@ class Service:
     def start(self, name: str, *args: str) -> subprocess.Popen:
         log = open(self.tmp / f"{name}.log", "ab")
         proc = subprocess.Popen(
-            [sys.executable, "-m", "shared.cli", *args], cwd=ROOT, env=self.env,
+            [sys.executable, "-m", "robomorph.shared.cli", *args], cwd=ROOT, env=self.env,
             stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
         )  # fmt: skip
         self.procs[name] = proc
@@ -131,8 +131,8 @@ class Service:
         what waits in the broker."""
         from sqlalchemy import select
 
-        from shared.db.engine import make_engine, make_session_factory
-        from shared.db.models import DesignRow, Evaluation, Generation, Run, Worker
+        from robomorph.shared.db.engine import make_engine, make_session_factory
+        from robomorph.shared.db.models import DesignRow, Evaluation, Generation, Run, Worker
 
         engine = make_engine(self.db_url)
         out = []

@@ -9,8 +9,8 @@ import re
 import pytest
 from sqlalchemy import select, update
 
-from shared.db.engine import make_engine, make_session_factory
-from shared.db.models import DesignRow, Evaluation
+from robomorph.shared.db.engine import make_engine, make_session_factory
+from robomorph.shared.db.models import DesignRow, Evaluation
 
 RUN = {
     "terrain": "flat", "controller": "sac", "preset": "smoke", "evaluator": "synthetic",

@@ -10,8 +10,8 @@ import time
 import redis
 from sqlalchemy import func, select
 
-from shared.db.engine import make_engine, make_session_factory
-from shared.db.models import DesignRow, Evaluation, Generation
+from robomorph.shared.db.engine import make_engine, make_session_factory
+from robomorph.shared.db.models import DesignRow, Evaluation, Generation
 from tests.e2e.conftest import REDIS_URL
 
 
@@ -179,9 +179,9 @@ def test_the_same_task_delivered_twice_has_one_effect(service, postgres_db_url):
     from celery import Celery
     from kombu import Queue
 
-    from shared.protocol.messages import EvaluateMessage
-    from shared.queues import TASK_EVALUATE, celery_config
-    from shared.settings import Settings
+    from robomorph.shared.protocol.messages import EvaluateMessage
+    from robomorph.shared.queues import TASK_EVALUATE, celery_config
+    from robomorph.shared.settings import Settings
 
     producer = Celery("dup")
     producer.conf.update(celery_config(Settings(REDIS_URL=REDIS_URL)))

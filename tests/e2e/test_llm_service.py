@@ -7,8 +7,8 @@ import json
 
 from sqlalchemy import MetaData, select, text
 
-from shared.db.engine import make_engine
-from shared.design import canonical_text, sample_design
+from robomorph.shared.db.engine import make_engine
+from robomorph.shared.design import canonical_text, sample_design
 from tests.e2e.conftest import API_TOKEN, READ_TOKEN, WORKER_TOKEN
 from tests.llm.fake_openai import SECRET_KEY, FakeOpenAI, Reply, Status
 

@@ -12,8 +12,8 @@ import json
 
 import httpx
 
-from shared.db.engine import make_engine, make_session_factory
-from shared.db.models import Run
+from robomorph.shared.db.engine import make_engine, make_session_factory
+from robomorph.shared.db.models import Run
 from tests.e2e.conftest import API_TOKEN, READ_TOKEN, WORKER_TOKEN
 from tests.llm.fake_openai import SECRET_KEY, FakeOpenAI, Status
 

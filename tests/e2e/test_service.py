@@ -4,10 +4,10 @@ with the same seed gives the same designs and fitness."""
 
 from sqlalchemy import select
 
-from shared.coordination.embedded import EmbeddedRunner
-from shared.db.engine import make_engine, make_session_factory
-from shared.db.models import DesignRow, Evaluation
-from shared.runconfig import RunConfig
+from robomorph.shared.coordination.embedded import EmbeddedRunner
+from robomorph.shared.db.engine import make_engine, make_session_factory
+from robomorph.shared.db.models import DesignRow, Evaluation
+from robomorph.shared.runconfig import RunConfig
 
 RUN = {
     "terrain": "flat",
@@ -115,7 +115,7 @@ def test_submit_takes_the_run_options_and_the_coordinator_checks_them(service, t
 
     def submit(*args: str) -> subprocess.CompletedProcess:
         return subprocess.run(
-            [sys.executable, "-m", "shared.cli", "submit", *args, "--url", service.url],
+            [sys.executable, "-m", "robomorph.shared.cli", "submit", *args, "--url", service.url],
             cwd=ROOT, env=service.env, capture_output=True, text=True, timeout=60,
         )  # fmt: skip
 
@@ -152,8 +152,8 @@ def test_a_worker_fails_a_task_message_of_another_protocol_and_works_on(service)
     from celery import Celery
     from kombu import Queue
 
-    from shared.queues import TASK_EVALUATE, celery_config
-    from shared.settings import Settings
+    from robomorph.shared.queues import TASK_EVALUATE, celery_config
+    from robomorph.shared.settings import Settings
 
     service.coordinator()
     service.generate_worker()

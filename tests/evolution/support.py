@@ -13,7 +13,7 @@ import random
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from shared.design import (
+from robomorph.shared.design import (
     BodyPlan,
     body_plan,
     canonical_text,
@@ -21,7 +21,7 @@ from shared.design import (
     sample_designs,
     validate_design,
 )
-from shared.evolution import Candidate, GenerationRequest, Proposal
+from robomorph.shared.evolution import Candidate, GenerationRequest, Proposal
 
 GARBAGE = (
     "I would rather not design a robot today.",  # bad_line

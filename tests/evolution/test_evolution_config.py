@@ -5,7 +5,11 @@ from __future__ import annotations
 import pytest
 from pydantic import ValidationError
 
-from shared.evolution import EVOLUTION_STRATEGIES, EvolutionConfig, default_evolution_config
+from robomorph.shared.evolution import (
+    EVOLUTION_STRATEGIES,
+    EvolutionConfig,
+    default_evolution_config,
+)
 
 
 def test_defaults_are_the_papers_settings():

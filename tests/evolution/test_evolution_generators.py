@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from shared.design import design_id, parse_design, validate_design
-from shared.errors import NotFoundError
-from shared.evolution import (
+from robomorph.shared.design import design_id, parse_design, validate_design
+from robomorph.shared.errors import NotFoundError
+from robomorph.shared.evolution import (
     GENERATORS,
     Evolution,
     EvolutionConfig,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from shared.evolution import Evolution, EvolutionConfig, LLMGenerator, run_evolution
-from shared.llm import EndpointNotAllowed, LLMEndpoint
+from robomorph.shared.evolution import Evolution, EvolutionConfig, LLMGenerator, run_evolution
+from robomorph.shared.llm import EndpointNotAllowed, LLMEndpoint
 from tests.evolution.support import CountingEvaluator
 from tests.llm.fake_openai import FakeOpenAI, Reply, Status, use_fake_key
 
@@ -127,8 +127,8 @@ def test_a_provider_error_is_an_invalid_proposal_and_is_not_repaired(grammar, se
 
 
 def test_the_budget_stops_the_run_cleanly(grammar, server):
-    from shared.evolution.llm_generator import proposal_cost_bound
-    from shared.llm.config import prompt_token_bound
+    from robomorph.shared.evolution.llm_generator import proposal_cost_bound
+    from robomorph.shared.llm.config import prompt_token_bound
 
     cfg = EvolutionConfig(
         k=2, population=1, generations=5, seed=1, llm_base_url=server.base_url, llm_max_tokens=100

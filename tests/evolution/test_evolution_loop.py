@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shared.design import parse_design, validate_design
-from shared.evolution import (
+from robomorph.shared.design import parse_design, validate_design
+from robomorph.shared.evolution import (
     Elite,
     Evolution,
     EvolutionConfig,
@@ -21,7 +21,7 @@ from shared.evolution import (
     propose,
     run_evolution,
 )
-from shared.evolution.loop import _admit
+from robomorph.shared.evolution.loop import _admit
 from tests.evolution.support import CountingEvaluator, PoolGenerator, plan_fitness
 
 

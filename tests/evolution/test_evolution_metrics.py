@@ -7,17 +7,17 @@ import math
 
 import pytest
 
-from shared.design import BodyPlan, Leg, LegLink, Segment
-from shared.evolution import (
+from robomorph.shared.design import BodyPlan, Leg, LegLink, Segment
+from robomorph.shared.evolution import (
     diversity,
     mean_confidence_interval,
     plan_distance,
     summarize_seeds,
     t_quantile,
 )
-from shared.evolution.metrics import generation_stats
-from shared.evolution.prompts import make_prompt
-from shared.evolution.records import DesignRecord, GenerationRecord
+from robomorph.shared.evolution.metrics import generation_stats
+from robomorph.shared.evolution.prompts import make_prompt
+from robomorph.shared.evolution.records import DesignRecord, GenerationRecord
 
 LEG = Leg((LegLink("swing", "normal"),))
 WHEELED = Leg((LegLink("swing", "normal"),), wheel=True)

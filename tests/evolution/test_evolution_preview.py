@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from shared.evolution import Evolution, EvolutionConfig, render_prompt
+from robomorph.shared.evolution import Evolution, EvolutionConfig, render_prompt
 
 
 def test_render_prompt_is_what_generation_one_sends(grammar):

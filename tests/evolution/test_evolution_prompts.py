@@ -5,8 +5,8 @@ from __future__ import annotations
 import re
 from importlib import resources
 
-from shared.design import parse_design, validate_design
-from shared.evolution import (
+from robomorph.shared.design import parse_design, validate_design
+from robomorph.shared.evolution import (
     PROMPT_VERSION,
     FewShot,
     build_messages,
@@ -14,7 +14,7 @@ from shared.evolution import (
     build_system_prompt,
     build_user_prompt,
 )
-from shared.evolution.prompts import build_repair_prompt
+from robomorph.shared.evolution.prompts import build_repair_prompt
 
 PAPER_INSTRUCTION = (
     "Your task is to design a single robot. Use the examples provided to guide your "
@@ -98,6 +98,6 @@ def test_repair_prompt_appends_the_reply_and_the_checkers_error(grammar):
 
 
 def test_templates_are_packaged_files():
-    folder = resources.files("shared.evolution") / "prompts"
+    folder = resources.files("robomorph.shared.evolution") / "prompts"
     for name in ("system", "user", "fewshot", "fewshots", "repair"):
         assert (folder / f"{name}.{PROMPT_VERSION}.txt").is_file()

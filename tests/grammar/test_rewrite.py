@@ -4,8 +4,8 @@ rest-pose geometry vectors of ROBOGRAMMAR.md §2.1 and §6."""
 import numpy as np
 import pytest
 
-from shared.errors import GrammarError
-from shared.grammar import (
+from robomorph.shared.errors import GrammarError
+from robomorph.shared.grammar import (
     applicable_matches,
     apply_rule,
     build_links,
@@ -13,8 +13,8 @@ from shared.grammar import (
     is_complete,
     load_grammar,
 )
-from shared.grammar.model import loads_grammar
-from shared.grammar.robot import link_frames
+from robomorph.shared.grammar.model import loads_grammar
+from robomorph.shared.grammar.robot import link_frames
 from tests.conftest import ROBOGRAMMAR_DESIGNS
 
 # (rule index, matched target node indices) for every step of the FrozenLake sequence

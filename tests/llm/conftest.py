@@ -8,7 +8,7 @@ from typing import Any
 import pytest
 from fake_openai import FAST, FakeOpenAI, use_fake_key
 
-from shared.llm import ChatClient, LLMConfig
+from robomorph.shared.llm import ChatClient, LLMConfig
 
 
 @pytest.fixture

@@ -9,8 +9,8 @@ import time
 import pytest
 from fake_openai import ATTEMPT_S, GOOD_DESIGN, Drip, Drop, Echo, FakeOpenAI, RawBody, Reply, Status
 
-from shared.errors import GenerationError
-from shared.llm import (
+from robomorph.shared.errors import GenerationError
+from robomorph.shared.llm import (
     LLM_AUTH,
     LLM_BAD_REPLY,
     LLM_BAD_REQUEST,

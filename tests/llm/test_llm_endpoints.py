@@ -8,15 +8,15 @@ import httpx
 import pytest
 from fake_openai import FAST, SECRET_KEY, FakeOpenAI, Reply, Status
 
-from shared.llm import LLM_REDIRECT, ChatClient, LLMConfig
-from shared.llm.endpoints import (
+from robomorph.shared.llm import LLM_REDIRECT, ChatClient, LLMConfig
+from robomorph.shared.llm.endpoints import (
     EndpointAuth,
     EndpointNotAllowed,
     LLMEndpoint,
     default_endpoints,
     resolve_endpoint,
 )
-from shared.llm.secret import ApiKey
+from robomorph.shared.llm.secret import ApiKey
 
 pytestmark = pytest.mark.timeout(30)
 

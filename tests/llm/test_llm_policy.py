@@ -9,8 +9,8 @@ import httpx
 import pytest
 from fake_openai import RawBody, Reply, Status
 
-from shared.errors import GenerationError
-from shared.llm import (
+from robomorph.shared.errors import GenerationError
+from robomorph.shared.llm import (
     DEFAULT_BASE_URL,
     LLM_BUDGET_EXCEEDED,
     LLMConfig,
@@ -18,9 +18,14 @@ from shared.llm import (
     max_call_seconds,
     price_of,
 )
-from shared.llm.config import DEFAULT_PRICES, call_cost_bound, resolve_base_url
-from shared.llm.protocol import read_reply, request_body
-from shared.llm.retry import backoff_delay, code_for_status, is_retryable, parse_retry_after
+from robomorph.shared.llm.config import DEFAULT_PRICES, call_cost_bound, resolve_base_url
+from robomorph.shared.llm.protocol import read_reply, request_body
+from robomorph.shared.llm.retry import (
+    backoff_delay,
+    code_for_status,
+    is_retryable,
+    parse_retry_after,
+)
 
 pytestmark = pytest.mark.timeout(15)
 

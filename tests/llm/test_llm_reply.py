@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 from fake_openai import GOOD_DESIGN
 
-from shared.errors import GenerationError
-from shared.llm import extract_design, is_step_line
+from robomorph.shared.errors import GenerationError
+from robomorph.shared.llm import extract_design, is_step_line
 
 pytestmark = pytest.mark.timeout(15)
 

@@ -8,9 +8,9 @@ import pickle
 import pytest
 from fake_openai import ATTEMPT_S, SECRET_KEY, Drop, RawBody, Reply, Status
 
-from shared.errors import GenerationError
-from shared.llm import LLM_BUDGET_EXCEEDED, ChatClient, LLMConfig, extract_design
-from shared.llm.secret import REDACTED, ApiKey
+from robomorph.shared.errors import GenerationError
+from robomorph.shared.llm import LLM_BUDGET_EXCEEDED, ChatClient, LLMConfig, extract_design
+from robomorph.shared.llm.secret import REDACTED, ApiKey
 
 pytestmark = pytest.mark.timeout(15)
 
@@ -59,7 +59,7 @@ def test_the_key_is_used_but_never_shown(make_client, fake_openai, caplog):
     for record in caplog.records:
         shown += [record.getMessage(), repr(record.args), repr(record.__dict__)]
 
-    assert any(r.name == "shared.llm.client" for r in caplog.records)
+    assert any(r.name == "robomorph.shared.llm.client" for r in caplog.records)
     assert all(SECRET_KEY not in text for text in shown)
     # ... and yet every request carried it.
     assert len(fake_openai.requests) == 9

@@ -14,11 +14,11 @@ import io
 import pytest
 from sqlalchemy import select
 
-from shared.coordination.embedded import EmbeddedRunner
-from shared.db.engine import make_engine, make_session_factory
-from shared.db.models import DesignRow
-from shared.evolution.config import EvolutionConfig
-from shared.runconfig import RunConfig
+from robomorph.shared.coordination.embedded import EmbeddedRunner
+from robomorph.shared.db.engine import make_engine, make_session_factory
+from robomorph.shared.db.models import DesignRow
+from robomorph.shared.evolution.config import EvolutionConfig
+from robomorph.shared.runconfig import RunConfig
 
 
 def config(seed, *, generator="mutation", controller="mppi", terrain="flat", experiment="main"):

@@ -2,9 +2,9 @@
 
 import pytest
 
-from shared.evolution.metrics import mean_confidence_interval
-from shared.report import data as D
-from shared.report.html import ReportPage, Section, image_mime, render
+from robomorph.shared.evolution.metrics import mean_confidence_interval
+from robomorph.shared.report import data as D
+from robomorph.shared.report.html import ReportPage, Section, image_mime, render
 
 
 def run(
@@ -132,7 +132,7 @@ def test_page_escapes_database_strings():
 
 
 def test_every_figure_draws_from_its_table_even_when_empty():
-    from shared.report import figures as F
+    from robomorph.shared.report import figures as F
 
     runs = [
         run("a", 0, (1.0, 2.0)),
@@ -159,7 +159,7 @@ def test_every_figure_draws_from_its_table_even_when_empty():
 
 
 def test_a_top_design_whose_rollouts_mostly_fell_is_marked_only_under_eq_2():
-    from shared.report.html import _lengths_line
+    from robomorph.shared.report.html import _lengths_line
 
     fell = D.DesignRecord(1, "a", 1, 0, "evaluated", "x", 0.5, rollouts=128, full_rollouts=7,
                           median_length=14, fitness_per="rollout")  # fmt: skip
@@ -241,7 +241,7 @@ def test_versus_puts_each_runs_best_by_the_recheck_mean_against_the_file_designs
     empty = D.versus_table(runs, [])
     assert not D.versus_table_has_data(empty) and empty.records()[0]["note"] == D.NO_RECHECKS
 
-    from shared.report import figures as F
+    from robomorph.shared.report import figures as F
 
     for table in (D.versus_table(runs, rechecks), empty):
         assert F.versus_figure(table).startswith(b"\x89PNG\r\n\x1a\n")

@@ -11,20 +11,20 @@ import pytest
 from sqlalchemy import select, text
 from sqlalchemy.orm import undefer
 
-import shared.cli.evaluate
-import shared.cli.recheck  # noqa: F401  (registers `recheck`)
-import shared.cli.report  # noqa: F401  (registers `report`)
-from shared.cli import main
-from shared.db.engine import make_engine, make_session_factory
-from shared.db.models import DesignRow, Recheck
-from shared.evolution.metrics import mean_confidence_interval
-from shared.protocol.result import EvaluationResult, Rollouts, Timings
+import robomorph.shared.cli.evaluate
+import robomorph.shared.cli.recheck  # noqa: F401  (registers `recheck`)
+import robomorph.shared.cli.report  # noqa: F401  (registers `report`)
+from robomorph.shared.cli import main
+from robomorph.shared.db.engine import make_engine, make_session_factory
+from robomorph.shared.db.models import DesignRow, Recheck
+from robomorph.shared.evolution.metrics import mean_confidence_interval
+from robomorph.shared.protocol.result import EvaluationResult, Rollouts, Timings
 from tests.conftest import ROBOGRAMMAR_DESIGNS
 from tests.db.conftest import db_url, postgres_db_url, sqlite_db_url  # noqa: F401  (fixtures)
 
 
 def design_text(terrain: str) -> str:
-    from shared.design import canonical_text, from_rule_indices
+    from robomorph.shared.design import canonical_text, from_rule_indices
 
     return canonical_text(from_rule_indices(ROBOGRAMMAR_DESIGNS[terrain]))
 
@@ -33,9 +33,9 @@ def design_text(terrain: str) -> str:
 def run_db(db_url, tmp_path):  # noqa: F811
     """A simulated MPPI run (smoke) with one evaluated design, stored by hand, and a
     design file (RoboGrammar's frozen design)."""
-    from shared.coordination.embedded import EmbeddedRunner
-    from shared.evolution.config import EvolutionConfig
-    from shared.runconfig import RunConfig
+    from robomorph.shared.coordination.embedded import EmbeddedRunner
+    from robomorph.shared.evolution.config import EvolutionConfig
+    from robomorph.shared.runconfig import RunConfig
 
     runner = EmbeddedRunner(db_url)  # migrates
     try:
@@ -78,7 +78,7 @@ def given_results(monkeypatch, outcomes):
                               std=0.0, min=outcome, max=outcome, nonfinite=1),
         )  # fmt: skip
 
-    monkeypatch.setattr(shared.cli.evaluate, "_evaluate_one", evaluate_one)
+    monkeypatch.setattr(robomorph.shared.cli.evaluate, "_evaluate_one", evaluate_one)
 
 
 def stored(url):

@@ -9,12 +9,12 @@ import statistics
 import pytest
 from fastapi.testclient import TestClient
 
-import shared.cli.recheck  # noqa: F401  (registers `recheck`)
-import shared.cli.report  # noqa: F401  (registers `report`)
-from services.main import create_app
-from shared.cli import main
-from shared.evolution.metrics import mean_confidence_interval
-from shared.settings import Settings
+import robomorph.shared.cli.recheck  # noqa: F401  (registers `recheck`)
+import robomorph.shared.cli.report  # noqa: F401  (registers `report`)
+from robomorph.services.main import create_app
+from robomorph.shared.cli import main
+from robomorph.shared.evolution.metrics import mean_confidence_interval
+from robomorph.shared.settings import Settings
 
 FIGURES = ("main", "best_seed", "top_designs", "ablation", "controllers")
 
@@ -246,7 +246,7 @@ def test_other_errors_are_one_line(experiment, tmp_path, capsys):
 
 
 def test_a_run_without_finished_generations_still_reports(tmp_path, capsys):
-    from shared.coordination.embedded import EmbeddedRunner
+    from robomorph.shared.coordination.embedded import EmbeddedRunner
     from tests.report.conftest import config
 
     url = f"sqlite:///{tmp_path / 'pending.db'}"
@@ -273,11 +273,11 @@ def test_top_designs_say_how_long_their_rollouts_lasted(tmp_path):
 
     from sqlalchemy import select
 
-    from shared.coordination.embedded import EmbeddedRunner
-    from shared.db.engine import make_engine, make_session_factory
-    from shared.db.models import Evaluation
-    from shared.evolution.config import EvolutionConfig
-    from shared.runconfig import RunConfig
+    from robomorph.shared.coordination.embedded import EmbeddedRunner
+    from robomorph.shared.db.engine import make_engine, make_session_factory
+    from robomorph.shared.db.models import Evaluation
+    from robomorph.shared.evolution.config import EvolutionConfig
+    from robomorph.shared.runconfig import RunConfig
 
     db = tmp_path / "sim.db"
     url = f"sqlite:///{db}"

@@ -11,11 +11,11 @@ import re
 import pytest
 from fastapi.testclient import TestClient
 
-from services.main import create_app
-from shared.db.engine import migrate
-from shared.db.models import DesignRow
-from shared.protocol import PROTOCOL
-from shared.settings import Settings
+from robomorph.services.main import create_app
+from robomorph.shared.db.engine import migrate
+from robomorph.shared.db.models import DesignRow
+from robomorph.shared.protocol import PROTOCOL
+from robomorph.shared.settings import Settings
 from tests.db.conftest import sqlite_db_url  # noqa: F401
 from tests.services.test_api import Recorder, small_run
 
@@ -55,8 +55,8 @@ def guarded(sqlite_db_url):  # noqa: F811
 def _seed(client: TestClient) -> dict[str, str]:
     """A finished one-design run with a picture and a video: values for every path
     parameter of the public GET routes."""
-    from shared.coordination.evaluation import evaluate_payload
-    from shared.coordination.generation import generate_proposal
+    from robomorph.shared.coordination.evaluation import evaluate_payload
+    from robomorph.shared.coordination.generation import generate_proposal
 
     body = {**small_run(population=1), "experiment": "walk"}
     run = client.post("/v1/runs", json=body, headers=API).json()
@@ -89,7 +89,7 @@ def public_get_paths(client: TestClient) -> list[str]:
     paths = [
         p for p, ops in spec["paths"].items() if "get" in ops and not p.startswith("/v1/internal")
     ]
-    from services import dashboard  # its router has no prefix: these are the served paths
+    from robomorph.services import dashboard  # its router has no prefix: these are the served paths
 
     paths += [r.path for r in dashboard.router.routes
               if r.path.startswith("/dashboard/api/") and "GET" in r.methods]  # fmt: skip

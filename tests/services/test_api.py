@@ -3,10 +3,10 @@
 import pytest
 from fastapi.testclient import TestClient
 
-from services.main import create_app
-from shared.db.engine import migrate
-from shared.protocol import PROTOCOL
-from shared.settings import Settings
+from robomorph.services.main import create_app
+from robomorph.shared.db.engine import migrate
+from robomorph.shared.protocol import PROTOCOL
+from robomorph.shared.settings import Settings
 from tests.db.conftest import postgres_db_url, sqlite_db_url  # noqa: F401
 
 TOKEN = {"Authorization": "Bearer dev-api-token"}
@@ -145,8 +145,8 @@ def test_worker_flow_through_the_internal_api(api):
     )
     assert reg.json()["queue"] == "gpu.cpu0"
     (gen_task,) = api.recorder.sent
-    from shared.coordination.evaluation import evaluate_payload
-    from shared.coordination.generation import generate_proposal
+    from robomorph.shared.coordination.evaluation import evaluate_payload
+    from robomorph.shared.coordination.generation import generate_proposal
 
     task = api.get(
         f"/v1/internal/designs/{gen_task.design_row}/task",
@@ -184,7 +184,7 @@ def test_worker_flow_through_the_internal_api(api):
 def _one_design(api, run: dict, worker: str) -> tuple[dict, dict]:
     """Generate generation 1's only design of `run` through the internal API and claim
     its evaluation: (the design's detail, the evaluation task)."""
-    from shared.coordination.generation import generate_proposal
+    from robomorph.shared.coordination.generation import generate_proposal
 
     api.post("/v1/internal/workers/register", json={"protocol": PROTOCOL, "name": worker, "kind": "gpu", "slots": 1},
              headers=WORKER)  # fmt: skip
@@ -204,7 +204,7 @@ def _one_design(api, run: dict, worker: str) -> tuple[dict, dict]:
 def test_a_runs_joint_actuation_reaches_its_worker_its_xml_and_its_result(api):
     """sim_overrides.actuation is the run's: the worker compiles its models with it, the
     result records it, and the design's XML is the one that was simulated."""
-    from shared.coordination.evaluation import evaluate_payload
+    from robomorph.shared.coordination.evaluation import evaluate_payload
 
     body = {**small_run(population=1), "evaluator": "simulation"}
     torque = api.post("/v1/runs", json={**body, "sim_overrides": {"actuation": "torque"}},

@@ -8,9 +8,9 @@ import schemathesis
 from hypothesis import HealthCheck, settings
 from schemathesis.checks import not_a_server_error
 
-from services.main import create_app
-from shared.db.engine import migrate
-from shared.settings import Settings
+from robomorph.services.main import create_app
+from robomorph.shared.db.engine import migrate
+from robomorph.shared.settings import Settings
 
 
 class Recorder:

@@ -1,6 +1,6 @@
 """The coordinator never loads the simulation stack: a run's whole life through the API
 (submit, generate, compile its XML, evaluate, finish, a sweeper pass, every read route,
-the dashboard, metrics) leaves no `shared.sim`, JAX or MuJoCo module in the process and
+the dashboard, metrics) leaves no `robomorph.shared.sim`, JAX or MuJoCo module in the process and
 XLA_FLAGS as it found them."""
 
 from __future__ import annotations
@@ -11,22 +11,22 @@ import subprocess
 import sys
 from pathlib import Path
 
-from shared.db.engine import migrate
+from robomorph.shared.db.engine import migrate
 from tests.db.conftest import sqlite_db_url  # noqa: F401
 from tests.evolution.test_evolution_llm import DESIGN
 from tests.services.test_api import small_run
 
 REPO = Path(__file__).resolve().parents[2]
-HEAVY = ("shared.sim", "jax", "jaxlib", "mujoco", "brax")
+HEAVY = ("robomorph.shared.sim", "jax", "jaxlib", "mujoco", "brax")
 
 # In a fresh interpreter: the app plays the coordinator, the script the worker, whose
 # proposal and result are written out by hand (the worker's own code imports MuJoCo).
 SCRIPT = """
 import json, os, sys
 from fastapi.testclient import TestClient
-from services.main import create_app
-from shared.protocol import PROTOCOL
-from shared.settings import Settings
+from robomorph.services.main import create_app
+from robomorph.shared.protocol import PROTOCOL
+from robomorph.shared.settings import Settings
 
 url, run_body, design_text = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
 API = {"Authorization": "Bearer dev-api-token"}
@@ -64,8 +64,8 @@ with TestClient(app) as api:
     run_id = run.json()["id"]
     assert api.get(f"/v1/runs/{run_id}").json()["status"] == "completed"
     assert api.get(f"/v1/internal/designs/{row}/video-task", params={"protocol": PROTOCOL}, headers=WORKER).status_code == 200
-    from services.background import tick
-    from shared.coordination.outbox import Timers
+    from robomorph.services.background import tick
+    from robomorph.shared.coordination.outbox import Timers
     tick(app.state.session_factory, app.state.dispatcher, Timers.from_settings(app.state.settings), resend_after_s=0)
     for path in (
         "/v1/runs", f"/v1/runs/{run_id}", f"/v1/runs/{run_id}/generations", f"/v1/runs/{run_id}/designs",

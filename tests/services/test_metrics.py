@@ -1,4 +1,4 @@
-"""`/metrics` (services.metrics): Prometheus' text format as `prometheus_client` parses
+"""`/metrics` (robomorph.services.metrics): Prometheus' text format as `prometheus_client` parses
 it, with the series the endpoint has always had, request latencies under route
 templates, evaluation results counted once, one registry per app, and its access rule."""
 
@@ -8,9 +8,9 @@ import pytest
 from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
 
-from services.main import create_app
-from shared.protocol import PROTOCOL
-from shared.settings import Settings
+from robomorph.services.main import create_app
+from robomorph.shared.protocol import PROTOCOL
+from robomorph.shared.settings import Settings
 from tests.db.conftest import postgres_db_url, sqlite_db_url  # noqa: F401
 from tests.services.test_access import READ, client_for
 from tests.services.test_api import (
@@ -95,7 +95,7 @@ def test_an_evaluation_result_is_counted_once_with_its_duration(api):  # noqa: F
 
 
 def test_each_app_has_its_own_registry(sqlite_db_url):  # noqa: F811
-    from shared.db.engine import migrate
+    from robomorph.shared.db.engine import migrate
 
     migrate(sqlite_db_url)
     apps = [

@@ -7,9 +7,9 @@ import math
 
 import pytest
 
-from shared.db.models import Evaluation
-from shared.protocol import PROTOCOL
-from shared.protocol.result import EvaluationResult
+from robomorph.shared.db.models import Evaluation
+from robomorph.shared.protocol import PROTOCOL
+from robomorph.shared.protocol.result import EvaluationResult
 from tests.db.conftest import postgres_db_url, sqlite_db_url  # noqa: F401
 from tests.services.test_api import TOKEN, WORKER, _one_design, api, small_run  # noqa: F401
 

@@ -13,8 +13,8 @@ import argparse
 import json
 import sys
 
-import shared.sim  # noqa: F401  (XLA flags before JAX starts)
-from shared.sim import evaluate_xml, preset
+import robomorph.shared.sim  # noqa: F401  (XLA flags before JAX starts)
+from robomorph.shared.sim import evaluate_xml, preset
 from tests.sim.designs import design_xml
 
 

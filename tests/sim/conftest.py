@@ -1,4 +1,4 @@
-"""Simulation test fixtures. Importing `shared.sim` first sets its XLA CPU flag before any
+"""Simulation test fixtures. Importing `robomorph.shared.sim` first sets its XLA CPU flag before any
 JAX computation starts. The persistent compilation cache is the test run's own
 (tests/conftest.py): nothing is read from or written to ~/.cache
 (tests/sim/test_runtime.py and test_model_in_state.py check the cache itself, each in a
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-import shared.sim  # noqa: F401  (XLA flags before JAX starts)
+import robomorph.shared.sim  # noqa: F401  (XLA flags before JAX starts)
 from tests.sim.designs import design_xml
 
 REFERENCE = ("flat", "flat")  # RoboGrammar's best flat-terrain walker, on flat ground

@@ -1,6 +1,6 @@
 """Test designs: MJCF that follows the compiler's XML contract, for the simulation tests.
 
-Until `shared.compiler.mjcf.compile_links` exists, `fixture_xml` is a small stand-in
+Until `robomorph.shared.compiler.mjcf.compile_links` exists, `fixture_xml` is a small stand-in
 compiler that follows the contract exactly (z up, robot facing +x; root body `link0` with
 `<freejoint name="root"/>`; bodies `link{i}`; hinges `joint{i}`; one actuator `act{i}`
 per hinge, a `<motor ctrlrange="-1 1">` for torque joints and a velocity servo for wheel
@@ -18,8 +18,14 @@ import functools
 
 import numpy as np
 
-from shared.grammar import applicable_matches, apply_rule, build_links, initial_graph, load_grammar
-from shared.grammar.robot import Link, link_frames
+from robomorph.shared.grammar import (
+    applicable_matches,
+    apply_rule,
+    build_links,
+    initial_graph,
+    load_grammar,
+)
+from robomorph.shared.grammar.robot import Link, link_frames
 
 TERRAINS = ("flat", "frozen", "ridged", "beams")
 
@@ -64,7 +70,7 @@ def links_for(name: str) -> tuple[Link, ...]:
 def design_xml(name: str, terrain: str, *, self_collisions: bool) -> str:
     """The real compiler's XML when it is available, else the contract fixture."""
     try:
-        from shared.compiler.mjcf import CompileOptions, compile_links
+        from robomorph.shared.compiler.mjcf import CompileOptions, compile_links
     except ImportError:
         return fixture_xml(links_for(name), terrain, self_collisions=self_collisions)
     return compile_links(

@@ -11,14 +11,14 @@ import threading
 import numpy as np
 import pytest
 
-from shared.sim import runtime
-from shared.sim.controllers._batched_sac import (
+from robomorph.shared.sim import runtime
+from robomorph.shared.sim.controllers._batched_sac import (
     ProgramCache,
     choose_batch,
     compile_batch,
     train_batch,
 )
-from shared.sim.task import ControllerRun
+from robomorph.shared.sim.task import ControllerRun
 from tests.sim.test_batched_sac import LONG, SHORT, _task
 
 # the batched programs (the small eager ops between them aside)
@@ -116,7 +116,7 @@ def test_free_device_memory_on_the_cpu_is_the_hosts_available_share():
 def test_a_compile_ahead_drops_a_set_but_leaves_the_release_to_the_next_training(monkeypatch):
     """A set dropped from a full cache by a compile ahead (another thread: a training may
     run) clears no JAX cache; the next `get` that may release does, before it builds."""
-    from shared.sim.controllers import _batched_sac
+    from robomorph.shared.sim.controllers import _batched_sac
     from tests.sim.test_batched_sac import CONFIG
 
     built, released = [], []
@@ -146,9 +146,9 @@ def test_a_fit_measures_an_unseen_topology_at_b_2_and_an_ahead_compile_keeps_wit
     """`fit_xml_batch` on a cache that holds nothing of the topology compiles it at B = 2
     to measure it; `compile_xml_batch` given a budget compiles the largest group only up
     to the B that fits it, and nothing of a design alone."""
-    from shared.compiler import compile_for_evaluation
-    from shared.design import parse_design
-    from shared.sim.evaluate import BatchJob, compile_xml_batch, fit_xml_batch
+    from robomorph.shared.compiler import compile_for_evaluation
+    from robomorph.shared.design import parse_design
+    from robomorph.shared.sim.evaluate import BatchJob, compile_xml_batch, fit_xml_batch
     from tests.sim.test_batched_sac import CONFIG
 
     def job(text: str, seed: int) -> BatchJob:

@@ -1,4 +1,4 @@
-"""Batched SAC (`shared.sim.controllers._batched_sac`): B designs of one topology in one
+"""Batched SAC (`robomorph.shared.sim.controllers._batched_sac`): B designs of one topology in one
 set of programs train as each would alone, and as brax's own trainer (`sac.run`) trains
 it; designs of other topologies or settings are refused; one design's failure stays its
 own. On the CPU, at a tiny budget."""
@@ -13,15 +13,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from shared.compiler import compile_for_evaluation
-from shared.design import parse_design
-from shared.sim.config import SimConfig, preset
-from shared.sim.controllers import _batched_sac, sac
-from shared.sim.controllers._batched_sac import BatchError, ProgramCache, train_batch
-from shared.sim.controllers._brax import CurveRecorder
-from shared.sim.env import with_hfield_bound
-from shared.sim.model import load_model
-from shared.sim.task import ControllerRun, Task
+from robomorph.shared.compiler import compile_for_evaluation
+from robomorph.shared.design import parse_design
+from robomorph.shared.sim.config import SimConfig, preset
+from robomorph.shared.sim.controllers import _batched_sac, sac
+from robomorph.shared.sim.controllers._batched_sac import BatchError, ProgramCache, train_batch
+from robomorph.shared.sim.controllers._brax import CurveRecorder
+from robomorph.shared.sim.env import with_hfield_bound
+from robomorph.shared.sim.model import load_model
+from robomorph.shared.sim.task import ControllerRun, Task
 from tests.sim.designs import ONE_LEG_PAIR, design_xml
 
 # Two designs of one topology: the second's leg link is shorter, nothing else differs.

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from shared.sim import compat
+from robomorph.shared.sim import compat
 
 
 def test_install_provides_device_put_replicated():
@@ -45,8 +45,8 @@ def test_brax_evaluator_compiles_its_rollout_once(reference_xmls):
     from brax.training import acting
     from brax.training.agents.sac.train import _unpmap
 
-    from shared.sim.env import LocomotionEnv
-    from shared.sim.runtime import compile_by_program
+    from robomorph.shared.sim.env import LocomotionEnv
+    from robomorph.shared.sim.runtime import compile_by_program
 
     env = LocomotionEnv(reference_xmls[1])
     before = compile_by_program().get("jit(generate_eval_unroll)", (0.0, 0))[1]

@@ -3,9 +3,9 @@
 import pydantic
 import pytest
 
-from shared.errors import NotFoundError
-from shared.sim import SimConfig, preset, preset_names
-from shared.sim.controllers import controller_names, get_controller
+from robomorph.shared.errors import NotFoundError
+from robomorph.shared.sim import SimConfig, preset, preset_names
+from robomorph.shared.sim.controllers import controller_names, get_controller
 
 
 def test_presets_are_named_value_sets_with_the_paper_budget():
@@ -85,7 +85,7 @@ def test_configs_and_results_need_neither_jax_nor_mujoco():
         "        if name.split('.')[0] in ('jax', 'jaxlib', 'mujoco', 'brax'):\n"
         "            raise ImportError(name)\n"
         "sys.meta_path.insert(0, Block())\n"
-        "from shared.sim import EvaluationResult, preset\n"
+        "from robomorph.shared.sim import EvaluationResult, preset\n"
         "assert preset('smoke', controller='ppo').controller == 'ppo'\n"
         "EvaluationResult.model_json_schema()\n"
     )
@@ -107,8 +107,8 @@ def test_joint_actuation_is_a_setting_that_reaches_the_compiler():
 
 
 def test_bad_actuation_settings_name_the_setting():
-    from shared.errors import RoboMorphError
-    from shared.sim.config import checked_preset
+    from robomorph.shared.errors import RoboMorphError
+    from robomorph.shared.sim.config import checked_preset
 
     for settings, named in (
         ({"actuation": "hydraulic"}, "actuation"),

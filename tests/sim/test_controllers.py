@@ -9,8 +9,8 @@ import math
 
 import pytest
 
-from shared.cli.evaluate import fitness_line
-from shared.sim import evaluate_xml, preset
+from robomorph.shared.cli.evaluate import fitness_line
+from robomorph.shared.sim import evaluate_xml, preset
 
 CONTROLLERS = ["sac", "ppo", "mppi", "zero"]
 # SAC's training: 5 curve points after the untrained one (smoke has 1), so that

@@ -16,8 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from shared.compiler import terrain_names
-from shared.sim.env import LocomotionEnv
+from robomorph.shared.compiler import terrain_names
+from robomorph.shared.sim.env import LocomotionEnv
 from tests.sim.designs import design_xml
 
 STEPS = 20

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shared.sim import evaluate as evaluate_module
-from shared.sim import evaluate_xml, preset
-from shared.sim.controllers import _brax
-from shared.sim.task import ControllerRun
+from robomorph.shared.sim import evaluate as evaluate_module
+from robomorph.shared.sim import evaluate_xml, preset
+from robomorph.shared.sim.controllers import _brax
+from robomorph.shared.sim.task import ControllerRun
 from tests.sim.test_model import minimal
 
 
@@ -109,7 +109,7 @@ def test_diverged_evaluation_rollouts_fail_the_design(reference_xmls, monkeypatc
 
 
 def test_non_finite_training_reward_stops_training():
-    from shared.errors import SimulationError
+    from robomorph.shared.errors import SimulationError
 
     class FakeTask:
         config = preset("smoke")
@@ -129,7 +129,7 @@ def test_non_finite_training_reward_stops_training():
 
 def test_results_stored_before_the_host_and_extra_versions_still_load():
     """Results in a database from before `host`, flax, optax and xla_flags were recorded."""
-    from shared.sim.result import EvaluationResult
+    from robomorph.shared.sim.result import EvaluationResult
 
     r = evaluate_xml("<mujoco><bad", "<mujoco><bad", preset("smoke"), seed=0)
     old = r.model_dump(mode="json")
@@ -143,7 +143,7 @@ def test_results_stored_before_the_host_and_extra_versions_still_load():
 def _trained_alone(tasks, *, programs=None):
     """`train_batch` without training: a `ControllerRun` per design whose envs build (a
     design MJX rejects gets its error, as the real one returns it)."""
-    from shared.errors import SimulationError
+    from robomorph.shared.errors import SimulationError
 
     out = []
     for task in tasks:
@@ -161,8 +161,8 @@ def _trained_alone(tasks, *, programs=None):
 def test_in_a_batch_a_design_that_fails_fails_alone(reference_xmls, monkeypatch):
     """A design that diverges at rest or that MJX rejects fails with its own code; the
     others of the batch train together (one call) and keep their own results."""
-    from shared.sim.controllers import _batched_sac
-    from shared.sim.evaluate import BatchJob, evaluate_xml_batch
+    from robomorph.shared.sim.controllers import _batched_sac
+    from robomorph.shared.sim.evaluate import BatchJob, evaluate_xml_batch
 
     exploding = minimal(gear="1e9").replace('timestep="0.005"', 'timestep="0.05"')
     rejected = mjx_rejected()
@@ -187,8 +187,8 @@ def test_in_a_batch_a_design_that_fails_fails_alone(reference_xmls, monkeypatch)
 def test_a_batch_launch_that_fails_as_a_whole_raises_for_the_caller_to_split(
     reference_xmls, monkeypatch
 ):
-    from shared.sim.controllers import _batched_sac
-    from shared.sim.evaluate import BatchJob, BatchLaunchError, evaluate_xml_batch
+    from robomorph.shared.sim.controllers import _batched_sac
+    from robomorph.shared.sim.evaluate import BatchJob, BatchLaunchError, evaluate_xml_batch
 
     def oom(tasks, *, programs=None):
         raise RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 80.00GiB")

@@ -8,8 +8,8 @@ import re
 import numpy as np
 import pytest
 
-from shared.sim import evaluate_xml, preset
-from shared.sim.fitness import summarize_rollouts
+from robomorph.shared.sim import evaluate_xml, preset
+from robomorph.shared.sim.fitness import summarize_rollouts
 from tests.sim.designs import design_xml
 
 
@@ -83,7 +83,7 @@ def _pushed(xmls: tuple[str, str], gx: float) -> tuple[str, str]:
 def test_robot_pushed_backward_scores_negative():
     """A constant push toward -x (gravity tilted backward, stronger than friction), on a
     limp robot (torque motors at zero: servos would brace its legs against the push)."""
-    from shared.compiler import CompileOptions, compile_links
+    from robomorph.shared.compiler import CompileOptions, compile_links
     from tests.sim.designs import links_for
 
     links = list(links_for("flat"))

@@ -1,4 +1,4 @@
-"""The health rule that ends a rollout (`shared.sim.model.min_head_height`, the flip rule),
+"""The health rule that ends a rollout (`robomorph.shared.sim.model.min_head_height`, the flip rule),
 on native MuJoCo and on MJX, for a robot that has really flipped or collapsed.
 
 The collapsed robot is RoboGrammar's ridged design after 3 s of zero torque (its legs
@@ -16,10 +16,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from shared.compiler import CompileOptions, compile_links
-from shared.sim.env import LocomotionEnv
-from shared.sim.model import CONTACT_ALLOWANCE, load_model, min_head_height
-from shared.sim.native import NativeEnv
+from robomorph.shared.compiler import CompileOptions, compile_links
+from robomorph.shared.sim.env import LocomotionEnv
+from robomorph.shared.sim.model import CONTACT_ALLOWANCE, load_model, min_head_height
+from robomorph.shared.sim.native import NativeEnv
 from tests.sim.designs import links_for
 
 RULES = {"lift": dict(health_rule="lift", min_head_height_ratio=0.1),
@@ -144,9 +144,9 @@ def test_training_without_termination_and_with_a_fall_penalty():
 def test_training_termination_settings_reach_the_training_env_only():
     import time
 
-    from shared.sim import preset
-    from shared.sim.controllers._brax import make_envs
-    from shared.sim.task import Task
+    from robomorph.shared.sim import preset
+    from robomorph.shared.sim.controllers._brax import make_envs
+    from robomorph.shared.sim.task import Task
 
     config = preset("smoke", train_termination="none", fall_penalty=0.5, alive_bonus=0.1)
     train, evaluate = make_envs(Task(model(), model(), config, 0, time.monotonic()))

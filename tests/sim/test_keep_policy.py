@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import time
 
-from shared.sim import compat, preset
-from shared.sim.controllers._brax import CurveRecorder
-from shared.sim.task import Task
+from robomorph.shared.sim import compat, preset
+from robomorph.shared.sim.controllers._brax import CurveRecorder
+from robomorph.shared.sim.task import Task
 
 
 def _recorder(keep: str) -> CurveRecorder:

@@ -2,8 +2,8 @@
 
 import pytest
 
-from shared.errors import SimulationError
-from shared.sim.model import check_stability, load_model
+from robomorph.shared.errors import SimulationError
+from robomorph.shared.sim.model import check_stability, load_model
 from tests.sim.designs import design_xml
 
 MINIMAL = """<mujoco><option timestep="0.005"/><worldbody>

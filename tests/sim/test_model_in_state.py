@@ -1,5 +1,5 @@
 """`model_in_state`: the MJX model as an argument of the compiled programs, so designs of
-one topology share them (shared.sim.env, "Where the model lives")."""
+one topology share them (robomorph.shared.sim.env, "Where the model lives")."""
 
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from shared.compiler import CompileOptions, compile_design
-from shared.design import parse_design
-from shared.sim.env import LocomotionEnv, vmap_env
+from robomorph.shared.compiler import CompileOptions, compile_design
+from robomorph.shared.design import parse_design
+from robomorph.shared.sim.env import LocomotionEnv, vmap_env
 from tests.sim.designs import ONE_LEG_PAIR
 
 REPO = Path(__file__).resolve().parents[2]
@@ -52,7 +52,7 @@ def test_the_env_in_the_state_steps_like_the_env_in_the_program():
 
 def test_the_training_wrapper_keeps_one_copy_through_episodes_and_resets():
     """brax's episode and auto-reset wrappers around our shared-design vmap."""
-    from shared.sim.controllers._brax import wrap_for_training
+    from robomorph.shared.sim.controllers._brax import wrap_for_training
 
     env = wrap_for_training(LocomotionEnv(_xml(LONG), model_in_state=True), episode_length=5)
     state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), 3))
@@ -68,9 +68,9 @@ def test_the_training_wrapper_keeps_one_copy_through_episodes_and_resets():
 PROBE = """
 import json, sys
 import jax, jax.numpy as jnp
-import shared.sim.runtime as rt
-from shared.sim.env import LocomotionEnv
-from shared.sim.fitness import make_policy_fitness
+import robomorph.shared.sim.runtime as rt
+from robomorph.shared.sim.env import LocomotionEnv
+from robomorph.shared.sim.fitness import make_policy_fitness
 rt.enable_compilation_cache()
 def make_policy(params, deterministic=True):
     return lambda obs, key: (jnp.tanh(obs[..., :1] * params) * jnp.ones(2), {})
@@ -109,9 +109,9 @@ def test_a_design_of_the_same_topology_reuses_the_compiled_program(tmp_path):
 
 TRAIN_PROBE = """
 import json, sys
-import shared.sim.runtime as rt
-from shared.sim.config import preset
-from shared.sim.evaluate import evaluate_xml
+import robomorph.shared.sim.runtime as rt
+from robomorph.shared.sim.config import preset
+from robomorph.shared.sim.evaluate import evaluate_xml
 out = []
 for train_xml, eval_xml in json.loads(sys.stdin.read()):
     before = rt.compile_by_program()

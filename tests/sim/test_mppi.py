@@ -12,11 +12,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shared.sim.config import MPPIConfig
-from shared.sim.controllers._mppi_planner import FIR, mppi_update, sample_plans, without_falls
-from shared.sim.exact import dot3, ordered_dot
-from shared.sim.model import load_model
-from shared.sim.native import NativeEnv, NativeRollouts
+from robomorph.shared.sim.config import MPPIConfig
+from robomorph.shared.sim.controllers._mppi_planner import (
+    FIR,
+    mppi_update,
+    sample_plans,
+    without_falls,
+)
+from robomorph.shared.sim.exact import dot3, ordered_dot
+from robomorph.shared.sim.model import load_model
+from robomorph.shared.sim.native import NativeEnv, NativeRollouts
 from tests.sim.designs import design_xml
 
 
@@ -102,7 +107,7 @@ def test_an_mpc_evaluation_does_not_depend_on_the_cpus_blas_kernel(tmp_path):
         if kernel:
             env["OPENBLAS_CORETYPE"] = kernel  # numpy's OpenBLAS picks kernels at start-up
         out = tmp_path / f"{kernel or 'default'}.json"
-        cmd = [sys.executable, "-m", "shared.cli", "evaluate", str(design), "--terrain", "frozen",
+        cmd = [sys.executable, "-m", "robomorph.shared.cli", "evaluate", str(design), "--terrain", "frozen",
                "--controller", "mppi", "--preset", "smoke", "--sim", "mppi.threads=1",
                "--sim", "episode_length=200", "--json", str(out)]  # fmt: skip
         subprocess.run(cmd, env=env, cwd=root, check=True, capture_output=True, timeout=300)
@@ -112,7 +117,7 @@ def test_an_mpc_evaluation_does_not_depend_on_the_cpus_blas_kernel(tmp_path):
 
 @pytest.mark.slow
 def test_native_and_mjx_rollouts_agree_over_a_short_horizon():
-    from shared.sim.controllers._mppi_mjx import MjxRollouts
+    from robomorph.shared.sim.controllers._mppi_mjx import MjxRollouts
 
     model = load_model(design_xml("flat", "flat", self_collisions=False))
     cfg = MPPIConfig(horizon=4, hold_steps=2)
@@ -181,7 +186,7 @@ def test_native_engine_sees_every_plan_of_an_upside_down_robot_fall():
 @pytest.mark.slow
 def test_mjx_backend_runs_a_closed_loop_episode(reference_xmls):
     """The accelerator path (planning and execution on MJX), tiny on a CPU."""
-    from shared.sim import evaluate_xml, preset
+    from robomorph.shared.sim import evaluate_xml, preset
 
     mppi = dict(backend="mjx", horizon=4, hold_steps=2, first_samples=8, samples=8)
     config = preset("smoke", controller="mppi", episode_length=12, mppi=mppi)

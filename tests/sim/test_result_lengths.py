@@ -2,7 +2,7 @@
 rollout's own length, so a robot that falls forward in a few steps scores like a fast
 walker; the lengths (and the warning people see) tell which it was."""
 
-from shared.sim.result import describe_lengths, rollout_lengths
+from robomorph.shared.sim.result import describe_lengths, rollout_lengths
 
 CONFIG = {"episode_length": 1000, "fitness_per": "rollout"}
 DIVE = {"rollouts": {"lengths": [13, 14, 14, 1000]}, "config": CONFIG}

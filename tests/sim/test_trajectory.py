@@ -11,11 +11,11 @@ import time
 import numpy as np
 import pytest
 
-from shared.sim import evaluate_xml, preset
-from shared.sim.model import load_mj_model, load_model
-from shared.sim.native import NativeEnv
-from shared.sim.result import EvaluationResult, Trajectory
-from shared.sim.trajectory import (
+from robomorph.shared.sim import evaluate_xml, preset
+from robomorph.shared.sim.model import load_mj_model, load_model
+from robomorph.shared.sim.native import NativeEnv
+from robomorph.shared.sim.result import EvaluationResult, Trajectory
+from robomorph.shared.sim.trajectory import (
     DECIMALS,
     MAX_FRAMES,
     TrajectoryRecorder,
@@ -114,7 +114,7 @@ def test_zero_controller_records_rollout_0_subsampled(reference_xmls):
 def test_mppi_mjx_records_its_first_episode(reference_xmls, monkeypatch):
     """The MJX engine's executed episode, with a stand-in planner (every plan scores 0,
     so the plan stays at zero) to skip compiling MJX planning rollouts (~1 min here)."""
-    from shared.sim.controllers import _mppi_mjx
+    from robomorph.shared.sim.controllers import _mppi_mjx
 
     class FlatPlanner:
         falls = None  # an engine's fall flags of its last returns (none checked here)
@@ -145,8 +145,8 @@ def policy_fitness(reference_xmls):
     import jax
     import jax.numpy as jnp
 
-    from shared.sim.controllers._brax import CurveRecorder, evaluate_policy, make_envs
-    from shared.sim.task import Task
+    from robomorph.shared.sim.controllers._brax import CurveRecorder, evaluate_policy, make_envs
+    from robomorph.shared.sim.task import Task
 
     train_xml, eval_xml = reference_xmls
     config = preset("smoke", controller="sac", episode_length=40, eval_rollouts=2)

@@ -16,17 +16,17 @@ import httpx
 import pytest
 from sqlalchemy import select
 
-from shared.coordination.evaluation import evaluate_payload
-from shared.coordination.evaluator_process import EvaluatorProcess
-from shared.coordination.outbox import EvaluateTask, GenerateTask
-from shared.db.models import DesignRow, Evaluation
-from shared.errors import ProtocolError
-from shared.protocol import PROTOCOL
-from shared.settings import Settings
+from robomorph.shared.coordination.evaluation import evaluate_payload
+from robomorph.shared.coordination.evaluator_process import EvaluatorProcess
+from robomorph.shared.coordination.outbox import EvaluateTask, GenerateTask
+from robomorph.shared.db.models import DesignRow, Evaluation
+from robomorph.shared.errors import ProtocolError
+from robomorph.shared.protocol import PROTOCOL
+from robomorph.shared.settings import Settings
+from robomorph.workers import runtime, tasks
 from tests.db.conftest import sqlite_db_url  # noqa: F401
 from tests.services.test_api import TOKEN, small_run
 from tests.workers.test_worker_protocol import _answering, app_client  # noqa: F401
-from workers import runtime, tasks
 
 
 def sac_run(seed: int) -> dict:
@@ -68,7 +68,7 @@ def queue_runs(client, runs: list[dict]) -> list[str]:
     ids = [http.post("/v1/runs", json=run, headers=TOKEN).json()["id"] for run in runs]
     for t in [t for t in app.state.dispatcher.sent if isinstance(t, GenerateTask)]:
         payload = client.generate_task(t.design_row, t.attempt)
-        from shared.coordination.generation import generate_proposal
+        from robomorph.shared.coordination.generation import generate_proposal
 
         client.proposal(t.design_row, t.attempt, generate_proposal(payload))
     with app.state.session_factory() as s:
@@ -81,8 +81,8 @@ def queue_runs(client, runs: list[dict]) -> list[str]:
 
 def evaluations(client) -> list[SimpleNamespace]:
     """Every evaluation row as it stands, with its payload's fields (read in one session)."""
-    from shared.coordination import evolution_state
-    from shared.db.models import Run
+    from robomorph.shared.coordination import evolution_state
+    from robomorph.shared.db.models import Run
 
     out = []
     with client.app.state.session_factory() as s:
@@ -149,7 +149,7 @@ def test_a_cancelled_attempt_drops_its_design_alone(worker):
 
 def _topologies(client, keys: dict[str, str]) -> None:
     """Give each run's designs its own topology key (run id -> one letter)."""
-    from shared.db.models import Run  # noqa: F401  (the rows' run ids)
+    from robomorph.shared.db.models import Run  # noqa: F401  (the rows' run ids)
 
     with client.app.state.session_factory() as s:
         for row in s.scalars(select(DesignRow)).all():
@@ -262,8 +262,8 @@ def test_the_batch_option_reaches_the_evaluate_tasks_of_the_pool(monkeypatch):
     environment they inherit) the batch size their evaluate tasks read."""
     from typer.testing import CliRunner
 
-    from shared.cli import _register, app
-    from workers import celery_app
+    from robomorph.shared.cli import _register, app
+    from robomorph.workers import celery_app
 
     for name in (runtime.BATCH_ENV, runtime.BATCH_FIT_ENV, runtime.COMPILE_AHEAD_ENV,
                  runtime.SLOTS_ENV, "ROBOMORPH_QUEUES", "ROBOMORPH_WORKER_NAME",

@@ -6,18 +6,18 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
-from services.main import create_app
-from shared.coordination.evaluator_process import _result
-from shared.db.engine import migrate
-from shared.errors import ProtocolError
-from shared.protocol import PROTOCOL
-from shared.protocol.messages import EvaluateMessage, GenerateMessage, Progress, read_task
-from shared.protocol.result import EvaluationResult
-from shared.settings import Settings
+from robomorph.services.main import create_app
+from robomorph.shared.coordination.evaluator_process import _result
+from robomorph.shared.db.engine import migrate
+from robomorph.shared.errors import ProtocolError
+from robomorph.shared.protocol import PROTOCOL
+from robomorph.shared.protocol.messages import EvaluateMessage, GenerateMessage, Progress, read_task
+from robomorph.shared.protocol.result import EvaluationResult
+from robomorph.shared.settings import Settings
+from robomorph.workers import tasks
+from robomorph.workers.client import CoordinatorClient
 from tests.db.conftest import sqlite_db_url  # noqa: F401
 from tests.services.test_api import TOKEN, Recorder, small_run
-from workers import tasks
-from workers.client import CoordinatorClient
 
 
 def test_a_queue_message_is_read_as_its_model():
@@ -85,8 +85,8 @@ def app_client(sqlite_db_url):  # noqa: F811
 
 
 def test_a_whole_attempt_through_the_client_is_typed_both_ways(app_client):
-    from shared.coordination.evaluation import evaluate_payload
-    from shared.coordination.generation import generate_proposal
+    from robomorph.shared.coordination.evaluation import evaluate_payload
+    from robomorph.shared.coordination.generation import generate_proposal
 
     app, http = app_client.app, app_client._http
     http.post("/v1/runs", json=small_run(population=1), headers=TOKEN)

@@ -1,19 +1,19 @@
 """Controller registry: every public module in this package is a controller.
 
 A controller module has one public verb, `run(task: Task) -> ControllerRun`
-(`shared.sim.task`); its module name is the controller's name in `SimConfig.controller`.
+(`robomorph.shared.sim.task`); its module name is the controller's name in `SimConfig.controller`.
 Adding a controller is adding a file here: nothing else changes. Listing the names
-(`shared.simconfig.controller_names`) reads this directory and imports none of its modules,
-so validating a config imports neither JAX nor `shared.sim`.
+(`robomorph.shared.simconfig.controller_names`) reads this directory and imports none of its modules,
+so validating a config imports neither JAX nor `robomorph.shared.sim`.
 """
 
 from __future__ import annotations
 
 import importlib
 
-from shared.errors import NotFoundError
-from shared.sim.task import Controller
-from shared.simconfig import controller_names
+from robomorph.shared.errors import NotFoundError
+from robomorph.shared.sim.task import Controller
+from robomorph.shared.simconfig import controller_names
 
 __all__ = ["controller_names", "get_controller"]
 

@@ -20,7 +20,7 @@ updates. It is brax's trainer taken apart and put back around that axis:
   evaluation of the untrained policy first where `num_evals` > 1;
 * the training curve, `keep_policy` ("best": the best point after the first) and the
   progress events go through one `CurveRecorder` per design, as in `sac.run`; the
-  fitness rollouts (`shared.sim.fitness`) are one `vmap`ped program for the batch.
+  fitness rollouts (`robomorph.shared.sim.fitness`) are one `vmap`ped program for the batch.
 
 The design travels as an argument (`SimConfig.model_in_state`): designs whose envs have
 equal `LocomotionEnv.program_signature`s (one topology, see `benchmarks/topology.py`)
@@ -62,7 +62,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from shared.sim import _mjx  # noqa: F401  before brax: keeps mjx's warp notice quiet
+from robomorph.shared.sim import _mjx  # noqa: F401  before brax: keeps mjx's warp notice quiet
 
 # isort: split
 import jax
@@ -76,20 +76,20 @@ from brax.training.agents.sac import losses as sac_losses
 from brax.training.agents.sac import networks as sac_networks
 from brax.training.agents.sac.train import TrainingState
 
-from shared.errors import SimulationError
-from shared.sim import runtime
-from shared.sim.config import SimConfig
-from shared.sim.controllers._brax import (
+from robomorph.shared.errors import SimulationError
+from robomorph.shared.sim import runtime
+from robomorph.shared.sim.config import SimConfig
+from robomorph.shared.sim.controllers._brax import (
     EVAL_SEED_OFFSET,
     CurveRecorder,
     controller_run,
     make_envs,
     wrap_for_training,
 )
-from shared.sim.env import LocomotionEnv, with_hfield_bound
-from shared.sim.fitness import make_policy_rollouts
-from shared.sim.task import ControllerRun, Task
-from shared.sim.trajectory import stride_for
+from robomorph.shared.sim.env import LocomotionEnv, with_hfield_bound
+from robomorph.shared.sim.fitness import make_policy_rollouts
+from robomorph.shared.sim.task import ControllerRun, Task
+from robomorph.shared.sim.trajectory import stride_for
 
 ALPHA_LEARNING_RATE = 3e-4  # brax's SAC: fixed, not `learning_rate`
 PROGRAMS_KEPT = 4  # (topology, settings, B) program sets kept in memory
@@ -414,7 +414,7 @@ class ProgramCache:
     least recently used dropped first: a later batch of a kept topology neither traces
     nor compiles again (jit keeps one executable per batch size). Its owner decides how
     long programs live: the warm evaluator process holds one for its lifetime
-    (`shared.coordination.evaluator_process`); `train_batch` without one builds the
+    (`robomorph.shared.coordination.evaluator_process`); `train_batch` without one builds the
     programs for that call alone.
 
     Dropping a set also drops every executable JAX holds in memory

@@ -10,7 +10,7 @@ import math
 import time
 from collections.abc import Callable, Iterator
 
-from shared.sim import _mjx  # noqa: F401  before brax: keeps mjx's warp notice quiet
+from robomorph.shared.sim import _mjx  # noqa: F401  before brax: keeps mjx's warp notice quiet
 
 # isort: split
 import jax
@@ -18,12 +18,12 @@ import numpy as np
 from brax.envs.base import State, Wrapper
 from brax.envs.wrappers import training as brax_training
 
-from shared.errors import SimulationError
-from shared.sim import compat
-from shared.sim.env import LocomotionEnv, vmap_env
-from shared.sim.fitness import PolicyRollouts, make_policy_fitness
-from shared.sim.task import ControllerRun, Task
-from shared.sim.trajectory import stride_for, trajectory_from_rows
+from robomorph.shared.errors import SimulationError
+from robomorph.shared.sim import compat
+from robomorph.shared.sim.env import LocomotionEnv, vmap_env
+from robomorph.shared.sim.fitness import PolicyRollouts, make_policy_fitness
+from robomorph.shared.sim.task import ControllerRun, Task
+from robomorph.shared.sim.trajectory import stride_for, trajectory_from_rows
 
 EVAL_SEED_OFFSET = 10_000  # fitness rollouts use seed + this: never the training streams
 
@@ -53,7 +53,7 @@ class _SharedDesignVmap(Wrapper):
     `reset` resets with this env's design, which a program that calls it holds as
     constants; inside `design_from(params)` it resets with `params` instead, so a
     program traced there takes the design as an argument. brax's `Evaluator` is rebuilt
-    that way (`shared.sim.compat`), so its rollout too is one program per topology."""
+    that way (`robomorph.shared.sim.compat`), so its rollout too is one program per topology."""
 
     def __init__(self, env: LocomotionEnv) -> None:
         super().__init__(env)

@@ -3,20 +3,20 @@ Private module of `mppi` (not a controller)."""
 
 from __future__ import annotations
 
-from shared.sim._mjx import mjx  # before brax: keeps mjx's warp notice quiet
+from robomorph.shared.sim._mjx import mjx  # before brax: keeps mjx's warp notice quiet
 
 # isort: split
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from shared.sim import compat
-from shared.sim.controllers._mppi_planner import fall_aware, planner_health, run_episode
-from shared.sim.env import LocomotionEnv, put_model, quat_to_mat
-from shared.sim.model import LoadedModel
-from shared.sim.result import Trajectory
-from shared.sim.task import Task
-from shared.sim.trajectory import TrajectoryRecorder
+from robomorph.shared.sim import compat
+from robomorph.shared.sim.controllers._mppi_planner import fall_aware, planner_health, run_episode
+from robomorph.shared.sim.env import LocomotionEnv, put_model, quat_to_mat
+from robomorph.shared.sim.model import LoadedModel
+from robomorph.shared.sim.result import Trajectory
+from robomorph.shared.sim.task import Task
+from robomorph.shared.sim.trajectory import TrajectoryRecorder
 
 
 class MjxRollouts:

@@ -12,8 +12,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from shared.sim.config import MPPIConfig
-from shared.sim.exact import ordered_dot
+from robomorph.shared.sim.config import MPPIConfig
+from robomorph.shared.sim.exact import ordered_dot
 
 # RoboGrammar's FIR low-pass filter for the sampling noise.
 FIR = np.array(
@@ -62,7 +62,7 @@ def planner_health(task_config, model) -> tuple[float, np.ndarray] | None:
     height on the planning model, its rest-pose up axis); None when the rule is off."""
     if not task_config.mppi.avoid_falls:
         return None
-    from shared.sim.model import min_head_height
+    from robomorph.shared.sim.model import min_head_height
 
     c = task_config
     return min_head_height(model, c.min_head_height_ratio, c.health_rule), model.up_local
@@ -82,7 +82,7 @@ def mppi_update(samples: np.ndarray, returns: np.ndarray, kappa: float) -> np.nd
     """The exp(kappa (R - max R))-weighted mean of the samples (diverged ones weigh 0).
 
     In Python's exp and a fixed-order sum, so that every CPU gives the same bits
-    (`shared.sim.exact`)."""
+    (`robomorph.shared.sim.exact`)."""
     finite = np.isfinite(returns)
     if not finite.any():
         return np.zeros(samples.shape[1:])

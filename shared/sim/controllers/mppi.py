@@ -39,11 +39,11 @@ import time
 
 import numpy as np
 
-from shared.sim.config import MPPIConfig
-from shared.sim.controllers._mppi_planner import fall_aware, planner_health, run_episode
-from shared.sim.native import NativeEnv, NativeRollouts
-from shared.sim.task import ControllerRun, Task
-from shared.sim.trajectory import TrajectoryRecorder
+from robomorph.shared.sim.config import MPPIConfig
+from robomorph.shared.sim.controllers._mppi_planner import fall_aware, planner_health, run_episode
+from robomorph.shared.sim.native import NativeEnv, NativeRollouts
+from robomorph.shared.sim.task import ControllerRun, Task
+from robomorph.shared.sim.trajectory import TrajectoryRecorder
 
 
 def resolve_backend(cfg: MPPIConfig) -> str:
@@ -101,7 +101,7 @@ def run(task: Task) -> ControllerRun:
         device = f"cpu:native-mujoco({planner.nthread} threads)"
         trajectory = recorder.trajectory()
     else:
-        from shared.sim.controllers._mppi_mjx import run_mjx_episodes
+        from robomorph.shared.sim.controllers._mppi_mjx import run_mjx_episodes
 
         returns, lengths, bad, trajectory = run_mjx_episodes(task, on_plan=on_plan)
         device = None

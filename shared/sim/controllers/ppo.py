@@ -9,20 +9,20 @@ from __future__ import annotations
 import functools
 import time
 
-from shared.sim import _mjx  # noqa: F401  before brax: keeps mjx's warp notice quiet
+from robomorph.shared.sim import _mjx  # noqa: F401  before brax: keeps mjx's warp notice quiet
 
 # isort: split
 from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import train as ppo_train
 from flax import linen
 
-from shared.sim.controllers._brax import (
+from robomorph.shared.sim.controllers._brax import (
     CurveRecorder,
     evaluate_policy,
     make_envs,
     wrap_for_training,
 )
-from shared.sim.task import ControllerRun, Task
+from robomorph.shared.sim.task import ControllerRun, Task
 
 
 def run(task: Task) -> ControllerRun:

@@ -5,7 +5,7 @@ batch 256, 10^6 environment steps, one set of hyper-parameters for every design.
 (256 parallel envs, 16 gradient updates per env step, reward scaling 30, lr 6e-4, discount 0.997, replay 10^6,
 8192 prefill, observation normalisation) is ours and lives in `SimConfig`/`SACConfig`.
 The training curve comes from brax's evaluator (`num_evals` points, deterministic
-policy); the fitness from `shared.sim.fitness` on the evaluation model.
+policy); the fitness from `robomorph.shared.sim.fitness` on the evaluation model.
 """
 
 from __future__ import annotations
@@ -13,19 +13,19 @@ from __future__ import annotations
 import functools
 import time
 
-from shared.sim import _mjx  # noqa: F401  before brax: keeps mjx's warp notice quiet
+from robomorph.shared.sim import _mjx  # noqa: F401  before brax: keeps mjx's warp notice quiet
 
 # isort: split
 from brax.training.agents.sac import networks as sac_networks
 from brax.training.agents.sac import train as sac_train
 
-from shared.sim.controllers._brax import (
+from robomorph.shared.sim.controllers._brax import (
     CurveRecorder,
     evaluate_policy,
     make_envs,
     wrap_for_training,
 )
-from shared.sim.task import ControllerRun, Task
+from robomorph.shared.sim.task import ControllerRun, Task
 
 
 def run(task: Task) -> ControllerRun:

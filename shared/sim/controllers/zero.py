@@ -11,9 +11,9 @@ import time
 
 import numpy as np
 
-from shared.sim.native import NativeEnv
-from shared.sim.task import ControllerRun, Task
-from shared.sim.trajectory import TrajectoryRecorder
+from robomorph.shared.sim.native import NativeEnv
+from robomorph.shared.sim.task import ControllerRun, Task
+from robomorph.shared.sim.trajectory import TrajectoryRecorder
 
 
 def run(task: Task) -> ControllerRun:
