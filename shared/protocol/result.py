@@ -21,8 +21,11 @@ from pydantic import (
     ConfigDict,
     Field,
     FiniteFloat,
+    SerializationInfo,
+    SerializerFunctionWrapHandler,
     ValidationInfo,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
@@ -128,6 +131,11 @@ class EvaluationResult(_Frozen):
     # `Trajectory`. None when the controller recorded none or the evaluation failed early.
     trajectory: Trajectory | None = None
     evaluator: Literal["synthetic"] | None = None  # None: the simulator
+    # designs trained in one batched program with this one (issue 41), this one among
+    # them; its `timings` (train_s, eval_s, xla_compile_s) are then the whole batch's,
+    # not a share. None: trained by itself (`evaluate_xml`), failed before its fitness
+    # rollouts, or stored before it was recorded
+    batch_size: int | None = Field(default=None, ge=1)
     # the GPU worker that ran it and its process (set by the worker)
     worker: str | None = None
     pid: int | None = None
@@ -140,6 +148,17 @@ class EvaluationResult(_Frozen):
         if value is None and info.data.get("status") == "ok":
             raise ValueError("an ok result needs a finite fitness")
         return value
+
+    @model_serializer(mode="wrap")
+    def _no_batch_size_alone(
+        self, handler: SerializerFunctionWrapHandler, info: SerializationInfo
+    ) -> dict[str, Any]:
+        """Written only where set: a coordinator from before `batch_size` (which reads
+        results strictly) still reads the result of a design trained alone."""
+        data = handler(self)
+        if isinstance(data, dict) and data.get("batch_size", 0) is None:
+            del data["batch_size"]
+        return data
 
     @property
     def ok(self) -> bool:
