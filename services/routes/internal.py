@@ -23,7 +23,14 @@ from robomorph.services.deps import (
     now,
     timers,
 )
-from robomorph.shared.coordination import attempts, dispatch, proposals, videos, worker_registry
+from robomorph.shared.coordination import (
+    attempts,
+    batch_claims,
+    dispatch,
+    proposals,
+    videos,
+    worker_registry,
+)
 from robomorph.shared.protocol.messages import (
     PROTOCOL,
     Ack,
@@ -142,7 +149,7 @@ def claim_batch(
     eval_id: RowId, body: BatchClaimIn, s: SessionDep, request: Request
 ) -> BatchClaimed:
     """Up to `more` queued evaluations that train in one batch with this claimed one."""
-    tasks = attempts.claim_batch(
+    tasks = batch_claims.claim_batch(
         s, eval_id, body.attempt, body.worker, claim_id=body.claim_id, more=body.more,
         now=now(), timers=timers(request),
     )  # fmt: skip
@@ -153,7 +160,7 @@ def claim_batch(
 def peek_batches(eval_id: RowId, body: BatchPeekIn, s: SessionDep) -> BatchPeek:
     """Read-only: queued evaluations that may train in the next batches, to compile
     their programs ahead (nothing is claimed)."""
-    groups = attempts.peek_batches(
+    groups = batch_claims.peek_batches(
         s, eval_id, body.attempt, body.worker, claim_id=body.claim_id, most=body.most,
         groups=body.groups,
     )  # fmt: skip

@@ -83,7 +83,7 @@ def unclaimed_back_to_backlog(s: Session, workers, *, outcome: str | None = None
 def slots_in_use(s: Session) -> Counter:
     """Per worker, the slots its evaluations hold: one for each sent and not yet claimed,
     one for each task execution that claimed some (its `claim_id`). A batch (a slot that
-    claimed more beside its own, `attempts.claim_batch`) holds one slot however many
+    claimed more beside its own, `batch_claims.claim_batch`) holds one slot however many
     designs it trains, so a worker's other slots still get work meanwhile."""
     used: Counter = Counter()
     executions: set[tuple[str, str]] = set()

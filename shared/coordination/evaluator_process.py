@@ -24,12 +24,13 @@ compilation cache keeps them too, for the other slots of the host. The next requ
 waits for that thread to end (it is most often that request's programs it compiles).
 What fails there is logged and forgotten. `fit_batch` asks how many designs of a
 topology fit in one batch, from the memory of its compiled programs.
+
+This module is the owner's side; the program the child runs is `evaluator_child`.
 """
 
 from __future__ import annotations
 
 import ctypes
-import functools
 import json
 import logging
 import os
@@ -37,7 +38,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -67,7 +67,7 @@ class EvaluatorProcess:
     def _ensure(self) -> subprocess.Popen:
         if self._proc is None or self._proc.poll() is not None:
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "robomorph.shared.coordination.evaluator_process"],
+                [sys.executable, "-m", "robomorph.shared.coordination.evaluator_child"],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None,
                 text=True, bufsize=1, start_new_session=True, preexec_fn=_die_with_parent,
             )  # fmt: skip
@@ -225,106 +225,3 @@ def _result(data: dict) -> EvaluationResult:
         return EvaluationResult.failed(
             "invalid_result", f"the evaluator's result is not an EvaluationResult: {exc}"
         )
-
-
-def main() -> None:
-    """The child: read requests, evaluate, answer. stdout carries only protocol lines."""
-    out = sys.stdout
-    sys.stdout = sys.stderr  # library prints go to stderr, never into the protocol
-    from robomorph.shared.coordination.evaluation import evaluate_payload
-
-    @functools.cache
-    def programs():
-        """This process's batched programs, kept while it lives (JAX loads on first use)."""
-        from robomorph.shared.sim.controllers._batched_sac import ProgramCache
-
-        return ProgramCache()
-
-    def send(msg: dict) -> None:
-        out.write(json.dumps(msg, default=float) + "\n")
-        out.flush()
-
-    ahead: threading.Thread | None = None
-    for line in sys.stdin:
-        request = json.loads(line)
-        if ahead is not None:  # what it compiles is most often this request's programs
-            ahead.join()
-            ahead = None
-        if "fit" in request:
-            send(_fit_answer(request, programs))
-            continue
-        if request.get("ahead"):
-            ahead = threading.Thread(
-                target=_compile_ahead, args=(request["ahead"], request.get("fit_share"), programs),
-                name="compile-ahead", daemon=True,
-            )  # fmt: skip
-            ahead.start()
-        if "payloads" in request:
-            send(_batch_answer(request["payloads"], send, programs))
-            continue
-        try:
-            result = evaluate_payload(
-                request["payload"], progress_fn=lambda p: send({"progress": p})
-            )
-        except Exception as exc:  # evaluate_payload returns failures; this is a bug guard
-            result = EvaluationResult.failed("internal", f"{type(exc).__name__}: {exc}")
-        out.write('{"result": ' + result.model_dump_json() + "}\n")
-        out.flush()
-
-
-def _compile_ahead(groups: list, share: int | None, programs) -> None:
-    """The compile-ahead thread: each group's batched programs compiled into the
-    process's `ProgramCache`, counted apart from the evaluations' compile time
-    (`runtime.compiling_ahead`). A failure is logged (stderr) and the next group goes
-    on: a compile ahead never fails an evaluation."""
-    from robomorph.shared.coordination.evaluation import compile_payloads_ahead
-    from robomorph.shared.sim import runtime
-
-    for group in groups:
-        started = time.monotonic()
-        try:
-            with runtime.compiling_ahead():
-                free = None if share is None else runtime.free_device_bytes(share)
-                b = compile_payloads_ahead(group, programs=programs, free_bytes=free)
-        except Exception as exc:
-            log.warning("compile ahead of %d design(s) failed: %s: %s", len(group),
-                        type(exc).__name__, exc)  # fmt: skip
-            continue
-        if b:
-            log.info("compiled ahead: a batch of %d in %.1f s", b, time.monotonic() - started)
-
-
-def _fit_answer(request: dict, programs) -> dict:
-    """A fit request's answer: the batch size (1 where the fit failed, logged)."""
-    from robomorph.shared.coordination.evaluation import fit_payload
-    from robomorph.shared.sim import runtime
-
-    most = int(request.get("most", 1))
-    try:
-        free = runtime.free_device_bytes(int(request.get("share", 1)))
-        return {"batch": fit_payload(request["fit"], programs=programs, free_bytes=free,
-                                     most=most)}  # fmt: skip
-    except Exception as exc:
-        log.warning("no batch size from memory: %s: %s", type(exc).__name__, exc)
-        return {"batch": 1, "error": f"{type(exc).__name__}: {exc}"}
-
-
-def _batch_answer(payloads: list, send: Callable[[dict], None], programs) -> dict:
-    """A batch request's answer: every design's result, or why its launch failed."""
-    from robomorph.shared.coordination.evaluation import evaluate_payloads
-    from robomorph.shared.errors import RoboMorphError
-
-    def progress(i: int, p: dict) -> None:
-        send({"progress": p, "design": i})
-
-    try:
-        results = evaluate_payloads(payloads, progress_fn=progress, programs=programs)
-    except RoboMorphError as exc:  # BatchLaunchError: the caller splits the batch
-        return {"launch_failed": {"code": exc.code, "message": exc.message}}
-    except Exception as exc:  # a bug guard, as for one design: split, too
-        return {"launch_failed": {"code": "internal", "message": f"{type(exc).__name__}: {exc}"}}
-    return {"results": [r.model_dump(mode="json") for r in results]}
-
-
-if __name__ == "__main__":
-    main()

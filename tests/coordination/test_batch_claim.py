@@ -1,4 +1,4 @@
-"""Batch claims (`attempts.claim_batch`, issue 41): a worker that holds one attempt claims
+"""Batch claims (`batch_claims.claim_batch`, issue 41): a worker that holds one attempt claims
 queued evaluations of its design's topology and its run's batch settings, and nothing
 else; each claimed one is an attempt of its own, leased, heartbeated, expired and
 completed alone."""
@@ -9,6 +9,7 @@ from sqlalchemy import select
 
 from robomorph.shared.coordination import (
     attempts,
+    batch_claims,
     columns,
     dispatch,
     lifecycle,
@@ -61,7 +62,7 @@ def claim_leader(sessions, clock):
 
 
 def claim_batch(sessions, clock, task, more: int, claim_id: str = "c"):
-    return tx(sessions, lambda s: attempts.claim_batch(
+    return tx(sessions, lambda s: batch_claims.claim_batch(
         s, task.evaluation, task.attempt, "w1", claim_id=claim_id, more=more, now=clock(),
         timers=TIMERS,
     ))  # fmt: skip
@@ -126,7 +127,7 @@ def test_nothing_joins_a_run_that_does_not_batch_or_a_draining_worker(sessions, 
     assert tx(sessions, lambda s: attempts.claim_evaluation(
         s, a0, ev_task, "w1", claim_id="d", now=clock(), timers=TIMERS
     ))  # fmt: skip
-    assert tx(sessions, lambda s: attempts.claim_batch(
+    assert tx(sessions, lambda s: batch_claims.claim_batch(
         s, a0, ev_task, "w1", claim_id="d", more=2, now=clock(), timers=TIMERS
     )) == []  # fmt: skip
 
@@ -208,7 +209,7 @@ def test_a_batch_holds_one_slot_so_the_workers_other_slots_still_get_work(sessio
 
 
 def peek(sessions, clock, task, *, most: int, groups: int, claim_id: str = "c"):
-    return tx(sessions, lambda s: attempts.peek_batches(
+    return tx(sessions, lambda s: batch_claims.peek_batches(
         s, task.evaluation, task.attempt, "w1", claim_id=claim_id, most=most, groups=groups,
     ))  # fmt: skip
 

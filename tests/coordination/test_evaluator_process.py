@@ -162,7 +162,7 @@ def test_a_compile_ahead_that_fails_leaves_the_evaluations_as_they_were(evaluato
 
 
 def test_the_ahead_thread_logs_a_failed_group_and_goes_on_to_the_next(monkeypatch, caplog):
-    from robomorph.shared.coordination import evaluation, evaluator_process
+    from robomorph.shared.coordination import evaluation, evaluator_child
 
     compiled = []
 
@@ -173,7 +173,7 @@ def test_the_ahead_thread_logs_a_failed_group_and_goes_on_to_the_next(monkeypatc
         return 2
 
     monkeypatch.setattr(evaluation, "compile_payloads_ahead", compile_ahead)
-    evaluator_process._compile_ahead([["bad"], ["good", "good"]], None, lambda: None)
+    evaluator_child._compile_ahead([["bad"], ["good", "good"]], None, lambda: None)
     assert compiled == [["good", "good"]]
     assert (
         "compile ahead of 1 design(s) failed: RuntimeError: XLA: the compile failed" in caplog.text
@@ -210,3 +210,36 @@ def test_a_batch_compiled_ahead_compiles_nothing_when_it_comes_and_sizes_by_memo
     for a, b in zip(later, alone, strict=True):
         assert a.fitness == b.fitness and a.training_curve == b.training_curve
     assert (roomy, crowded) == (5, 1)
+
+
+def test_the_compile_ahead_thread_and_a_request_asking_first_at_once_share_one_program_cache(
+    monkeypatch,
+):
+    """The child's program cache is made once however many threads ask first at once (a
+    second one would compile ahead into programs no training reads): each cache here
+    takes 0.2 s to make, so the threads overlap."""
+    import threading
+    import time
+
+    from robomorph.shared.coordination.evaluator_child import _one_program_cache
+    from robomorph.shared.sim.controllers import _batched_sac
+
+    made = _batched_sac.ProgramCache.__init__
+
+    def slowly(self, *args, **kwargs):
+        time.sleep(0.2)
+        made(self, *args, **kwargs)
+
+    monkeypatch.setattr(_batched_sac.ProgramCache, "__init__", slowly)
+    programs, seen, start = _one_program_cache(), [], threading.Barrier(8)
+
+    def ask():
+        start.wait()
+        seen.append(programs())
+
+    threads = [threading.Thread(target=ask) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(seen) == 8 and len({id(p) for p in seen}) == 1

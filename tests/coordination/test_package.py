@@ -12,6 +12,8 @@ LINES = 300
 # a module may be longer with a reason
 LONGER = {
     "embedded.py": "one class, the in-process transport's whole loop, read top to bottom",
+    "evaluation.py": "the task body for one design and for a batch, sharing their read, "
+    "check and compile steps",
 }
 # module-level objects that hold state, and who owns it
 OWNED = {
