@@ -73,8 +73,11 @@ SOURCES = (
      "lr 3e-4, γ 0.997, reward ×30 (flat, ridged; seeds 2, 3, 6, 7)"),
     (("2026-12-23-keep-policy-best-flat-sac-paper-h200.json",
       "2026-12-23-keep-policy-best-seeds1213-sac-paper-h100.json",
-      "2026-12-23-keep-policy-best-seeds1415-sac-paper-h100.json"), "SAC", "position",
-     "**default settings, best policy scored (the default; seeds 8–15 flat, 12–15 others)**"),
+      "2026-12-23-keep-policy-best-seeds1415-sac-paper-h100.json",
+      "2026-12-24-default-gap-ridged-frozen-seeds1618-sac-paper-h200.json",
+      "2026-12-24-default-gap-ridged-frozen-seeds1819-sac-paper-h100.json"), "SAC", "position",
+     "**default settings, best policy scored (the default; seeds 8–15 flat, 12–19 the "
+     "others)**"),
     (("2026-12-23-updates32-gap-ridged-seeds1213-sac-paper-h100.json",
       "2026-12-23-updates32-gap-ridged-seeds1415-sac-paper-h100.json"), "SAC", "position",
      "as the default + 32 gradient updates per step (gap, ridged; seeds 12–15)"),

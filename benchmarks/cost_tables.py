@@ -39,6 +39,8 @@ TABLES: dict[str, tuple[tuple[str, str], ...]] = {
          "2026-12-23-actuation-position-lr-discount-scaling-sac-paper-h200.json"),
         ("the default, best policy scored, flat, 8–11 (another machine, cold cache)",
          "2026-12-23-keep-policy-best-flat-sac-paper-h200.json"),
+        ("the default, gap, ridged 16–18 and frozen 16–17 (2026-12-24, another machine, cold cache)",
+         "2026-12-24-default-gap-ridged-frozen-seeds1618-sac-paper-h200.json"),
     ),
     "actuation-h100": (
         ("default, four designs, 2–3 (cold compile cache)",
@@ -58,6 +60,8 @@ TABLES: dict[str, tuple[tuple[str, str], ...]] = {
          "2026-12-23-updates32-gap-ridged-seeds1415-sac-paper-h100.json"),
         ("batch 512, gap and ridged, 12–13 (new program)",
          "2026-12-23-batch512-gap-ridged-seeds1213-sac-paper-h100.json"),
+        ("the default, frozen 18–19, gap and ridged 19, 4 slots (2026-12-24, cold cache)",
+         "2026-12-24-default-gap-ridged-frozen-seeds1819-sac-paper-h100.json"),
     ),
     "actuation-sampled-h100": (
         ("four fall variants, frozen, 12–13 (cold cache)",
