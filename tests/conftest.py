@@ -49,6 +49,8 @@ def pytest_unconfigure(config):
 # (most tests first) left these few-test files for the end, where one worker went on with
 # one of them for a minute or more after the other had run out of files.
 LONG_FILES = (
+    "tests/coordination/test_evaluator_process.py",  # 315 (its compile-ahead test 222)
+    "tests/sim/test_batch_ahead.py",  # 230
     "tests/cli/test_cli.py",  # 228
     "tests/e2e/test_faults.py",  # 196
     "tests/sim/test_batched_sac.py",  # 117
