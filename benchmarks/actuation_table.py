@@ -68,6 +68,8 @@ SOURCES = (
      "as the default, warm-start noise 0.5 (0.25 by default; ridged)"),
     ("2026-12-24-mppi-ridged-noise-paper-cpu.json#1", "MPPI", "position",
      "as the default, warm-start noise 0.125 (ridged)"),
+    ("2026-12-24-mppi-ridged-hold-paper-cpu.json", "MPPI", "position",
+     "as the default, 25 Hz plans: inputs held 2 control steps, horizon 24 (ridged)"),
     ("2026-12-23-actuation-position-sac-paper-h200.json", "SAC", "position",
      "lr 3e-4, γ 0.99, reward ×10"),
     ("2026-12-23-actuation-position-alive-sac-paper-h200.json", "SAC", "position",
