@@ -7,6 +7,7 @@ what is queued (`peek_batches`), which claims nothing."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from datetime import datetime
 
 from sqlalchemy import select
@@ -38,6 +39,19 @@ def _held(s: Session, evaluation: int, attempt: int, worker: str, claim_id: str,
         return None
     key = batch_key(run_config(run))
     return None if key is None else (ev, run, key)
+
+
+def _batches_with(run: Run, key: str) -> Callable[[Run], bool]:
+    """Whether another run's designs train in one batch with `run`'s (whose `batch_key`
+    is `key`): the same key, each run's read once."""
+    keys: dict[str, str | None] = {run.id: key}
+
+    def same(other: Run) -> bool:
+        if other.id not in keys:
+            keys[other.id] = batch_key(run_config(other))
+        return keys[other.id] == key
+
+    return same
 
 
 def _with_run_and_row():
@@ -94,13 +108,11 @@ def claim_batch(
             .limit(DISPATCH_WINDOW)
             .with_for_update(of=Evaluation, skip_locked=True)
         ).all()
-        keys: dict[str, str | None] = {run.id: key}
+        same = _batches_with(run, key)
         for other, other_run, other_row in sorted(queued, key=lambda r: r[0].run_id != run.id):
             if len(claimed) == more:
                 break
-            if other_run.id not in keys:
-                keys[other_run.id] = batch_key(run_config(other_run))
-            if keys[other_run.id] != key:
+            if not same(other_run):
                 continue
             other.attempt += 1
             other.dispatched_at = now
@@ -134,12 +146,10 @@ def peek_batches(
         .order_by(Evaluation.id)
         .limit(DISPATCH_WINDOW)
     ).all()
-    keys: dict[str, str | None] = {run.id: key}
+    same = _batches_with(run, key)
     found: dict[str, list[EvaluatePayload]] = {}
     for other, other_run, other_row in waiting:
-        if other_run.id not in keys:
-            keys[other_run.id] = batch_key(run_config(other_run))
-        if keys[other_run.id] != key:
+        if not same(other_run):
             continue
         group = found.get(other_row.topology)
         if group is None:

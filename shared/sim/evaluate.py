@@ -147,7 +147,6 @@ def compile_xml_batch(
     outside these programs). Safe beside a training on another thread. Raises what
     fails (a model MuJoCo or MJX rejects, no memory analysis): the caller logs it."""
     from robomorph.shared.sim.controllers import _batched_sac
-    from robomorph.shared.sim.controllers._brax import make_envs
 
     runtime.enable_compilation_cache(cache_dir)
     tasks = [_task(job, config) for job in jobs]
@@ -156,10 +155,8 @@ def compile_xml_batch(
     if len(members) < 2:
         return 0
     if free_bytes is not None:
-        p = programs.get(*make_envs(members[0]), config, release=False)
-        if not p.peaks:
-            _batched_sac.compile_batch(members[:2], programs=programs)
-        members = members[: _batched_sac.choose_batch(p.peaks, free_bytes, most=len(members))]
+        fits = _fitting(members[:2], config, programs, free_bytes, len(members), release=False)
+        members = members[:fits]
         if len(members) < 2:
             return 0
     _batched_sac.compile_batch(members, programs=programs)
@@ -173,14 +170,26 @@ def fit_xml_batch(
     `free_bytes` (`_batched_sac.choose_batch`), from the memory of its compiled
     programs: those `programs` holds, else compiled now at B = 2 (and kept). Raises
     what fails (a model MuJoCo or MJX rejects, a backend without memory analysis)."""
+    runtime.enable_compilation_cache()
+    task = _task(job, config)
+    return _fitting([task, task], config, programs, free_bytes, most, release=True)
+
+
+def _fitting(
+    pair: Sequence[Task], config: SimConfig, programs: object, free_bytes: int, most: int, *,
+    release: bool,
+) -> int:  # fmt: skip
+    """The largest B ≤ `most` of `pair`'s topology whose training fits `free_bytes`
+    (`_batched_sac.choose_batch`), from the memory of its compiled programs: those
+    `programs` holds, else compiled now at B = 2 (`pair`) and kept. `release`: as
+    `ProgramCache.get`'s (False beside a training on another thread). Raises where the
+    backend gives no memory analysis."""
     from robomorph.shared.sim.controllers import _batched_sac
     from robomorph.shared.sim.controllers._brax import make_envs
 
-    runtime.enable_compilation_cache()
-    task = _task(job, config)
-    p = programs.get(*make_envs(task), config)
+    p = programs.get(*make_envs(pair[0]), config, release=release)
     if not p.peaks:
-        _batched_sac.compile_batch([task, task], programs=programs)
+        _batched_sac.compile_batch(pair, programs=programs)
     if not p.peaks:
         raise SimulationError("this backend gives no memory analysis", code="internal_error")
     return _batched_sac.choose_batch(p.peaks, free_bytes, most=most)
