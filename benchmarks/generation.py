@@ -50,7 +50,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.host import add_deterministic_option, apply_deterministic_option, host_info  # noqa: E402
+from benchmarks.host import (  # noqa: E402
+    CardSampler,
+    add_deterministic_option,
+    apply_deterministic_option,
+    host_info,
+)
 from benchmarks.stack import TERMINAL, Stack  # noqa: E402
 from robomorph.shared.sim.result import rollout_lengths  # noqa: E402
 
@@ -149,6 +154,15 @@ def _design(d: dict, slot_seconds: dict[int, float], lengths: dict[int, dict]) -
             "slot_s": slot_seconds.get(d["id"]), "text": d["text"]}  # fmt: skip
 
 
+def worker_options(args) -> tuple[str, ...]:
+    """The `robomorph worker gpu` flags this benchmark passes on (`--batch`, ...)."""
+    return (
+        *(("--batch", str(args.batch)) if args.batch != 1 else ()),
+        *(("--batch-fit",) if args.batch_fit else ()),
+        *(("--compile-ahead",) if args.compile_ahead else ()),
+    )
+
+
 def measure(args, gpus: int, slots: int, work: Path) -> dict:
     home = args.state or work  # --state: the database and the ledger outlive the call
     db = f"sqlite:///{home / 'run.db'}"
@@ -179,7 +193,7 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
         stack.start_generate(concurrency=4)
         gpu_names = [f"gpu{i}" for i in range(gpus)]
         for i, name in enumerate(gpu_names):
-            stack.start_gpu(name, device=i, slots=slots)
+            stack.start_gpu(name, device=i, slots=slots, options=worker_options(args))
         stack.wait_workers(gpus + 1)
         t0 = time.monotonic()
         if ledger is None:
@@ -191,12 +205,13 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
                 "calls": [],
             }
         run_id = ledger["run_id"]  # a continued run: the coordinator resumed it at start-up
-        status = stack.wait_run(run_id, args.drain_at or args.time_limit)
-        drained = None
-        if args.drain_at and status not in TERMINAL:
-            left = stack.drain(gpu_names, max(0.0, args.time_limit - (time.monotonic() - t0)))
-            drained = {"at_s": round(time.monotonic() - t0, 1), "not_exited": left}
-        wall = time.monotonic() - t0
+        with CardSampler() as cards:  # the cards' busy share while the run is waited on
+            status = stack.wait_run(run_id, args.drain_at or args.time_limit)
+            drained = None
+            if args.drain_at and status not in TERMINAL:
+                left = stack.drain(gpu_names, max(0.0, args.time_limit - (time.monotonic() - t0)))
+                drained = {"at_s": round(time.monotonic() - t0, 1), "not_exited": left}
+            wall = time.monotonic() - t0
         run = stack.http.get(f"/v1/runs/{run_id}").json()
         status = run["status"]  # after a drain: still running, in the database
         generations = [
@@ -212,7 +227,8 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
     finished_before = sum(c["finished"] for c in ledger["calls"])
     # the machine too: one run's calls may land on different cards and hosts
     call = {"wall_s": round(wall, 1), "finished": len(slot_seconds) - finished_before,
-            "status": status, "drained": drained, "cards": args.card_names, "host": host_info()}  # fmt: skip
+            "status": status, "drained": drained, "cards": args.card_names, "host": host_info(),
+            "worker_options": list(worker_options(args)), "gpu_utilization": cards.summary()}  # fmt: skip
     ledger["calls"].append(call)
     if args.state:
         ledger_file.write_text(json.dumps(ledger, indent=2))
@@ -223,6 +239,7 @@ def measure(args, gpus: int, slots: int, work: Path) -> dict:
         "gpu_s_per_design": round(wall * gpus / max(1, evaluated), 1),
         "best_fitness": run.get("best_fitness"), "workers": workers,
         "load_balance": round(min(busy) / max(busy), 3) if busy and max(busy) > 0 else None,
+        "worker_options": call["worker_options"], "gpu_utilization": call["gpu_utilization"],
         "design_list": designs,
     }  # fmt: skip
     if len(ledger["calls"]) > 1 or drained:  # one run over several calls: count per call
@@ -287,6 +304,15 @@ def main() -> None:
     ap.add_argument(
         "--logs", type=Path, default=None, help="a .tar.gz to keep every stack's logs in"
     )
+    ap.add_argument(
+        "--batch", type=int, default=1, metavar="B",
+        help="each GPU worker trains up to B queued designs of one topology at once",
+    )  # fmt: skip
+    ap.add_argument("--batch-fit", action="store_true", help="GPU workers size B from memory")
+    ap.add_argument(
+        "--compile-ahead", action="store_true",
+        help="GPU workers compile the next queued batch's programs while one trains",
+    )  # fmt: skip
     ap.add_argument("--out", type=Path, default=None)
     add_deterministic_option(ap)
     args = ap.parse_args()

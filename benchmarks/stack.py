@@ -138,10 +138,17 @@ class Stack:
                                  "--concurrency", str(concurrency), "--pool", pool, "--name", "gen"])  # fmt: skip
 
     def start_gpu(
-        self, name: str, *, device: int = 0, slots: int = 1, env: dict | None = None
+        self,
+        name: str,
+        *,
+        device: int = 0,
+        slots: int = 1,
+        env: dict | None = None,
+        options: tuple[str, ...] = (),
     ) -> None:
+        """A GPU worker; `options` are more `robomorph worker gpu` flags (`--batch 8`)."""
         self._spawn(name, [sys.executable, "-m", "robomorph.shared.cli", "worker", "gpu", "--device", str(device),
-                           "--slots", str(slots), "--name", name], env={**self.env, **(env or {})})  # fmt: skip
+                           "--slots", str(slots), "--name", name, *options], env={**self.env, **(env or {})})  # fmt: skip
 
     def drain(self, names: list[str], timeout: float) -> list[str]:
         """SIGTERM to each named worker's main process: Celery's warm shutdown, so the
