@@ -3,7 +3,8 @@
 
 - `runs`: the three `fast` RL evolutions on a CPU, per generation;
 - `retrained`: their best designs trained again on fresh seeds;
-- `gpu-fast`: the short `fast` evolution through the service on one H100.
+- `gpu-fast`: the short `fast` evolution through the service on one H100;
+- `ridged-episode`: the 2026-12-14 per-episode RL run on ridged beside the eq. 2 one.
 
     python benchmarks/evolution_tables.py                          # every table, on stdout
     python benchmarks/evolution_tables.py --write docs/results.md  # each between its markers
@@ -143,7 +144,45 @@ def gpu_fast() -> str:
     return generated_by(COMMAND, [EVOLUTION_FAST]) + table(header, rows)
 
 
-TABLES = {"runs": evolutions, "retrained": retrained, "gpu-fast": gpu_fast}
+RIDGED_EPISODE = "2026-12-14-rl-evolution-ridged-episode-cpu.json"
+
+
+def ridged_episode() -> str:
+    """Per generation of the per-episode ridged run: each slot's fitness (rollouts to the
+    end), best / mean, the same trainings by eq. 2, and the 2026-12-13 eq. 2 run's."""
+    path = RESULTS / RIDGED_EPISODE
+    data = read_json(path, "a file of an RL evolution's designs")
+    old = rl_runs()["ridged"]["generations"]
+    rows = []
+    try:
+        (run,) = data["runs"].values()
+        numbers = sorted({d["generation"] for d in run["designs"]})
+        for number, before in zip(numbers, old, strict=True):
+            mine = sorted((d for d in run["designs"] if d["generation"] == number),
+                          key=lambda d: d["slot"])  # fmt: skip
+            done = [d for d in mine if d["status"] == "done"]
+            label = str(number)
+            if len(done) < len(mine):
+                label += f" ({len(done)} of {len(mine)} trained when it was stopped)"
+            each = ", ".join(f"{num(d['per_episode'], 4)} ({d['full_length']})" for d in done)
+            ep, eq2 = [d["per_episode"] for d in done], [d["per_rollout"] for d in done]
+            rows.append([label, each, f"{num(max(ep), 4)} / {num(statistics.fmean(ep), 4)}",
+                         f"{num(max(eq2), 4)} / {num(statistics.fmean(eq2), 4)}",
+                         f"{num(before['max'], 4)} / {num(before['mean'], 4)}"])  # fmt: skip
+    except (KeyError, TypeError, ValueError) as e:
+        raise TableError(f"{path}: not one RL evolution's designs ({type(e).__name__}: {e})") from e
+    header = ("generation", "per episode: each slot (rollouts to the end of 32)", "best / mean",
+              "eq. 2, the same trainings (recomputed from lengths): best / mean",
+              "the 2026-12-13 eq. 2 run: max / mean")  # fmt: skip
+    return generated_by(COMMAND, [RIDGED_EPISODE, RL_EVOLUTIONS]) + table(header, rows)
+
+
+TABLES = {
+    "runs": evolutions,
+    "retrained": retrained,
+    "gpu-fast": gpu_fast,
+    "ridged-episode": ridged_episode,
+}
 
 
 def blocks() -> list[Block]:

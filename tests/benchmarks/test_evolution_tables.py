@@ -23,7 +23,7 @@ def test_the_committed_tables_are_built_from_their_files():
         )
         linked |= set(re.findall(r"\.\./benchmarks/results/([^)]+)\)", text))
     read = {et.RL_EVOLUTIONS, et.RL_EVOLUTION_GAP, et.RETRAIN_FAST, et.RETRAIN_PAPER,
-            et.RETRAIN_GAP, et.EVOLUTION_FAST, et.FAST32}  # fmt: skip
+            et.RETRAIN_GAP, et.EVOLUTION_FAST, et.FAST32, et.RIDGED_EPISODE}  # fmt: skip
     assert read <= linked
     for name in linked:
         assert (et.RESULTS / name).is_file() and name in index, name
