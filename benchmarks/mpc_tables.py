@@ -1,12 +1,12 @@
-"""The torque-era MPPI tables of docs/results.md ("Under MPC", "Our RL runs' best designs
-under MPC"), built from their data files in `benchmarks/results/`.
+"""The torque-era MPPI tables of docs/results.md ("Under MPC"), built from their data files
+in `benchmarks/results/` (the RL searches' best designs planned with MPPI, `RL_WINNERS`,
+are `benchmarks/winners_table.py`'s table).
 
 - `robogrammar`: RoboGrammar's four designs, seeds 0–2, eq. 2 (`robomorph evaluate` runs);
 - `evolved`: the short MPC evolutions' best so far and their winners re-evaluated;
 - `frozen-winner`: the four-episode frozen run's winner against RoboGrammar's frozen
   design, four episodes a seed, seeds 0–7;
-- `elite-draws`: `--elite-draws 1` against `3`, four short runs each;
-- `rl-winners`: the RL searches' best designs planned with MPPI.
+- `elite-draws`: `--elite-draws 1` against `3`, four short runs each.
 
     python benchmarks/mpc_tables.py                          # every table, on stdout
     python benchmarks/mpc_tables.py --write docs/results.md  # each between its markers
