@@ -74,24 +74,30 @@ class PPOConfig(_Frozen):
 
 
 class MPPIConfig(_Frozen):
-    """RoboGrammar's MPPI (ROBOGRAMMAR.md §4), with its time scales kept.
+    """RoboGrammar's MPPI (ROBOGRAMMAR.md §4), replanning faster than it.
 
     RoboGrammar holds each input for 16 physics steps of 1/240 s (15 Hz) over a horizon of
     16 inputs (1.07 s). Here one input is held for `hold_steps` control steps of
-    n_frames × timestep = 0.02 s, so 3 gives 16.7 Hz and a 0.96 s horizon.
+    n_frames × timestep = 0.02 s: 2 gives 25 Hz, and a horizon of 24 the same 0.96 s
+    ahead as RoboGrammar's scale (3 and 16, which `fast` and `smoke` keep). With 256
+    samples a replan, RoboGrammar's designs under servos (3 seeds each, per episode) went
+    flat 1.074 -> 1.299, gap 0.426 -> 0.516 (one of three episodes fell into a gap),
+    ridged 0.445 -> 0.578, frozen 0.196 -> 0.293 against 128 samples at 16.7 Hz, for
+    about 1.3x the planning time (docs/results.md, "Joint actuation").
     """
 
     kappa: float = Field(1.0, gt=0)  # weights exp(kappa (R - max R))
     discount: float = Field(0.99, gt=0, le=1)  # per plan step
-    horizon: int = Field(16, gt=1)  # plan steps
-    hold_steps: int = Field(3, gt=0)  # control steps per plan step
+    horizon: int = Field(24, gt=1)  # plan steps
+    hold_steps: int = Field(2, gt=0)  # control steps per plan step
     first_samples: int = Field(512, gt=0)  # samples for the first plan
     # samples for every replan. RoboGrammar uses 64; under servos with avoid_falls,
     # RoboGrammar's designs (3 seeds each, per episode) went flat 1.040 -> 1.074, gap
     # 0.370 -> 0.426, frozen 0.138 -> 0.196, ridged 0.459 -> 0.445 with 128, every episode
     # whole, for twice the planning time; 256 gave flat 1.231, gap 0.411, ridged 0.451,
-    # frozen 0.243 at four times (docs/results.md, "Joint actuation"). Smoke keeps 32.
-    samples: int = Field(128, gt=0)
+    # frozen 0.243 at four times at 16.7 Hz (docs/results.md, "Joint actuation"); 256 is
+    # the default with 25 Hz plans (above). Fast keeps 128, smoke 32.
+    samples: int = Field(256, gt=0)
     history_noise: float = Field(0.05, ge=0)  # even samples: periodic history + noise
     warm_start_noise: float = Field(0.25, ge=0)  # odd samples: current plan + noise
     episodes: int = Field(1, gt=0)  # closed-loop episodes in the fitness (RoboGrammar: 1)
@@ -300,6 +306,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         learning_rate=3e-4,
         discounting=0.99,
         sac=dict(min_replay_size=4096, max_replay_size=100_000, reward_scaling=10.0),
+        mppi=dict(samples=128, hold_steps=3, horizon=16),  # the paper's before 2026-12-24
     ),
     # Seconds of stepping on a CPU (XLA compilation dominates): tests and demos only.
     "smoke": dict(
@@ -317,7 +324,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         discounting=0.99,
         sac=dict(min_replay_size=256, max_replay_size=4096, reward_scaling=10.0),
         ppo=dict(unroll_length=8, num_minibatches=4, num_updates_per_batch=2),
-        mppi=dict(first_samples=128, samples=32, horizon=12),
+        mppi=dict(first_samples=128, samples=32, hold_steps=3, horizon=12),
     ),
 }
 

@@ -103,7 +103,7 @@ def test_runs_created_before_128_mppi_samples_plan_with_64(db_url):
     from robomorph.shared.runconfig import RunConfig
     from robomorph.shared.sim.config import preset
 
-    configs = _runs_after_upgrade(db_url, "0005", "head", {
+    configs = _runs_after_upgrade(db_url, "0005", "0006", {
         "old": RunConfig(controller="mppi", sim_overrides={"keep_policy": "last"}).model_dump(mode="json"),
         "named": RunConfig(controller="mppi", sim_overrides={"mppi.samples": 256}).model_dump(mode="json"),
         "smoke": RunConfig(controller="mppi", preset="smoke").model_dump(mode="json"),
@@ -112,7 +112,31 @@ def test_runs_created_before_128_mppi_samples_plan_with_64(db_url):
     assert configs["named"].sim_overrides == {"mppi.samples": 256}
     assert configs["smoke"].sim_overrides == {}
     assert preset(configs["old"].preset, **configs["old"].sim_overrides).mppi.samples == 64
-    assert preset("smoke").mppi.samples == 32 and preset("paper").mppi.samples == 128
+    assert preset("smoke").mppi.samples == 32 and preset("fast").mppi.samples == 128
+
+
+def test_paper_runs_created_before_25_hz_plans_keep_their_plans(db_url):
+    """Revision 0009: a `paper` run stored before the preset's MPPI planned at 25 Hz with
+    256 samples goes on at 16.7 Hz with 128 (or the 64 revision 0006 pinned); a setting it
+    named stays its own, and a run of another preset is left as it was."""
+    from robomorph.shared.runconfig import RunConfig
+    from robomorph.shared.sim.config import preset
+
+    configs = _runs_after_upgrade(db_url, "0008", "head", {
+        "old": RunConfig(controller="mppi").model_dump(mode="json"),
+        "pinned64": RunConfig(controller="mppi", sim_overrides={"mppi.samples": 64}).model_dump(mode="json"),
+        "named": RunConfig(controller="mppi", sim_overrides={"mppi.hold_steps": 4}).model_dump(mode="json"),
+        "fast": RunConfig(controller="mppi", preset="fast").model_dump(mode="json"),
+    })  # fmt: skip
+    old = {"mppi.samples": 128, "mppi.hold_steps": 3, "mppi.horizon": 16}
+    assert configs["old"].sim_overrides == old
+    assert configs["pinned64"].sim_overrides == {**old, "mppi.samples": 64}
+    assert configs["named"].sim_overrides == {**old, "mppi.hold_steps": 4}
+    assert configs["fast"].sim_overrides == {}
+    mppi = preset(configs["old"].preset, **configs["old"].sim_overrides).mppi
+    assert (mppi.samples, mppi.hold_steps, mppi.horizon) == (128, 3, 16)
+    now = preset("paper").mppi
+    assert (now.samples, now.hold_steps, now.horizon) == (256, 2, 24)
 
 
 def test_rechecks_arrive_in_a_database_that_has_runs_and_lose_nothing(db_url):
