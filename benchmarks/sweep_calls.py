@@ -18,7 +18,7 @@ it exits right after its last job. Either end of that window is known to a sampl
     python benchmarks/sweep_calls.py                            # the table, on stdout
     python benchmarks/sweep_calls.py --write docs/benchmarks.md  # between its markers
 
-tests/benchmarks/test_sweep.py checks that the table in docs/benchmarks.md is this
+tests/benchmarks/test_sweep_calls.py checks that the table in docs/benchmarks.md is this
 script's output.
 """
 
