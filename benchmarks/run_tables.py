@@ -49,7 +49,13 @@ MPC_SERVO = ("mpc-servo-flat", "mpc-servo-frozen", "mpc-servo-ridged")
 # The `paper`-budget MPPI episodes of the servo runs' best designs, and of RoboGrammar's
 # designs at the same settings (the default: 128 samples, plans that fall get no weight).
 PAPER_CHECK = "2026-12-24-mpc-servo-winners-paper-cpu.json"
-PAPER_ROBOGRAMMAR = "2026-12-23-mppi-samples128-paper-cpu.json"
+PAPER_ROBOGRAMMAR = ("2026-12-23-mppi-samples128-paper-cpu.json",)
+# ... and again at the `paper` MPPI default since 2026-12-24 (256 samples, 25 Hz plans)
+PAPER_CHECK_NOW = "2026-12-24-mpc-servo-winners-paper-default-cpu.json"
+PAPER_ROBOGRAMMAR_NOW = (
+    "2026-12-24-mppi-samples256-hold-ridged-gap-paper-cpu.json",
+    "2026-12-24-mppi-samples256-hold-flat-frozen-paper-cpu.json",
+)
 
 
 def markers(name: str) -> tuple[str, str]:
@@ -252,6 +258,35 @@ def _paper_cell(episodes: list[tuple[float, int]]) -> str:
     return f"{_interval(*mean_confidence_interval(values), len(values))}, {whole} whole"
 
 
+def _shortest(lengths: dict) -> int:
+    """The shortest rollout of a `gpu_design.py` result's `lengths` (one episode a seed:
+    older files list `each`, newer ones give the median of their one rollout)."""
+    if "each" in lengths:
+        return min(lengths["each"])
+    if lengths["rollouts"] != 1:
+        raise TableError(f"{lengths['rollouts']} rollouts with no lengths listed, not one")
+    return int(lengths["median_length"])
+
+
+def _paper_episodes(check: str, robogrammar: tuple[str, ...]) -> tuple[dict, dict]:
+    """(terrain, design id) -> our designs' (fitness, length) `paper` episodes, and
+    terrain -> RoboGrammar's, from a winners check file and `gpu_design.py` batch files."""
+    paper = read_json(RESULTS / check, "a paper-budget MPPI check")
+    ours = {
+        (d["terrain"], d["design_id"]): [
+            (r["fitness"], min(r["rollouts"]["lengths"])) for r in d["results"]
+        ]
+        for d in paper["designs"]
+    }
+    theirs: dict[str, list] = {}
+    for name in robogrammar:
+        for r in read_json(RESULTS / name, "a gpu_design.py batch file")["results"]:
+            if r["design"].startswith("robogrammar-") and r["status"] == "ok":
+                terrain = r["design"].removeprefix("robogrammar-")
+                theirs.setdefault(terrain, []).append((r["fitness"], _shortest(r["lengths"])))
+    return ours, theirs
+
+
 def mpc_servo() -> str:
     """Per terrain and run of the servo MPPI evolutions: the search's best so far per
     generation, its best design by the mean of `robomorph recheck`'s 8 fresh seeds beside
@@ -259,14 +294,8 @@ def mpc_servo() -> str:
     `robomorph report`'s versus figure), and both at the `paper` budget (3 seeds)."""
     from robomorph.shared.report.data import versus_table
 
-    paper = read_json(RESULTS / PAPER_CHECK, "a paper-budget MPPI check")
-    ours_paper = {
-        (d["terrain"], d["design_id"]): [
-            (r["fitness"], min(r["rollouts"]["lengths"])) for r in d["results"]
-        ]
-        for d in paper["designs"]
-    }
-    reference = read_json(RESULTS / PAPER_ROBOGRAMMAR, "a gpu_design.py batch file")
+    ours_then, theirs_then = _paper_episodes(PAPER_CHECK, PAPER_ROBOGRAMMAR)
+    ours_now, theirs_now = _paper_episodes(PAPER_CHECK_NOW, PAPER_ROBOGRAMMAR_NOW)
     rows = []
     for name in MPC_SERVO:
         records = load_runs(name)["records"]
@@ -276,11 +305,6 @@ def mpc_servo() -> str:
         if len(files) != 1:
             raise TableError(f"{RUNS[name]}: {len(files)} file designs rechecked, not one")
         theirs = files[0]
-        rg_paper = [
-            (r["fitness"], min(r["lengths"]["each"]))
-            for r in reference["results"]
-            if r["design"] == f"robogrammar-{terrain}" and r["status"] == "ok"
-        ]
         for run in records.runs:
             best = [v for v in versus if v.get("role") == "best" and run.id in v["runs"]]
             if len(best) != 1:
@@ -292,17 +316,27 @@ def mpc_servo() -> str:
                 _interval(ours["mean_fitness"], ours["ci_low"], ours["ci_high"], ours["n"]),
                 _interval(theirs["mean_fitness"], theirs["ci_low"], theirs["ci_high"],
                           theirs["n"]),
-                _paper_cell(ours_paper.get((terrain, ours["design_id"]), [])), _paper_cell(rg_paper),
+                _paper_cell(ours_then.get((terrain, ours["design_id"]), [])),
+                _paper_cell(theirs_then.get(terrain, [])),
+                _paper_cell(ours_now.get((terrain, ours["design_id"]), [])),
+                _paper_cell(theirs_now.get(terrain, [])),
             ])  # fmt: skip
     header = (
         "terrain", "run seed", "best so far, generations 1 → 8 (search)", "its best design",
         "recheck, 8 fresh seeds (smoke)", "RoboGrammar's, same seeds",
-        "`paper` budget, seeds 0–2", "RoboGrammar's at `paper`",
+        "`paper` budget, seeds 0–2 (128 samples, 16.7 Hz)", "RoboGrammar's, same",
+        "`paper` default since 2026-12-24 (256 samples, 25 Hz)", "RoboGrammar's, same",
     )  # fmt: skip
     return (
         generated_by(
             COMMAND,
-            [*(RUNS[n] for n in MPC_SERVO), PAPER_CHECK, PAPER_ROBOGRAMMAR],
+            [
+                *(RUNS[n] for n in MPC_SERVO),
+                PAPER_CHECK,
+                *PAPER_ROBOGRAMMAR,
+                PAPER_CHECK_NOW,
+                *PAPER_ROBOGRAMMAR_NOW,
+            ],
         )  # fmt: skip
         + table(header, rows)
     )

@@ -90,7 +90,6 @@ def evaluate_payload(
     payload: EvaluatePayload | Mapping[str, Any],
     *,
     progress_fn: Callable[[dict], None] | None = None,
-    picture: bool = True,
 ) -> EvaluationResult:
     started = time.monotonic()
     read = _read(payload)
