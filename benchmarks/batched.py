@@ -17,7 +17,10 @@ device-seconds per design (wall / B on one device); per B: the device's peak mem
 (`peak_bytes`, what `--batch-fit` sizes batches by), to set beside the measured peak,
 and the calls then compile nothing.
 `--brax` adds a row for the first design trained by `sac.run` (brax's trainer, the path
-every design takes today), in its own process.
+every design takes today), in its own process. `--copies` makes every lane the design
+itself, lane i trained with seed `--first-seed` + i: B trainings of one design in one
+batch, to set beside its trainings one at a time (e.g. seeds 12–19 of RoboGrammar's
+designs, `docs/results.md`, "Joint actuation").
 
 `--out` writes JSON with "date", "command", the device, host and library versions.
 """
@@ -84,7 +87,7 @@ def child(args: argparse.Namespace) -> None:
     from robomorph.shared.sim.task import Task
 
     config = preset(args.preset, **json.loads(args.overrides))
-    terrain, texts = same_topology_designs(args.design, args.one, args.seed)
+    terrain, texts = same_topology_designs(args.design, 1 if args.copies else args.one, args.seed)
     xmls = [
         compile_for_evaluation(parse_design(t), terrain, config.compile_options()) for t in texts
     ]
@@ -92,7 +95,7 @@ def child(args: argparse.Namespace) -> None:
     def tasks() -> list[Task]:
         started = time.monotonic()
         return [Task(load_model(xmls[i % len(xmls)][0]), load_model(xmls[i % len(xmls)][1]),
-                     config, i, started) for i in range(args.one)]  # fmt: skip
+                     config, args.first_seed + i, started) for i in range(args.one)]  # fmt: skip
 
     runtime.enable_compilation_cache(args.cache)
     per_steps = None if config.fitness_per == "rollout" else config.episode_length
@@ -150,6 +153,9 @@ def main() -> None:
     ap.add_argument("--brax", action="store_true", help="also time sac.run on the first design")
     ap.add_argument("--seed", type=int, default=0, help="the mutation children's seed")
     ap.add_argument("--cache", default="off", help="JAX's persistent cache dir, or off")
+    ap.add_argument("--copies", action="store_true",
+                    help="every lane the design itself, seeds --first-seed + lane")  # fmt: skip
+    ap.add_argument("--first-seed", type=int, default=0, help="lane 0's training seed")
     ap.add_argument("--ahead", action="store_true",
                     help="compile each B's programs first (compile_batch, as --compile-ahead "
                     "does) and record XLA's memory estimate beside the measured peak")  # fmt: skip
@@ -169,6 +175,7 @@ def main() -> None:
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "command": shlex.join(["python", "benchmarks/batched.py", *sys.argv[1:]]),
         "preset": args.preset, "overrides": json.loads(args.overrides), "design": args.design,
+        "copies": args.copies, "first_seed": args.first_seed,
         "device": None, "host": host_info(), "versions": versions(), "rows": [],
     }  # fmt: skip
     env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}  # peak = what it used
@@ -177,6 +184,7 @@ def main() -> None:
         cmd = [sys.executable, __file__, "--one", str(b), "--preset", args.preset,
                "--overrides", args.overrides, "--design", args.design, "--repeat",
                str(args.repeat), "--seed", str(args.seed), "--cache", args.cache,
+               "--first-seed", str(args.first_seed), *(["--copies"] if args.copies else []),
                *(["--ahead"] if args.ahead else [])]  # fmt: skip
         done = subprocess.run(cmd + (["--brax-run"] if brax else []), env=env,
                               capture_output=True, text=True)  # fmt: skip
