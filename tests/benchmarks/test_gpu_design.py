@@ -177,9 +177,11 @@ def test_generation_benchmark_through_the_service(tmp_path):
 
 def test_generation_benchmark_runs_a_short_evolution(tmp_path):
     """--generations: several generations through the service, each one's figures and
-    every design kept; --sim-overrides reaches the run."""
+    every design kept; --sim-overrides reaches the run; the worker flags are passed on and
+    recorded (no nvidia-smi here: no utilisation samples)."""
     out = tmp_path / "evo.json"
     cmd = [sys.executable, "benchmarks/generation.py", "--gpus", "1", "--slots", "2",
+           "--batch", "2", "--compile-ahead",
            "--population", "4", "--generations", "3", "--evaluator", "synthetic",
            "--sim-overrides", '{"synthetic_seconds": 0.3}',
            "--controller", "mppi", "--preset", "smoke", "--out", str(out),
@@ -200,6 +202,8 @@ def test_generation_benchmark_runs_a_short_evolution(tmp_path):
     assert len(evaluated) == row["evaluations"]
     assert all(d["worker"] == "gpu0" and d["slot_s"] >= 0.3 for d in evaluated)  # the override ran
     assert all(d["lengths"] is None for d in evaluated)  # the synthetic evaluator runs no rollouts
+    assert row["worker_options"] == ["--batch", "2", "--compile-ahead"]
+    assert row["gpu_utilization"] is None
 
 
 def test_design_lengths_read_from_a_stored_run(tmp_path):
