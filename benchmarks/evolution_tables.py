@@ -4,7 +4,8 @@
 - `runs`: the three `fast` RL evolutions on a CPU, per generation;
 - `retrained`: their best designs trained again on fresh seeds;
 - `gpu-fast`: the short `fast` evolution through the service on one H100;
-- `ridged-episode`: the 2026-12-14 per-episode RL run on ridged beside the eq. 2 one.
+- `ridged-episode`: the 2026-12-14 per-episode RL run on ridged beside the eq. 2 one;
+- `flat-episode`: the 2026-12-14 pair of flat RL runs, scored by eq. 2 and per episode.
 
     python benchmarks/evolution_tables.py                          # every table, on stdout
     python benchmarks/evolution_tables.py --write docs/results.md  # each between its markers
@@ -177,11 +178,58 @@ def ridged_episode() -> str:
     return generated_by(COMMAND, [RIDGED_EPISODE, RL_EVOLUTIONS]) + table(header, rows)
 
 
+FLAT_EPISODE = "2026-12-14-rl-evolution-episode-cpu.json"
+
+
+def _lengths(values: list[int]) -> str:
+    """Rollouts to the end, ascending, a value repeated as "32 × 3"."""
+    out = []
+    for v in sorted(set(values)):
+        k = values.count(v)
+        out.append(f"{v} × {k}" if k > 1 else str(v))
+    return ", ".join(out)
+
+
+def flat_episode() -> str:
+    """Per generation of the two flat runs (eq. 2, per episode): max / mean of each run's
+    own score over its trained designs (the run's best bold; a repeat reused said), the eq.
+    2 run's designs per episode, and each run's rollouts to the end, ascending."""
+    path = RESULTS / FLAT_EPISODE
+    data = read_json(path, "a file of two RL evolutions' designs")
+    try:
+        runs = [data["runs"]["rollout"]["designs"], data["runs"]["episode"]["designs"]]
+        best = [max(d["fitness"] for d in r if d["status"] == "done") for r in runs]
+        rows = []
+        for number in sorted({d["generation"] for d in runs[0]}):
+            gens = [[d for d in r if d["generation"] == number] for r in runs]
+            done = [[d for d in g if d["status"] == "done"] for g in gens]
+            cells = []
+            for i, key in ((0, "fitness"), (0, "per_episode"), (1, "fitness")):
+                xs = [d[key] for d in done[i]]
+                top = num(max(xs), 4)
+                top = f"**{top}**" if key == "fitness" and max(xs) == best[i] else top
+                cell = f"{top} / {num(statistics.fmean(xs), 4)}"
+                if key == "fitness" and (reused := len(gens[i]) - len(done[i])):
+                    cell += f" ({len(done[i])} + {reused} repeat reused)"
+                cells.append(cell)
+            full = [_lengths([d["full_length"] for d in g]) for g in done]
+            same = [d["design_id"] for d in gens[0]] == [d["design_id"] for d in gens[1]]
+            end = f"{full[0]}, both runs" + (" (the same designs)" * same)
+            rows.append([str(number), *cells, end if full[0] == full[1] else " / ".join(full)])
+    except (KeyError, TypeError, ValueError) as e:
+        raise TableError(f"{path}: not two RL evolutions' designs ({type(e).__name__}: {e})") from e
+    header = ("generation", "eq. 2 run: max / mean (its own score)", "the same designs per episode",
+              "per-episode run: max / mean", "rollouts to the end of 32, ascending: eq. 2 run / "
+              "per-episode run")  # fmt: skip
+    return generated_by(COMMAND, [FLAT_EPISODE]) + table(header, rows)
+
+
 TABLES = {
     "runs": evolutions,
     "retrained": retrained,
     "gpu-fast": gpu_fast,
     "ridged-episode": ridged_episode,
+    "flat-episode": flat_episode,
 }
 
 

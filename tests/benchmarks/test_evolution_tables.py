@@ -23,7 +23,8 @@ def test_the_committed_tables_are_built_from_their_files():
         )
         linked |= set(re.findall(r"\.\./benchmarks/results/([^)]+)\)", text))
     read = {et.RL_EVOLUTIONS, et.RL_EVOLUTION_GAP, et.RETRAIN_FAST, et.RETRAIN_PAPER,
-            et.RETRAIN_GAP, et.EVOLUTION_FAST, et.FAST32, et.RIDGED_EPISODE}  # fmt: skip
+            et.RETRAIN_GAP, et.EVOLUTION_FAST, et.FAST32, et.RIDGED_EPISODE,
+            et.FLAT_EPISODE}  # fmt: skip
     assert read <= linked
     for name in linked:
         assert (et.RESULTS / name).is_file() and name in index, name
@@ -54,3 +55,16 @@ def test_a_generation_short_of_the_population_says_whether_a_repeat_was_reused(
     (tmp_path / et.RL_EVOLUTION_GAP).write_text(json.dumps({"runs": {}}))
     with pytest.raises(TableError, match="rl-evolution-gap-cpu.json: no gap run"):
         et.evolutions()
+
+
+def test_the_flat_pair_of_runs_reads_its_file_and_refuses_a_broken_one(tmp_path, monkeypatch):
+    index = (et.RESULTS / "README.md").read_text()
+    row = next(line for line in index.splitlines() if f"`{et.FLAT_EPISODE}`" in line)
+    assert "benchmarks/evolution_tables.py" in row
+    assert et._lengths([32, 10, 32, 25, 29, 32]) == "10, 25, 29, 32 × 3"
+    monkeypatch.setattr(et, "RESULTS", tmp_path)
+    with pytest.raises(TableError, match="rl-evolution-episode-cpu.json: not a file of two"):
+        et.flat_episode()  # missing
+    (tmp_path / et.FLAT_EPISODE).write_text(json.dumps({"runs": {"rollout": {"designs": []}}}))
+    with pytest.raises(TableError, match="rl-evolution-episode-cpu.json: not two RL evolutions"):
+        et.flat_episode()
