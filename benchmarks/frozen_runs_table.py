@@ -1,7 +1,7 @@
 """The table of docs/results.md "Longer MPC searches on frozen (48 designs, on a CPU)":
 per run, its date, host and wall time, its best fitness so far by generation, its best
-design, and that design's per-episode figures on fresh seeds where the run's file has
-them, built from the runs' files in `benchmarks/results/`.
+design, and that design's per-episode figures on fresh seeds where the run's file or a
+re-evaluation file (`RECHECKS`) has them, built from the runs' files in `benchmarks/results/`.
 
     python benchmarks/frozen_runs_table.py                          # the table, on stdout
     python benchmarks/frozen_runs_table.py --write docs/results.md  # between its markers
@@ -13,6 +13,7 @@ tests/benchmarks checks that the table in docs/results.md is this script's outpu
 
 from __future__ import annotations
 
+import statistics
 import sys
 from datetime import datetime
 from pathlib import Path
@@ -46,6 +47,31 @@ RUNS = (
      "2026-12-22-mpc-evolution-frozen48-survival-cpu.json"),
 )  # fmt: skip
 WHAT = "an MPC run's file"
+# runs whose winner was re-evaluated in a file of its own: run file -> that file
+RECHECKS = {
+    "2026-12-22-mpc-evolution-frozen48-episode4-exact-cpu.json":
+        "2026-12-22-mpc-frozen-winner-vs-robogrammar-cpu.json",
+    "2026-12-22-mpc-evolution-frozen48-survival-cpu.json":
+        "2026-12-22-mpc-frozen-survival-recheck-cpu.json",
+}  # fmt: skip
+RECHECK = "a file of MPPI re-evaluations"
+FULL = 1000  # an episode's steps: a whole one
+
+
+def recheck(name: str, design: str) -> str:
+    """The design's per-episode figures in a re-evaluation file (its seeds, each the mean
+    of its episodes' per-episode scores): mean (median); episodes whole of all."""
+    path = RESULTS / name
+    data = read_json(path, RECHECK)
+    try:
+        seeds = data["designs"][design]
+        seeds = seeds["seeds"] if isinstance(seeds, dict) else seeds
+        per = [statistics.fmean(float(e) for e in s["episodes"]) for s in seeds]
+        lengths = [int(n) for s in seeds for n in s["lengths"]]
+    except (KeyError, TypeError, ValueError, statistics.StatisticsError) as e:
+        raise TableError(f"{path}: not {RECHECK} of {design} ({type(e).__name__}: {e})") from e
+    whole = sum(n >= FULL for n in lengths)
+    return f"{num(statistics.fmean(per), 4)} ({num(statistics.median(per), 4)}); {whole} of {len(lengths)}"
 
 
 def _minutes(data: dict) -> int:
@@ -95,10 +121,13 @@ def frozen_runs() -> str:
             when = f"{data['date']}, {data['host']}, {_minutes(data)} min"
         except (KeyError, TypeError, ValueError, IndexError) as e:
             raise TableError(f"{path}: not {WHAT} ({type(e).__name__}: {e})") from e
+        if name in RECHECKS:
+            fresh = recheck(RECHECKS[name], design)
         rows.append([flags, when, ", ".join(cells), f"`{design}`", fresh])
     header = ("flags", "date, host, wall time", "best so far, generations 1 → 6 (m/s, its own score)",
               "its best design", "on fresh seeds 0–7, per episode: mean (median); episodes whole")  # fmt: skip
-    return generated_by(COMMAND, [n for _, n in RUNS]) + table(header, rows)
+    names = [n for _, n in RUNS] + list(RECHECKS.values())
+    return generated_by(COMMAND, names) + table(header, rows)
 
 
 def blocks() -> list[Block]:

@@ -17,7 +17,7 @@ def test_the_committed_table_is_built_from_its_files():
     (block,) = fr.blocks()
     text = committed(doc, block)
     assert text == block.text, f"run: {fr.COMMAND}"
-    for _, name in fr.RUNS:
+    for name in [n for _, n in fr.RUNS] + list(fr.RECHECKS.values()):
         assert f"../benchmarks/results/{name}" in text, name
         row = next(line for line in index.splitlines() if f"`{name}`" in line)
         assert "benchmarks/frozen_runs_table.py" in row, f"index row of {name}"
@@ -38,3 +38,14 @@ def test_a_broken_run_file_is_refused_by_name(tmp_path, monkeypatch):
     (tmp_path / fr.RUNS[0][1]).write_text(json.dumps({"generations": [{"generation": 1}]}))
     with pytest.raises(TableError, match="frozen48-cpu.json: not an MPC run's file"):
         fr.frozen_runs()
+
+
+def test_a_broken_recheck_file_is_refused_by_name(tmp_path, monkeypatch):
+    monkeypatch.setattr(fr, "RESULTS", tmp_path)
+    name = fr.RECHECKS["2026-12-22-mpc-evolution-frozen48-survival-cpu.json"]
+    with pytest.raises(TableError, match="survival-recheck-cpu.json: not a file of MPPI"):
+        fr.recheck(name, "d2497edcd7dc163da")  # missing
+    seeds = {"seeds": [{"seed": 0, "lengths": [1000]}]}
+    (tmp_path / name).write_text(json.dumps({"designs": {"d2497edcd7dc163da": seeds}}))
+    with pytest.raises(TableError, match="survival-recheck-cpu.json: not a file of MPPI"):
+        fr.recheck(name, "d2497edcd7dc163da")
