@@ -81,7 +81,8 @@ class MPPIConfig(_Frozen):
     n_frames × timestep = 0.02 s: 2 gives 25 Hz, and a horizon of 24 the same 0.96 s
     ahead as RoboGrammar's scale (3 and 16, which `fast` and `smoke` keep). With 256
     samples a replan, RoboGrammar's designs under servos (3 seeds each, per episode) went
-    flat 1.074 -> 1.299, gap 0.426 -> 0.516 (one of three episodes fell into a gap),
+    flat 1.074 -> 1.299, gap 0.426 -> 0.516 (one of three episodes fell into a gap; three
+    of six over seeds 0-5, where 16.7 Hz kept gap's three whole),
     ridged 0.445 -> 0.578, frozen 0.196 -> 0.293 against 128 samples at 16.7 Hz, for
     about 1.3x the planning time (docs/results.md, "Joint actuation").
     """
