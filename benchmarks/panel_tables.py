@@ -31,7 +31,7 @@ from benchmarks.tables import (  # noqa: E402
     read_json,
     table,
 )
-from shared.sim.result import mostly_fell  # noqa: E402
+from robomorph.shared.sim.result import mostly_fell  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
 COMMAND = "python benchmarks/panel_tables.py --write docs/results.md"
