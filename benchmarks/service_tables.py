@@ -25,6 +25,7 @@ sys.path.insert(0, str(ROOT))
 from benchmarks.tables import (  # noqa: E402
     Block,
     TableError,
+    busy_counts,
     cli,
     generated_by,
     marked,
@@ -49,7 +50,7 @@ def _row(path: Path) -> dict:
 
 def utilisation(path: Path) -> dict:
     """A call's `nvidia-smi` samples (time, GPU %, memory MiB a line): how many, how many
-    at ≥ 90 % and < 10 % busy, and the peak memory."""
+    busy and idle (`benchmarks.tables.busy_counts`), and the peak memory."""
     try:
         samples = [line.split(",") for line in path.read_text().splitlines() if line.strip()]
         busy = [int(s[1].split("%")[0]) for s in samples]
@@ -58,12 +59,7 @@ def utilisation(path: Path) -> dict:
         raise TableError(f"{path}: not nvidia-smi samples ({type(e).__name__}: {e})") from e
     if not samples:
         raise TableError(f"{path}: no samples")
-    return {
-        "samples": len(samples),
-        "busy": sum(b >= 90 for b in busy),
-        "idle": sum(b < 10 for b in busy),
-        "peak_mib": max(memory),
-    }
+    return {**busy_counts(busy), "peak_mib": max(memory)}
 
 
 # --- a short evolution at `fast` (H100, 2026-12-13) ---------------------------------------

@@ -35,12 +35,20 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks.gpu_design import calls_results  # noqa: E402
 from benchmarks.sweep import CACHED_S, PASS_NAME, default_passes  # noqa: E402
-from benchmarks.tables import Block, TableError, cli, read_json, table  # noqa: E402
+from benchmarks.tables import (  # noqa: E402
+    BUSY,
+    IDLE,
+    Block,
+    TableError,
+    busy_counts,
+    cli,
+    read_json,
+    table,
+)
 
 RESULTS = ROOT / "benchmarks" / "results"
 COMMAND = "python benchmarks/sweep_calls.py --write docs/benchmarks.md"
 BEGIN, END = "<!-- slot-sweep-calls:begin -->", "<!-- slot-sweep-calls:end -->"
-BUSY, IDLE = 90, 10  # a sample's GPU % at or above BUSY is busy, below IDLE idle
 SAMPLE = re.compile(r"(\d{4}/\d\d/\d\d \d\d:\d\d:\d\d\.\d+), (\d+) %, (\d+) MiB")
 FILE = re.compile(r"(\d{4}-\d\d-\d\d)-(.+)-([a-z0-9]+)\.json")  # date, what, card
 BATCH = re.compile(r"^batch: (\d+) jobs \(.*\) through \d+ slot\(s\) in ([\d.]+)s", re.M)
@@ -70,12 +78,7 @@ def busy_in_call(rows: list[tuple[datetime, int, int]], wall_s: float) -> dict:
     if not held:
         raise TableError("no sample with card memory in use: the call's end is unknown")
     end = max(held)
-    inside = [gpu for t, gpu, _ in rows if 0 <= (end - t).total_seconds() < wall_s]
-    return {
-        "samples": len(inside),
-        "busy": sum(g >= BUSY for g in inside),
-        "idle": sum(g < IDLE for g in inside),
-    }
+    return busy_counts([gpu for t, gpu, _ in rows if 0 <= (end - t).total_seconds() < wall_s])
 
 
 def _names(designs: list[str]) -> str:

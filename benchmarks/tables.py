@@ -68,6 +68,18 @@ def num(x: float | None, digits: int) -> str:
     return "—" if x is None else f"{x:.{digits}f}".replace("-", "−")
 
 
+BUSY, IDLE = 90, 10  # % : an `nvidia-smi` sample at or above BUSY is busy, below IDLE idle
+
+
+def busy_counts(utilisation: Sequence[int]) -> dict[str, int]:
+    """Of a card's GPU % samples: how many, how many busy (≥ `BUSY`), how many idle."""
+    return {
+        "samples": len(utilisation),
+        "busy": sum(u >= BUSY for u in utilisation),
+        "idle": sum(u < IDLE for u in utilisation),
+    }
+
+
 def table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     """A markdown table: its header line, the rule, a line a row."""
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
