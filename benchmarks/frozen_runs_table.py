@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.tables import (  # noqa: E402
+    PAPER_STEPS,
     Block,
     TableError,
     cli,
@@ -55,7 +56,6 @@ RECHECKS = {
         "2026-12-22-mpc-frozen-survival-recheck-cpu.json",
 }  # fmt: skip
 RECHECK = "a file of MPPI re-evaluations"
-FULL = 1000  # an episode's steps: a whole one
 
 
 def recheck(name: str, design: str) -> str:
@@ -70,7 +70,7 @@ def recheck(name: str, design: str) -> str:
         lengths = [int(n) for s in seeds for n in s["lengths"]]
     except (KeyError, TypeError, ValueError, statistics.StatisticsError) as e:
         raise TableError(f"{path}: not {RECHECK} of {design} ({type(e).__name__}: {e})") from e
-    whole = sum(n >= FULL for n in lengths)
+    whole = sum(n >= PAPER_STEPS for n in lengths)
     return f"{num(statistics.fmean(per), 4)} ({num(statistics.median(per), 4)}); {whole} of {len(lengths)}"
 
 

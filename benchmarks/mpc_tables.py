@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.tables import (  # noqa: E402
+    PAPER_STEPS,
     Block,
     TableError,
     cli,
@@ -44,7 +45,6 @@ ELITE_DRAWS = "2026-12-22-elite-draws-frozen-smoke-cpu.json"
 RL_WINNERS = "2026-12-13-mpc-rl-winners-cpu.json"
 DESIGNS = ("ridged", "flat", "gap", "frozen")  # RoboGrammar's, in the table's order
 TERRAINS = ("flat", "ridged", "frozen")  # the short MPC evolutions', in the table's order
-PAPER_STEPS = 1000  # the `paper` preset's episode: one of this length ran whole
 
 
 def _mean_std(values: list[float], std=statistics.stdev) -> str:

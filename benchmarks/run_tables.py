@@ -30,7 +30,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.tables import Block, TableError, cli, generated_by, read_json, table  # noqa: E402
+from benchmarks.tables import (  # noqa: E402
+    PAPER_STEPS,
+    Block,
+    TableError,
+    cli,
+    generated_by,
+    read_json,
+    table,
+)
 from benchmarks.tables import num as _f  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
@@ -242,9 +250,6 @@ def _interval(mean: float | None, low: float | None, high: float | None, n: int)
         return "—"
     half = "" if low is None or high is None else f" ± {_f((high - low) / 2, 3)}"
     return f"{_f(mean, 3)}{half} ({n})"
-
-
-PAPER_STEPS = 1000  # the `paper` preset's episode length: an episode of it ran whole
 
 
 def _paper_cell(episodes: list[tuple[float, int]]) -> str:

@@ -68,6 +68,9 @@ def num(x: float | None, digits: int) -> str:
     return "—" if x is None else f"{x:.{digits}f}".replace("-", "−")
 
 
+PAPER_STEPS = (
+    1000  # the `paper` preset's episode, as the data files ran it: one this long ran whole
+)
 BUSY, IDLE = 90, 10  # % : an `nvidia-smi` sample at or above BUSY is busy, below IDLE idle
 
 
