@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import sys
+import tempfile
+import time
 
 from robomorph.shared.sim.host import cpu_count, cpu_isa, cpu_model
 
@@ -50,10 +53,6 @@ class CardSampler:
         self.interval, self.proc, self.t0 = interval, None, 0.0
 
     def __enter__(self) -> CardSampler:
-        import subprocess
-        import tempfile
-        import time
-
         self.out = tempfile.TemporaryFile(mode="w+")
         self.t0 = time.monotonic()
         try:
