@@ -6,6 +6,7 @@ every import of the project's own code names it so, and nothing else is installe
 the top level."""
 
 import ast
+import os
 import pathlib
 import shutil
 import subprocess
@@ -22,7 +23,7 @@ FORBIDDEN = {
     "services": {"workers"},
     "workers": {"services"},
 }
-SOURCES = ("shared", "services", "workers", "benchmarks", "tests", "scripts", "migrations")
+SOURCES = ("shared", "services", "workers", "benchmarks", "tests", "scripts")
 
 
 def imported(path: pathlib.Path):
@@ -86,5 +87,26 @@ def test_the_wheel_installs_only_robomorph_at_the_top(tmp_path):
         assert f"robomorph/{top}/__init__.py" in names
     assert "robomorph/__init__.py" not in names  # a namespace package: no code of its own
     # the data files travel with their packages
-    for data in ("services/static/", "shared/grammar/data/", "shared/evolution/prompts/"):
+    for data in ("services/static/", "shared/grammar/data/", "shared/evolution/prompts/",
+                 "shared/db/migrations/versions/"):  # fmt: skip
         assert any(n.startswith(f"robomorph/{data}") for n in names), data
+    assert "robomorph/shared/db/migrations/script.py.mako" in names
+
+    # installed, not editable: the coordinator's start-up migration runs from the install
+    site = tmp_path / "site"
+    zipfile.ZipFile(wheel).extractall(site)
+    probe = (
+        "import sys; from robomorph.shared.db import engine; "
+        "assert engine.__file__.startswith(sys.argv[1]), engine.__file__; "
+        "engine.migrate(engine.sqlite_url(sys.argv[2])); "
+        "import sqlite3; print(sqlite3.connect(sys.argv[2]).execute("
+        "'select version_num from alembic_version').fetchone()[0])"
+    )
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    done = subprocess.run(
+        [sys.executable, "-c", probe, str(site), str(tmp_path / "installed.db")],
+        cwd=tmp_path, env=env, capture_output=True, text=True,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    heads = sorted((ROOT / "shared/db/migrations/versions").glob("0*.py"))
+    assert done.stdout.strip() == heads[-1].stem.split("_")[0], done.stdout
