@@ -5,7 +5,8 @@ is often its luckiest draw: several seeds tell how sure a figure is)."""
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -55,6 +56,7 @@ def evaluate(
         list[str] | None, typer.Option("--sim", metavar="KEY=VALUE", help=SIM_HELP)
     ] = None,
     deterministic: Annotated[bool, typer.Option(help=DETERMINISTIC_HELP)] = False,
+    batch: Annotated[int, typer.Option(min=1, max=64, help=BATCH_HELP)] = 1,
 ) -> None:
     """Train a controller for a design and print its fitness with the spread over rollouts."""
     if deterministic:  # before anything starts JAX
@@ -69,6 +71,7 @@ def evaluate(
     config = checked_preset(
         preset, controller=controller, fitness_per=fitness, **sim_settings(sim)
     )  # before the design is read: a bad setting is the first error
+    check_batch(batch, config)
     if (path is None) == (rules is None):
         raise RoboMorphError("give either a design FILE or --rules", code="bad_arguments")
     if rules is not None:
@@ -78,7 +81,7 @@ def evaluate(
         design, _ = load_design_file(path)  # type: ignore[arg-type]
     train_xml, eval_xml = compile_for_evaluation(design, terrain, config.compile_options())
 
-    results = evaluate_seeds(train_xml, eval_xml, config, range(seed, seed + seeds))
+    results = evaluate_seeds(train_xml, eval_xml, config, range(seed, seed + seeds), batch=batch)
     summary = seed_summary(results, range(seed, seed + seeds)) if seeds > 1 else None
     if json_out is not None:
         data = (
@@ -115,6 +118,26 @@ def evaluate(
         )
 
 
+BATCH_HELP = (
+    "Train up to this many seeds at once, in one program (SAC only; 1: one at a time). "
+    "On a GPU a training then costs about half the device time (H200, 8 seeds: 19.5-25.3 s "
+    "each against 41-43 GPU-s one at a time, docs/benchmarks.md, 'Batched SAC'); on a CPU "
+    "nothing is gained. A seed trained in a batch gets its result alone up to float "
+    "rounding, which training grows; the result records batch_size."
+)
+
+
+def check_batch(batch: int, config) -> None:
+    """A typed error where `--batch` asks for a batch the settings cannot train."""
+    if batch > 1 and (config.controller != "sac" or not config.model_in_state):
+        raise RoboMorphError(
+            f"--batch {batch} trains SAC seeds together; it needs --controller sac and "
+            f"model_in_state on (here: controller {config.controller}, model_in_state "
+            f"{config.model_in_state})",
+            code="bad_arguments",
+        )
+
+
 def evaluate_seeds(
     train_xml: str,
     eval_xml: str,
@@ -123,25 +146,77 @@ def evaluate_seeds(
     prefix: str = "",
     on_result=None,
     known: Mapping[int, Any] | None = None,
+    batch: int = 1,
+    programs: object | None = None,
 ) -> list:
     """One training and evaluation per seed, each with a progress bar; over several seeds
     each seed's line is printed as it ends. `on_result(seed, result)` is called as each
     seed ends (`recheck` stores it); a seed in `known` (seed -> result) is not measured
-    again, its line says so."""
-    results = []
+    again, its line says so. `batch` > 1 (SAC, `check_batch`): the seeds to measure train
+    `batch` at a time in one program (`evaluate_xml_batch`), the chunks of one size
+    sharing their compiled programs (`programs`, a `ProgramCache`; None: one for this
+    call)."""
+
+    def label(each: int) -> str:
+        return f"{prefix}seed {each}: " if len(seeds) > 1 else prefix
+
+    by_seed: dict[int, Any] = {}
     for each in seeds:
-        label = f"{prefix}seed {each}: " if len(seeds) > 1 else prefix
         if known is not None and each in known:
-            results.append(known[each])
-            typer.echo(label + "stored: " + fitness_line(known[each]))
-            continue
-        result = _evaluate_one(train_xml, eval_xml, config, each, label=label)
-        results.append(result)
-        if on_result is not None:
-            on_result(each, result)
-        if len(seeds) > 1:
-            typer.echo(label + fitness_line(result))
-    return results
+            by_seed[each] = known[each]
+            typer.echo(label(each) + "stored: " + fitness_line(known[each]))
+    todo = [each for each in seeds if each not in by_seed]
+    own = programs is None and batch > 1 and len(todo) > 1  # this call's programs, dropped after
+    if own:
+        from robomorph.shared.sim.controllers._batched_sac import ProgramCache
+
+        programs = ProgramCache()
+    chunks = [todo[i : i + batch] for i in range(0, len(todo), max(batch, 1))]
+    try:
+        for chunk in chunks:
+            if len(chunk) == 1:
+                done = [_evaluate_one(train_xml, eval_xml, config, chunk[0], label(chunk[0]))]
+            else:
+                done = _evaluate_together(train_xml, eval_xml, config, chunk, prefix, programs)
+            for each, result in zip(chunk, done, strict=True):
+                by_seed[each] = result
+                if on_result is not None:
+                    on_result(each, result)
+                if len(seeds) > 1:
+                    typer.echo(label(each) + fitness_line(result))
+    finally:
+        if own:
+            from robomorph.shared.sim import runtime
+
+            programs = None
+            runtime.release_programs()
+    return [by_seed[each] for each in seeds]
+
+
+def _evaluate_together(train_xml, eval_xml, config, chunk, prefix, programs) -> list:
+    """`chunk`'s seeds trained in one batch, with one progress bar (the lanes move in
+    step). A launch that fails as a whole (out of memory) splits the chunk in halves,
+    tried one after the other, down to single seeds, which fail alone with that failure
+    (as a GPU worker splits a batch)."""
+    from robomorph.shared.sim.evaluate import BatchJob, BatchLaunchError, evaluate_xml_batch
+    from robomorph.shared.sim.result import EvaluationResult
+
+    name = f"{prefix}seeds {chunk[0]}–{chunk[-1]} in one batch: "
+    with _progress_bar(name, config) as progress:
+        jobs = [BatchJob(train_xml, eval_xml, each, progress if i == 0 else None)
+                for i, each in enumerate(chunk)]  # fmt: skip
+        try:
+            return evaluate_xml_batch(jobs, config, programs=programs)
+        except BatchLaunchError as e:
+            failed = EvaluationResult.failed(e.code, e.message, phase="train")
+    if len(chunk) == 1:
+        return [failed]
+    typer.echo(f"{name}the launch failed ({failed.failure.code}); trying halves", err=True)
+    half = len(chunk) // 2
+    return [
+        *_evaluate_together(train_xml, eval_xml, config, chunk[:half], prefix, programs),
+        *_evaluate_together(train_xml, eval_xml, config, chunk[half:], prefix, programs),
+    ]
 
 
 def merged_lengths(results, config) -> dict:
@@ -154,6 +229,15 @@ def merged_lengths(results, config) -> dict:
 
 def _evaluate_one(train_xml: str, eval_xml: str, config, seed: int, label: str):
     """One training and evaluation, with a progress bar."""
+    from robomorph.shared.sim.evaluate import evaluate_xml
+
+    with _progress_bar(label, config) as progress:
+        return evaluate_xml(train_xml, eval_xml, config, seed=seed, progress_fn=progress)
+
+
+@contextmanager
+def _progress_bar(label: str, config) -> Iterator[Callable[[dict], None]]:
+    """A training's progress bar; yields the `progress_fn` that moves it."""
     from rich.progress import (
         BarColumn,
         Progress,
@@ -161,8 +245,6 @@ def _evaluate_one(train_xml: str, eval_xml: str, config, seed: int, label: str):
         TimeElapsedColumn,
         TimeRemainingColumn,
     )
-
-    from robomorph.shared.sim.evaluate import evaluate_xml
 
     with Progress(
         TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:,.0f}/{task.total:,.0f} steps"),
@@ -180,7 +262,7 @@ def _evaluate_one(train_xml: str, eval_xml: str, config, seed: int, label: str):
                 reward="-" if reward is None else f"{reward:.3f}",
             )  # fmt: skip
 
-        return evaluate_xml(train_xml, eval_xml, config, seed=seed, progress_fn=progress)
+        yield progress
 
 
 def fitness_line(result) -> str:

@@ -26,6 +26,7 @@ from typing import Annotated
 import typer
 
 from robomorph.shared.cli import DETERMINISTIC_HELP, app, sim_settings
+from robomorph.shared.cli.evaluate import BATCH_HELP, check_batch
 from robomorph.shared.cli.report import DbOption, DbUrlOption, database_url
 from robomorph.shared.errors import NotFoundError, RoboMorphError
 
@@ -92,6 +93,7 @@ def recheck(
             "seed is measured again; a failed one stays failed).",
         ),
     ] = False,
+    batch: Annotated[int, typer.Option(min=1, max=64, help=BATCH_HELP)] = 1,
 ) -> None:
     """Measure a run's top designs again over fresh seeds and rank them by the mean;
     each seed's result is stored in the run's database as it ends."""
@@ -119,6 +121,7 @@ def recheck(
     sim_config = checked_preset(
         config.preset, controller=config.controller, **{**overrides, **extra}
     )
+    check_batch(batch, sim_config)
     grammar = load_grammar(config.grammar)
     entries += [_file_entry(path) for path in also or []]
     seed_range = range(seed, seed + seeds)
@@ -147,7 +150,7 @@ def recheck(
             train_xml, eval_xml = compile_for_evaluation(
                 design, config.terrain, sim_config.compile_options()
             )
-            results = store.measure(entry, train_xml, eval_xml, seed_range)
+            results = store.measure(entry, train_xml, eval_xml, seed_range, batch=batch)
             summary = seed_summary(results, seed_range)
             typer.echo("  " + summary_line(summary))
             measured.append((entry, summary, results))
@@ -227,9 +230,12 @@ class RecheckStore:
         self.resume = resume
         self.stored = 0
 
-    def measure(self, entry: Entry, train_xml: str, eval_xml: str, seeds: range) -> list:
-        """`evaluate_seeds` over `seeds`, storing each seed as it ends; on an interrupt
-        (Ctrl-C) the seed being measured is stored as failed (`interrupted`) first."""
+    def measure(
+        self, entry: Entry, train_xml: str, eval_xml: str, seeds: range, batch: int = 1
+    ) -> list:
+        """`evaluate_seeds` over `seeds` (`batch` at a time), storing each seed as it
+        ends; on an interrupt (Ctrl-C) the first seed not yet stored is stored as failed
+        (`interrupted`) first."""
         from robomorph.shared.cli.evaluate import evaluate_seeds
 
         known = self.known(entry, seeds) if self.resume else {}
@@ -242,7 +248,7 @@ class RecheckStore:
         try:
             return evaluate_seeds(
                 train_xml, eval_xml, self.sim_config, seeds, prefix="  ", on_result=on_result,
-                known=known,
+                known=known, batch=batch,
             )  # fmt: skip
         except KeyboardInterrupt:
             measured = self.stored

@@ -135,6 +135,15 @@ def test_evaluate_over_several_seeds_gives_each_and_their_summary(tmp_path):
     assert "3 of 3 rollouts ran the whole episode" in text  # the lengths of all seeds
 
 
+def test_batch_needs_sac_and_says_so():
+    """--batch trains SAC seeds together: asked of another controller, a typed error
+    names the option before anything is compiled."""
+    out = robomorph("evaluate", "--rules", FROZEN, "--controller", "mppi", "--seeds", "2",
+                    "--batch", "2")  # fmt: skip
+    assert out.returncode != 0
+    assert b"bad_arguments: --batch 2 trains SAC seeds together" in out.stderr
+
+
 def test_the_seed_summary_counts_a_failed_seed_apart(tmp_path):
     from robomorph.shared.cli.evaluate import seed_summary, summary_line
     from robomorph.shared.compiler import CompileOptions, compile_design

@@ -95,6 +95,40 @@ def test_a_design_trained_in_a_batch_gets_what_it_gets_alone(alone, programs):
 
 
 @pytest.mark.slow
+def test_a_designs_seeds_train_together_as_evaluate_and_recheck_batch_them(programs):
+    """`robomorph evaluate --batch` / `recheck --batch` (`evaluate_seeds`): the seeds to
+    measure train `batch` at a time in one program, each seed's result what
+    `evaluate_xml_batch` gives it (bitwise: a CPU training repeats), in seed order, each
+    reported as it ends; a stored seed is not trained again and the rest still batch."""
+    from robomorph.shared.cli.evaluate import evaluate_seeds
+    from robomorph.shared.sim.evaluate import BatchJob, evaluate_xml_batch
+
+    train_xml, eval_xml = compile_for_evaluation(
+        parse_design(LONG), "flat", CONFIG.compile_options()
+    )
+    direct = evaluate_xml_batch(
+        [BatchJob(train_xml, eval_xml, 0), BatchJob(train_xml, eval_xml, 1)], CONFIG,
+        programs=programs,
+    )  # fmt: skip
+    ended: list[int] = []
+    results = evaluate_seeds(
+        train_xml, eval_xml, CONFIG, range(0, 2), batch=2, programs=programs,
+        on_result=lambda seed, _: ended.append(seed),
+    )  # fmt: skip
+    assert ended == [0, 1]
+    assert [r.status for r in results] == ["ok", "ok"]
+    assert [r.batch_size for r in results] == [2, 2]
+    assert [r.fitness for r in results] == [r.fitness for r in direct]
+    assert results[0].fitness != results[1].fitness  # two seeds, two trainings
+    again = evaluate_seeds(
+        train_xml, eval_xml, CONFIG, range(0, 3), batch=2, programs=programs,
+        known={0: results[0]},
+    )  # fmt: skip
+    assert again[0] is results[0]  # stored: not trained again
+    assert again[1].fitness == results[1].fitness and again[1].batch_size == 2
+
+
+@pytest.mark.slow
 def test_one_design_trains_as_brax_sac_trains_it(alone):
     """`sac.run` (brax's own `sac.train`, pmapped) against `train_batch` at B = 1, one
     seed: the same keys and algorithm give bitwise the same trained policy, seen through
