@@ -87,17 +87,26 @@ def evaluate_design(*args, **kwargs) -> None:
     most = runtime.batch_size()
     batches = most > 1 and _batches(payload)
     evaluator = runtime.evaluator()
+    if batches:  # one twin first: a design with none queued trains alone, nothing to fit
+        payloads += client.claim_batch(evaluation, attempt, worker, claim_id, 1)
     size = most
-    if batches and runtime.batch_fit():  # may compile: the attempt's lease is kept meanwhile
-        with HeldAttempts(client, worker, [payload], interval_s=runtime.settings().heartbeat_s,
+    if len(payloads) > 1 and runtime.batch_fit():  # may compile: the leases are kept meanwhile
+        with HeldAttempts(client, worker, payloads, interval_s=runtime.settings().heartbeat_s,
                           on_all_dropped=evaluator.cancel) as fitting:  # fmt: skip
             size = evaluator.fit_batch(payload, most=most, share=runtime.slots())
-        if fitting.dropped(0):
-            log.info("evaluation %s/%s cancelled by the coordinator", evaluation, attempt)
+        for i, p in enumerate(payloads):
+            if fitting.dropped(i):
+                log.info("evaluation %s/%s cancelled by the coordinator", p.evaluation, p.attempt)
+        if fitting.dropped(0):  # a claim of the cancelled attempt claims no more
+            size = 1
+        payloads = [p for i, p in enumerate(payloads) if not fitting.dropped(i)]
+        if not payloads:
             return
         log.info("evaluation %s: batches of %d of its topology fit in memory", evaluation, size)
-    if batches and size > 1:
-        payloads += client.claim_batch(evaluation, attempt, worker, claim_id, size - 1)
+    if len(payloads) > 1 and size > len(payloads):  # topped up: what it holds, and more
+        have = {p.evaluation for p in payloads}
+        payloads += [p for p in client.claim_batch(evaluation, attempt, worker, claim_id, size - 1)
+                     if p.evaluation not in have]  # fmt: skip
     ahead = _next_batches(client, payload, worker, claim_id, most) if batches else []
     fit_share = runtime.slots() if runtime.batch_fit() else None
     runtime.set_busy(+len(payloads))
@@ -105,9 +114,10 @@ def evaluate_design(*args, **kwargs) -> None:
                         on_all_dropped=evaluator.cancel)  # fmt: skip
     try:
         with held:
-            if len(payloads) == 1:
-                results = [evaluator.run(payload, on_progress=held.progress(0), ahead=ahead,
-                                         fit_share=fit_share)]  # fmt: skip
+            if len(payloads) == 1 or size < 2:  # alone, or a twin held that does not fit
+                results = [evaluator.run(p, on_progress=held.progress(i), fit_share=fit_share,
+                                         ahead=ahead if i == 0 else ())
+                           for i, p in enumerate(payloads)]  # fmt: skip
             else:
                 log.info("evaluations %s trained as one batch",
                          [p.evaluation for p in payloads])  # fmt: skip

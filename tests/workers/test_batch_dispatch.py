@@ -218,6 +218,51 @@ def test_with_batch_fit_the_task_claims_as_many_as_fit(worker, monkeypatch):
     assert [e.status for e in evaluations(worker)].count("done") == 2
 
 
+def test_with_batch_fit_a_design_without_a_queued_twin_trains_alone_unfitted(worker, monkeypatch):
+    """A design whose topology no queued design shares trains alone at once: no batch
+    programs are compiled to size a batch it would not have (on a card, 44-123 s of
+    compiling each; docs/benchmarks.md, "Batched SAC")."""
+    monkeypatch.setenv(runtime.BATCH_FIT_ENV, "1")
+    (run,) = queue_runs(worker, [sac_run(1)])
+    with worker.app.state.session_factory() as s:  # every design a topology of its own
+        for i, row in enumerate(s.scalars(select(DesignRow)).all()):
+            row.topology = f"{i:016x}"
+        s.commit()
+    evaluator = runtime.evaluator()
+
+    def never(*_a, **_k):
+        raise AssertionError("a design alone was fitted")
+
+    monkeypatch.setattr(evaluator, "fit_batch", never)
+    (task,) = [t for t in worker.app.state.dispatcher.sent if isinstance(t, EvaluateTask)]
+    tasks.evaluate_design.run(task.message().wire())
+    done = [e for e in evaluations(worker) if e.status == "done"]
+    assert [e.id for e in done] == [task.evaluation]
+    assert done[0].fitness == evaluate_payload(done[0].payload).fitness
+    assert "batch_size" not in done[0].result  # trained alone
+
+
+def test_a_twin_held_that_does_not_fit_trains_after_it_alone(worker, monkeypatch):
+    """With one twin claimed and a fit of 1 (no batch of two fits its share of memory),
+    the two train one after the other, never as a batch that would not fit, and no more
+    are claimed."""
+    monkeypatch.setenv(runtime.BATCH_FIT_ENV, "1")
+    queue_runs(worker, [sac_run(1)])
+    evaluator = runtime.evaluator()
+    monkeypatch.setattr(evaluator, "fit_batch", lambda payload, *, most, share: 1)
+
+    def no_batch(*_a, **_k):
+        raise AssertionError("trained as a batch")
+
+    monkeypatch.setattr(evaluator, "run_batch", no_batch)
+    (task,) = [t for t in worker.app.state.dispatcher.sent if isinstance(t, EvaluateTask)]
+    tasks.evaluate_design.run(task.message().wire())
+    evs = evaluations(worker)
+    assert [e.status for e in evs].count("done") == 2
+    assert all(e.status in ("queued", "dispatched") for e in evs[2:])  # not claimed by it
+    assert all("batch_size" not in e.result for e in evs[:2])
+
+
 def test_a_worker_without_batches_runs_one_design_per_task(worker, monkeypatch):
     monkeypatch.setenv(runtime.BATCH_ENV, "1")
     queue_runs(worker, [sac_run(1)])
