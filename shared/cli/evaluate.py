@@ -121,7 +121,7 @@ def evaluate(
 BATCH_HELP = (
     "Train up to this many seeds at once, in one program (SAC only; 1: one at a time). "
     "On a GPU a training then costs about half the device time (H200, 8 seeds: 19.5-25.3 s "
-    "each against 41-43 GPU-s one at a time, docs/benchmarks.md, 'Batched SAC'); on a CPU "
+    "each against 43.9-49.8 one at a time, docs/benchmarks.md, 'Batched SAC'); on a CPU "
     "nothing is gained. A seed trained in a batch gets its result alone up to float "
     "rounding, which training grows; the result records batch_size."
 )
