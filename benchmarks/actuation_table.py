@@ -8,8 +8,8 @@ evaluation rollouts ran the whole episode.
     python benchmarks/actuation_table.py                          # the table, on stdout
     python benchmarks/actuation_table.py --write docs/results.md  # between its markers
 
-`--write` also writes the headline table of the defaults (`HEADLINE`) between its own
-markers at the top of the file.
+`--write` also writes the headline table (design × controller × actuation, `HEADLINE`)
+between its own markers at the top of the file.
 
 Each source is one or more results files under `benchmarks/results/` (`SOURCES` says
 what each measured; a row of several files pools their seeds): a `benchmarks/gpu_design.py` batch file (SAC on a GPU) or a file of the same
@@ -120,12 +120,13 @@ SAMPLED = (
 SAMPLED_VARIANTS = ("default (servos)", "old default (torque motors)")
 
 
-# The headline table of docs/results.md: (column, a file of the SOURCES entry it shows).
+# The headline table of docs/results.md, design × controller × actuation: per controller,
+# a file of the SOURCES entry of its default under servos and one under torque motors (None:
+# the per-episode figure was not measured; SAC's torque trainings come from rl_tables, eq. 2).
 HEADLINE = (
-    ("SAC, `paper`, default (best policy scored)",
-     "2026-12-23-keep-policy-best-flat-sac-paper-h200.json"),
-    ("SAC, last policy scored", "2026-12-23-actuation-default-seeds23-sac-paper-h100.json"),
-    ("MPPI, `paper`, default", "2026-12-24-mppi-samples256-hold-ridged-gap-paper-cpu.json"),
+    ("SAC, `paper`", "2026-12-23-keep-policy-best-flat-sac-paper-h200.json", None),
+    ("MPPI, `paper`", "2026-12-24-mppi-samples256-hold-ridged-gap-paper-cpu.json",
+     "2026-12-23-actuation-torque-mppi-paper-cpu.json"),
 )  # fmt: skip
 
 
@@ -219,17 +220,36 @@ def _source_with(name: str) -> str | tuple[str, ...]:
     return source
 
 
+def _torque_sac(design: str) -> tuple[str, str]:
+    """RoboGrammar's design's `paper` trainings under torque motors (`rl_tables.RG_PAPER`,
+    eq. 2: their rollouts' lengths were not kept, so no per-episode figure exists)."""
+    from benchmarks import rl_tables
+
+    values = rl_tables.rg_paper(design)
+    mean, low, _ = mean_confidence_interval(values)
+    return f"{mean:.3f} ± {mean - low:.3f} ({len(values)}), eq. 2", "not kept"
+
+
 def headline() -> str:
-    """RoboGrammar's designs under the defaults (`HEADLINE`): mean ± 95 % interval (n)."""
-    columns = [(title, load_all(_source_with(name))) for title, name in HEADLINE]
-    lines = ["| RoboGrammar's design | " + " | ".join(t for t, _ in columns) + " |",
-             "|---" * (len(columns) + 1) + "|"]  # fmt: skip
+    """RoboGrammar's designs, design × controller × actuation (`HEADLINE`): the default's
+    mean ± 95 % interval (n) and rollouts run to the end, under servos and torque motors."""
+    columns = [(title, load_all(_source_with(servo)), torque and load_all(_source_with(torque)))
+               for title, servo, torque in HEADLINE]  # fmt: skip
+    lines = ["| RoboGrammar's design (terrain) | controller | position servos (the default): "
+             "mean ± 95 % (n) | rollouts to the end | torque motors: mean ± 95 % (n) "
+             "| rollouts to the end |", "|---" * 6 + "|"]  # fmt: skip
     for design in DESIGNS:
-        row = []
-        for i, (_, parts) in enumerate(columns):
-            n, spread, _, _ = cells([r for part in parts for r in part["rows"]], design)
-            row.append(f"**{spread}** ({n})" if i == 0 and design == "flat" else f"{spread} ({n})")
-        lines.append(f"| {design} | " + " | ".join(row) + " |")
+        for title, servo, torque in columns:
+            n, spread, _, whole = cells([r for part in servo for r in part["rows"]], design)
+            first = f"**{spread}** ({n})" if design == "flat" and title.startswith("SAC") else (
+                f"{spread} ({n})")  # fmt: skip
+            if torque:
+                tn, tspread, _, twhole = cells([r for part in torque for r in part["rows"]],
+                                               design)  # fmt: skip
+                other = (f"{tspread} ({tn})", twhole)
+            else:
+                other = _torque_sac(design)
+            lines.append(f"| {design} | {title} | {first} | {whole} | {other[0]} | {other[1]} |")
     return "\n".join(lines) + "\n"
 
 

@@ -89,13 +89,24 @@ def test_the_committed_headline_is_built_from_the_same_files():
         "run: python benchmarks/actuation_table.py --write docs/results.md"
     )
     assert doc.index(HEAD_BEGIN) < doc.index(BEGIN)  # the answer first
-    # each headline column is one table row's source: its means are the table's
+    assert doc.index(HEAD_BEGIN) < doc.index("<!-- headline-torque:begin -->")  # the first table
+    # each servo cell and MPPI's torque cell is one table row's source: its mean is the
+    # table's; SAC's torque cell is RoboGrammar's trainings of rl_tables, eq. 2
+    from benchmarks import rl_tables
+
     rows = table()
     for design in actuation_table.DESIGNS:
-        line = next(x for x in committed.splitlines() if x.startswith(f"| {design} |"))
-        for cell in line.split(" | ")[1:]:
-            mean = cell.strip("| *").split(" ")[0].strip("*")
-            assert f"| {design} |" in rows and mean in rows, (design, mean)
+        lines = [x.split(" | ") for x in committed.splitlines() if x.startswith(f"| {design} |")]
+        assert [line[1] for line in lines] == ["SAC, `paper`", "MPPI, `paper`"]
+        for line in lines:
+            servo, torque = (cell.strip("| *").split(" ")[0] for cell in (line[2], line[4]))
+            assert servo in rows, (design, servo)
+            if line[1].startswith("MPPI"):
+                assert torque in rows, (design, torque)
+            else:
+                values = rl_tables.rg_paper(design)
+                assert torque == f"{sum(values) / len(values):.3f}" and "eq. 2" in line[4]
+                assert line[5].strip(" |") == "not kept"
 
 
 def test_a_file_not_scored_per_episode_is_refused_by_name(tmp_path, monkeypatch):
