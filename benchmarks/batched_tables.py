@@ -41,9 +41,9 @@ from benchmarks.tables import (  # noqa: E402
     marked,
     num,
     read_json,
+    spread,
     table,
 )
-from robomorph.shared.evolution.metrics import mean_confidence_interval  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
 COMMAND = "python benchmarks/batched_tables.py --write docs/benchmarks.md"
@@ -63,11 +63,6 @@ COPIES_WHAT = "a benchmarks/batched.py --copies file"
 GENERATION_WHAT = "a benchmarks/generation.py file"
 BATCH_LINE = re.compile(r"evaluations \[([0-9, ]+)\] trained as one batch")
 GIB = 2**30
-
-
-def _interval(values: list[float]) -> str:
-    mean, low, _ = mean_confidence_interval(values)
-    return num(mean, 3) if low is None else f"{num(mean, 3)} ± {mean - low:.3f}"
 
 
 def _alone(design: str) -> list[float]:
@@ -109,8 +104,8 @@ def copies() -> str:
         alone = _alone(design)
         names.append(name)
         rows.append([
-            design, card, f"{b} (seeds {first}–{first + b - 1})", _interval(lanes),
-            ", ".join(num(v, 3) for v in lanes), f"{_interval(alone)} ({len(alone)})",
+            design, card, f"{b} (seeds {first}–{first + b - 1})", spread(lanes),
+            ", ".join(num(v, 3) for v in lanes), f"{spread(alone)} ({len(alone)})",
             f"{_welch_p(lanes, alone):.2f}", f"{cost[0]:.1f} s", f"{cost[1]:.1f} s",
             f"{cost[1] / b:.1f}", f"**{sum(cost) / b:.1f}**",
             f"{peak / GIB:.1f} / {estimate / GIB:.1f} GiB",

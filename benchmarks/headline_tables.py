@@ -22,8 +22,15 @@ sys.path.insert(0, str(ROOT))
 from benchmarks import evolution_tables as evo  # noqa: E402
 from benchmarks import mpc_tables as mpc  # noqa: E402
 from benchmarks import rl_tables as rl  # noqa: E402
-from benchmarks.tables import Block, cli, generated_by, marked, num, read_json, table  # noqa: E402
-from robomorph.shared.evolution.metrics import mean_confidence_interval  # noqa: E402
+from benchmarks.tables import (  # noqa: E402
+    Block,
+    cli,
+    generated_by,
+    marked,
+    read_json,
+    spread,
+    table,
+)
 
 COMMAND = "python benchmarks/headline_tables.py --write docs/results.md"
 SECTIONS = {
@@ -87,8 +94,7 @@ FROZEN_ROW = ("frozen", "MPPI, per episode, 4 episodes a seed", "the 48-design r
 
 
 def _cell(values: list[float], bold: bool, beside: str = "") -> str:
-    mean, low, _ = mean_confidence_interval(values)
-    figure = f"{num(mean, 3)} ± {num(mean - low, 3)}"
+    figure = spread(values)
     return f"{f'**{figure}**' if bold else figure} ({len(values)}{beside})"
 
 

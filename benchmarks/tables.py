@@ -68,6 +68,14 @@ def num(x: float | None, digits: int) -> str:
     return "—" if x is None else f"{x:.{digits}f}".replace("-", "−")
 
 
+def spread(values: Sequence[float], digits: int = 3) -> str:
+    """Values' mean ± the half-width of its 95 % t interval (the mean alone for one)."""
+    from robomorph.shared.evolution.metrics import mean_confidence_interval
+
+    mean, low, _ = mean_confidence_interval(values)
+    return num(mean, digits) if low is None else f"{num(mean, digits)} ± {num(mean - low, digits)}"
+
+
 PAPER_STEPS = (
     1000  # the `paper` preset's episode, as the data files ran it: one this long ran whole
 )
