@@ -193,3 +193,47 @@ def test_report_draws_the_runs_best_against_the_file_design_from_stored_seeds(
     assert (out / "versus.png").read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
     page = (out / "report.html").read_text(encoding="utf-8")
     assert 'download="versus.csv"' in page and "Rechecked designs against reference" in page
+
+
+def test_recheck_batch_of_a_run_that_cannot_batch_is_refused_before_any_training(
+    run_db, monkeypatch, capsys
+):
+    """`--batch` trains SAC seeds together: on this MPPI run it is a typed error, and
+    nothing is trained or stored."""
+    given_results(monkeypatch, [])  # any training would end the iterator: StopIteration
+    assert recheck(run_db, "--seeds", "2", "--batch", "2") == 2
+    assert "bad_arguments: --batch 2 trains SAC seeds together" in capsys.readouterr().err
+    assert stored(run_db["url"]) == []
+
+
+def test_recheck_batch_trains_a_designs_seeds_in_chunks_and_stores_each(
+    run_db, monkeypatch, capsys
+):
+    """`--batch 2` over 3 seeds of a SAC run: seeds 0 and 1 of each design train in one
+    batch, seed 2 alone, and every seed's result is stored under the run's settings."""
+    from robomorph.shared.db.models import Run
+
+    engine = make_engine(run_db["url"])
+    with make_session_factory(engine)() as s, s.begin():  # the fixture's run, made SAC
+        run = s.get(Run, run_db["run"])
+        run.config = {**run.config, "controller": "sac"}
+    engine.dispose()
+    chunks: list[list[int]] = []
+
+    def together(train_xml, eval_xml, config, chunk, prefix, programs):
+        chunks.append(list(chunk))
+        assert config.controller == "sac" and programs is not None
+        one = robomorph.shared.cli.evaluate._evaluate_one  # given_results' stand-in
+        return [one(train_xml, eval_xml, config, seed, "").model_copy(update={"batch_size": 2})
+                for seed in chunk]  # fmt: skip
+
+    given_results(monkeypatch, [0.1, 0.2, 0.5, 0.3, 0.4, 0.6])  # in the order they train
+    monkeypatch.setattr(robomorph.shared.cli.evaluate, "_evaluate_together", together)
+    assert recheck(run_db, "--seeds", "3", "--batch", "2") == 0, capsys.readouterr().err
+    assert chunks == [[0, 1], [0, 1]]  # each design's first two seeds together
+    rows = stored(run_db["url"])
+    assert [(r.source, r.seed, r.fitness) for r in rows] == [
+        ("run", 0, 0.1), ("run", 1, 0.2), ("run", 2, 0.5),
+        ("file", 0, 0.3), ("file", 1, 0.4), ("file", 2, 0.6),
+    ]  # fmt: skip
+    assert [r.result.get("batch_size") for r in rows] == [2, 2, None, 2, 2, None]
