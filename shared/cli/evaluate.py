@@ -274,6 +274,7 @@ def fitness_line(result) -> str:
     return (
         f"fitness {result.fitness:.4f} ± {r.std:.4f} (min {r.min:.4f}, max {r.max:.4f}, {len(r.averages)} rollouts{policy}); "
         f"compile {t.xla_compile_s:.1f}s, train {t.train_s:.1f}s, evaluate {t.eval_s:.1f}s, total {t.total_s:.1f}s on {result.device}"
+        + (f" (the times of its batch of {result.batch_size})" if result.batch_size else "")
     )
 
 

@@ -100,7 +100,7 @@ def test_a_designs_seeds_train_together_as_evaluate_and_recheck_batch_them(progr
     measure train `batch` at a time in one program, each seed's result what
     `evaluate_xml_batch` gives it (bitwise: a CPU training repeats), in seed order, each
     reported as it ends; a stored seed is not trained again and the rest still batch."""
-    from robomorph.shared.cli.evaluate import evaluate_seeds
+    from robomorph.shared.cli.evaluate import evaluate_seeds, fitness_line
     from robomorph.shared.sim.evaluate import BatchJob, evaluate_xml_batch
 
     train_xml, eval_xml = compile_for_evaluation(
@@ -126,6 +126,7 @@ def test_a_designs_seeds_train_together_as_evaluate_and_recheck_batch_them(progr
     )  # fmt: skip
     assert again[0] is results[0]  # stored: not trained again
     assert again[1].fitness == results[1].fitness and again[1].batch_size == 2
+    assert fitness_line(again[1]).endswith("(the times of its batch of 2)")
 
 
 @pytest.mark.slow
