@@ -144,6 +144,35 @@ def test_batch_needs_sac_and_says_so():
     assert b"bad_arguments: --batch 2 trains SAC seeds together" in out.stderr
 
 
+def test_a_batch_of_seeds_whose_launch_fails_whole_is_split_down_to_single_seeds(
+    monkeypatch, capsys
+):
+    """As a GPU worker splits a batch: a launch that fails as a whole (out of memory) is
+    tried again in halves; a seed that fails even alone fails with that failure, the
+    others keep their results, in seed order."""
+    from robomorph.shared.cli import evaluate as cli_evaluate
+    from robomorph.shared.sim import evaluate as sim_evaluate
+    from robomorph.shared.sim.config import preset
+    from robomorph.shared.sim.result import EvaluationResult
+
+    launches: list[list[int]] = []
+
+    def batch(jobs, config, *, programs=None, cache_dir=None):
+        seeds = [j.seed for j in jobs]
+        launches.append(seeds)
+        if len(seeds) > 1 or seeds == [5]:
+            raise sim_evaluate.BatchLaunchError("RESOURCE_EXHAUSTED", code="out_of_memory")
+        return [EvaluationResult.failed("stand_in", f"seed {seeds[0]}")]
+
+    monkeypatch.setattr(sim_evaluate, "evaluate_xml_batch", batch)
+    config = preset("smoke", controller="sac")
+    results = cli_evaluate.evaluate_seeds("<mujoco/>", "<mujoco/>", config, range(4, 7),
+                                          batch=4, programs=object())  # fmt: skip
+    assert launches == [[4, 5, 6], [4], [5, 6], [5], [6]]  # halves, one after the other
+    assert [r.failure.code for r in results] == ["stand_in", "out_of_memory", "stand_in"]
+    assert "the launch failed (out_of_memory); trying halves" in capsys.readouterr().err
+
+
 def test_the_seed_summary_counts_a_failed_seed_apart(tmp_path):
     from robomorph.shared.cli.evaluate import seed_summary, summary_line
     from robomorph.shared.compiler import CompileOptions, compile_design
