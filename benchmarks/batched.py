@@ -10,8 +10,9 @@ of it (`MutationGenerator`, no crossover) that keep its topology on its terrain,
 fresh process (its own compiles, its own peak memory) and calls `train_batch` `--repeat`
 times on the same B designs: the first call compiles, later ones reuse the programs (what
 a worker that compiled ahead would see). Per call: wall seconds, XLA compile seconds,
-device-seconds per design (wall / B on one device); per B: the device's peak memory
-(`memory_stats()["peak_bytes_in_use"]`, GPU only) and each design's fitness (eq. 2).
+device-seconds per design (wall / B on one device), each design's fitness (eq. 2, or
+per `--overrides`' `fitness_per`) and its rollouts run to the end (`whole`: [whole, all]);
+per B: the device's peak memory (`memory_stats()["peak_bytes_in_use"]`, GPU only).
 `--ahead` first compiles each B's programs as a worker's `--compile-ahead` does
 (`compile_batch`): "ahead" holds that compile's seconds and XLA's memory estimate
 (`peak_bytes`, what `--batch-fit` sizes batches by), to set beside the measured peak,
@@ -107,6 +108,13 @@ def child(args: argparse.Namespace) -> None:
                                survival=config.fitness_per == "survival")  # fmt: skip
         return s.fitness
 
+    def whole(run) -> list[int] | None:
+        """[rollouts that ran the whole episode, rollouts] of a training (None: failed)."""
+        if isinstance(run, Exception):
+            return None
+        lengths = [int(n) for n in run.lengths]
+        return [sum(n >= config.episode_length for n in lengths), len(lengths)]
+
     calls, ahead, programs = [], None, None
     if args.ahead and not args.brax_run:  # as a worker's --compile-ahead: compile, then train
         from robomorph.shared.sim.controllers._batched_sac import ProgramCache, compile_batch
@@ -134,7 +142,8 @@ def child(args: argparse.Namespace) -> None:
         calls.append({"wall_s": round(wall, 2), "device_s_per_design": round(wall / n, 2),
                       "compile_s": round(runtime.compile_seconds() - compile0, 2),
                       "train_s": [round(getattr(r, "train_s", 0.0), 2) for r in runs][:1],
-                      "fitness": [fitness(r) for r in runs]})  # fmt: skip
+                      "fitness": [fitness(r) for r in runs],
+                      "whole": [whole(r) for r in runs]})  # fmt: skip
     stats = jax.devices()[0].memory_stats() or {}
     print(json.dumps({"device": runtime.device_name(),
         "B": 0 if args.brax_run else args.one, "trainer": "sac.run" if args.brax_run else "train_batch",

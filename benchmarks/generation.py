@@ -40,7 +40,9 @@ database, and with `--jax-cache` the cache). The designs are the same for every 
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
+import shlex
 import subprocess
 import sys
 import tarfile
@@ -328,6 +330,8 @@ def main() -> None:
         args.state.mkdir(parents=True, exist_ok=True)
     given = {k: str(v) for k, v in vars(args).items() if k != "card_names"}
     report = {
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "command": shlex.join(["python", "benchmarks/generation.py", *sys.argv[1:]]),
         "cards": cards,
         "card_names": args.card_names,
         "host": host_info(),

@@ -160,7 +160,10 @@ def test_generation_benchmark_through_the_service(tmp_path):
            *redis_args]  # fmt: skip
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    rows = json.loads(out.read_text())["rows"]
+    report = json.loads(out.read_text())
+    assert report["command"].startswith("python benchmarks/generation.py --gpus 1,2 --slots 2")
+    assert report["date"].startswith("20") and report["date"].endswith("+00:00")
+    rows = report["rows"]
     assert [(row["gpus"], row["status"]) for row in rows] == [(1, "completed"), (2, "completed")]
     one, two = rows
     assert one["evaluations"] == two["evaluations"] > 0  # same designs for both counts
