@@ -75,6 +75,8 @@ SOURCES = (
       "2026-12-24-mppi-samples256-hold-flat-frozen-paper-cpu.json",
       "2026-12-24-mppi-default-gap-seeds345-paper-cpu.json"), "MPPI", "position",
      "**256 samples a replan and 25 Hz plans (the `paper` default; gap seeds 0–5)**"),
+    ("2026-12-24-mppi-gap-horizon32-paper-cpu.json", "MPPI", "position",
+     "as the default, a 32-step horizon (1.28 s ahead, 0.96 by default; gap)"),
     ("2026-12-23-actuation-position-sac-paper-h200.json", "SAC", "position",
      "lr 3e-4, γ 0.99, reward ×10"),
     ("2026-12-23-actuation-position-alive-sac-paper-h200.json", "SAC", "position",
