@@ -179,10 +179,15 @@ def _link(device: str, file: str) -> str:
     return f"[{where}](../benchmarks/results/{file})"
 
 
+def design_rows(rows: list[dict], design: str) -> list[dict]:
+    """The rows of RoboGrammar's design `design`, by seed."""
+    return sorted((r for r in rows if r["design"] == f"robogrammar-{design}"),
+                  key=lambda r: r["seed"])  # fmt: skip
+
+
 def cells(rows: list[dict], design: str) -> tuple[str, str, str, str]:
     """(n, mean ± 95 % interval, each value, rollouts to the end) of one design's rows."""
-    mine = sorted((r for r in rows if r["design"] == f"robogrammar-{design}"),
-                  key=lambda r: r["seed"])  # fmt: skip
+    mine = design_rows(rows, design)
     if not mine:
         return "0", "—", "—", "—"
     values = [float(r["fitness"]) for r in mine]
@@ -235,19 +240,22 @@ def _torque_sac(design: str) -> tuple[str, str]:
 def headline() -> str:
     """RoboGrammar's designs, design × controller × actuation (`HEADLINE`): the default's
     mean ± 95 % interval (n) and rollouts run to the end, under servos and torque motors."""
-    columns = [(title, load_all(_source_with(servo)), torque and load_all(_source_with(torque)))
+
+    def pooled(name: str) -> list[dict]:  # the rows of every file of a SOURCES entry
+        return [r for part in load_all(_source_with(name)) for r in part["rows"]]
+
+    columns = [(title, pooled(servo), torque and pooled(torque))
                for title, servo, torque in HEADLINE]  # fmt: skip
     lines = ["| RoboGrammar's design (terrain) | controller | position servos (the default): "
              "mean ± 95 % (n) | rollouts to the end | torque motors: mean ± 95 % (n) "
              "| rollouts to the end |", "|---" * 6 + "|"]  # fmt: skip
     for design in DESIGNS:
         for title, servo, torque in columns:
-            n, spread, _, whole = cells([r for part in servo for r in part["rows"]], design)
+            n, spread, _, whole = cells(servo, design)
             first = f"**{spread}** ({n})" if design == "flat" and title.startswith("SAC") else (
                 f"{spread} ({n})")  # fmt: skip
             if torque:
-                tn, tspread, _, twhole = cells([r for part in torque for r in part["rows"]],
-                                               design)  # fmt: skip
+                tn, tspread, _, twhole = cells(torque, design)
                 other = (f"{tspread} ({tn})", twhole)
             else:
                 other = _torque_sac(design)

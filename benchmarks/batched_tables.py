@@ -65,14 +65,6 @@ BATCH_LINE = re.compile(r"evaluations \[([0-9, ]+)\] trained as one batch")
 GIB = 2**30
 
 
-def _alone(design: str) -> list[float]:
-    """The design's trainings one at a time (the default, best policy scored), by seed."""
-    rows = [r for f in actuation_table.load_all(ALONE) for r in f["rows"]]
-    mine = sorted((r for r in rows if r["design"] == f"robogrammar-{design}"),
-                  key=lambda r: r["seed"])  # fmt: skip
-    return [float(r["fitness"]) for r in mine]
-
-
 def _welch_p(a: list[float], b: list[float]) -> float:
     from scipy.stats import ttest_ind
 
@@ -84,6 +76,8 @@ def copies() -> str:
     trainings one at a time, Welch's p of the two, and the batch's cost: the compile
     ahead, the training call, device-seconds a design warm and with the compile."""
     rows, names = [], []
+    # the trainings one at a time (the default, best policy scored)
+    alone_rows = [r for f in actuation_table.load_all(ALONE) for r in f["rows"]]
     for design in DESIGNS:
         name = COPIES.format(design)
         path = RESULTS / name
@@ -101,7 +95,7 @@ def copies() -> str:
             raise TableError(f"{path}: not {COPIES_WHAT} ({type(e).__name__}: {e})") from e
         if not ok or len(lanes) != b:
             raise TableError(f"{path}: not {COPIES_WHAT} of robogrammar-{design}")
-        alone = _alone(design)
+        alone = [float(r["fitness"]) for r in actuation_table.design_rows(alone_rows, design)]
         names.append(name)
         rows.append([
             design, card, f"{b} (seeds {first}–{first + b - 1})", spread(lanes),

@@ -247,6 +247,11 @@ class SimConfig(_Frozen):
             )
         return self
 
+    def trains_in_batches(self) -> bool:
+        """Whether designs under these settings can train several in one program
+        (`robomorph.shared.sim.controllers._batched_sac`): SAC with `model_in_state`."""
+        return self.controller == "sac" and self.model_in_state
+
     def compile_options(self, **options: Any) -> CompileOptions:
         """The compiler's options for this config's models (`actuation`, `servo`); the
         caller's `options` (e.g. self_collisions) on top. Raises CompileError

@@ -129,7 +129,7 @@ BATCH_HELP = (
 
 def check_batch(batch: int, config) -> None:
     """A typed error where `--batch` asks for a batch the settings cannot train."""
-    if batch > 1 and (config.controller != "sac" or not config.model_in_state):
+    if batch > 1 and not config.trains_in_batches():
         raise RoboMorphError(
             f"--batch {batch} trains SAC seeds together; it needs --controller sac and "
             f"model_in_state on (here: controller {config.controller}, model_in_state "

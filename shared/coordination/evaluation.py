@@ -54,10 +54,10 @@ def batch_key(config: RunConfig) -> str | None:
     (their stand-in evaluates a batch one design after another), so the batch path of
     the service can be tested without physics; they never share a batch with real ones.
     A string, so that the coordinator compares keys without building a `SimConfig`."""
-    if config.controller != "sac":
+    if config.controller != "sac":  # spares building the settings of most runs
         return None
     sim = sim_config(config)
-    if not sim.model_in_state:
+    if not sim.trains_in_batches():
         return None
     key = {"evaluator": config.evaluator, "terrain": config.terrain,
            "sim": sim.model_dump(mode="json")}  # fmt: skip
