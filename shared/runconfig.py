@@ -26,6 +26,8 @@ Terrain = Literal[terrain_names()]
 Controller = Literal[controller_names()]
 Preset = Literal[preset_names()]
 Evaluator = Literal["simulation", "synthetic"]
+# a sim_overrides value that is a list (terrain_scan, clock_hz, hidden_layers): numbers only
+SimList = Annotated[list[float], Field(max_length=64)]
 
 # Options of the machine that runs a run, not stored with it: `robomorph run --slots`,
 # `robomorph worker gpu --slots` and the slots a worker registers with (`POST
@@ -93,9 +95,10 @@ class RunConfig(BaseModel):
         default="paper",
         description="Simulation budget: paper, fast (~1/10) or smoke (seconds, CPU).",
     )
-    sim_overrides: dict[str, float | int | bool | str] = Field(
+    sim_overrides: dict[str, float | int | bool | str | SimList] = Field(
         default_factory=dict, max_length=32,
-        description="Explicit simulation settings on top of the preset (e.g. {'num_timesteps': 200000}).",
+        description="Explicit simulation settings on top of the preset (e.g. "
+        "{'num_timesteps': 200000}, {'terrain_scan': [0, 0.1, 0.2]}).",
     )  # fmt: skip
     evaluator: Evaluator = Field(
         default="simulation",

@@ -131,6 +131,8 @@ class ServoConfig(_Frozen):
 
 
 Actuation = Literal[ACTUATIONS]  # SimConfig.actuation: the compiler's actuations
+MAX_SCAN_POINTS, SCAN_REACH = 64, 5.0  # SimConfig.terrain_scan: rays, m from the head
+MAX_CLOCKS, MAX_CLOCK_HZ = 8, 12.5  # SimConfig.clock_hz; 12.5 Hz: 4 samples a period at 50 Hz
 HealthRule = Literal["lift", "height"]  # SimConfig.health_rule; robomorph.shared.sim.model
 KeepPolicy = Literal["last", "best"]  # SimConfig.keep_policy
 TrainTermination = Literal["health", "none"]  # SimConfig.train_termination
@@ -182,6 +184,16 @@ class SimConfig(_Frozen):
     # training only: taken off the reward (m/s, before sac.reward_scaling) of each
     # unhealthy step; 0 leaves eq. 1's reward.
     fall_penalty: float = Field(0.0, ge=0)
+    # learners (sac, ppo) only: observation extras (robomorph.shared.sim.env, "Observation"),
+    # in the training env and the fitness's alike. terrain_scan: x offsets (m) from the head
+    # at which the terrain's height under the robot is sensed (one ray each), e.g.
+    # [-0.5, -0.4, ..., 0.6]; clock_hz: frequencies (Hz) whose sin and cos of the time
+    # since reset are observed. Both empty by default, the programs then unchanged: at
+    # `paper` the scan gave gap 0.179 and ridged 0.179 m/s, a 1 and 2 Hz clock frozen
+    # 0.013, against 0.188, 0.136, 0.015 without (8 seeds each, one H100, 2026-12-24;
+    # docs/results.md, "Joint actuation").
+    terrain_scan: tuple[float, ...] = ()
+    clock_hz: tuple[float, ...] = ()
     # the MJX model as an argument of the compiled training and fitness programs rather
     # than constants in them: designs of one topology share programs through JAX's
     # persistent cache (robomorph.shared.sim.env, "Where the model lives"). On an H100 the first
@@ -246,6 +258,30 @@ class SimConfig(_Frozen):
                 f"{self.ppo.num_minibatches}) divisible by num_envs ({self.num_envs})"
             )
         return self
+
+    @field_validator("terrain_scan")
+    @classmethod
+    def _scan_in_reach(cls, offsets: tuple[float, ...]) -> tuple[float, ...]:
+        if len(offsets) > MAX_SCAN_POINTS:
+            raise ValueError(f"at most {MAX_SCAN_POINTS} points, not {len(offsets)}")
+        far = [x for x in offsets if not -SCAN_REACH <= x <= SCAN_REACH]
+        if far:
+            raise ValueError(f"offsets must lie within ±{SCAN_REACH} m of the head, not {far}")
+        return offsets
+
+    @field_validator("clock_hz")
+    @classmethod
+    def _clock_below_nyquist(cls, freqs: tuple[float, ...]) -> tuple[float, ...]:
+        if len(freqs) > MAX_CLOCKS:
+            raise ValueError(f"at most {MAX_CLOCKS} frequencies, not {len(freqs)}")
+        bad = [f for f in freqs if not 0 < f <= MAX_CLOCK_HZ]
+        if bad:
+            raise ValueError(f"frequencies must lie in (0, {MAX_CLOCK_HZ}] Hz, not {bad}")
+        return freqs
+
+    def observation_kwargs(self) -> dict[str, Any]:
+        """The learners' observation extras (`LocomotionEnv`'s terrain_scan, clock_hz)."""
+        return dict(terrain_scan=self.terrain_scan, clock_hz=self.clock_hz)
 
     def trains_in_batches(self) -> bool:
         """Whether designs under these settings can train several in one program

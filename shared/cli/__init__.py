@@ -44,13 +44,17 @@ SIM_HELP = (
 )
 
 
-def sim_settings(pairs: list[str] | None) -> dict[str, bool | int | float | str]:
+SimValue = bool | int | float | str | list[int | float]
+
+
+def sim_settings(pairs: list[str] | None) -> dict[str, SimValue]:
     """The `--sim KEY=VALUE` options as sim_overrides: a value is read as JSON where it
-    is a number or true/false, else kept as the word it is. Checked against a preset by
+    is a number, true/false or a list of numbers (`terrain_scan=[0,0.1]`,
+    `hidden_layers=[64,64]`), else kept as the word it is. Checked against a preset by
     `robomorph.shared.simconfig.checked_preset`, not here."""
     import json
 
-    settings: dict[str, bool | int | float | str] = {}
+    settings: dict[str, SimValue] = {}
     for pair in pairs or []:
         key, sep, raw = pair.partition("=")
         key = key.strip()
@@ -62,9 +66,13 @@ def sim_settings(pairs: list[str] | None) -> dict[str, bool | int | float | str]
             value = json.loads(raw)
         except ValueError:
             value = raw
-        if not isinstance(value, bool | int | float | str):
+        numbers = isinstance(value, list) and all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in value
+        )
+        if not (numbers or isinstance(value, bool | int | float | str)):
             raise RoboMorphError(
-                f"--sim {key}: a number, true/false or a word, not {raw!r}", code="bad_arguments"
+                f"--sim {key}: a number, true/false, a list of numbers or a word, not {raw!r}",
+                code="bad_arguments",
             )
         settings[key] = value
     return settings

@@ -11,11 +11,19 @@ style of mujoco_playground's `MjxEnv`, rather than subclassing brax's `PipelineE
   needs later; brax's `System` adds fields nothing here uses.
 brax's trainers only need `reset`, `step`, `observation_size`, `action_size`, `backend`.
 
-Observation (10 + 2·n_hinges floats). The paper's state is every joint's position and
-velocity; a free-floating robot also needs to sense how it is lying to balance, so the
-root's state is added in its own frame (invariant to where it is and which way it faces):
+Observation (10 + 2·n_hinges floats, then the optional extras). The paper's state is
+every joint's position and velocity; a free-floating robot also needs to sense how it is
+lying to balance, so the root's state is added in its own frame (invariant to where it is
+and which way it faces):
   root height (1), gravity direction in the root frame (3), root linear velocity in the
   root frame (3), root angular velocity (3), hinge positions, hinge velocities.
+Extras (`SimConfig.terrain_scan`, `SimConfig.clock_hz`; off by default):
+  the terrain's height under points `terrain_scan` metres ahead of the head along +x (one
+  vertical ray each, `mjx.ray` against the world body's geoms, i.e. the terrain), relative
+  to the root's height and clipped to [-SCAN_DEPTH, SCAN_TOP] (a ray that finds nothing,
+  e.g. over a gap whose floor is deeper, reads -SCAN_DEPTH); then sin and cos of
+  2π f t for each f in `clock_hz`, t the simulated time since reset (a phase a gait can
+  follow).
 
 Action: one value per actuator in (-1, 1), clipped and written to `ctrl` (the contract
 gives every actuator ctrlrange -1..1: torque motors, wheel velocity servos).
@@ -59,6 +67,7 @@ brax's EpisodeWrapper and the fitness loop truncate at `SimConfig.episode_length
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 from robomorph.shared.sim._mjx import mjx  # before brax: keeps mjx's warp notice quiet
@@ -75,6 +84,8 @@ from robomorph.shared.sim.model import LoadedModel, load_model, min_head_height
 
 FREE_QPOS = 7  # free joint: 3 position + 4 quaternion
 FREE_QVEL = 6
+SCAN_TOP = 0.5  # m above the root: where the terrain scan's rays start, and its largest reading
+SCAN_DEPTH = 1.0  # m below the root: the scan's lowest reading (gap's catch plane is 1 m down)
 
 
 def put_model(model: LoadedModel) -> mjx.Model:
@@ -113,6 +124,8 @@ class LocomotionEnv(Env):
         alive_bonus: float = 0.0,
         terminate: bool = True,
         fall_penalty: float = 0.0,
+        terrain_scan: Sequence[float] = (),
+        clock_hz: Sequence[float] = (),
         model_in_state: bool = False,
     ) -> None:
         self.model = xml if isinstance(xml, LoadedModel) else load_model(xml)
@@ -122,8 +135,12 @@ class LocomotionEnv(Env):
         self.alive_bonus = float(alive_bonus)
         self.terminate = bool(terminate)
         self.fall_penalty = float(fall_penalty)
+        self.terrain_scan = tuple(float(x) for x in terrain_scan)
+        self.clock_hz = tuple(float(f) for f in clock_hz)
         self.model_in_state = bool(model_in_state)
         m = self.model.mj_model
+        if self.terrain_scan:
+            self._scan_poses, self._robot_bodies = _terrain_poses(m)
         self._head = self.model.head_site
         self._root = self.model.root_body
         # The contract puts `head` on the root body: its pose then follows from qpos
@@ -157,7 +174,8 @@ class LocomotionEnv(Env):
         return (
             treedef, arrays, self.dt, self._head, self._root, self._head_on_root,
             self.n_frames, self.reset_noise_scale, self.min_up_z, self.alive_bonus,
-            self.terminate, self.fall_penalty, self.model_in_state,
+            self.terminate, self.fall_penalty, self.terrain_scan, self.clock_hz,
+            self.model_in_state,
         )  # fmt: skip
 
     # -- brax Env interface ---------------------------------------------------------------
@@ -250,20 +268,41 @@ class LocomotionEnv(Env):
         return data.qpos[0:3] + rot @ p.head_offset, rot
 
     def _obs(self, p: EnvParams, data: mjx.Data) -> jax.Array:
-        _, rot = self._head_and_root_rot(p, data)
+        head, rot = self._head_and_root_rot(p, data)
         gravity_local = rot.T @ jnp.array([0.0, 0.0, -1.0])
         lin_vel_local = rot.T @ data.qvel[0:3]  # free joint: linear velocity in world frame
         ang_vel_local = data.qvel[3:6]  # free joint: angular velocity in the body frame
-        return jnp.concatenate(
-            [
-                data.qpos[2:3],
-                gravity_local,
-                lin_vel_local,
-                ang_vel_local,
-                data.qpos[FREE_QPOS:],
-                data.qvel[FREE_QVEL:],
-            ]
-        )
+        parts = [
+            data.qpos[2:3],
+            gravity_local,
+            lin_vel_local,
+            ang_vel_local,
+            data.qpos[FREE_QPOS:],
+            data.qvel[FREE_QVEL:],
+        ]
+        if self.terrain_scan:
+            parts.append(self._scan(p, data, head))
+        if self.clock_hz:
+            phase = 2 * jnp.pi * jnp.asarray(self.clock_hz, dtype=jnp.float32) * data.time
+            parts += [jnp.sin(phase), jnp.cos(phase)]
+        return jnp.concatenate(parts)
+
+    def _scan(self, p: EnvParams, data: mjx.Data, head: jax.Array) -> jax.Array:
+        """The terrain's height under each `terrain_scan` point, relative to the root."""
+        xpos, xmat = self._scan_poses
+        # The terrain is static: its geoms' poses are the model's, whatever `data` holds
+        # (mjx.make_data's are zeros until a kinematics pass the step does not need).
+        terrain = data.replace(geom_xpos=jnp.asarray(xpos), geom_xmat=jnp.asarray(xmat))
+        root_z = data.qpos[2]
+        down = jnp.array([0.0, 0.0, -1.0])
+
+        def height(dx: jax.Array) -> jax.Array:
+            start = jnp.stack([head[0] + dx, head[1], root_z + SCAN_TOP])
+            dist, _ = mjx.ray(p.model, terrain, start, down, bodyexclude=self._robot_bodies)
+            hit = (dist >= 0) & (dist <= SCAN_TOP + SCAN_DEPTH)
+            return jnp.where(hit, SCAN_TOP - dist, -SCAN_DEPTH)
+
+        return jax.vmap(height)(jnp.asarray(self.terrain_scan, dtype=jnp.float32))
 
 
 def with_hfield_bound(params: list[EnvParams], bound: float | None = None) -> list[EnvParams]:
@@ -315,6 +354,21 @@ def quat_to_mat(q: jax.Array) -> jax.Array:
     )
 
 
-def observation_size_for(model: LoadedModel) -> int:
-    """Observation length without building an env: 10 + 2 × hinges."""
-    return 10 + 2 * model.n_hinges
+def _terrain_poses(m) -> tuple[tuple[np.ndarray, np.ndarray], tuple[int, ...]]:
+    """((every geom's world position, orientation) in the rest pose, the robot's bodies):
+    the world body's geoms (the terrain; the robot's root is free, so none of it is welded
+    to the world) keep these poses; `mjx.ray` is told to skip the robot's bodies."""
+    import mujoco  # native MuJoCo: one kinematics pass at construction
+
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    xpos = np.asarray(d.geom_xpos, dtype=np.float32)
+    xmat = np.asarray(d.geom_xmat, dtype=np.float32).reshape(-1, 3, 3)
+    return (xpos, xmat), tuple(range(1, m.nbody))
+
+
+def observation_size_for(
+    model: LoadedModel, *, terrain_scan: Sequence[float] = (), clock_hz: Sequence[float] = ()
+) -> int:
+    """Observation length without building an env: 10 + 2 × hinges + the extras."""
+    return 10 + 2 * model.n_hinges + len(terrain_scan) + 2 * len(clock_hz)

@@ -68,6 +68,8 @@ def test_design_tools_round_trip(tmp_path):
         (("evaluate", "--rules", FROZEN, "--sim", "mppi.episodes"), None, b"KEY=VALUE"),
         (("run", "--sim", "mppi.episodes=0", "--generations", "1"), None, b"bad_sim_settings"),
         (("run", "--sim", "fitness_per=episode", "--generations", "1"), None, b"--fitness"),
+        (("run", "--sim", 'terrain_scan=[0, "a"]', "--generations", "1"), None, b"list of numbers"),
+        (("run", "--sim", "terrain_scan=[0, 9]", "--generations", "1"), None, b"within"),
     ],
 )
 def test_bad_input_is_one_line_and_non_zero(args, stdin, needle):

@@ -92,6 +92,9 @@ def test_mutating_endpoints_need_the_api_token(api):
         ("sim_overrides", {"actuation": "hydraulic"}),
         ("sim_overrides", {"servo.kv": 5.0}),  # unstable under the explicit integrator
         ("sim_overrides", {"health_rule": "vibes"}),
+        ("sim_overrides", {"terrain_scan": [0.0, 99.0]}),
+        ("sim_overrides", {"clock_hz": [[1.0]]}),
+        ("sim_overrides", {"clock_hz": [1.0] * 65}),
         ("evolution.k", 0),
         ("evolution.population", 0),
         ("evolution.population", 5000),
@@ -220,6 +223,22 @@ def test_a_runs_joint_actuation_reaches_its_worker_its_xml_and_its_result(api):
     design, task = _one_design(api, servo, "cpu-servo")
     xml = api.get(design["xml_url"]).text
     assert "<motor" not in xml and 'biastype="affine" biasprm="0 -5 -0.2"' in xml
+
+
+def test_a_runs_observation_extras_reach_its_worker(api):
+    """sim_overrides may hold lists of numbers (terrain_scan, clock_hz): the run keeps
+    them and its worker's task carries them to the SimConfig it evaluates under."""
+    from robomorph.shared.sim.config import checked_preset
+
+    extras = {"terrain_scan": [-0.1, 0.0, 0.25], "clock_hz": [1.5]}
+    body = {**small_run(population=1), "sim_overrides": extras}
+    run = api.post("/v1/runs", json=body, headers=TOKEN)
+    assert run.status_code == 201, run.text
+    _, task = _one_design(api, run.json(), "cpu-extras")
+    overrides = task["config"]["sim_overrides"]
+    assert overrides == extras
+    config = checked_preset(task["config"]["preset"], **overrides)
+    assert config.terrain_scan == (-0.1, 0.0, 0.25) and config.clock_hz == (1.5,)
 
 
 def test_cancel_and_resume(api):

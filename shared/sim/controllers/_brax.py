@@ -31,10 +31,10 @@ EVAL_SEED_OFFSET = 10_000  # fitness rollouts use seed + this: never the trainin
 def make_envs(task: Task) -> tuple[LocomotionEnv, LocomotionEnv]:
     """(training env: self-collisions off, with the alive bonus, the fall penalty and
     the training termination rule; evaluation env: self-collisions on, the reward eq. 1's
-    alone, unhealthy steps ending the rollout)."""
+    alone, unhealthy steps ending the rollout). Both observe the same extras."""
     compat.install()
     c = task.config
-    kwargs = dict(c.env_kwargs(), model_in_state=c.model_in_state)
+    kwargs = dict(c.env_kwargs(), **c.observation_kwargs(), model_in_state=c.model_in_state)
     return (
         LocomotionEnv(
             task.train_model,
