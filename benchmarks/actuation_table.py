@@ -12,8 +12,10 @@ evaluation rollouts ran the whole episode.
 between its own markers at the top of the file.
 
 Each source is one or more results files under `benchmarks/results/` (`SOURCES` says
-what each measured; a row of several files pools their seeds): a `benchmarks/gpu_design.py` batch file (SAC on a GPU) or a file of the same
-shape written from `robomorph evaluate` results (MPPI on a CPU). `FILE#N` takes only the
+what each measured; a row of several files pools their seeds): a `benchmarks/gpu_design.py`
+batch file (SAC on a GPU), a file of the same shape written from `robomorph evaluate`
+results (MPPI on a CPU), or a `benchmarks/batched.py --copies` file (one design's seeds
+trained in one batch). `FILE#N` takes only the
 jobs of the file's `--variant` number N (from 0), for a file that measured several.
 
 `--write` also writes the sampled-designs table (`SAMPLED`: freshly sampled designs, each
@@ -100,6 +102,18 @@ SOURCES = (
      "as the default + 32 gradient updates per step (gap, ridged; seeds 12–15)"),
     ("2026-12-23-batch512-gap-ridged-seeds1213-sac-paper-h100.json", "SAC", "position",
      "as the default + batch 512 (gap, ridged; seeds 12–13)"),
+    (("2026-12-24-batched-copies-gap-terrain-scan-paper-h100.json",
+      "2026-12-24-batched-copies-ridged-terrain-scan-paper-h100.json"), "SAC", "position",
+     "as the default + the terrain's height at 12 points 0.5 m behind the head to 0.6 m "
+     "ahead in the observation (gap, ridged; seeds 12–19 in one batch)"),
+    (("2026-12-24-batched-copies-gap-control-25hz-paper-h100.json",
+      "2026-12-24-batched-copies-ridged-control-25hz-paper-h100.json",
+      "2026-12-24-batched-copies-frozen-control-25hz-paper-h100.json"), "SAC", "position",
+     "as the default at 25 Hz control (8 physics steps a step, 500-step episodes of 20 s; "
+     "gap, ridged, frozen; seeds 12–19 in one batch)"),
+    ("2026-12-24-batched-copies-frozen-clock-paper-h100.json", "SAC", "position",
+     "as the default + sin and cos of a 1 Hz and a 2 Hz clock in the observation "
+     "(frozen; seeds 12–19 in one batch)"),
     ("2026-12-23-frozen-falls-seeds1213-sac-paper-h100.json#2", "SAC", "position",
      "as the default + fall penalty 10 (frozen; seeds 12–13)"),
     ("2026-12-23-frozen-falls-seeds1213-sac-paper-h100.json#1", "SAC", "position",
@@ -148,10 +162,12 @@ def load(name: str) -> dict:
     path = RESULTS / file
     try:
         data = json.loads(path.read_text())
+        if isinstance(data, dict) and data.get("copies"):  # batched.py --copies
+            data = {**data, **_copies_as_results(data)}
         rows = [r for r in data["results"] if r.get("status") == "ok"]
         variants = data["variants"]
         fitness_per = {v.get("fitness_per") for v in variants}
-    except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
         raise TableError(f"{path}: not a results file ({type(e).__name__}: {e})") from e
     if fitness_per != {"episode"}:
         raise TableError(f"{path}: fitness is not per episode ({sorted(map(str, fitness_per))})")
@@ -160,6 +176,20 @@ def load(name: str) -> dict:
             raise TableError(f"{path}: no variant {variant!r} (it has {len(variants)})")
         rows = [r for r in rows if r.get("variant") == int(variant)]
     return {"rows": rows, "device": data.get("device", ""), "variants": variants}
+
+
+def _copies_as_results(data: dict) -> dict:
+    """A `benchmarks/batched.py --copies` file's trainings as a batch file's `results`
+    (lane i: seed `first_seed` + i) and `variants` (its one set of overrides)."""
+    (row,) = data["rows"]  # one B
+    (call,) = row["calls"]  # --repeat 1: the trainings
+    results = [
+        {"design": data["design"], "seed": data["first_seed"] + i, "status": "ok",
+         "fitness": fitness, "lengths": {"full_length": whole, "rollouts": rollouts}}
+        for i, (fitness, (whole, rollouts)) in enumerate(
+            zip(call["fitness"], call["whole"], strict=True))
+    ]  # fmt: skip
+    return {"results": results, "variants": [data["overrides"]]}
 
 
 def load_all(source: str | tuple[str, ...]) -> list[dict]:

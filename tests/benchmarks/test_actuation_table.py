@@ -145,3 +145,22 @@ def test_sampled_designs_are_measured_under_both_actuations(tmp_path):
         assert row["torque"]["status"] == row["position"]["status"] == "ok"
     moving = data["moving"]
     assert f"torque {moving['torque']}/2, position {moving['position']}/2" in r.stdout
+
+
+def test_a_batched_copies_file_reads_as_one_seed_a_lane(tmp_path, monkeypatch):
+    """`benchmarks/batched.py --copies`: lane i is seed first_seed + i, with its whole
+    rollouts; a file not scored per episode is refused as a batch file is."""
+    call = {"fitness": [0.2, 0.1], "whole": [[120, 128], [64, 128]]}
+    data = {"copies": True, "design": "robogrammar-gap", "first_seed": 12,
+            "overrides": {"fitness_per": "episode", "n_frames": 8},
+            "rows": [{"B": 2, "calls": [call]}], "device": "gpu:NVIDIA H100 80GB HBM3"}  # fmt: skip
+    (tmp_path / "c.json").write_text(json.dumps(data))
+    monkeypatch.setattr(actuation_table, "RESULTS", tmp_path)
+    rows = actuation_table.load("c.json")["rows"]
+    assert [(r["seed"], r["fitness"], r["lengths"]["full_length"]) for r in rows] == [
+        (12, 0.2, 120), (13, 0.1, 64)]  # fmt: skip
+    assert actuation_table.cells(rows, "gap")[3] == "184/256"
+    data["overrides"] = {}
+    (tmp_path / "c.json").write_text(json.dumps(data))
+    with pytest.raises(TableError, match="not per episode"):
+        actuation_table.load("c.json")
