@@ -56,6 +56,11 @@ TORSIONAL_FRICTION = 0.005
 ROLLING_FRICTION = 0.0001
 
 
+# The catch floor under gaps and steps: landing on it is a fall, so it is not ground the
+# robot stands on (`robomorph.shared.sim.model.ground_height`).
+CATCH_GEOM = "terrain_catch"
+
+
 class UnknownTerrainError(NotFoundError, CompileError):
     """A terrain name that is not in `TERRAINS` (code `unknown_terrain`)."""
 
@@ -330,7 +335,7 @@ class GapTerrain(Terrain):
             _check(x1 > x0 and tops[i] > self.floor_z, self.name, "gaps overlap; lower jitter")
             geoms += _platforms(f"terrain_platform{i}", x0, x1, tops[i], self.floor_z,
                                 self.half_width, self.friction, self.max_box_length)  # fmt: skip
-        geoms.append(self._floor(z=self.floor_z, name="terrain_catch"))
+        geoms.append(self._floor(z=self.floor_z, name=CATCH_GEOM))
         return geoms
 
 
@@ -373,7 +378,7 @@ class SteppedTerrain(Terrain):
             top = max(tops[i], self.floor_z + 0.05)
             geoms += _platforms(f"terrain_step{i}", x0, x1, top, self.floor_z,
                                 self.half_width, self.friction, self.max_box_length)  # fmt: skip
-        geoms.append(self._floor(z=self.floor_z, name="terrain_catch"))
+        geoms.append(self._floor(z=self.floor_z, name=CATCH_GEOM))
         return geoms
 
 

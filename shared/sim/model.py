@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from robomorph.shared.compiler.terrains import CATCH_GEOM
 from robomorph.shared.errors import SimulationError
 from robomorph.shared.sim.config import HealthRule
 
@@ -37,10 +38,11 @@ class LoadedModel:
     mj_model: mujoco.MjModel
     head_site: int
     root_body: int
-    head_z0: float  # head height in the rest pose (qpos0)
+    head_z0: float  # head height in the rest pose (qpos0), above z = 0 (the start's ground)
     body_radius: float  # radius of the root body's collision capsule (0: none)
     up_local: np.ndarray  # world +z in the root frame at rest: "upright" for this design
     n_hinges: int
+    ground_z: float = 0.0  # the terrain's lowest standing surface (`ground_height`)
 
     @property
     def nu(self) -> int:
@@ -130,7 +132,27 @@ def load_model(xml: str) -> LoadedModel:
         body_radius=float(m.geom_size[capsules[0], 0]) if capsules else 0.0,
         up_local=up_local,
         n_hinges=len(others),
+        ground_z=ground_height(m, d),
     )
+
+
+def ground_height(m: mujoco.MjModel, d: mujoco.MjData) -> float:
+    """The lowest surface of the terrain a robot stands on: the lowest top of the world
+    body's upward-facing planes and boxes, the catch floor under gaps and steps
+    (`terrain_catch`) left out; 0 where there is none. Ridges and beams (capsules) are
+    obstacles above the ground. On gap and stepped terrains a platform lies below the
+    start's z = 0 (gap's last, from x = 9.8 m, at -0.085 m), and a robot standing there
+    must not read as fallen."""
+    tops = []
+    for g in np.flatnonzero(m.geom_bodyid == 0):
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g))
+        if name == CATCH_GEOM or d.geom_xmat[g].reshape(3, 3)[2, 2] < 0.999:  # not upward
+            continue
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE:
+            tops.append(float(d.geom_xpos[g, 2]))
+        elif m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+            tops.append(float(d.geom_xpos[g, 2] + m.geom_size[g, 2]))
+    return min(tops, default=0.0)
 
 
 CONTACT_ALLOWANCE = 0.003  # m: soft contacts let a capsule sink ~1 mm; never "fallen"
@@ -146,11 +168,15 @@ def min_head_height(model: LoadedModel, ratio: float, rule: HealthRule = "height
     "height": below `ratio` × the rest height (the old rule). For RoboGrammar's legged
     designs that is 0.012-0.039 m, under the body's 0.045 m radius, so on a plane it
     fired only through penetration and collapses were never counted.
+    Both are measured from the terrain's lowest standing surface (`LoadedModel.ground_z`,
+    0 on a plane at z = 0): before 2026-12-24 they were measured from z = 0, and on gap
+    every robot that reached the last platform (top -0.085 m) read as fallen where it
+    stood.
     """
     if rule == "height":
-        return ratio * model.head_z0
+        return model.ground_z + ratio * model.head_z0
     lift = max(0.0, model.head_z0 - model.body_radius)
-    return model.body_radius - CONTACT_ALLOWANCE + ratio * lift
+    return model.ground_z + model.body_radius - CONTACT_ALLOWANCE + ratio * lift
 
 
 def check_stability(model: LoadedModel, *, steps: int = 400, seed: int = 0) -> None:

@@ -154,3 +154,37 @@ def test_training_termination_settings_reach_the_training_env_only():
     assert (evaluate.terminate, evaluate.fall_penalty, evaluate.alive_bonus) == (True, 0.0, 0.0)
     default, _ = make_envs(Task(model(), model(), preset("smoke"), 0, time.monotonic()))
     assert (default.terminate, default.fall_penalty) == (True, 0.0)
+
+
+@functools.cache
+def on_gap():
+    opts = CompileOptions(self_collisions=True, actuation="position")
+    return load_model(compile_links(list(links_for("ridged")), "gap", opts))
+
+
+def test_the_height_rule_is_measured_from_the_lowest_ground():
+    """Gap's last platform (from x = 9.8 m) lies 0.085 m under the start: standing there
+    under its servos the robot stays healthy (from z = 0 its head was under the line), a
+    robot dropped into a gap does not; on a plane nothing moves (ground 0)."""
+    m = on_gap()
+    assert m.ground_z == pytest.approx(-0.0854, abs=1e-3)
+    assert min_head_height(m, 0.25) == pytest.approx(m.ground_z + 0.25 * m.head_z0)
+    assert model().ground_z == 0.0 and min_head_height(model(), 0.25) == 0.25 * model().head_z0
+    env = NativeEnv(m, **RULES["height"])
+    rest = m.mj_model.qpos0.copy()
+    zero = np.zeros(env.m.nu)
+    standing = rest.copy()
+    standing[0] += 11.0
+    standing[2] += m.ground_z
+    env.set_state(standing, np.zeros(env.m.nv))
+    steps = [env.step(zero) for _ in range(100)]  # 2 s of holding the rest pose
+    assert not any(s.done for s in steps)
+    assert float(env.head()[2]) < 0.25 * m.head_z0  # under the old line, yet standing
+    env.set_state(rest, np.zeros(env.m.nv))
+    over_gap = rest.copy()  # the whole robot (0.3 m behind its head) over the 0.5 m gap
+    over_gap[0] += 9.75 - float(env.head()[0])  # at x 9.29-9.79: head at 9.75, let go
+    env.set_state(over_gap, np.zeros(env.m.nv))
+    ends = [env.step(zero).done for _ in range(50)]
+    assert any(ends) and not ends[0]  # it drops, and the drop ends the rollout
+    mjx_env = LocomotionEnv(m, **RULES["height"])
+    assert float(mjx_env.params.min_head_z) == pytest.approx(min_head_height(m, 0.25))
