@@ -81,7 +81,7 @@ from brax.envs.base import Env, State
 
 from robomorph.shared.errors import SimulationError
 from robomorph.shared.sim.config import HealthRule
-from robomorph.shared.sim.model import LoadedModel, load_model, min_head_height
+from robomorph.shared.sim.model import Ground, LoadedModel, load_model, min_head_height
 
 FREE_QPOS = 7  # free joint: 3 position + 4 quaternion
 FREE_QVEL = 6
@@ -107,7 +107,7 @@ class EnvParams(NamedTuple):
     qpos0: jax.Array  # (nq,) rest pose
     up_local: jax.Array  # (3,) the root's rest-pose up axis in its own frame
     head_offset: jax.Array  # (3,) head site in the root frame
-    min_head_z: jax.Array  # () unhealthy below this height
+    min_head_z: jax.Array  # () unhealthy below this height above the ground
 
 
 class LocomotionEnv(Env):
@@ -176,7 +176,7 @@ class LocomotionEnv(Env):
             treedef, arrays, self.dt, self._head, self._root, self._head_on_root,
             self.n_frames, self.reset_noise_scale, self.min_up_z, self.alive_bonus,
             self.terminate, self.fall_penalty, self.terrain_scan, self.clock_hz,
-            self.model_in_state,
+            self.model.ground.key(), self.model_in_state,
         )  # fmt: skip
 
     # -- brax Env interface ---------------------------------------------------------------
@@ -238,7 +238,8 @@ class LocomotionEnv(Env):
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         finite = finite & jnp.isfinite(vx)
         up_z = (rot @ p.up_local)[2]
-        unhealthy = (head[2] < p.min_head_z) | (up_z < self.min_up_z) | ~finite
+        fallen = head[2] < fall_line(self.model.ground, head[0], p.min_head_z)
+        unhealthy = fallen | (up_z < self.min_up_z) | ~finite
 
         obs = self._obs(p, data)
         obs = jnp.where(finite & jnp.all(jnp.isfinite(obs)), obs, jnp.zeros_like(obs))
@@ -353,6 +354,16 @@ def quat_to_mat(q: jax.Array) -> jax.Array:
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ]
     )
+
+
+def fall_line(ground: Ground, x: jax.Array, height: jax.Array) -> jax.Array:
+    """The head's z under which a robot whose head is at x has fallen: `height` above the
+    ground there (`Ground.at` in a program). On a plane at z = 0 that is `height` itself,
+    and the program is what it was before the ground was measured; elsewhere a lookup in
+    the ground's profile, which the program holds."""
+    if ground.constant is not None:
+        return height if ground.constant == 0.0 else height + ground.constant
+    return height + jnp.asarray(ground.tops)[ground.index(x, jnp)]
 
 
 def _terrain_poses(m) -> tuple[tuple[np.ndarray, np.ndarray], tuple[int, ...]]:

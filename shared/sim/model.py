@@ -29,6 +29,46 @@ ROOT_JOINT = "root"
 ROOT_BODY = "link0"
 
 
+GROUND_STEP = 0.01  # m: the resolution of `Ground`'s profile along x
+
+
+@dataclass(frozen=True)
+class Ground:
+    """The height of the ground a robot stands on, along the path (x): `tops[i]` at
+    x = `x0` + i × `dx`, the ends held beyond the profile. One value: the same
+    everywhere (a plane). Where the terrain has a catch floor (gap, stepped) the ground
+    is its platforms' tops, and over a gap the lower of the two platforms beside it:
+    the catch floor itself is where a fall lands."""
+
+    x0: float
+    dx: float
+    tops: np.ndarray
+
+    @classmethod
+    def flat(cls, z: float = 0.0) -> Ground:
+        tops = np.array([z], dtype=np.float32)
+        tops.setflags(write=False)
+        return cls(0.0, 1.0, tops)
+
+    @property
+    def constant(self) -> float | None:
+        """The ground's one height where it is the same everywhere, else None."""
+        return float(self.tops[0]) if len(self.tops) == 1 else None
+
+    def index(self, x, xp=np):
+        """The profile's index of positions `x` (`xp`: numpy, or jax.numpy in a program)."""
+        i = xp.round((x - self.x0) / self.dx).astype(xp.int32)
+        return xp.clip(i, 0, len(self.tops) - 1)
+
+    def at(self, x: np.ndarray | float) -> np.ndarray:
+        """The ground's height under positions `x` (numpy)."""
+        return self.tops[self.index(np.asarray(x))]
+
+    def key(self) -> tuple:
+        """Hashable: equal for equal profiles (a compiled program holds the profile)."""
+        return (self.x0, self.dx, self.tops.tobytes())
+
+
 @dataclass(frozen=True)
 class LoadedModel:
     """A contract-checked model. Arrays are read-only copies; `mj_model` is not shared
@@ -42,7 +82,11 @@ class LoadedModel:
     body_radius: float  # radius of the root body's collision capsule (0: none)
     up_local: np.ndarray  # world +z in the root frame at rest: "upright" for this design
     n_hinges: int
-    ground_z: float = 0.0  # the terrain's lowest standing surface (`ground_height`)
+    ground: Ground = None  # type: ignore[assignment]  # the ground's height along x (`ground_of`)
+
+    def __post_init__(self) -> None:
+        if self.ground is None:
+            object.__setattr__(self, "ground", Ground.flat())
 
     @property
     def nu(self) -> int:
@@ -132,34 +176,56 @@ def load_model(xml: str) -> LoadedModel:
         body_radius=float(m.geom_size[capsules[0], 0]) if capsules else 0.0,
         up_local=up_local,
         n_hinges=len(others),
-        ground_z=ground_height(m, d),
+        ground=ground_of(m, d),
     )
 
 
-def ground_height(m: mujoco.MjModel, d: mujoco.MjData) -> float:
-    """The lowest surface of the terrain a robot stands on: the lowest top of the world
-    body's upward-facing planes and boxes, the catch floor under gaps and steps
-    (`terrain_catch`) left out; 0 where there is none. Ridges and beams (capsules) are
-    obstacles above the ground. On gap and stepped terrains a platform lies below the
-    start's z = 0 (gap's last, from x = 9.8 m, at -0.085 m), and a robot standing there
-    must not read as fallen."""
-    tops = []
+def ground_of(m: mujoco.MjModel, d: mujoco.MjData) -> Ground:
+    """The `Ground` of a model's terrain (the world body's geoms). Without a catch floor
+    (`terrain_catch`) the ground is its upward plane (z = 0 for every terrain here; ridges
+    and beams are obstacles on it). With one, the ground is the tops of the upward boxes
+    over it (platforms, steps), on a `GROUND_STEP` grid; over a gap, the lower of the two
+    tops beside it. On gap and stepped terrains platforms lie above and below the start's
+    z = 0 (gap's last, from x = 9.8 m, at -0.085 m): a robot standing on one must not read
+    as fallen, and one whose head sinks into a gap must."""
+    planes, boxes, catch = [], [], False
     for g in np.flatnonzero(m.geom_bodyid == 0):
-        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g))
-        if name == CATCH_GEOM or d.geom_xmat[g].reshape(3, 3)[2, 2] < 0.999:  # not upward
-            continue
-        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE:
-            tops.append(float(d.geom_xpos[g, 2]))
-        elif m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
-            tops.append(float(d.geom_xpos[g, 2] + m.geom_size[g, 2]))
-    return min(tops, default=0.0)
+        if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)) == CATCH_GEOM:
+            catch = True
+        elif d.geom_xmat[g].reshape(3, 3)[2, 2] > 0.999:  # upward-facing
+            x, z = float(d.geom_xpos[g, 0]), float(d.geom_xpos[g, 2])
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE:
+                planes.append(z)
+            elif m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+                half = float(m.geom_size[g, 0])
+                boxes.append((x - half, x + half, z + float(m.geom_size[g, 2])))
+    if not (catch and boxes):
+        return Ground.flat(min(planes, default=0.0))
+    x0 = min(b[0] for b in boxes)
+    count = int(np.floor((max(b[1] for b in boxes) - x0) / GROUND_STEP + 1e-6)) + 1
+    grid = x0 + GROUND_STEP * np.arange(count)
+    tops = np.full(grid.shape, -np.inf)
+    for lo, hi, top in boxes:
+        covered = (grid >= lo - 1e-9) & (grid <= hi + 1e-9)
+        tops[covered] = np.maximum(tops[covered], top)
+    gap = np.isneginf(tops)
+    if gap.any():  # the lower of the tops before and after each gap
+        n = np.arange(len(tops))
+        before = np.maximum.accumulate(np.where(gap, 0, n))
+        after = np.minimum.accumulate(np.where(gap, len(tops) - 1, n)[::-1])[::-1]
+        lower = np.fmin(np.where(gap[before], np.nan, tops[before]),
+                        np.where(gap[after], np.nan, tops[after]))  # fmt: skip
+        tops = np.where(gap, lower, tops)
+    tops = tops.astype(np.float32)
+    tops.setflags(write=False)
+    return Ground(x0, GROUND_STEP, tops)
 
 
 CONTACT_ALLOWANCE = 0.003  # m: soft contacts let a capsule sink ~1 mm; never "fallen"
 
 
 def min_head_height(model: LoadedModel, ratio: float, rule: HealthRule = "height") -> float:
-    """The head height below which a rollout is over (unhealthy).
+    """The head's height above the ground below which a rollout is over (unhealthy).
 
     "lift": below the height it has when the body lies on the floor (the body capsule's
     radius) plus `ratio` of its rest height above that: a legged design whose body sinks
@@ -168,15 +234,16 @@ def min_head_height(model: LoadedModel, ratio: float, rule: HealthRule = "height
     "height": below `ratio` × the rest height (the old rule). For RoboGrammar's legged
     designs that is 0.012-0.039 m, under the body's 0.045 m radius, so on a plane it
     fired only through penetration and collapses were never counted.
-    Both are measured from the terrain's lowest standing surface (`LoadedModel.ground_z`,
-    0 on a plane at z = 0): before 2026-12-24 they were measured from z = 0, and on gap
+    The height is above the ground under the head (`LoadedModel.ground`; on a plane
+    z = 0, so there it is the head's z): the simulators compare the head's z with
+    `ground.at(head x)` + this. Before 2026-12-24 it was compared with z = 0, and on gap
     every robot that reached the last platform (top -0.085 m) read as fallen where it
     stood.
     """
     if rule == "height":
-        return model.ground_z + ratio * model.head_z0
+        return ratio * model.head_z0
     lift = max(0.0, model.head_z0 - model.body_radius)
-    return model.ground_z + model.body_radius - CONTACT_ALLOWANCE + ratio * lift
+    return model.body_radius - CONTACT_ALLOWANCE + ratio * lift
 
 
 def check_stability(model: LoadedModel, *, steps: int = 400, seed: int = 0) -> None:

@@ -101,7 +101,8 @@ class NativeEnv:
         head = d.site_xpos[self.model.head_site]
         vx = (head[0] - x0) / self.dt if finite else 0.0
         up_z = dot3(d.xmat[self.model.root_body][6:9], self.model.up_local)  # row z of R
-        done = (not finite) or head[2] < self.min_head_z or up_z < self.min_up_z
+        fallen = head[2] < float(self.model.ground.at(head[0])) + self.min_head_z
+        done = (not finite) or fallen or up_z < self.min_up_z
         obs = self.obs() if finite else np.zeros(self.m.nq + self.m.nv - 3)
         return StepResult(obs=obs, reward=float(vx), done=bool(done), nonfinite=not finite)
 
@@ -125,10 +126,12 @@ class NativeRollouts:
         threads: int | None = None,
         health: tuple[float, np.ndarray] | None = None,
     ) -> None:
-        """`health` = (min head height, the root's rest-pose up axis): with it, `falls`
+        """`health` = (min head height above the ground, the root's rest-pose up axis):
+        with it, `falls`
         says which rollouts of the last `returns` call ended unhealthy (flipped, or the
         head under that height, at the end of a plan step), as `NativeEnv` decides."""
         self.m = model.fresh_model(head_sensor=True)
+        self.ground = model.ground
         self.health = health
         self.falls: np.ndarray | None = None
         self.k = int(hold) * int(n_frames)  # physics steps per plan step
@@ -166,6 +169,7 @@ class NativeRollouts:
         if self.health is not None:
             min_z, up_local = self.health
             z = sensor[:, self.k :: self.k, 2]  # (S, H): head z after each plan step
+            z = z - self.ground.at(sensor[:, self.k :: self.k, 0])  # ... above the ground
             q = state[
                 :, self.k - 1 :: self.k, 4:8
             ]  # root quaternion after each (state[t]: after step t+1)

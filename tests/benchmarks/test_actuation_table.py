@@ -78,6 +78,10 @@ def test_a_variant_selector_takes_only_that_variants_jobs(tmp_path, monkeypatch)
     monkeypatch.setattr(actuation_table, "RESULTS", tmp_path)
     assert [r["variant"] for r in actuation_table.load("f.json#1")["rows"]] == [1]
     assert len(actuation_table.load("f.json")["rows"]) == 2
+    assert actuation_table.file_of("f.json#1@frozen") == "f.json"
+    assert len(actuation_table.load("f.json#1@frozen")["rows"]) == 1
+    with pytest.raises(TableError, match="not every one of"):
+        actuation_table.load("f.json@frozen+gap")
     with pytest.raises(TableError, match="f.json: no variant '2'"):
         actuation_table.load("f.json#2")
 

@@ -19,7 +19,7 @@ import pytest
 from robomorph.shared.compiler import CompileOptions, compile_links
 from robomorph.shared.sim.env import LocomotionEnv
 from robomorph.shared.sim.model import CONTACT_ALLOWANCE, load_model, min_head_height
-from robomorph.shared.sim.native import NativeEnv
+from robomorph.shared.sim.native import NativeEnv, NativeRollouts
 from tests.sim.designs import links_for
 
 RULES = {"lift": dict(health_rule="lift", min_head_height_ratio=0.1),
@@ -162,29 +162,58 @@ def on_gap():
     return load_model(compile_links(list(links_for("ridged")), "gap", opts))
 
 
-def test_the_height_rule_is_measured_from_the_lowest_ground():
-    """Gap's last platform (from x = 9.8 m) lies 0.085 m under the start: standing there
-    under its servos the robot stays healthy (from z = 0 its head was under the line), a
-    robot dropped into a gap does not; on a plane nothing moves (ground 0)."""
+def test_the_height_rule_is_measured_from_the_ground_under_the_head():
+    """Gap's platforms lie above and below the start (its last, from x = 9.8 m, 0.085 m
+    under it): standing there under its servos the robot stays healthy (measured from
+    z = 0 its head was under the line); a head sunk into a gap is a fall, measured from
+    the lower of the two platforms beside it; on a plane nothing moves (ground 0)."""
     m = on_gap()
-    assert m.ground_z == pytest.approx(-0.0854, abs=1e-3)
-    assert min_head_height(m, 0.25) == pytest.approx(m.ground_z + 0.25 * m.head_z0)
-    assert model().ground_z == 0.0 and min_head_height(model(), 0.25) == 0.25 * model().head_z0
+    ground = m.ground
+    assert ground.constant is None and model().ground.constant == 0.0
+    assert float(ground.at(11.0)) == pytest.approx(-0.0854, abs=1e-3)  # the last platform
+    assert float(ground.at(6.6)) == pytest.approx(0.020, abs=2e-3)  # gap 6.41-6.78
+    assert float(ground.at(0.68)) == 0.0  # gap 0.63-0.73, between tops 0 and 0.001
+    assert float(ground.at(9.5)) == float(ground.at(11.0))  # the lower side of gap 9
+    assert min_head_height(m, 0.25) == pytest.approx(0.25 * m.head_z0)  # above the ground
     env = NativeEnv(m, **RULES["height"])
     rest = m.mj_model.qpos0.copy()
     zero = np.zeros(env.m.nu)
-    standing = rest.copy()
-    standing[0] += 11.0
-    standing[2] += m.ground_z
-    env.set_state(standing, np.zeros(env.m.nv))
-    steps = [env.step(zero) for _ in range(100)]  # 2 s of holding the rest pose
-    assert not any(s.done for s in steps)
-    assert float(env.head()[2]) < 0.25 * m.head_z0  # under the old line, yet standing
     env.set_state(rest, np.zeros(env.m.nv))
-    over_gap = rest.copy()  # the whole robot (0.3 m behind its head) over the 0.5 m gap
-    over_gap[0] += 9.75 - float(env.head()[0])  # at x 9.29-9.79: head at 9.75, let go
-    env.set_state(over_gap, np.zeros(env.m.nv))
-    ends = [env.step(zero).done for _ in range(50)]
-    assert any(ends) and not ends[0]  # it drops, and the drop ends the rollout
-    mjx_env = LocomotionEnv(m, **RULES["height"])
-    assert float(mjx_env.params.min_head_z) == pytest.approx(min_head_height(m, 0.25))
+    head_dx = float(env.head()[0]) - rest[0]
+
+    def placed(head_x: float, dz: float) -> np.ndarray:
+        qpos = rest.copy()
+        qpos[0] += head_x - (rest[0] + head_dx)
+        qpos[2] += dz
+        return qpos
+
+    env.set_state(placed(11.0, float(ground.at(11.0))), np.zeros(env.m.nv))
+    assert not any(env.step(zero).done for _ in range(100))  # 2 s holding the rest pose
+    assert float(env.head()[2]) < 0.25 * m.head_z0  # under the line from z = 0, yet standing
+    # the whole robot (0.3 m behind its head) over the 0.46 m gap at 8.26-8.72 (tops
+    # -0.016 and 0.028), its head 5 mm above the lower: fallen here, though 0.07 m above
+    # the lowest platform
+    low = float(ground.at(8.5))
+    assert low == pytest.approx(-0.016, abs=2e-3)
+    env.set_state(placed(8.65, low + 0.005 - m.head_z0), np.zeros(env.m.nv))
+    assert env.step(zero).done
+    poses = {"standing": placed(11.0, float(ground.at(11.0))),
+             "sunk": placed(8.65, low + 0.005 - m.head_z0)}  # fmt: skip
+
+    # the planner's rollouts (MPPI on a CPU) and the MJX env draw the same line
+    rollouts = NativeRollouts(m, n_frames=4, hold=1, discount=1.0, threads=1,
+                              health=(min_head_height(m, 0.25), m.up_local))  # fmt: skip
+    try:
+        for name, qpos in poses.items():
+            env.set_state(qpos, np.zeros(env.m.nv))
+            rollouts.returns(env.m, env.d, np.zeros((1, 2, env.m.nu)))
+            assert bool(rollouts.falls[0]) is (name == "sunk"), name
+    finally:
+        rollouts.close()
+    mjx_env = LocomotionEnv(m, model_in_state=True, **RULES["height"])
+    state = mjx_env.reset(jax.random.PRNGKey(0))
+    step = jax.jit(mjx_env.step)
+    done = {name: float(step(_with_pose(state, qpos, np.zeros(env.m.nv)),
+                             jnp.zeros(mjx_env.action_size)).done)
+            for name, qpos in poses.items()}  # fmt: skip
+    assert done == {"standing": 0.0, "sunk": 1.0}
