@@ -16,7 +16,8 @@ what each measured; a row of several files pools their seeds): a `benchmarks/gpu
 batch file (SAC on a GPU), a file of the same shape written from `robomorph evaluate`
 results (MPPI on a CPU), or a `benchmarks/batched.py --copies` file (one design's seeds
 trained in one batch). `FILE#N` takes only the
-jobs of the file's `--variant` number N (from 0), for a file that measured several.
+jobs of the file's `--variant` number N (from 0), for a file that measured several;
+`FILE@gap+ridged` only those of RoboGrammar's gap and ridged designs.
 
 `--write` also writes the sampled-designs table (`SAMPLED`: freshly sampled designs, each
 trained once under each of the files' variants) between its markers. tests/benchmarks
@@ -73,12 +74,18 @@ SOURCES = (
     (("2026-12-24-mppi-ridged-hold-paper-cpu.json",
       "2026-12-24-mppi-hold-flat-gap-frozen-paper-cpu.json"), "MPPI", "position",
      "as the 128-sample row, 25 Hz plans: inputs held 2 control steps, horizon 24"),
-    (("2026-12-24-mppi-samples256-hold-ridged-gap-paper-cpu.json",
-      "2026-12-24-mppi-samples256-hold-flat-frozen-paper-cpu.json",
+    (("2026-12-24-mppi-samples256-hold-ridged-gap-paper-cpu.json@gap",
       "2026-12-24-mppi-default-gap-seeds345-paper-cpu.json"), "MPPI", "position",
-     "**256 samples a replan and 25 Hz plans (the `paper` default; gap seeds 0–5)**"),
+     "as the default below, the health rule measured from z = 0 (before 2026-12-24: "
+     "gap's last platform, from x = 9.8 m, read as a fall; gap seeds 0–5)"),
+    (("2026-12-24-mppi-samples256-hold-ridged-gap-paper-cpu.json@ridged",
+      "2026-12-24-mppi-samples256-hold-flat-frozen-paper-cpu.json",
+      "2026-12-24-mppi-gap-ground-fix-paper-cpu.json"), "MPPI", "position",
+     "**256 samples a replan and 25 Hz plans (the `paper` default; gap: seeds 0–2, the "
+     "health rule above the ground under the head)**"),
     ("2026-12-24-mppi-gap-horizon32-paper-cpu.json", "MPPI", "position",
-     "as the default, a 32-step horizon (1.28 s ahead, 0.96 by default; gap)"),
+     "as the default, a 32-step horizon (1.28 s ahead, 0.96 by default; gap; the health "
+     "rule from z = 0)"),
     ("2026-12-23-actuation-position-sac-paper-h200.json", "SAC", "position",
      "lr 3e-4, γ 0.99, reward ×10"),
     ("2026-12-23-actuation-position-alive-sac-paper-h200.json", "SAC", "position",
@@ -141,7 +148,7 @@ SAMPLED_VARIANTS = ("default (servos)", "old default (torque motors)")
 # the per-episode figure was not measured; SAC's torque trainings come from rl_tables, eq. 2).
 HEADLINE = (
     ("SAC, `paper`", "2026-12-23-keep-policy-best-flat-sac-paper-h200.json", None),
-    ("MPPI, `paper`", "2026-12-24-mppi-samples256-hold-ridged-gap-paper-cpu.json",
+    ("MPPI, `paper`", "2026-12-24-mppi-samples256-hold-ridged-gap-paper-cpu.json@ridged",
      "2026-12-23-actuation-torque-mppi-paper-cpu.json"),
 )  # fmt: skip
 
@@ -152,12 +159,14 @@ def files(source: str | tuple[str, ...]) -> tuple[str, ...]:
 
 
 def file_of(name: str) -> str:
-    """The file a `SOURCES` name reads (`FILE#N` → `FILE`)."""
-    return name.partition("#")[0]
+    """The file a `SOURCES` name reads (`FILE#N` or `FILE@DESIGNS` → `FILE`)."""
+    return name.partition("@")[0].partition("#")[0]
 
 
 def load(name: str) -> dict:
-    """The ok jobs of a results file (`FILE#N`: of its variant N only) and its device."""
+    """The ok jobs of a results file (`FILE#N`: of its variant N only; `FILE@a+b`: of
+    RoboGrammar's designs a and b only) and its device."""
+    name, _, designs = name.partition("@")
     file, _, variant = name.partition("#")
     path = RESULTS / file
     try:
@@ -175,6 +184,11 @@ def load(name: str) -> dict:
         if not variant.isdigit() or int(variant) >= len(variants):
             raise TableError(f"{path}: no variant {variant!r} (it has {len(variants)})")
         rows = [r for r in rows if r.get("variant") == int(variant)]
+    if designs:
+        keep = {f"robogrammar-{d}" for d in designs.split("+")}
+        if not keep <= {r["design"] for r in rows}:
+            raise TableError(f"{path}: not every one of {sorted(keep)} is in it")
+        rows = [r for r in rows if r["design"] in keep]
     return {"rows": rows, "device": data.get("device", ""), "variants": variants}
 
 

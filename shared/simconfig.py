@@ -167,8 +167,9 @@ class SimConfig(_Frozen):
     # flips and falls into gaps end a rollout; "lift" (with 0.1: 0.053 m on the flat
     # design, which sags to 0.064 m standing under servos) also ends MPPI's 0.98 m/s
     # gait there, whose head dips to 0.051 m (docs/results.md, "Joint actuation").
-    # Both are measured from the terrain's lowest standing surface (gap's last platform
-    # lies 0.085 m under the start: from z = 0 a robot standing there read as fallen).
+    # Both are heights above the ground under the head (robomorph.shared.sim.model.Ground:
+    # gap's last platform lies 0.085 m under the start, and from z = 0 a robot standing
+    # there read as fallen).
     min_head_height_ratio: float = Field(0.25, ge=0)
     health_rule: HealthRule = "height"
     # training only: added to each step's reward while the robot stays healthy (brax's

@@ -57,7 +57,7 @@ ROLLING_FRICTION = 0.0001
 
 
 # The catch floor under gaps and steps: landing on it is a fall, so it is not ground the
-# robot stands on (`robomorph.shared.sim.model.ground_height`).
+# robot stands on (`robomorph.shared.sim.model.ground_of`).
 CATCH_GEOM = "terrain_catch"
 
 

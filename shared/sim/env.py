@@ -50,8 +50,8 @@ batch except `info["env"]` (brax's own `VmapWrapper` would copy the model into e
 the physics any more, so floats differ in the last bits from the default programs.
 
 Termination ("unhealthy", paper: "based on z-height"): the head below
-`robomorph.shared.sim.model.min_head_height` (measured from the terrain's lowest standing
-surface: by default a quarter of its rest height above it; with
+`robomorph.shared.sim.model.min_head_height` above the ground under it (`fall_line`; by
+default a quarter of its rest height; with
 `health_rule="lift"` a share of its rest height above lying on its body, so that a legged
 design that collapses onto its belly is down), or the root's rest-pose up axis pointing
 below the horizon (upside down), or a non-finite state.
