@@ -50,7 +50,7 @@ batch except `info["env"]` (brax's own `VmapWrapper` would copy the model into e
 the physics any more, so floats differ in the last bits from the default programs.
 
 Termination ("unhealthy", paper: "based on z-height"): the head below
-`robomorph.shared.sim.model.min_head_height` above the ground under it (`fall_line`; by
+`robomorph.shared.sim.model.min_head_height` above the ground under it (`Ground.fall_line`; by
 default a quarter of its rest height; with
 `health_rule="lift"` a share of its rest height above lying on its body, so that a legged
 design that collapses onto its belly is down), or the root's rest-pose up axis pointing
@@ -81,7 +81,7 @@ from brax.envs.base import Env, State
 
 from robomorph.shared.errors import SimulationError
 from robomorph.shared.sim.config import HealthRule
-from robomorph.shared.sim.model import Ground, LoadedModel, load_model, min_head_height
+from robomorph.shared.sim.model import LoadedModel, load_model, min_head_height
 
 FREE_QPOS = 7  # free joint: 3 position + 4 quaternion
 FREE_QVEL = 6
@@ -238,7 +238,7 @@ class LocomotionEnv(Env):
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         finite = finite & jnp.isfinite(vx)
         up_z = (rot @ p.up_local)[2]
-        fallen = head[2] < fall_line(self.model.ground, head[0], p.min_head_z)
+        fallen = head[2] < self.model.ground.fall_line(head[0], p.min_head_z, jnp)
         unhealthy = fallen | (up_z < self.min_up_z) | ~finite
 
         obs = self._obs(p, data)
@@ -354,16 +354,6 @@ def quat_to_mat(q: jax.Array) -> jax.Array:
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ]
     )
-
-
-def fall_line(ground: Ground, x: jax.Array, height: jax.Array) -> jax.Array:
-    """The head's z under which a robot whose head is at x has fallen: `height` above the
-    ground there (`Ground.at` in a program). On a plane at z = 0 that is `height` itself,
-    and the program is what it was before the ground was measured; elsewhere a lookup in
-    the ground's profile, which the program holds."""
-    if ground.constant is not None:
-        return height if ground.constant == 0.0 else height + ground.constant
-    return height + jnp.asarray(ground.tops)[ground.index(x, jnp)]
 
 
 def _terrain_poses(m) -> tuple[tuple[np.ndarray, np.ndarray], tuple[int, ...]]:

@@ -64,6 +64,15 @@ class Ground:
         """The ground's height under positions `x` (numpy)."""
         return self.tops[self.index(np.asarray(x))]
 
+    def fall_line(self, x, height, xp=np):
+        """The head's z under which a robot whose head is at `x` has fallen: `height`
+        above the ground there (`xp`: numpy, or jax.numpy in a program, which then holds
+        the profile). On a plane at z = 0 that is `height` itself: the comparison, and a
+        compiled program, are what they were before the ground was measured."""
+        if self.constant is not None:
+            return height if self.constant == 0.0 else height + self.constant
+        return height + xp.asarray(self.tops)[self.index(x, xp)]
+
     def key(self) -> tuple:
         """Hashable: equal for equal profiles (a compiled program holds the profile)."""
         return (self.x0, self.dx, self.tops.tobytes())
@@ -82,11 +91,7 @@ class LoadedModel:
     body_radius: float  # radius of the root body's collision capsule (0: none)
     up_local: np.ndarray  # world +z in the root frame at rest: "upright" for this design
     n_hinges: int
-    ground: Ground = None  # type: ignore[assignment]  # the ground's height along x (`ground_of`)
-
-    def __post_init__(self) -> None:
-        if self.ground is None:
-            object.__setattr__(self, "ground", Ground.flat())
+    ground: Ground  # the ground's height along x (`ground_of`)
 
     @property
     def nu(self) -> int:
@@ -236,7 +241,7 @@ def min_head_height(model: LoadedModel, ratio: float, rule: HealthRule = "height
     fired only through penetration and collapses were never counted.
     The height is above the ground under the head (`LoadedModel.ground`; on a plane
     z = 0, so there it is the head's z): the simulators compare the head's z with
-    `ground.at(head x)` + this. Before 2026-12-24 it was compared with z = 0, and on gap
+    `ground.fall_line(head x, this)`. Before 2026-12-24 it was compared with z = 0, and on gap
     every robot that reached the last platform (top -0.085 m) read as fallen where it
     stood.
     """

@@ -101,7 +101,7 @@ class NativeEnv:
         head = d.site_xpos[self.model.head_site]
         vx = (head[0] - x0) / self.dt if finite else 0.0
         up_z = dot3(d.xmat[self.model.root_body][6:9], self.model.up_local)  # row z of R
-        fallen = head[2] < float(self.model.ground.at(head[0])) + self.min_head_z
+        fallen = head[2] < self.model.ground.fall_line(head[0], self.min_head_z)
         done = (not finite) or fallen or up_z < self.min_up_z
         obs = self.obs() if finite else np.zeros(self.m.nq + self.m.nv - 3)
         return StepResult(obs=obs, reward=float(vx), done=bool(done), nonfinite=not finite)
@@ -169,7 +169,7 @@ class NativeRollouts:
         if self.health is not None:
             min_z, up_local = self.health
             z = sensor[:, self.k :: self.k, 2]  # (S, H): head z after each plan step
-            z = z - self.ground.at(sensor[:, self.k :: self.k, 0])  # ... above the ground
+            line = self.ground.fall_line(sensor[:, self.k :: self.k, 0], min_z)
             q = state[
                 :, self.k - 1 :: self.k, 4:8
             ]  # root quaternion after each (state[t]: after step t+1)
@@ -177,7 +177,7 @@ class NativeRollouts:
             row_z = np.stack([2 * (qx * qz - w * qy), 2 * (qy * qz + w * qx),
                               1 - 2 * (qx * qx + qy * qy)], axis=-1)  # fmt: skip
             up_z = row_z @ up_local / np.maximum(np.sum(q * q, axis=-1), 1e-12)
-            self.falls = np.any((z < min_z) | (up_z < 0.0), axis=1)
+            self.falls = np.any((z < line) | (up_z < 0.0), axis=1)
         gains = np.diff(x, axis=1) / self.timestep
         ret = ordered_dot(self._discounts(horizon), gains.T)  # robomorph.shared.sim.exact
         t_end = state[:, -1, 0]  # time stops advancing in a diverged rollout

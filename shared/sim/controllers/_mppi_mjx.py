@@ -12,7 +12,7 @@ import numpy as np
 
 from robomorph.shared.sim import compat
 from robomorph.shared.sim.controllers._mppi_planner import fall_aware, planner_health, run_episode
-from robomorph.shared.sim.env import LocomotionEnv, fall_line, put_model, quat_to_mat
+from robomorph.shared.sim.env import LocomotionEnv, put_model, quat_to_mat
 from robomorph.shared.sim.model import LoadedModel
 from robomorph.shared.sim.result import Trajectory
 from robomorph.shared.sim.task import Task
@@ -66,7 +66,7 @@ class MjxRollouts:
                     d = d.replace(ctrl=u)
                     d, _ = jax.lax.scan(lambda d, _: (mjx.step(self.mx, d), None), d, None, self.k)
                     head, up_z = head_and_up(d)
-                    low = head[2] < fall_line(model.ground, head[0], min_z)
+                    low = head[2] < model.ground.fall_line(head[0], min_z, jnp)
                     return d, (head[0], low | (up_z < 0.0))
 
                 _, (xs, down) = jax.lax.scan(plan_step, d0, plan)
